@@ -1,0 +1,46 @@
+"""``msk robot show|check ROBOT``: print and validate a robot description."""
+
+from __future__ import annotations
+
+import typer
+
+from msk._cli.common import out, print_json
+
+app = typer.Typer(help="Inspect robot descriptions (robot.toml).", no_args_is_help=True)
+
+ROBOT_ARG = typer.Argument(..., help="A shipped robot (anthrob, sphere5) or a path to a robot.toml.")
+
+
+@app.command("show")
+def show(robot: str = ROBOT_ARG, json_out: bool = typer.Option(False, "--json", help="Print JSON.")) -> None:
+    """Print a robot's joints, muscles and bodies as tables.
+
+    Example: msk robot show anthrob
+    """
+    from msk.model.describe import describe_robot, robot_tables
+    from msk.model.robot import load_robot
+
+    r = load_robot(robot)
+    if json_out:
+        print_json(describe_robot(r))
+        return
+    for table in robot_tables(r):
+        out.print(table)
+    for note in r.notes:
+        out.print(f"[yellow]note:[/yellow] {note}")
+
+
+@app.command("check")
+def check(robot: str = ROBOT_ARG) -> None:
+    """Validate a robot description: the TOML fields, the skeleton, every body, joint and actuator named.
+
+    Exits 0 if it is valid, 2 with one message naming the file, the field and the problem otherwise.
+    Example: msk robot check robots/anthrob/robot.toml
+    """
+    from msk.model.robot import load_robot
+
+    r = load_robot(robot)
+    out.print(f"[green]ok[/green] {r.name}: {r.path} ({len(r.skeleton.joints)} joints, nq={r.skeleton.nq}, "
+              f"nv={r.skeleton.nv}, {len(r.muscles)} muscles)")
+    for note in r.notes:
+        out.print(f"[yellow]note:[/yellow] {note}")

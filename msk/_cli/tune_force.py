@@ -1,0 +1,12 @@
+"""``msk tune-force``: not built yet (see the open issues)."""
+
+from __future__ import annotations
+
+import typer
+
+
+def command(ctx: typer.Context) -> None:
+    """Not built yet in this version of msk."""
+    from msk.errors import NotBuiltError
+
+    raise NotBuiltError("msk tune-force is not built yet")

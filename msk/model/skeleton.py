@@ -1,0 +1,268 @@
+"""The rigid skeleton: Pinocchio model, joint bookkeeping and the dynamics terms the controllers need.
+
+Configuration ``alpha`` is Pinocchio's ``q`` (a spherical joint holds a unit
+quaternion in Pinocchio's order x, y, z, w; see :mod:`msk.model.quaternion`),
+velocity ``v`` is Pinocchio's tangent vector (a spherical joint's three entries
+are the angular velocity in the joint's moving frame, as in Section 4.1.2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike, NDArray
+
+from msk.errors import RobotDescriptionError
+from msk.model import quaternion as quat
+
+Array = NDArray[np.float64]
+
+# Pinocchio joint short names -> msk joint kind and (for 1-dof joints) the local axis.
+_REVOLUTE_AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
+_PRISMATIC_AXES = {"JointModelPX": (1.0, 0.0, 0.0), "JointModelPY": (0.0, 1.0, 0.0), "JointModelPZ": (0.0, 0.0, 1.0)}
+
+
+@dataclass(frozen=True)
+class Joint:
+    """One skeleton joint as msk sees it.
+
+    ``kind`` is ``revolute``, ``prismatic`` or ``spherical``; ``idx_q``/``nq`` and
+    ``idx_v``/``nv`` locate it in ``alpha`` and ``v``; ``axis`` is the motion axis
+    of a 1-dof joint in its own frame; ``lower``/``upper`` its position limits
+    from the skeleton file [rad or m] (``None`` if the file gives none).
+    """
+
+    name: str
+    kind: str
+    index: int
+    idx_q: int
+    nq: int
+    idx_v: int
+    nv: int
+    axis: tuple[float, float, float]
+    lower: float | None
+    upper: float | None
+
+    @property
+    def is_spherical(self) -> bool:
+        return self.kind == "spherical"
+
+
+def _joint_kind(jm: pin.JointModel) -> tuple[str, tuple[float, float, float]]:
+    name = jm.shortname()
+    if name in _REVOLUTE_AXES:
+        return "revolute", _REVOLUTE_AXES[name]
+    if name in _PRISMATIC_AXES:
+        return "prismatic", _PRISMATIC_AXES[name]
+    if name == "JointModelRevoluteUnaligned":
+        return "revolute", tuple(float(a) for a in jm.axis)  # type: ignore[return-value]
+    if name == "JointModelPrismaticUnaligned":
+        return "prismatic", tuple(float(a) for a in jm.axis)  # type: ignore[return-value]
+    if name == "JointModelSpherical":
+        return "spherical", (0.0, 0.0, 1.0)
+    raise ValueError(name)
+
+
+def load_skeleton_model(path: str | Path) -> pin.Model:
+    """Load a skeleton file into Pinocchio: rlmdl XML (Listing B.1), URDF or MJCF, chosen by content."""
+    path = Path(path)
+    if not path.is_file():
+        raise RobotDescriptionError(path, None, "skeleton file not found")
+    suffix = path.suffix.lower()
+    try:
+        head = path.read_text(errors="replace")[:4096]
+    except OSError as e:
+        raise RobotDescriptionError(path, None, f"cannot read skeleton file: {e}") from e
+    if "<rlmdl" in head:
+        from msk.model.rlmdl import load_rlmdl
+
+        return load_rlmdl(path)
+    try:
+        if suffix == ".urdf" or "<robot" in head:
+            return pin.buildModelFromUrdf(str(path))
+        if "<mujoco" in head:
+            return pin.buildModelFromMJCF(str(path))
+    except Exception as e:  # Pinocchio raises ValueError/RuntimeError with C++ text
+        raise RobotDescriptionError(path, None, f"skeleton file does not parse: {e}") from e
+    raise RobotDescriptionError(path, None, "unknown skeleton format (expected rlmdl XML, URDF or MJCF)")
+
+
+class Skeleton:
+    """A fixed-base tree of revolute, prismatic and spherical joints, with its dynamics (Eq. 4.12-4.17)."""
+
+    def __init__(self, model: pin.Model, source: str | Path = "<model>") -> None:
+        self.model = model
+        self.data = model.createData()
+        self.source = Path(source)
+        joints = []
+        for j in range(1, model.njoints):
+            jm = model.joints[j]
+            try:
+                kind, axis = _joint_kind(jm)
+            except ValueError:
+                raise RobotDescriptionError(
+                    self.source, f"joint {model.names[j]!r}",
+                    f"joint type {jm.shortname()} is not supported (msk handles revolute, prismatic and "
+                    "spherical joints on a fixed base; give a continuous joint limits, remove a free joint)",
+                ) from None
+            lo = hi = None
+            if kind != "spherical":
+                lo_v = float(model.lowerPositionLimit[jm.idx_q])
+                hi_v = float(model.upperPositionLimit[jm.idx_q])
+                if np.isfinite(lo_v) and np.isfinite(hi_v) and hi_v > lo_v and (hi_v - lo_v) < 1e6:
+                    lo, hi = lo_v, hi_v
+            joints.append(Joint(model.names[j], kind, j, jm.idx_q, jm.nq, jm.idx_v, jm.nv, axis, lo, hi))
+        self.joints: tuple[Joint, ...] = tuple(joints)
+        self._by_name = {j.name: j for j in joints}
+
+    # ---- bookkeeping -------------------------------------------------------------------------------
+    @property
+    def nq(self) -> int:
+        return int(self.model.nq)
+
+    @property
+    def nv(self) -> int:
+        return int(self.model.nv)
+
+    def joint(self, name: str) -> Joint:
+        """The joint called ``name``; raises KeyError with the valid names."""
+        try:
+            return self._by_name[name]
+        except KeyError:
+            raise KeyError(f"unknown joint {name!r}; the skeleton has {', '.join(self._by_name)}") from None
+
+    def has_frame(self, name: str) -> bool:
+        return name == "base" or self.model.existFrame(name)
+
+    def frame_id(self, name: str) -> int:
+        """Pinocchio frame index of ``name``; ``base`` names the fixed root (``universe``)."""
+        if name == "base":
+            return 0
+        if not self.model.existFrame(name):
+            raise KeyError(name)
+        return int(self.model.getFrameId(name))
+
+    def frame_names(self) -> list[str]:
+        return ["base"] + [f.name for f in self.model.frames[1:]]
+
+    def neutral(self) -> Array:
+        """The zero configuration: revolute angles 0, spherical joints at the identity quaternion."""
+        return np.array(pin.neutral(self.model))
+
+    def normalize(self, alpha: ArrayLike) -> Array:
+        """Normalise every spherical quaternion (Eq. A.44) and put it on the hemisphere w >= 0 (Section 5.2)."""
+        a = np.array(alpha, dtype=float)
+        for j in self.joints:
+            if j.is_spherical:
+                qv = a[j.idx_q:j.idx_q + 4]
+                qv /= np.linalg.norm(qv)
+                if qv[3] < 0:
+                    qv *= -1.0
+        return a
+
+    def total_mass(self) -> float:
+        return float(sum(self.model.inertias[i].mass for i in range(1, self.model.njoints)))
+
+    # ---- dynamics (Eq. 4.12-4.14) ----------------------------------------------------------------
+    def mass_matrix(self, alpha: ArrayLike) -> Array:
+        """Joint-space inertia H(alpha) of Eq. 4.14 [kg m^2], symmetric (nv x nv)."""
+        h = pin.crba(self.model, self.data, np.asarray(alpha, dtype=float))
+        return np.triu(h) + np.triu(h, 1).T
+
+    def coriolis(self, alpha: ArrayLike, v: ArrayLike) -> Array:
+        """Coriolis and centrifugal vector C(alpha, v) v of Eq. 4.14 [Nm]."""
+        a, vv = np.asarray(alpha, dtype=float), np.asarray(v, dtype=float)
+        return np.array(pin.nonLinearEffects(self.model, self.data, a, vv)) - self.gravity(a)
+
+    def coriolis_matrix(self, alpha: ArrayLike, v: ArrayLike) -> Array:
+        """Coriolis matrix C(alpha, v) with dH/dt - 2C skew-symmetric (Eq. 4.13) [kg m^2/s]."""
+        return np.array(pin.computeCoriolisMatrix(self.model, self.data, np.asarray(alpha, float),
+                                                  np.asarray(v, float)))
+
+    def gravity(self, alpha: ArrayLike) -> Array:
+        """Gravity torques tau_G(alpha) of Eq. 4.14 [Nm]."""
+        return np.array(pin.computeGeneralizedGravity(self.model, self.data, np.asarray(alpha, dtype=float)))
+
+    def inverse_dynamics(self, alpha: ArrayLike, v: ArrayLike, a: ArrayLike) -> Array:
+        """tau = H(alpha) a + C(alpha, v) v + tau_G(alpha) (Eq. 4.12/4.14) by RNEA [Nm]."""
+        return np.array(pin.rnea(self.model, self.data, np.asarray(alpha, float), np.asarray(v, float),
+                                 np.asarray(a, float)))
+
+    def forward_dynamics(self, alpha: ArrayLike, v: ArrayLike, tau: ArrayLike) -> Array:
+        """Joint accelerations a = H^-1 (tau - C v - tau_G) (Eq. 4.14 solved for a) by ABA [rad/s^2]."""
+        return np.array(pin.aba(self.model, self.data, np.asarray(alpha, float), np.asarray(v, float),
+                                np.asarray(tau, float)))
+
+    # ---- configuration space ---------------------------------------------------------------------
+    def integrate(self, alpha: ArrayLike, v: ArrayLike, dt: float = 1.0) -> Array:
+        """alpha (+) v dt on the configuration manifold (exact exponential map; unit quaternions stay unit)."""
+        return np.array(pin.integrate(self.model, np.asarray(alpha, float), np.asarray(v, float) * dt))
+
+    def difference(self, alpha0: ArrayLike, alpha1: ArrayLike) -> Array:
+        """Tangent vector v with alpha1 = alpha0 (+) v (Pinocchio's ``difference``; moving frame)."""
+        return np.array(pin.difference(self.model, np.asarray(alpha0, float), np.asarray(alpha1, float)))
+
+    def A(self, alpha: ArrayLike) -> Array:
+        """A(alpha) of Eq. 4.15-4.16 (nq x nv): d(alpha)/dt = A(alpha) v.
+
+        1 for a revolute or prismatic joint, 1/2 U(Q)^T (Eq. A.43) for a spherical one, with its rows
+        permuted from the thesis' (eta, eps) order into Pinocchio's (x, y, z, w).
+        """
+        a = np.asarray(alpha, dtype=float)
+        out = np.zeros((self.nq, self.nv))
+        for j in self.joints:
+            if j.is_spherical:
+                qt = quat.to_thesis(a[j.idx_q:j.idx_q + 4])
+                block = 0.5 * quat.U(qt).T  # rows (eta, e1, e2, e3)
+                out[j.idx_q:j.idx_q + 3, j.idx_v:j.idx_v + 3] = block[1:4]
+                out[j.idx_q + 3, j.idx_v:j.idx_v + 3] = block[0]
+            else:
+                out[j.idx_q, j.idx_v] = 1.0
+        return out
+
+    def error(self, alpha: ArrayLike, alpha_ref: ArrayLike) -> Array:
+        """Joint-space error dq (nv) of Eq. 5.23 in the moving frame, the one the controllers use.
+
+        ``q_ref - q`` for 1-dof joints; for a spherical joint the moving-frame form of Eq. 5.19
+        (:func:`msk.model.quaternion.error_moving`), consistent with ``v``.
+        """
+        return self._error(alpha, alpha_ref, quat.error_moving)
+
+    def error_fixed(self, alpha: ArrayLike, alpha_ref: ArrayLike) -> Array:
+        """dq of Eq. 5.23 with Eq. 5.19 taken literally (fixed-frame form), as run logs record it."""
+        return self._error(alpha, alpha_ref, quat.error_fixed)
+
+    def _error(self, alpha: ArrayLike, alpha_ref: ArrayLike, qerr) -> Array:  # type: ignore[no-untyped-def]
+        a, r = np.asarray(alpha, dtype=float), np.asarray(alpha_ref, dtype=float)
+        out = np.empty(self.nv)
+        for j in self.joints:
+            if j.is_spherical:
+                q = quat.hemisphere(quat.to_thesis(a[j.idx_q:j.idx_q + 4]))
+                qr = quat.hemisphere(quat.to_thesis(r[j.idx_q:j.idx_q + 4]))
+                out[j.idx_v:j.idx_v + 3] = qerr(q, qr)
+            else:
+                out[j.idx_v] = r[j.idx_q] - a[j.idx_q]
+        return out
+
+    def angle_errors(self, alpha: ArrayLike, alpha_ref: ArrayLike) -> dict[str, float]:
+        """Geodesic angle error [rad] of every spherical joint, 2 atan2(|eps|, |eta|) of Q~ o Q_ref."""
+        a, r = np.asarray(alpha, dtype=float), np.asarray(alpha_ref, dtype=float)
+        return {
+            j.name: quat.geodesic_angle(quat.to_thesis(a[j.idx_q:j.idx_q + 4]),
+                                        quat.to_thesis(r[j.idx_q:j.idx_q + 4]))
+            for j in self.joints if j.is_spherical
+        }
+
+    # ---- kinematics --------------------------------------------------------------------------------
+    def frame_placement(self, alpha: ArrayLike, name: str) -> pin.SE3:
+        """Placement of frame ``name`` in the base frame at ``alpha`` (``base`` = the fixed root)."""
+        fid = self.frame_id(name)
+        pin.forwardKinematics(self.model, self.data, np.asarray(alpha, dtype=float))
+        return pin.updateFramePlacement(self.model, self.data, fid).copy()
+
+    def point_in_base(self, alpha: ArrayLike, frame: str, point: ArrayLike) -> Array:
+        """A point given in frame ``frame`` [m], expressed in the base frame [m] (for muscle anchors)."""
+        return np.asarray(self.frame_placement(alpha, frame).act(np.asarray(point, dtype=float)))
