@@ -1,12 +1,78 @@
-"""``msk report``: not built yet (see the open issues)."""
+"""``msk report RUN... [--json] [-o DIR]``: tracking tables, plots and an HTML page of runs."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import typer
 
+from msk._cli.common import out, print_json, progress_bar, show_progress
 
-def command(ctx: typer.Context) -> None:
-    """Not built yet in this version of msk."""
-    from msk.errors import NotBuiltError
+_INPUTS = typer.Argument(
+    ..., metavar="RUN...", show_default=False,
+    help="Run logs (run/1 Parquet from msk run), and optionally fitted-model directories (msk fit-jacobian "
+         "-o DIR) and tune-force JSON documents (msk tune-force --json); each is recognised by its content.")
 
-    raise NotBuiltError("msk report is not built yet")
+
+def command(
+    inputs: list[Path] = _INPUTS,
+    json_out: bool = typer.Option(False, "--json", help="Print the figures as one JSON document on stdout."),
+    out_dir: Path | None = typer.Option(None, "-o", "--output", metavar="DIR",
+                                        help="Write PNG plots and a self-contained report.html into DIR."),
+) -> None:
+    """Compare runs: per run and repetition the mean and max of ||dv|| [rad/s], ||dq|| (Eq. 5.23) [rad] and
+    the geodesic angle error [rad] as Tables B.5-B.9, runs ranked and the best figures marked; per-joint
+    and per-muscle breakdowns, QP fallbacks, step latency and overruns.
+
+    Examples:
+
+      msk report dsc.parquet cfc.parquet
+
+      msk report dsc.parquet --json
+
+      msk report runs/*.parquet model/ gains.json -o report/
+    """
+    from msk.report.artifacts import build_report
+    from msk.report.tables import report_tables, to_rich
+
+    report = build_report(list(inputs))
+    if json_out:
+        print_json(report.to_json())
+    else:
+        console = out if out.is_terminal else _wide_console()
+        for spec in report_tables(report):
+            console.print(to_rich(spec))
+            console.print()
+    if out_dir is not None:
+        _write_outputs(report, out_dir, json_out)
+
+
+def _wide_console():  # type: ignore[no-untyped-def]
+    """In a pipe rich assumes 80 columns and would squeeze the tables; allow their natural width."""
+    from rich.console import Console
+
+    return Console(highlight=False, width=max(out.width, 160))
+
+
+def _write_outputs(report, out_dir: Path, json_mode: bool) -> None:  # type: ignore[no-untyped-def]
+    from msk.report.html import write_html
+    from msk.report.plots import write_plots
+
+    from msk._cli.common import _clean
+    from msk.errors import DataFileError
+
+    with progress_bar(show_progress(json_mode), "plotting", total=1.0) as bar:
+        def step(done: int, n: int, what: str) -> None:
+            bar.update(completed=0.95 * done / max(n, 1), description=f"plotting {what}")
+
+        plots = write_plots(report, out_dir, step)
+        bar.update(completed=0.95, description="writing report.html")
+        page = write_html(out_dir / "report.html", report, plots)
+        try:
+            (out_dir / "report.json").write_text(json.dumps(_clean(report.to_json()), indent=2) + "\n")
+        except OSError as e:
+            raise DataFileError(out_dir / "report.json", f"cannot write: {e.strerror or e}") from e
+        bar.update(completed=1.0, description="report written")
+    if not json_mode:
+        out.print(f"wrote {len(plots)} plots, {page} and {out_dir / 'report.json'}")

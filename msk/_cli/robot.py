@@ -39,7 +39,12 @@ def check(robot: str = ROBOT_ARG) -> None:
     """
     from msk.model.robot import load_robot
 
+    from msk._cli.common import warn
+    from msk.model.path import check_paths
+
     r = load_robot(robot)
+    for problem in check_paths(r):
+        warn(problem)
     out.print(f"[green]ok[/green] {r.name}: {r.path} ({len(r.skeleton.joints)} joints, nq={r.skeleton.nq}, "
               f"nv={r.skeleton.nv}, {len(r.muscles)} muscles)")
     for note in r.notes:

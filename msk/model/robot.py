@@ -112,11 +112,18 @@ class JointRange:
 
 @dataclass(frozen=True)
 class JointSensor:
-    """A joint-angle sensor: its ``rate`` [Hz], ``latency`` [s] and white ``noise`` (std, [rad])."""
+    """A joint-angle sensor: its ``rate`` [Hz], ``latency`` [s] and white ``noise`` (std, [rad]).
+
+    ``velocity``: the sensor also reports the joint velocity (an encoder or potentiometer differentiated
+    at the sensor's own rate, or a gyroscope), with ``velocity_noise`` (std, [rad/s]); without it the host
+    estimates velocities itself (differences or the high-gain observer of Eq. 8.1-8.2).
+    """
 
     rate: float = 1000.0
     latency: float = 0.0
     noise: float = 0.0
+    velocity: bool = False
+    velocity_noise: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -492,6 +499,8 @@ def _sensors(r: _Reader, raw: dict[str, Any], skeleton: Skeleton) -> Sensors:
             rate=r.get(js, "rate", w, float, default=1000.0, positive=True),
             latency=r.get(js, "latency", w, float, default=0.0, nonneg=True),
             noise=r.get(js, "noise", w, float, default=0.0, nonneg=True),
+            velocity=r.get(js, "velocity", w, bool, default=False),
+            velocity_noise=r.get(js, "velocity_noise", w, float, default=0.0, nonneg=True),
         )
     return Sensors(
         force_sensor=fs,

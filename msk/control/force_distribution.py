@@ -1,0 +1,351 @@
+"""Muscle force distribution: the quadratic program of Eq. 5.28-5.29, built, then solved.
+
+Find the muscle forces f [N] (m,) that produce the joint torques tau [Nm] (nv,) with the least
+(weighted) force:
+
+    min_f ||W f||^2   subject to   -L^T(alpha) f = tau   (Eq. 4.52),   f_min <= f <= f_max
+
+``W = diag(weights)`` (Section 8.2 notes that the objective shapes the distribution; the thesis uses
+``W = I``, i.e. G = diag(2) in Eq. 5.29).  As a qpsolvers problem ``min 1/2 f^T P f + q^T f`` this is
+``P = 2 W^2``, ``q = 0``, ``A = -L^T``, ``b = tau``, ``lb = f_min``, ``ub = f_max``.
+
+    problem = build_force_problem(L, tau, f_min, f_max)      # inspectable: P, q, A, b, lb, ub
+    solution = solve_force_distribution(problem)            # ForceSolution(f, feasible, fallback_used, ...)
+
+    distributor = ForceDistributor.from_robot(robot)        # the 200 Hz form: prebuilt, counts fallbacks
+    solution = distributor.solve(L, tau)
+
+Solved with quadprog (the Goldfarb-Idnani dual method the thesis uses) through qpsolvers.  When the pose
+makes the program infeasible (the torque cannot be produced within the force bounds) or the solver fails,
+the result is the **fallback**: the bounded least-squares force closest to the requested torque,
+
+    min_f ||-L^T f - tau||^2 + (lambda ||W f||)^2   subject to   f_min <= f <= f_max
+
+(``lambda`` tiny, so among the closest forces the small ones win), solved by ``scipy.optimize.lsq_linear``
+and flagged ``fallback_used`` with its residual torque.  Never a silent zero.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+import warnings
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+import qpsolvers
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import lsq_linear
+
+from msk.errors import FaultError, InputError
+
+if TYPE_CHECKING:
+    from msk.model.robot import Robot
+
+Array = NDArray[np.float64]
+log = logging.getLogger(__name__)
+
+#: A QP solution counts as meeting the torque constraint if ||-L^T f - tau|| <= TORQUE_TOL (1 + ||tau||).
+TORQUE_TOL = 1e-6
+#: A force within BOUND_TOL [N] of a bound counts as at that bound (``active_lower``/``active_upper``).
+BOUND_TOL = 1e-6
+#: lambda of the fallback's regulariser, relative to the largest singular value of L.
+FALLBACK_REGULARIZATION = 1e-4
+
+
+def _ro(a: Array) -> Array:
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class ForceProblem:
+    """The QP of Eq. 5.28 in qpsolvers' form: min 1/2 f^T P f + q^T f s.t. A f = b, lb <= f <= ub.
+
+    ``P`` (m, m) = 2 diag(weights)^2, ``q`` (m,) = 0, ``A`` (nv, m) = -L^T [m], ``b`` (nv,) = tau [Nm],
+    ``lb``/``ub`` (m,) = f_min/f_max [N], ``weights`` (m,) the diagonal of W.  Arrays are read-only.
+    """
+
+    P: Array
+    q: Array
+    A: Array
+    b: Array
+    lb: Array
+    ub: Array
+    weights: Array
+
+    @property
+    def m(self) -> int:
+        """Number of muscles."""
+        return int(self.P.shape[0])
+
+    @property
+    def nv(self) -> int:
+        """Number of joint velocity components (torque constraints)."""
+        return int(self.A.shape[0])
+
+    def to_qpsolvers(self) -> qpsolvers.Problem:
+        """The same problem as a :class:`qpsolvers.Problem` (with writable copies: quadprog's Cython
+        interface rejects read-only buffers)."""
+        return qpsolvers.Problem(self.P.copy(), self.q.copy(), A=self.A.copy(), b=self.b.copy(),
+                                 lb=self.lb.copy(), ub=self.ub.copy())
+
+    def residual(self, f: ArrayLike) -> float:
+        """||-L^T f - tau|| = ||A f - b|| [Nm]."""
+        return float(np.linalg.norm(self.A @ np.asarray(f, dtype=float) - self.b))
+
+
+@dataclass(frozen=True)
+class ForceSolution:
+    """Result of :func:`solve_force_distribution`.
+
+    ``f`` (m,) [N] always within ``[lb, ub]``; ``feasible`` the QP found forces meeting the torque
+    exactly (to :data:`TORQUE_TOL`); ``fallback_used`` the bounded least-squares fallback produced ``f``
+    (then ``message`` says why); ``residual`` ||-L^T f - tau|| [Nm]; ``active_lower``/``active_upper``
+    (m,) bool, the muscles at their bounds; ``solver`` the method that produced ``f`` (``quadprog`` ...
+    or ``lsq_linear``); ``solve_time`` [s] wall time of the whole solve, fallback included.
+    """
+
+    f: Array
+    feasible: bool
+    fallback_used: bool
+    residual: float
+    active_lower: Array
+    active_upper: Array
+    solver: str
+    solve_time: float
+    message: str = ""
+
+    @property
+    def active_bounds(self) -> tuple[int, ...]:
+        """Indices of the muscles at a bound (lower or upper)."""
+        return tuple(int(i) for i in np.flatnonzero(self.active_lower | self.active_upper))
+
+
+def _check_solver(solver: str) -> None:
+    if solver not in qpsolvers.available_solvers:
+        raise InputError(f"QP solver {solver!r} is not available; installed: "
+                         f"{', '.join(qpsolvers.available_solvers)} (pip install qpsolvers[{solver}])")
+
+
+def _weights(weights: ArrayLike | None, m: int) -> Array:
+    if weights is None:
+        return np.ones(m)
+    w = np.asarray(weights, dtype=float)
+    if w.ndim == 0:
+        w = np.full(m, float(w))
+    if w.shape != (m,):
+        raise InputError(f"force distribution weights: expected {m} values (one per muscle), got shape {w.shape}")
+    if not np.all(np.isfinite(w)) or np.any(w <= 0):
+        raise InputError("force distribution weights must be positive and finite")
+    return w
+
+
+def _bounds(f_min: ArrayLike, f_max: ArrayLike, m: int) -> tuple[Array, Array]:
+    lo = np.broadcast_to(np.asarray(f_min, dtype=float), (m,)).copy()
+    hi = np.broadcast_to(np.asarray(f_max, dtype=float), (m,)).copy()
+    if np.any(np.isnan(lo)) or np.any(np.isnan(hi)) or np.any(lo > hi):
+        raise InputError("force bounds need f_min <= f_max for every muscle")
+    return lo, hi
+
+
+def _check_L_tau(L: ArrayLike, tau: ArrayLike, m: int | None = None) -> tuple[Array, Array]:
+    LL = np.asarray(L, dtype=float)
+    tt = np.asarray(tau, dtype=float)
+    if LL.ndim != 2 or tt.shape != (LL.shape[1],) or (m is not None and LL.shape[0] != m):
+        want = f"({m}, nv)" if m is not None else "(m, nv)"
+        raise InputError(f"force distribution: L must have shape {want} and tau shape (nv,), got L {LL.shape} "
+                         f"and tau {tt.shape}")
+    if not math.isfinite(float(LL.sum()) + float(tt.sum())):
+        raise FaultError("nonfinite", "force distribution: the muscle Jacobian or the torque is not finite",
+                         source="force_distribution")
+    return LL, tt
+
+
+def build_force_problem(L: ArrayLike, tau: ArrayLike, f_min: ArrayLike, f_max: ArrayLike,
+                        weights: ArrayLike | None = None) -> ForceProblem:
+    """Build the QP of Eq. 5.28-5.29 for the muscle Jacobian ``L`` (m, nv) [m] and the torque ``tau`` (nv,)
+    [Nm] with force bounds ``f_min``/``f_max`` (scalars or (m,)) [N] and optional diagonal objective
+    ``weights`` (m,) (default 1: the thesis' min ||f||^2)."""
+    LL, tt = _check_L_tau(L, tau)
+    m = LL.shape[0]
+    w = _weights(weights, m)
+    lo, hi = _bounds(f_min, f_max, m)
+    return ForceProblem(P=_ro(np.diag(2.0 * w * w)), q=_ro(np.zeros(m)), A=_ro(-LL.T.copy()), b=_ro(tt.copy()),
+                        lb=_ro(lo), ub=_ro(hi), weights=_ro(w))
+
+
+def bounded_least_squares(problem: ForceProblem, regularization: float = FALLBACK_REGULARIZATION) -> Array:
+    """The fallback force: argmin ||A f - b||^2 + (lambda ||W f||)^2 over lb <= f <= ub [N].
+
+    ``lambda = regularization * sigma_max(A)``: small enough that the residual torque is (nearly) the
+    smallest the bounds allow, large enough to make the answer unique (the small forces among the closest).
+    """
+    A, b, lb, ub = problem.A, problem.b, problem.lb, problem.ub
+    lam = regularization * max(float(np.linalg.norm(A, 2)), 1e-12)
+    M = np.vstack([A, lam * np.diag(problem.weights)])
+    rhs = np.concatenate([b, np.zeros(problem.m)])
+    fixed = ub <= lb
+    ub_ = np.where(fixed, lb + 1e-9 * np.maximum(1.0, np.abs(lb)), ub)  # lsq_linear wants lb < ub
+    res = lsq_linear(M, rhs, bounds=(lb, ub_), method="bvls")
+    return np.clip(np.where(fixed, lb, res.x), lb, ub)
+
+
+def _norm(x: Array) -> float:
+    return math.sqrt(float(x @ x))
+
+
+def _finish(problem: ForceProblem, f: Array, feasible: bool, fallback: bool, solver: str, t0: float,
+            message: str = "", residual: float | None = None) -> ForceSolution:
+    if residual is None:
+        f = np.clip(f, problem.lb, problem.ub)
+        residual = _norm(problem.A @ f - problem.b)
+    return ForceSolution(
+        f=_ro(f), feasible=feasible, fallback_used=fallback, residual=residual,
+        active_lower=_ro(f <= problem.lb + BOUND_TOL), active_upper=_ro(f >= problem.ub - BOUND_TOL),
+        solver=solver, solve_time=time.perf_counter() - t0, message=message,
+    )
+
+
+def _solve(problem: ForceProblem, qp: qpsolvers.Problem, solver: str, t0: float) -> ForceSolution:
+    reason = ""
+    try:
+        # qpsolvers turns unusual solver errors into a warning and found=False: record it as the reason.
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            sol = qpsolvers.solve_problem(qp, solver=solver)
+        if sol.found and sol.x is not None:
+            f = np.clip(np.asarray(sol.x, dtype=float), problem.lb, problem.ub)
+            res = _norm(problem.A @ f - problem.b)
+            if res <= TORQUE_TOL * (1.0 + _norm(problem.b)):  # False for NaN as well
+                return _finish(problem, f, True, False, solver, t0, residual=res)
+            reason = f"{solver} returned forces {res:.3g} Nm off the torque"
+        elif caught:
+            reason = f"{solver} failed: {caught[0].message}"
+        else:
+            reason = "infeasible: the torque cannot be produced within the force bounds"
+    except (qpsolvers.QPError, ValueError, ArithmeticError) as e:
+        reason = f"{solver} failed: {e}"
+    f = bounded_least_squares(problem)
+    return _finish(problem, f, False, True, "lsq_linear", t0, reason)
+
+
+def solve_force_distribution(problem: ForceProblem, solver: str = "quadprog") -> ForceSolution:
+    """Solve the force distribution QP of Eq. 5.28 with ``solver`` (qpsolvers name; quadprog's
+    Goldfarb-Idnani method by default); on infeasibility or solver failure, the bounded least-squares
+    fallback (see the module docstring), flagged in the returned :class:`ForceSolution`."""
+    _check_solver(solver)
+    t0 = time.perf_counter()
+    return _solve(problem, problem.to_qpsolvers(), solver, t0)
+
+
+@dataclass
+class DistributorStats:
+    """Counters of a :class:`ForceDistributor`: solves, fallbacks, the largest fallback residual [Nm] and
+    the total solve time [s]."""
+
+    solves: int = 0
+    fallbacks: int = 0
+    max_residual: float = 0.0
+    total_time: float = 0.0
+    last_message: str = ""
+
+    @property
+    def mean_time(self) -> float:
+        """Mean solve time [s]."""
+        return self.total_time / self.solves if self.solves else 0.0
+
+
+class ForceDistributor:
+    """The force distribution of Eq. 5.28 for the control loop: the parts that do not change (P, q and
+    the bounds ``f_min``/``f_max`` [N], (m,) or scalars with ``m``) are built once; each :meth:`solve`
+    fills in ``A = -L^T`` and ``b = tau``.
+
+    Counts solves and fallbacks (:attr:`stats`) and logs (``logging``, logger
+    ``msk.control.force_distribution``) a warning when a run of infeasible poses begins, and the count
+    when it ends.
+    """
+
+    def __init__(self, f_min: ArrayLike, f_max: ArrayLike, weights: ArrayLike | None = None,
+                 solver: str = "quadprog", m: int | None = None) -> None:
+        _check_solver(solver)
+        self.solver = solver
+        sizes = [int(np.size(x)) for x in (f_min, f_max, weights) if x is not None and np.ndim(x) > 0]
+        n = m if m is not None else max(sizes, default=0)
+        if n < 1:
+            raise InputError("ForceDistributor: give per-muscle bounds or the number of muscles m")
+        lo, hi = _bounds(f_min, f_max, n)
+        w = _weights(weights, n)
+        self._P = _ro(np.diag(2.0 * w * w))
+        self._P_work = np.diag(2.0 * w * w)  # writable: quadprog rejects read-only buffers (never modified)
+        self._q = _ro(np.zeros(n))
+        self._q_work = np.zeros(n)
+        # The bounds as prebuilt inequalities G f <= h, so that qpsolvers need not stack them every call.
+        self._G = np.vstack([np.eye(n), -np.eye(n)])
+        self._h = np.concatenate([hi, -lo])
+        self._lb = _ro(lo)
+        self._ub = _ro(hi)
+        self._w = _ro(w)
+        self.stats = DistributorStats()
+        self._streak = 0
+
+    @classmethod
+    def from_robot(cls, robot: Robot, weights: ArrayLike | None = None, solver: str = "quadprog") -> ForceDistributor:
+        """Bounds from each muscle's ``force_min``/``force_max`` of robot.toml, in robot.toml order."""
+        return cls([m.force_min for m in robot.muscles], [m.force_max for m in robot.muscles], weights, solver)
+
+    @property
+    def m(self) -> int:
+        """Number of muscles."""
+        return int(self._lb.shape[0])
+
+    @property
+    def f_min(self) -> Array:
+        return self._lb
+
+    @property
+    def f_max(self) -> Array:
+        return self._ub
+
+    @property
+    def weights(self) -> Array:
+        return self._w
+
+    def build(self, L: ArrayLike, tau: ArrayLike) -> ForceProblem:
+        """The :class:`ForceProblem` for this pose (shares the prebuilt P, q, lb, ub)."""
+        LL, tt = _check_L_tau(L, tau, self.m)
+        A = -LL.T
+        A.setflags(write=False)
+        b = np.array(tt)
+        b.setflags(write=False)
+        return ForceProblem(P=self._P, q=self._q, A=A, b=b, lb=self._lb, ub=self._ub, weights=self._w)
+
+    def solve(self, L: ArrayLike, tau: ArrayLike) -> ForceSolution:
+        """Forces [N] for the muscle Jacobian ``L`` (m, nv) [m] and the torque ``tau`` (nv,) [Nm] (Eq. 5.28)."""
+        t0 = time.perf_counter()
+        problem = self.build(L, tau)
+        qp = qpsolvers.Problem(self._P_work, self._q_work, G=self._G, h=self._h, A=problem.A, b=problem.b)
+        sol = _solve(problem, qp, self.solver, t0)
+        st = self.stats
+        st.solves += 1
+        st.total_time += sol.solve_time
+        if sol.fallback_used:
+            st.fallbacks += 1
+            st.max_residual = max(st.max_residual, sol.residual)
+            st.last_message = sol.message
+            if self._streak == 0:
+                log.warning("force distribution infeasible (solve %d): %s; using the bounded least-squares "
+                            "force, residual torque %.3g Nm", st.solves, sol.message, sol.residual)
+            self._streak += 1
+        elif self._streak:
+            log.info("force distribution feasible again after %d fallback solve(s)", self._streak)
+            self._streak = 0
+        return sol
+
+    __call__ = solve
+
+    def reset_stats(self) -> None:
+        self.stats = DistributorStats()
+        self._streak = 0

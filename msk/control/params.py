@@ -1,0 +1,625 @@
+"""Typed control parameters: a robot's ``control.toml`` (Tables B.4, B.6, B.8) as a :class:`ControlParams`.
+
+    from msk.control.params import load_control_params
+    params = load_control_params(robot)                  # robots/NAME/control.toml
+    params = params.with_overrides(Kd=10, **{"cfc.P": 500})
+    params.backstepping.Kd                               # (nv,) [1/s], expanded from the scalar I_n * 15
+
+Every gain the thesis writes as ``I_n * x`` may be given as the scalar ``x``, as a list of ``n`` entries, or
+as a table keyed by joint name (per-DoF gains; a spherical joint takes a scalar or a list of 3) or by muscle
+name (per-muscle gains).  ``n`` is the robot's ``nv`` for per-DoF gains (P, D, Kd, Lambda1, joint friction,
+observer) and the number of muscles ``m`` for per-muscle gains (Lambda2, Lambda3, mu1, mu2, muscle
+friction).  Sections the loader does not know (``[force_control]`` ...) are kept verbatim in
+:attr:`ControlParams.extra`; unknown keys inside a known section are an error (they are usually typos).
+Every problem is reported with the file and the field.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import re
+import tomllib
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from msk.errors import DataFileError, InputError
+
+if TYPE_CHECKING:
+    from msk.model.robot import Robot
+
+Array = NDArray[np.float64]
+
+#: Periods used when control.toml has no [periods] table [s] (the bus budget of Section 3.5).
+DEFAULT_HOST_PERIOD = 5e-3
+DEFAULT_ECU_PERIOD = 1e-3
+#: Joint-velocity range normalised to +-1 at the joint-friction networks' input [rad/s] (Section 7.3.2).
+DEFAULT_VELOCITY_RANGE = 2.0
+#: Number of RBF centres of the thesis (Section 7.3.2): 15 log-spaced (joints), 11 equidistant (muscles).
+DEFAULT_JOINT_CENTRES = 15
+DEFAULT_MUSCLE_CENTRES = 11
+OBSERVER_MODES = ("predict", "hold")
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Result types
+# ---------------------------------------------------------------------------------------------------------
+def _ro(a: Any) -> Array:
+    out = np.array(a, dtype=float)
+    out.setflags(write=False)
+    return out
+
+
+@dataclass(frozen=True)
+class PDGains:
+    """A PD pair: ``P`` [1/s^2] and ``D`` [1/s], each (nv,) (Eq. 5.30, 5.35, 5.37)."""
+
+    P: Array
+    D: Array
+
+
+@dataclass(frozen=True)
+class BacksteppingGains:
+    """Backstepping gains of Section 6.1: ``Kd`` (nv,) [Nm s/rad], ``Lambda1`` (nv,) [1/s],
+    ``Lambda2`` (m,) and ``Lambda3`` (m,) [1/s]."""
+
+    Kd: Array
+    Lambda1: Array
+    Lambda2: Array
+    Lambda3: Array
+
+
+@dataclass(frozen=True)
+class DscParams:
+    """Dynamic-surface filter time constants of Section 6.2: ``mu1``, ``mu2`` (m,) [s]."""
+
+    mu1: Array
+    mu2: Array
+
+
+@dataclass(frozen=True)
+class AdaptiveFrictionParams:
+    """One friction compensator of Section 7.3 (Eq. 7.9-7.15, 7.31), one RBF network per entry.
+
+    ``gamma`` learning factor Gamma (signed, as in Tables B.4/B.6/B.8), ``sigma`` sigma-modification
+    constant [1/s], ``lower``/``upper`` the physically consistent output bounds F_min/F_max [Nm or N],
+    ``input_lower``/``input_upper`` the input range mapped to -1..+1 [rad/s or N], ``centres`` the number
+    of RBF neurons, ``spacing`` ``log`` (denser near zero) or ``linear``.  All arrays have one entry per
+    network: nv for joint friction, m for muscle friction.
+    """
+
+    kind: str
+    gamma: Array
+    sigma: Array
+    lower: Array
+    upper: Array
+    input_lower: Array
+    input_upper: Array
+    centres: int
+    spacing: str
+
+    @property
+    def n(self) -> int:
+        return int(self.gamma.shape[0])
+
+
+@dataclass(frozen=True)
+class ObserverParams:
+    """High-gain observer of Eq. 8.1-8.2: gains ``h1`` [1/s] and ``h2`` [1/s^2] (nv,), the ``joints`` it
+    estimates (others pass through), the slow-sample ``mode`` (see :mod:`msk.control.observer`) and each
+    observed joint's measurement ``latency`` [s] (default: robot.toml's ``[sensors]``)."""
+
+    h1: Array
+    h2: Array
+    joints: tuple[str, ...]
+    mode: str
+    latency: Mapping[str, float]
+
+
+@dataclass(frozen=True)
+class _Context:
+    """What the parser needs to know about the robot."""
+
+    robot_name: str
+    nv: int
+    joints: tuple[tuple[str, int, int, bool], ...]  # name, idx_v, nv, spherical
+    muscles: tuple[str, ...]
+    force_max: tuple[float, ...]
+    sensor_latency: Mapping[str, float]
+
+    @classmethod
+    def of(cls, robot: Robot) -> _Context:
+        return cls(
+            robot_name=robot.name,
+            nv=robot.skeleton.nv,
+            joints=tuple((j.name, j.idx_v, j.nv, j.is_spherical) for j in robot.joints),
+            muscles=tuple(m.name for m in robot.muscles),
+            force_max=tuple(m.force_max for m in robot.muscles),
+            sensor_latency=MappingProxyType({k: s.latency for k, s in robot.sensors.joints.items()}),
+        )
+
+
+@dataclass(frozen=True)
+class ControlParams:
+    """The control parameters of one robot, validated and expanded (see the module docstring).
+
+    Sections absent from the file are ``None``; :meth:`require` turns that into a clear error for the
+    controller that needs them.  ``host_period``/``ecu_period`` [s].
+    """
+
+    path: Path | None
+    robot: str
+    nv: int
+    m: int
+    host_period: float
+    ecu_period: float
+    trajectory: PDGains | None
+    cfc: PDGains | None
+    backstepping: BacksteppingGains | None
+    dsc: DscParams | None
+    joint_friction: AdaptiveFrictionParams | None
+    muscle_friction: AdaptiveFrictionParams | None
+    observer: ObserverParams | None
+    extra: Mapping[str, Any] = field(default_factory=dict)
+    overrides: Mapping[str, Any] = field(default_factory=dict)
+    _raw: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
+    _ctx: _Context | None = field(default=None, repr=False, compare=False)
+    _created: frozenset[str] = field(default=frozenset(), repr=False, compare=False)
+
+    @property
+    def ecu_steps(self) -> int:
+        """ECU periods per host period (an integer, checked on loading)."""
+        return int(round(self.host_period / self.ecu_period))
+
+    def require(self, section: str) -> Any:
+        """The section ``section`` (``trajectory``, ``cfc``, ``backstepping``, ``dsc``, ``joint_friction``,
+        ``muscle_friction``, ``observer``); an :class:`~msk.errors.InputError` naming the file if absent."""
+        if section not in _SECTION_TOML:
+            raise InputError(f"unknown control-parameter section {section!r}; valid: {', '.join(_SECTION_TOML)}")
+        val = getattr(self, section)
+        if val is None:
+            where = str(self.path) if self.path else f"the control parameters of {self.robot}"
+            raise InputError(f"{where} has no [{_SECTION_TOML[section]}] section; add it "
+                             f"(fields: {', '.join(_SECTION_KEYS[_SECTION_TOML[section]])})")
+        return val
+
+    def with_overrides(self, **overrides: Any) -> ControlParams:
+        """A copy with some fields replaced, e.g. from the command line.
+
+        Keys are dotted TOML fields (``"cfc.P"``, ``"backstepping.Kd"``, ``"joint_friction.gamma"``,
+        ``"periods.host"``, also written with ``_`` for ``.``) or the unambiguous gain names ``Kd``,
+        ``Lambda1``, ``Lambda2``, ``Lambda3``, ``mu1``, ``mu2``, ``h1``, ``h2``.  Values are numbers,
+        lists, or strings as typed on a command line (``"10"``, ``"[1, 2, 3]"``, ``"1,2,3"``).
+        An unknown or ambiguous key, or a bad value, raises :class:`~msk.errors.InputError`.
+        """
+        if self._ctx is None:
+            raise InputError("these ControlParams were not loaded from a file; build them with "
+                             "load_control_params() to apply overrides")
+        raw = copy.deepcopy(dict(self._raw))
+        applied = dict(self.overrides)
+        created = set(self._created)
+        for key, value in overrides.items():
+            section, name = resolve_override_key(key)
+            val = _parse_override_value(key, value)
+            tab = raw
+            for part in _SECTION_TOML[section].split("."):
+                sub = tab.get(part)
+                if not isinstance(sub, dict):
+                    sub = {}
+                    tab[part] = sub
+                    created.add(_SECTION_TOML[section])
+                tab = sub
+            tab[name] = val
+            if name == "bound":
+                tab.pop("bound_fraction", None)
+            elif name == "bound_fraction":
+                tab.pop("bound", None)
+            applied[f"{_SECTION_TOML[section]}.{name}"] = val
+        return _parse(raw, self.path, self._ctx, overridden=MappingProxyType(applied),
+                      created=frozenset(created))
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Loading
+# ---------------------------------------------------------------------------------------------------------
+_SECTION_TOML = {
+    "periods": "periods",
+    "trajectory": "trajectory",
+    "cfc": "cfc",
+    "backstepping": "backstepping",
+    "dsc": "dsc",
+    "joint_friction": "adaptive.joint_friction",
+    "muscle_friction": "adaptive.muscle_friction",
+    "observer": "observer",
+}
+_SECTION_KEYS = {
+    "periods": ("host", "ecu"),
+    "trajectory": ("P", "D"),
+    "cfc": ("P", "D"),
+    "backstepping": ("Kd", "Lambda1", "Lambda2", "Lambda3"),
+    "dsc": ("mu1", "mu2"),
+    "adaptive.joint_friction": ("gamma", "sigma", "bound", "input_range", "centres", "spacing"),
+    "adaptive.muscle_friction": ("gamma", "sigma", "bound", "bound_fraction", "input_range", "centres",
+                                 "spacing"),
+    "observer": ("h1", "h2", "joints", "mode", "latency"),
+}
+_SHORT_KEYS = {
+    "Kd": ("backstepping", "Kd"), "Lambda1": ("backstepping", "Lambda1"),
+    "Lambda2": ("backstepping", "Lambda2"), "Lambda3": ("backstepping", "Lambda3"),
+    "mu1": ("dsc", "mu1"), "mu2": ("dsc", "mu2"),
+    "h1": ("observer", "h1"), "h2": ("observer", "h2"),
+    "host_period": ("periods", "host"), "ecu_period": ("periods", "ecu"),
+}
+
+
+def override_keys() -> list[str]:
+    """Every key :meth:`ControlParams.with_overrides` accepts (short names and dotted fields)."""
+    keys = list(_SHORT_KEYS)
+    for sec, toml in _SECTION_TOML.items():
+        keys += [f"{sec}.{k}" for k in _SECTION_KEYS[toml]]
+    return keys
+
+
+def resolve_override_key(key: str) -> tuple[str, str]:
+    """``"Kd"`` -> ``("backstepping", "Kd")``, ``"cfc.P"``/``"cfc_P"`` -> ``("cfc", "P")``;
+    :class:`~msk.errors.InputError` listing the valid keys otherwise."""
+    if key in _SHORT_KEYS:
+        return _SHORT_KEYS[key]
+    norm = key.replace("adaptive.", "").replace("adaptive_", "")
+    for sec, toml in sorted(_SECTION_TOML.items(), key=lambda kv: -len(kv[0])):
+        for sep in (".", "_"):
+            prefix = sec + sep
+            if norm.startswith(prefix) and norm[len(prefix):] in _SECTION_KEYS[toml]:
+                return sec, norm[len(prefix):]
+    if key in ("P", "D"):
+        raise InputError(f"override {key!r} is ambiguous: write trajectory.{key} or cfc.{key}")
+    raise InputError(f"unknown control parameter {key!r}; valid: {', '.join(override_keys())}")
+
+
+def parse_overrides(assignments: Iterable[str]) -> dict[str, str]:
+    """``["Kd=10", "cfc.P=500"]`` (as typed after ``--set``) -> ``{"Kd": "10", "cfc.P": "500"}``."""
+    out: dict[str, str] = {}
+    for a in assignments:
+        key, sep, value = a.partition("=")
+        if not sep or not key.strip() or not value.strip():
+            raise InputError(f"bad override {a!r}: expected NAME=VALUE, e.g. Kd=10 or cfc.P=500")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def _parse_override_value(key: str, value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, tuple):
+        return list(value)
+    if not isinstance(value, str):
+        return value
+    s = value.strip()
+    if re.fullmatch(r"[A-Za-z_][A-Za-z0-9_\-]*", s) and s not in ("inf", "nan", "true", "false"):
+        return s  # a bare word: an observer mode, a spacing
+    try:
+        return tomllib.loads(f"v = {s}")["v"]
+    except tomllib.TOMLDecodeError:
+        pass
+    try:
+        return [float(x) for x in s.strip("[]").split(",")] if "," in s else float(s)
+    except ValueError:
+        raise InputError(f"override {key}={value!r}: expected a number or a list of numbers") from None
+
+
+def load_control_params(robot: Robot, path: str | Path | None = None,
+                        overlays: Iterable[str | Path] = ()) -> ControlParams:
+    """Load and validate a robot's control parameters.
+
+    ``path`` defaults to ``control.toml`` next to the robot's robot.toml (a missing default file gives
+    parameters with every section ``None``).  Each of ``overlays`` is a further TOML file deep-merged on
+    top, table by table (a later ``bound`` replaces an earlier ``bound_fraction`` and vice versa), so a
+    small gains file can change a few values.  Errors are :class:`~msk.errors.DataFileError` naming the
+    file and the field.
+    """
+    ctx = _Context.of(robot)
+    if path is None:
+        p = robot.file("control.toml")
+        raw: dict[str, Any] = _read_toml(p) if p.is_file() else {}
+        src: Path | None = p if p.is_file() else None
+    else:
+        src = Path(path)
+        if not src.is_file():
+            raise InputError(f"control parameter file {str(src)!r} not found")
+        raw = _read_toml(src)
+    for ov in overlays:
+        ovp = Path(ov)
+        if not ovp.is_file():
+            raise InputError(f"control parameter file {str(ovp)!r} not found")
+        raw = _merge(raw, _read_toml(ovp))
+    return _parse(raw, src, ctx, overridden=MappingProxyType({}))
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise DataFileError(path, f"not valid TOML: {e}") from e
+    except OSError as e:
+        raise DataFileError(path, f"cannot read: {e}") from e
+
+
+def _merge(base: dict[str, Any], top: Mapping[str, Any]) -> dict[str, Any]:
+    out = copy.deepcopy(base)
+    for k, v in top.items():
+        if isinstance(v, Mapping) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+        if k == "bound":
+            out.pop("bound_fraction", None)
+        elif k == "bound_fraction":
+            out.pop("bound", None)
+    return out
+
+
+class _Fields:
+    """Typed, expanded access to the raw TOML, with errors naming file and field."""
+
+    def __init__(self, path: Path | None, ctx: _Context, overridden: Mapping[str, Any],
+                 created: frozenset[str]) -> None:
+        self.path = path
+        self.ctx = ctx
+        self.overridden = overridden
+        self.created = created
+
+    def fail(self, fld: str, problem: str) -> InputError:
+        if fld in self.overridden:
+            return InputError(f"override {fld}={self.overridden[fld]!r}: {problem}")
+        section = fld.rpartition(".")[0]
+        if section in self.created:
+            given = ", ".join(k for k in self.overridden if k.startswith(section + "."))
+            return InputError(f"override {given}: [{section}] is not in "
+                              f"{self.path or 'the control parameters'}, so the override must give all of it; "
+                              f"{fld}: {problem}")
+        if self.path is None:
+            return InputError(f"control parameters of {self.ctx.robot_name}: {fld}: {problem}")
+        return DataFileError(self.path, f"{fld}: {problem}")
+
+    def number(self, val: Any, fld: str, *, positive: bool = False, nonneg: bool = False,
+               nonzero: bool = False) -> float:
+        if isinstance(val, bool) or not isinstance(val, int | float):
+            raise self.fail(fld, f"expected a number, got {type(val).__name__} {val!r}")
+        x = float(val)
+        if not math.isfinite(x):
+            raise self.fail(fld, f"must be finite, got {x}")
+        if positive and x <= 0:
+            raise self.fail(fld, f"must be positive, got {x}")
+        if nonneg and x < 0:
+            raise self.fail(fld, f"must not be negative, got {x}")
+        if nonzero and x == 0:
+            raise self.fail(fld, "must not be zero")
+        return x
+
+    def per_dof(self, val: Any, fld: str, **checks: bool) -> Array:
+        """Scalar, list of nv, or table by joint name -> (nv,)."""
+        n = self.ctx.nv
+        if isinstance(val, dict):
+            out = np.full(n, np.nan)
+            names = [j[0] for j in self.ctx.joints]
+            for key in val:
+                if key not in names:
+                    raise self.fail(f"{fld}.{key}", f"unknown joint; the robot has {', '.join(names)}")
+            for name, iv, nvj, _ in self.ctx.joints:
+                if name not in val:
+                    raise self.fail(fld, f"missing joint {name!r} (a table must give every joint: "
+                                         f"{', '.join(names)})")
+                out[iv:iv + nvj] = self._vector(val[name], nvj, f"{fld}.{name}", "entries", **checks)
+            return _ro(out)
+        return _ro(self._vector(val, n, fld, f"entries (one per velocity component, nv = {n})", **checks))
+
+    def per_muscle(self, val: Any, fld: str, **checks: bool) -> Array:
+        """Scalar, list of m, or table by muscle name -> (m,)."""
+        names = self.ctx.muscles
+        if isinstance(val, dict):
+            for key in val:
+                if key not in names:
+                    raise self.fail(f"{fld}.{key}", f"unknown muscle; the robot has {', '.join(names)}")
+            missing = [n for n in names if n not in val]
+            if missing:
+                raise self.fail(fld, f"missing muscle(s) {', '.join(missing)} (a table must give every muscle)")
+            return _ro([self.number(val[n], f"{fld}.{n}", **checks) for n in names])
+        return _ro(self._vector(val, len(names), fld, f"entries (one per muscle, m = {len(names)})", **checks))
+
+    def _vector(self, val: Any, n: int, fld: str, what: str, **checks: bool) -> Array:
+        if isinstance(val, list):
+            if len(val) != n:
+                raise self.fail(fld, f"expected a number or a list of {n} {what}, got {len(val)} entries")
+            return np.array([self.number(x, f"{fld}[{i}]", **checks) for i, x in enumerate(val)])
+        return np.full(n, self.number(val, fld, **checks))
+
+    def pair(self, val: Any, fld: str) -> tuple[float, float]:
+        if not isinstance(val, list) or len(val) != 2:
+            raise self.fail(fld, f"expected [lower, upper], got {val!r}")
+        lo, hi = (self.number(x, f"{fld}[{i}]") for i, x in enumerate(val))
+        if not lo < hi:
+            raise self.fail(fld, f"expected lower < upper, got [{lo}, {hi}]")
+        return lo, hi
+
+    def table(self, raw: Mapping[str, Any], toml: str) -> dict[str, Any] | None:
+        tab: Any = raw
+        for part in toml.split("."):
+            if not isinstance(tab, Mapping) or part not in tab:
+                return None
+            tab = tab[part]
+        if not isinstance(tab, dict):
+            raise self.fail(toml, f"expected a table, got {type(tab).__name__}")
+        unknown = sorted(set(tab) - set(_SECTION_KEYS[toml]))
+        if unknown:
+            raise self.fail(f"{toml}.{unknown[0]}", f"unknown field; [{toml}] takes "
+                                                     f"{', '.join(_SECTION_KEYS[toml])}")
+        return tab
+
+    def need(self, tab: Mapping[str, Any], toml: str, key: str) -> Any:
+        if key not in tab:
+            raise self.fail(f"{toml}.{key}", "missing required field")
+        return tab[key]
+
+
+def _parse(raw: Mapping[str, Any], path: Path | None, ctx: _Context,
+           overridden: Mapping[str, Any], created: frozenset[str] = frozenset()) -> ControlParams:
+    r = _Fields(path, ctx, overridden, created)
+    if "adaptive" in raw:
+        ad = raw["adaptive"]
+        if not isinstance(ad, dict):
+            raise r.fail("adaptive", "expected a table")
+        unknown = sorted(set(ad) - {"joint_friction", "muscle_friction"})
+        if unknown:
+            raise r.fail(f"adaptive.{unknown[0]}", "unknown section; [adaptive] takes joint_friction, "
+                                                   "muscle_friction")
+
+    # periods
+    per = r.table(raw, "periods") or {}
+    host = r.number(per.get("host", DEFAULT_HOST_PERIOD), "periods.host", positive=True)
+    ecu = r.number(per.get("ecu", DEFAULT_ECU_PERIOD), "periods.ecu", positive=True)
+    ratio = host / ecu
+    if ecu > host or abs(ratio - round(ratio)) > 1e-6:
+        raise r.fail("periods.ecu", f"the host period ({host} s) must be an integer multiple of the ECU "
+                                    f"period ({ecu} s)")
+
+    def pd(toml: str) -> PDGains | None:
+        tab = r.table(raw, toml)
+        if tab is None:
+            return None
+        return PDGains(P=r.per_dof(r.need(tab, toml, "P"), f"{toml}.P", positive=True),
+                       D=r.per_dof(r.need(tab, toml, "D"), f"{toml}.D", positive=True))
+
+    backstepping = None
+    bs = r.table(raw, "backstepping")
+    if bs is not None:
+        backstepping = BacksteppingGains(
+            Kd=r.per_dof(r.need(bs, "backstepping", "Kd"), "backstepping.Kd", positive=True),
+            Lambda1=r.per_dof(r.need(bs, "backstepping", "Lambda1"), "backstepping.Lambda1", positive=True),
+            Lambda2=r.per_muscle(r.need(bs, "backstepping", "Lambda2"), "backstepping.Lambda2", positive=True),
+            Lambda3=r.per_muscle(r.need(bs, "backstepping", "Lambda3"), "backstepping.Lambda3", positive=True),
+        )
+    dsc = None
+    dt = r.table(raw, "dsc")
+    if dt is not None:
+        dsc = DscParams(mu1=r.per_muscle(r.need(dt, "dsc", "mu1"), "dsc.mu1", positive=True),
+                        mu2=r.per_muscle(r.need(dt, "dsc", "mu2"), "dsc.mu2", positive=True))
+
+    return ControlParams(
+        path=path, robot=ctx.robot_name, nv=ctx.nv, m=len(ctx.muscles), host_period=host, ecu_period=ecu,
+        trajectory=pd("trajectory"), cfc=pd("cfc"), backstepping=backstepping, dsc=dsc,
+        joint_friction=_joint_friction(r, raw), muscle_friction=_muscle_friction(r, raw),
+        observer=_observer(r, raw),
+        extra=MappingProxyType({k: copy.deepcopy(v) for k, v in raw.items()
+                                if k not in {"periods", "trajectory", "cfc", "backstepping", "dsc", "adaptive",
+                                             "observer"}}),
+        overrides=overridden, _raw=MappingProxyType(copy.deepcopy(dict(raw))), _ctx=ctx, _created=created,
+    )
+
+
+def _centres_spacing(r: _Fields, tab: Mapping[str, Any], toml: str, n_default: int,
+                     spacing_default: str) -> tuple[int, str]:
+    centres = tab.get("centres", n_default)
+    if isinstance(centres, bool) or not isinstance(centres, int) or centres < 2:
+        raise r.fail(f"{toml}.centres", f"expected an integer >= 2, got {centres!r}")
+    spacing = tab.get("spacing", spacing_default)
+    if spacing not in ("log", "linear"):
+        raise r.fail(f"{toml}.spacing", f"expected log or linear, got {spacing!r}")
+    return centres, spacing
+
+
+def _joint_friction(r: _Fields, raw: Mapping[str, Any]) -> AdaptiveFrictionParams | None:
+    toml = "adaptive.joint_friction"
+    tab = r.table(raw, toml)
+    if tab is None:
+        return None
+    n = r.ctx.nv
+    lo, hi = r.pair(r.need(tab, toml, "bound"), f"{toml}.bound")
+    vr = r.per_dof(tab.get("input_range", DEFAULT_VELOCITY_RANGE), f"{toml}.input_range", positive=True)
+    centres, spacing = _centres_spacing(r, tab, toml, DEFAULT_JOINT_CENTRES, "log")
+    return AdaptiveFrictionParams(
+        kind="joint_friction",
+        gamma=r.per_dof(r.need(tab, toml, "gamma"), f"{toml}.gamma", nonzero=True),
+        sigma=r.per_dof(r.need(tab, toml, "sigma"), f"{toml}.sigma", nonneg=True),
+        lower=_ro(np.full(n, lo)), upper=_ro(np.full(n, hi)),
+        input_lower=_ro(-vr), input_upper=_ro(vr), centres=centres, spacing=spacing,
+    )
+
+
+def _muscle_friction(r: _Fields, raw: Mapping[str, Any]) -> AdaptiveFrictionParams | None:
+    toml = "adaptive.muscle_friction"
+    tab = r.table(raw, toml)
+    if tab is None:
+        return None
+    fmax = np.array(r.ctx.force_max)
+    if "bound" in tab and "bound_fraction" in tab:
+        raise r.fail(f"{toml}.bound_fraction", "give either bound [N] or bound_fraction (of force_max), not both")
+    if "bound" in tab:
+        lo, hi = r.pair(tab["bound"], f"{toml}.bound")
+        lower, upper = np.full(fmax.shape, lo), np.full(fmax.shape, hi)
+    elif "bound_fraction" in tab:
+        lo, hi = r.pair(tab["bound_fraction"], f"{toml}.bound_fraction")
+        lower, upper = lo * fmax, hi * fmax
+    else:
+        raise r.fail(f"{toml}.bound", "missing required field (or give bound_fraction of force_max)")
+    if "input_range" in tab:
+        ilo, ihi = r.pair(tab["input_range"], f"{toml}.input_range")
+        in_lo, in_hi = np.full(fmax.shape, ilo), np.full(fmax.shape, ihi)
+    else:
+        in_lo, in_hi = np.zeros(fmax.shape), fmax.copy()
+    centres, spacing = _centres_spacing(r, tab, toml, DEFAULT_MUSCLE_CENTRES, "linear")
+    return AdaptiveFrictionParams(
+        kind="muscle_friction",
+        gamma=r.per_muscle(r.need(tab, toml, "gamma"), f"{toml}.gamma", nonzero=True),
+        sigma=r.per_muscle(r.need(tab, toml, "sigma"), f"{toml}.sigma", nonneg=True),
+        lower=_ro(lower), upper=_ro(upper), input_lower=_ro(in_lo), input_upper=_ro(in_hi),
+        centres=centres, spacing=spacing,
+    )
+
+
+def _observer(r: _Fields, raw: Mapping[str, Any]) -> ObserverParams | None:
+    toml = "observer"
+    tab = r.table(raw, toml)
+    if tab is None:
+        return None
+    names = [j[0] for j in r.ctx.joints]
+    joints = r.need(tab, toml, "joints")
+    if not isinstance(joints, list) or not all(isinstance(j, str) for j in joints):
+        raise r.fail(f"{toml}.joints", f"expected a list of joint names, got {joints!r}")
+    for j in joints:
+        if j not in names:
+            raise r.fail(f"{toml}.joints", f"unknown joint {j!r}; the robot has {', '.join(names)}")
+    if len(set(joints)) != len(joints):
+        raise r.fail(f"{toml}.joints", "a joint is listed twice")
+    mode = tab.get("mode", "predict")
+    if mode not in OBSERVER_MODES:
+        raise r.fail(f"{toml}.mode", f"expected one of {', '.join(OBSERVER_MODES)}, got {mode!r}")
+    latency: dict[str, float] = {j: float(r.ctx.sensor_latency.get(j, 0.0)) for j in joints}
+    if "latency" in tab:
+        lat = tab["latency"]
+        if isinstance(lat, dict):
+            for j, x in lat.items():
+                if j not in joints:
+                    raise r.fail(f"{toml}.latency.{j}", f"not an observed joint; observed: {', '.join(joints)}")
+                latency[j] = r.number(x, f"{toml}.latency.{j}", nonneg=True)
+        else:
+            x = r.number(lat, f"{toml}.latency", nonneg=True)
+            latency = {j: x for j in joints}
+    return ObserverParams(
+        h1=r.per_dof(r.need(tab, toml, "h1"), f"{toml}.h1", positive=True),
+        h2=r.per_dof(r.need(tab, toml, "h2"), f"{toml}.h2", positive=True),
+        joints=tuple(joints), mode=mode, latency=MappingProxyType(latency),
+    )
+
+
+def per_dof_array(value: Any, robot: Robot, fld: str, path: str | Path | None = None, *,
+                  positive: bool = False) -> Array:
+    """Expand a per-DoF parameter (a scalar, a list of nv, or a table by joint name) to (nv,), with the
+    rules and error messages of control.toml (``path``: the file to name in errors)."""
+    r = _Fields(Path(path) if path is not None else None, _Context.of(robot), MappingProxyType({}), frozenset())
+    return r.per_dof(value, fld, positive=positive)

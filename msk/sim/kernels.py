@@ -1,0 +1,367 @@
+"""Compiled inner loop of the simulator: muscle geometry, forces, friction, joint limits, the linearly
+implicit skeleton step and the ECU tick.  The physics is documented in :mod:`msk.sim.plant`.
+
+All functions are ``@njit(cache=True)`` with plain array arguments; :class:`msk.sim.plant.Plant` owns the
+arrays and calls them in a fixed order.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from msk.control.low_level import M_CURRENT, M_FORCE, M_THETA, M_THETA_DOT, ecu_law
+from msk.model.actuator_dynamics import actuator_step
+from msk.model.wrapping import jacobian_row_into
+from msk.sim.tree import forward_kinematics, integrate_config, matmul3, matvec3, point_jacobian
+
+# muscle parameter columns (MP[:, k])
+MP_RA, MP_LA, MP_CM, MP_JT, MP_RG, MP_CFF, MP_MUV, MP_RS, MP_K0, MP_B, MP_L0, MP_MUC, MP_VLIM, MP_QUANT, MP_WRAD = range(15)
+N_MP = 15
+
+# status codes
+OK, DIVERGED, NONFINITE = 0, 1, 2
+
+
+@njit(cache=True)
+def spring_force(k0: float, b: float, dx: float) -> float:
+    """f = g(dx) [N] of Eq. 4.29: linear K0 dx or progressive K0/b (exp(b dx) - 1); 0 when slack."""
+    if dx <= 0.0:
+        return 0.0
+    if b == 0.0:
+        return k0 * dx
+    return k0 / b * np.expm1(b * dx)
+
+
+@njit(cache=True)
+def _point_world(rot, pos, j, local, out):  # type: ignore[no-untyped-def]
+    for a in range(3):
+        out[a] = rot[j, a, 0] * local[0] + rot[j, a, 1] * local[1] + rot[j, a, 2] * local[2] + pos[j, a]
+
+
+@njit(cache=True)
+def muscle_geometry(parent, kind, idx_q, idx_v, axis, rot0, pos0,
+                    o_joint, o_point, i_joint, i_point, w_kind, w_joint, w_center, w_rot, w_radius,
+                    q, rot, pos, jp, jq, jo, l_out, L_out, status_out):  # type: ignore[no-untyped-def]
+    """Muscle lengths l [m] (Eq. 4.44) and the muscle Jacobian L = dl/dq (m x nv, Eq. 4.45-4.46) at q.
+
+    Anchors and obstacles are given in their joint's frame; jp, jq, jo are (3, nv) scratch arrays.
+    The end points' Jacobians are taken relative to the obstacle's body (see
+    :func:`msk.model.wrapping.jacobian_row_into`); for a straight line the base is used.
+    """
+    forward_kinematics(parent, kind, idx_q, axis, rot0, pos0, q, rot, pos)
+    m = l_out.shape[0]
+    p = np.empty(3)
+    x = np.empty(3)
+    c_obs = np.empty(3)
+    r_obs = np.empty((3, 3))
+    for i in range(m):
+        oj, ij, wj = o_joint[i], i_joint[i], w_joint[i]
+        _point_world(rot, pos, oj, o_point[i], p)
+        _point_world(rot, pos, ij, i_point[i], x)
+        if w_kind[i] == 0:
+            wj = 0
+            for a in range(3):
+                c_obs[a] = 0.0
+                for b in range(3):
+                    r_obs[a, b] = 1.0 if a == b else 0.0
+        else:
+            _point_world(rot, pos, wj, w_center[i], c_obs)
+            for a in range(3):
+                for b in range(3):
+                    r_obs[a, b] = (rot[wj, a, 0] * w_rot[i, 0, b] + rot[wj, a, 1] * w_rot[i, 1, b]
+                                   + rot[wj, a, 2] * w_rot[i, 2, b])
+        point_jacobian(parent, kind, idx_v, axis, rot, pos, oj, p, jp)
+        point_jacobian(parent, kind, idx_v, axis, rot, pos, ij, x, jq)
+        if wj != 0:
+            point_jacobian(parent, kind, idx_v, axis, rot, pos, wj, p, jo)
+            for a in range(3):
+                for b in range(jp.shape[1]):
+                    jp[a, b] -= jo[a, b]
+            point_jacobian(parent, kind, idx_v, axis, rot, pos, wj, x, jo)
+            for a in range(3):
+                for b in range(jq.shape[1]):
+                    jq[a, b] -= jo[a, b]
+        l, st = jacobian_row_into(w_kind[i], w_radius[i], r_obs, c_obs, p, x, jp, jq, L_out[i])
+        l_out[i] = l
+        status_out[i] = st
+
+
+@njit(cache=True)
+def _stribeck(v, fv, eps, fs, fc, vs, ds):  # type: ignore[no-untyped-def]
+    """Extended Stribeck friction torque (Eq. A.61) and its slope d tau / d v."""
+    a = abs(v)
+    if a < eps:
+        return fs * v / eps, fs / eps
+    e = np.exp(-((a / vs) ** ds))
+    sgn = 1.0 if v > 0 else -1.0
+    tau = sgn * (fc + (fs - fc) * e) + fv * v
+    slope = fv - (fs - fc) * e * ds * (a / vs) ** (ds - 1.0) / vs
+    return tau, slope
+
+
+@njit(cache=True)
+def plant_forces(mp, theta, l, L, v, q, kind, idx_q, idx_v, jf, tendon_eps,
+                 lim_lo, lim_hi, lim_axis, lim_k, lim_c,
+                 hand_on, hand_q, hand_v, hand_k, hand_c, tau_ext,
+                 f_drive, f_load, tau, damp):  # type: ignore[no-untyped-def]
+    """Forces and generalised torques at the start of a substep.
+
+    * f_drive [N]: force of the elastic element, g(R_S theta + l - l0) (Eq. 4.30), which loads the spindle
+      (tau_act = R_S f, Eq. 4.28);
+    * f_load [N]: force at the insertion after Coulomb friction in the tendon routing, proportional to the
+      transmitted force (Section 6.1.4, Eq. A.57): f_load = f_drive (1 - mu_c sat(s / eps)), s = -L v the
+      tendon's sliding velocity towards the motor [m/s];
+    * tau [Nm] = -L^T f_load (Eq. 4.52) - tau_F(v) (joint friction, Eq. A.61) + joint-limit torques +
+      the external "hand" (an impedance towards hand_q, hand_v) + tau_ext;
+    * damp (nv x nv): d(-tau)/dv of the stiff velocity-dependent terms (friction zones, limit and hand
+      damping), used by the linearly implicit step.
+    ``jf`` = (viscous, epsilon, static, coulomb, v_s, delta_s) of the joint friction.
+    """
+    m = l.shape[0]
+    nv = v.shape[0]
+    tau[:] = tau_ext
+    damp[:, :] = 0.0
+    for i in range(m):
+        dx = mp[i, MP_RS] * theta[i] + l[i] - mp[i, MP_L0]
+        fd = spring_force(mp[i, MP_K0], mp[i, MP_B], dx)
+        f_drive[i] = fd
+        mu = mp[i, MP_MUC]
+        fl = fd
+        if mu > 0.0 and fd > 0.0:
+            s = 0.0
+            for k in range(nv):
+                s -= L[i, k] * v[k]
+            r = s / tendon_eps
+            if r > 1.0:
+                fl = fd * (1.0 - mu)
+            elif r < -1.0:
+                fl = fd * (1.0 + mu)
+            else:
+                fl = fd * (1.0 - mu * r)
+                # d(-tau)/dv = L^T (d f_load / d v) ... f_load = fd (1 - mu (-L v)/eps): d f_load/dv = fd mu L / eps
+                g = fd * mu / tendon_eps
+                for a in range(nv):
+                    for b in range(nv):
+                        damp[a, b] += g * L[i, a] * L[i, b]
+        f_load[i] = fl
+        for k in range(nv):
+            tau[k] -= L[i, k] * fl
+    # joint friction (per velocity component)
+    if jf[2] > 0.0 or jf[0] > 0.0 or jf[3] > 0.0:
+        for k in range(nv):
+            t_f, s_f = _stribeck(v[k], jf[0], jf[1], jf[2], jf[3], jf[4], jf[5])
+            tau[k] -= t_f
+            damp[k, k] += max(s_f, 0.0)
+    # joint limits and the hand
+    for j in range(1, kind.shape[0]):
+        iq, iv = idx_q[j], idx_v[j]
+        if kind[j] == 2:
+            x, y, z, w = q[iq], q[iq + 1], q[iq + 2], q[iq + 3]
+            # cone: tilt of the joint's limit axis a (moving frame) from its rest direction (parent frame)
+            ax, ay, az = lim_axis[j, 0], lim_axis[j, 1], lim_axis[j, 2]
+            # d = R(q) a
+            r00 = 1 - 2 * (y * y + z * z)
+            r01 = 2 * (x * y - w * z)
+            r02 = 2 * (x * z + w * y)
+            r10 = 2 * (x * y + w * z)
+            r11 = 1 - 2 * (x * x + z * z)
+            r12 = 2 * (y * z - w * x)
+            r20 = 2 * (x * z - w * y)
+            r21 = 2 * (y * z + w * x)
+            r22 = 1 - 2 * (x * x + y * y)
+            dxv = r00 * ax + r01 * ay + r02 * az
+            dyv = r10 * ax + r11 * ay + r12 * az
+            dzv = r20 * ax + r21 * ay + r22 * az
+            cth = min(max(ax * dxv + ay * dyv + az * dzv, -1.0), 1.0)
+            tilt = np.arccos(cth)
+            if tilt > lim_hi[j] and lim_k > 0.0:
+                # n = d x a (parent frame) turns d back towards a; torque in the moving frame: R^T n
+                nx, ny, nz = dyv * az - dzv * ay, dzv * ax - dxv * az, dxv * ay - dyv * ax
+                nn = np.sqrt(nx * nx + ny * ny + nz * nz)
+                if nn > 1e-12:
+                    mag = lim_k * (tilt - lim_hi[j]) / nn
+                    mx = r00 * nx + r10 * ny + r20 * nz
+                    my = r01 * nx + r11 * ny + r21 * nz
+                    mz = r02 * nx + r12 * ny + r22 * nz
+                    tau[iv] += mag * mx
+                    tau[iv + 1] += mag * my
+                    tau[iv + 2] += mag * mz
+                    for k in range(3):
+                        damp[iv + k, iv + k] += lim_c
+            # twist about a: 2 atan2(eps . a, eta)
+            tw = 2.0 * np.arctan2(x * ax + y * ay + z * az, w)
+            if tw > np.pi:
+                tw -= 2 * np.pi
+            if tw < -np.pi:
+                tw += 2 * np.pi
+            excess = 0.0
+            if tw > lim_axis[j, 4]:
+                excess = tw - lim_axis[j, 4]
+            elif tw < lim_axis[j, 3]:
+                excess = tw - lim_axis[j, 3]
+            if excess != 0.0 and lim_k > 0.0:
+                for k in range(3):
+                    tau[iv + k] -= lim_k * excess * lim_axis[j, k]
+                    damp[iv + k, iv + k] += lim_c
+            if hand_on:
+                hx, hy, hz, hw = hand_q[iq], hand_q[iq + 1], hand_q[iq + 2], hand_q[iq + 3]
+                if hw * w + hx * x + hy * y + hz * z < 0.0:
+                    hx, hy, hz, hw = -hx, -hy, -hz, -hw
+                # moving-frame error vec(Q~ o Q_h) (Eq. 5.19, moving frame), x 2 ~ rotation vector
+                ex = w * hx - hw * x + (hy * z - hz * y)
+                ey = w * hy - hw * y + (hz * x - hx * z)
+                ez = w * hz - hw * z + (hx * y - hy * x)
+                tau[iv] += hand_k * 2.0 * ex + hand_c * (hand_v[iv] - v[iv])
+                tau[iv + 1] += hand_k * 2.0 * ey + hand_c * (hand_v[iv + 1] - v[iv + 1])
+                tau[iv + 2] += hand_k * 2.0 * ez + hand_c * (hand_v[iv + 2] - v[iv + 2])
+                for k in range(3):
+                    damp[iv + k, iv + k] += hand_c
+        else:
+            qq = q[iq]
+            if lim_k > 0.0:
+                if qq > lim_hi[j]:
+                    tau[iv] -= lim_k * (qq - lim_hi[j])
+                    damp[iv, iv] += lim_c
+                elif qq < lim_lo[j]:
+                    tau[iv] -= lim_k * (qq - lim_lo[j])
+                    damp[iv, iv] += lim_c
+            if hand_on:
+                tau[iv] += hand_k * (hand_q[iq] - qq) + hand_c * (hand_v[iv] - v[iv])
+                damp[iv, iv] += hand_c
+
+
+@njit(cache=True)
+def implicit_velocity_step(v, a0, minv, damp, h, v_out):  # type: ignore[no-untyped-def]
+    """Linearly implicit Euler for the stiff velocity terms: (I + h M^-1 D) dv = h a0, v_out = v + dv.
+
+    a0 = ABA(q, v, tau) [rad/s^2]; minv = H^-1 (symmetric); D = damp (d(-tau)/dv).
+    """
+    nv = v.shape[0]
+    a = np.empty((nv, nv + 1))
+    for i in range(nv):
+        for j in range(nv):
+            acc = 0.0
+            for k in range(nv):
+                acc += minv[i, k] * damp[k, j]
+            a[i, j] = h * acc + (1.0 if i == j else 0.0)
+        a[i, nv] = h * a0[i]
+    # Gaussian elimination with partial pivoting (nv is small)
+    for c in range(nv):
+        piv = c
+        for r in range(c + 1, nv):
+            if abs(a[r, c]) > abs(a[piv, c]):
+                piv = r
+        if piv != c:
+            for k in range(nv + 1):
+                a[c, k], a[piv, k] = a[piv, k], a[c, k]
+        for r in range(c + 1, nv):
+            fct = a[r, c] / a[c, c]
+            for k in range(c, nv + 1):
+                a[r, k] -= fct * a[c, k]
+    for c in range(nv - 1, -1, -1):
+        acc = a[c, nv]
+        for k in range(c + 1, nv):
+            acc -= a[c, k] * v_out[k]
+        v_out[c] = acc / a[c, c]
+    for k in range(nv):
+        v_out[k] += v[k]
+
+
+@njit(cache=True)
+def actuators_step(mp, full_model, i_a, theta, theta_dot, voltage, f_drive, h):  # type: ignore[no-untyped-def]
+    """Advance every muscle's motor, gearbox and spindle (Eq. 4.18-4.28) by h [s] (in place)."""
+    for i in range(i_a.shape[0]):
+        i_a[i], theta[i], theta_dot[i] = actuator_step(
+            mp[i, MP_RA], mp[i, MP_LA], mp[i, MP_CM], mp[i, MP_JT], mp[i, MP_RG], mp[i, MP_CFF],
+            mp[i, MP_MUV], mp[i, MP_RS], full_model, i_a[i], theta[i], theta_dot[i], voltage[i], f_drive[i], h)
+
+
+@njit(cache=True)
+def ecu_tick(mode, gains, setpoint, state, enabled, mp, theta, i_a, f_sensed, theta_meas_prev, dt,
+             meas, voltage):  # type: ignore[no-untyped-def]
+    """One 1 kHz tick of every emulated ECU: sample the ECU's own sensors, run its law, write the voltage.
+
+    Encoder: theta quantised to ``MP_QUANT`` [rad] (0: ideal); theta_dot by the encoder difference over the
+    tick; current i_A; force ``f_sensed`` (driving or load end, with noise, prepared by the caller).
+    Muscles whose ECU is not in its On state (``enabled`` 0) get 0 V (motor off, Fig. B.1).
+    """
+    for i in range(theta.shape[0]):
+        qn = mp[i, MP_QUANT]
+        th = theta[i] if qn <= 0.0 else np.round(theta[i] / qn) * qn
+        if np.isnan(theta_meas_prev[i]):
+            thd = 0.0
+        else:
+            thd = (th - theta_meas_prev[i]) / dt
+        theta_meas_prev[i] = th
+        meas[i, M_THETA] = th
+        meas[i, M_THETA_DOT] = thd
+        meas[i, M_CURRENT] = i_a[i]
+        meas[i, M_FORCE] = f_sensed[i]
+        if enabled[i]:
+            voltage[i] = ecu_law(mode[i], gains[i], setpoint[i], meas[i], state[i], dt)
+        else:
+            voltage[i] = 0.0
+
+
+@njit(cache=True)
+def sense_forces(f_drive, f_load, load_end, noise, out):  # type: ignore[no-untyped-def]
+    """The force each ECU senses: f_drive (driving end) or f_load (load end, Fig. 7.1), plus noise [N]."""
+    for i in range(out.shape[0]):
+        out[i] = (f_load[i] if load_end else f_drive[i]) + noise[i]
+
+
+@njit(cache=True)
+def substep(a0, minv_upper, h, full_model, v_bound, f_bound,
+            tree_i, axis, rot0, pos0, mus_i, mus_pts, w_rot, w_radius, mp,
+            jf, tendon_eps, lim, lim_k, lim_c, hand_on, hand_q, hand_v, hand_k, hand_c, tau_ext,
+            q, v, i_a, theta, theta_dot, voltage,
+            l, L, wstatus, f_drive, f_load, tau, damp):  # type: ignore[no-untyped-def]
+    """One plant substep after Pinocchio's ABA (module docstring of msk.sim.plant): the implicit velocity
+    update, the actuators, the configuration update, then geometry and forces at the new state.
+    Returns a status code (OK, NONFINITE, DIVERGED).  ``minv_upper``: H^-1 with its upper triangle valid."""
+    nv = v.shape[0]
+    minv = np.empty((nv, nv))
+    for a in range(nv):
+        for b in range(nv):
+            minv[a, b] = minv_upper[a, b] if a <= b else minv_upper[b, a]
+    vnew = np.empty(nv)
+    implicit_velocity_step(v, a0, minv, damp, h, vnew)
+    actuators_step(mp, full_model, i_a, theta, theta_dot, voltage, f_drive, h)
+    v[:] = vnew
+    parent, kind, idx_q, idx_v = tree_i[:, 0], tree_i[:, 1], tree_i[:, 2], tree_i[:, 3]
+    qnew = np.empty(q.shape[0])
+    integrate_config(kind, idx_q, idx_v, q, v, h, qnew)
+    q[:] = qnew
+    nj = parent.shape[0]
+    rot = np.empty((nj, 3, 3))
+    pos = np.empty((nj, 3))
+    jp = np.empty((3, nv))
+    jq = np.empty((3, nv))
+    jo = np.empty((3, nv))
+    muscle_geometry(parent, kind, idx_q, idx_v, axis, rot0, pos0,
+                    mus_i[0], mus_pts[0], mus_i[1], mus_pts[1], mus_i[3], mus_i[2],
+                    mus_pts[2], w_rot, w_radius, q, rot, pos, jp, jq, jo, l, L, wstatus)
+    plant_forces(mp, theta, l, L, v, q, kind, idx_q, idx_v, jf, tendon_eps, lim[:, 0], lim[:, 1],
+                 lim[:, 2:7], lim_k, lim_c, hand_on, hand_q, hand_v, hand_k, hand_c, tau_ext,
+                 f_drive, f_load, tau, damp)
+    return check_state(q, v, i_a, theta_dot, f_drive, v_bound, f_bound)
+
+
+@njit(cache=True)
+def check_state(q, v, i_a, theta_dot, f_drive, v_max, f_max):  # type: ignore[no-untyped-def]
+    """OK, NONFINITE (a NaN/inf anywhere) or DIVERGED (a velocity or force beyond its bound)."""
+    for x in q:
+        if not np.isfinite(x):
+            return NONFINITE
+    for x in v:
+        if not np.isfinite(x):
+            return NONFINITE
+        if abs(x) > v_max:
+            return DIVERGED
+    for k in range(i_a.shape[0]):
+        if not (np.isfinite(i_a[k]) and np.isfinite(theta_dot[k]) and np.isfinite(f_drive[k])):
+            return NONFINITE
+        if f_drive[k] > f_max[k]:
+            return DIVERGED
+    return OK

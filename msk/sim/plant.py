@@ -1,0 +1,367 @@
+"""The simulated plant: skeleton, muscle paths, muscles, friction and the emulated ECUs' 1 kHz loop.
+
+Model (thesis Chapter 4, Appendix A.5)
+--------------------------------------
+* Skeleton: H(alpha) a + C v + tau_G = tau (Eq. 4.14), forward dynamics by Pinocchio's ABA.
+* Muscle paths: the exact shortest paths of :mod:`msk.model.wrapping` (straight lines, wraps around spheres
+  and cylinders) give l(alpha) and L(alpha) (Eq. 4.44-4.46); joint torques tau = -L^T f (Eq. 4.52).
+* Muscles: DC motor + gearbox + spindle (Eq. 4.18-4.28) with the gearbox efficiency switching of Eq. 4.26,
+  full model with inductance (Eq. 4.33) or reduced (Eq. 4.35); the elastic element f = g(R_S theta + l - l0)
+  (Eq. 4.29-4.30), linear or progressive; a slack tendon pulls nothing.  ``l0`` is each muscle's path length
+  at the neutral pose, so theta = 0 there means a just-taut tendon.
+* Friction: joint friction by the extended Stribeck model (Eq. A.61) per velocity component; Coulomb
+  friction in the tendon routing, proportional to the transmitted force (mu_c of Table B.3):
+  f_load = f_drive (1 - mu_c sat(s/eps_t)), s the sliding velocity of the tendon towards the motor, with a
+  linear zone of half width eps_t (``tendon_epsilon``) as in the extended Stribeck model.  The force sensor
+  measures f_drive (driving end) or f_load (load end), Fig. 7.1.
+* Joint limits: stiff spring-dampers beyond the robot's workspace ranges widened by ``limit_margin``.
+
+Integration scheme (fixed step)
+-------------------------------
+The electrical time constant (60 us) and the stiction zone of Eq. A.61 (slope f_s/eps = 1000 Nm s/rad for
+eps = 1e-5 rad/s) make the equations stiff.  Each substep of length h (the ECU period / ``substeps``):
+
+1. kinematics, l, L and all forces at the start of the step (numba);
+2. skeleton: a0 = ABA(alpha, v, tau); the stiff velocity-dependent terms (friction zones, hand and limit
+   damping: D = d(-tau)/dv) are taken implicitly, (I + h H^-1 D) dv = h a0 (linearly implicit Euler);
+   v+ = v + dv, then alpha+ = alpha (+) h v+ on the manifold (semi-implicit/symplectic Euler for the
+   conservative part, exact quaternion exponential, Eq. A.43-A.44);
+3. muscles: each actuator's linear 2x2 electromechanical system is solved exactly over h under the held
+   voltage and spindle load (msk.model.actuator_dynamics), which is L-stable for the 60 us mode.
+
+The ECU law runs once per ECU period before the substeps and holds its voltage (zero-order hold).  A
+non-finite or diverging state raises :class:`~msk.errors.FaultError` (kind ``diverged``) before anything
+non-finite reaches an output.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from msk.control import low_level as ll
+from msk.errors import FaultError, InputError
+from msk.model.robot import Robot
+from msk.model.wrapping import KIND_CODES
+from msk.sim import kernels as kn
+from msk.sim.tree import tree_from_skeleton
+
+
+@dataclass
+class PlantOptions:
+    """Options of the simulated plant (all have defaults; see the module docstring for the model).
+
+    friction: preset name of robot.toml ``[friction.NAME]`` (None: the robot's default);
+    force_sensor: ``driving-end`` or ``load-end`` (None: the robot's [sensors] setting);
+    muscle_model: ``full`` (with inductance, Eq. 4.33) or ``reduced`` (Eq. 4.35);
+    substeps: plant substeps per ECU period; ecu_period [s];
+    sensor_noise: apply the robot's sensor noise and quantisation (False: ideal sensors);
+    tendon_epsilon [m/s]: half width of the linear zone of the tendon friction;
+    limit_margin [rad]: joint stops lie this far outside the workspace ranges;
+    limit_stiffness [Nm/rad], limit_damping [Nm s/rad]: the joint stops;
+    velocity_bound [rad/s]: a joint faster than this is a diverged simulation.
+    """
+
+    friction: str | None = None
+    force_sensor: str | None = None
+    muscle_model: str = "full"
+    substeps: int = 1
+    ecu_period: float = 1e-3
+    sensor_noise: bool = True
+    tendon_epsilon: float = 1e-3
+    limit_margin: float = 0.2
+    limit_stiffness: float = 50.0
+    limit_damping: float = 0.5
+    velocity_bound: float = 100.0
+
+    def to_dict(self) -> dict[str, object]:
+        return dict(self.__dict__)
+
+
+@dataclass
+class PlantState:
+    """The plant's full state: time t [s], alpha (nq), v (nv), and per muscle i_A [A], theta [rad],
+    theta_dot [rad/s]."""
+
+    t: float
+    alpha: np.ndarray
+    v: np.ndarray
+    current: np.ndarray
+    theta: np.ndarray
+    theta_dot: np.ndarray
+
+    def copy(self) -> PlantState:
+        return PlantState(self.t, self.alpha.copy(), self.v.copy(), self.current.copy(), self.theta.copy(),
+                          self.theta_dot.copy())
+
+
+@dataclass
+class TickRecord:
+    """What one call of :meth:`Plant.run_ticks` produced, per ECU tick (rows) — for sensors and logs."""
+
+    t: np.ndarray                       # (k,) time at the end of each tick [s]
+    alpha: np.ndarray                   # (k, nq)
+    v: np.ndarray                       # (k, nv)
+    voltage: np.ndarray                 # (k, m) [V]
+    f_drive: np.ndarray                 # (k, m) [N]
+    f_load: np.ndarray                  # (k, m) [N]
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+class Plant:
+    """The simulated robot with its emulated ECUs' low-level loop (see module docstring)."""
+
+    def __init__(self, robot: Robot, options: PlantOptions | None = None) -> None:
+        self.robot = robot
+        self.options = opt = options or PlantOptions()
+        if opt.muscle_model not in ("full", "reduced"):
+            raise InputError(f"muscle model must be 'full' or 'reduced', got {opt.muscle_model!r}")
+        if opt.substeps < 1:
+            raise InputError(f"substeps must be >= 1, got {opt.substeps}")
+        if not opt.ecu_period > 0:
+            raise InputError(f"the ECU period must be positive, got {opt.ecu_period}")
+        self.friction = robot.friction_preset(opt.friction)
+        self.force_sensor = opt.force_sensor or robot.sensors.force_sensor
+        if self.force_sensor not in ("driving-end", "load-end"):
+            raise InputError(f"force sensor must be driving-end or load-end, got {self.force_sensor!r}")
+        sk = robot.skeleton
+        self.model = sk.model
+        self.data = sk.model.createData()
+        self.tree = t = tree_from_skeleton(sk)
+        nj = self.model.njoints
+        m = len(robot.muscles)
+        self.m, self.nq, self.nv = m, sk.nq, sk.nv
+        self._rot = np.zeros((nj, 3, 3))
+        self._pos = np.zeros((nj, 3))
+        self._jp = np.zeros((3, sk.nv))
+        self._jq = np.zeros((3, sk.nv))
+        self._jo = np.zeros((3, sk.nv))
+        self._build_muscles()
+        self._build_limits()
+        jf = self.friction.joint
+        self._jf = np.array([jf.viscous, jf.epsilon, jf.static, jf.coulomb, jf.stribeck_velocity,
+                             jf.stribeck_exponent])
+        self._full = opt.muscle_model == "full"
+        # working arrays
+        self.l = np.zeros(m)
+        self.L = np.zeros((m, sk.nv))
+        self._wstatus = np.zeros(m, dtype=np.int64)
+        self.f_drive = np.zeros(m)
+        self.f_load = np.zeros(m)
+        self._tau = np.zeros(sk.nv)
+        self._damp = np.zeros((sk.nv, sk.nv))
+        self.tau_ext = np.zeros(sk.nv)
+        self._hand_on = False
+        self._hand_q = sk.neutral()
+        self._hand_v = np.zeros(sk.nv)
+        self._hand_k = 0.0
+        self._hand_c = 0.0
+        # ECU arrays
+        self.mode = np.zeros(m, dtype=np.int64)
+        self.gains = np.zeros((m, ll.G))
+        self.gains[:, ll.G_VLIM] = self._mp[:, kn.MP_VLIM]
+        self.gains[:, ll.G_FMAX] = np.array([mu.force_max for mu in robot.muscles])
+        self.gains[:, ll.G_FMIN] = 0.0
+        self.setpoint = np.zeros((m, ll.S))
+        self.ecu_state = np.zeros((m, ll.X))
+        self.enabled = np.zeros(m, dtype=np.bool_)
+        self.voltage = np.zeros(m)
+        self.meas = np.zeros((m, ll.M))
+        self._theta_prev = np.full(m, np.nan)
+        self._f_max_bound = 20.0 * np.array([mu.force_max for mu in robot.muscles]) + 100.0
+        self.state = PlantState(0.0, sk.neutral(), np.zeros(sk.nv), np.zeros(m), np.zeros(m), np.zeros(m))
+        self._update_geometry()
+
+    # ---- construction ---------------------------------------------------------------------------------
+    def _build_muscles(self) -> None:
+        robot, sk = self.robot, self.robot.skeleton
+        m = self.m
+        t = self.tree
+        self._tree_i = np.column_stack([t.parent, t.kind, t.idx_q, t.idx_v]).astype(np.int64)
+        mp = np.zeros((m, kn.N_MP))
+        mus_i = np.zeros((m, 4), dtype=np.int64)      # origin joint, insertion joint, obstacle joint, wrap kind
+        mus_pts = np.zeros((m, 3, 3))                 # origin, insertion, obstacle centre (joint frames)
+        w_rot = np.tile(np.eye(3), (m, 1, 1))
+        noise = self.options.sensor_noise
+        counts = robot.sensors.encoder_counts if noise else 0
+
+        def anchor(body: str, point: tuple[float, float, float]) -> tuple[int, np.ndarray]:
+            fr = sk.model.frames[sk.frame_id(body)]
+            return int(fr.parentJoint), np.asarray(fr.placement.act(np.asarray(point, dtype=float)))
+
+        for i, mu in enumerate(robot.muscles):
+            a = mu.actuator
+            mp[i] = [a.resistance, a.inductance, a.torque_constant, a.total_inertia, a.gear_ratio,
+                     a.gear_efficiency, a.viscous_friction, mu.spindle_radius, mu.spring.stiffness,
+                     mu.spring.hardening, 0.0, self.friction.muscle.coulomb, a.voltage_limit,
+                     (2 * np.pi / (counts * a.gear_ratio)) if counts > 0 else 0.0, 0.0]
+            mus_i[i, 0], mus_pts[i, 0] = anchor(mu.origin.body, mu.origin.point)
+            mus_i[i, 1], mus_pts[i, 1] = anchor(mu.insertion.body, mu.insertion.point)
+            if mu.wrap:
+                w = mu.wrap[0]
+                mus_i[i, 3] = KIND_CODES[w.kind]
+                fr = sk.model.frames[sk.frame_id(w.body)]
+                mus_i[i, 2] = int(fr.parentJoint)
+                mus_pts[i, 2] = fr.placement.act(np.asarray(w.center, dtype=float))
+                z = np.asarray(w.axis, dtype=float)
+                x0 = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+                x = x0 - z * (z @ x0)
+                x /= np.linalg.norm(x)
+                w_rot[i] = fr.placement.rotation @ np.column_stack([x, np.cross(z, x), z])
+                mp[i, kn.MP_WRAD] = w.radius
+        self._mp, self._w_rot = mp, w_rot
+        # contiguous per-quantity blocks for the compiled kernels
+        self._mus_i = np.ascontiguousarray(mus_i.T)                     # (4, m)
+        self._mus_pts = np.ascontiguousarray(mus_pts.transpose(1, 0, 2))  # (3, m, 3)
+        self._w_radius = mp[:, kn.MP_WRAD].copy()
+        # l0: path lengths at the neutral pose
+        self._geometry(sk.neutral())
+        mp[:, kn.MP_L0] = self.l.copy()
+
+    def _build_limits(self) -> None:
+        robot, sk = self.robot, self.robot.skeleton
+        lim = np.zeros((self.model.njoints, 7))     # lo, hi (cone for spherical), axis (3), twist lo, hi
+        lim[:, 0], lim[:, 1] = -np.inf, np.inf
+        margin = self.options.limit_margin
+        for j in sk.joints:
+            rng = robot.ranges[j.name]
+            if j.is_spherical:
+                lim[j.index, 1] = rng.cone + margin
+                lim[j.index, 2:5] = rng.axis
+                lim[j.index, 5] = rng.twist_lower - margin
+                lim[j.index, 6] = rng.twist_upper + margin
+            else:
+                lim[j.index, 0] = rng.lower - margin
+                lim[j.index, 1] = rng.upper + margin
+        self._lim = lim
+
+    # ---- geometry -------------------------------------------------------------------------------------
+    def _geometry(self, q: np.ndarray) -> None:
+        t = self.tree
+        if not hasattr(self, "l"):
+            self.l = np.zeros(self.m)
+            self.L = np.zeros((self.m, self.nv))
+            self._wstatus = np.zeros(self.m, dtype=np.int64)
+        mi, mpts = self._mus_i, self._mus_pts
+        kn.muscle_geometry(t.parent, t.kind, t.idx_q, t.idx_v, t.axis, t.rot0, t.pos0,
+                           mi[0], mpts[0], mi[1], mpts[1], mi[3], mi[2], mpts[2],
+                           self._w_rot, self._w_radius, q, self._rot, self._pos, self._jp, self._jq,
+                           self._jo, self.l, self.L, self._wstatus)
+
+    def _update_geometry(self) -> None:
+        self._geometry(self.state.alpha)
+        self._forces()
+
+    def _forces(self) -> None:
+        s, t = self.state, self.tree
+        lim = self._lim
+        kn.plant_forces(self._mp, s.theta, self.l, self.L, s.v, s.alpha, t.kind, t.idx_q, t.idx_v, self._jf,
+                        self.options.tendon_epsilon, lim[:, 0], lim[:, 1], lim[:, 2:7],
+                        self.options.limit_stiffness, self.options.limit_damping,
+                        self._hand_on, self._hand_q, self._hand_v, self._hand_k, self._hand_c, self.tau_ext,
+                        self.f_drive, self.f_load, self._tau, self._damp)
+
+    @property
+    def l0(self) -> np.ndarray:
+        """Each muscle's l0 [m]: its path length at the neutral pose (Eq. 4.30)."""
+        return self._mp[:, kn.MP_L0].copy()
+
+    def lengths_and_jacobian(self, alpha: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Exact l(alpha) [m] and L(alpha) (m x nv) of the simulated paths (copies)."""
+        self._geometry(np.asarray(alpha, dtype=float))
+        l, L = self.l.copy(), self.L.copy()
+        self._geometry(self.state.alpha)
+        return l, L
+
+    # ---- state ----------------------------------------------------------------------------------------
+    def reset(self, alpha: np.ndarray, v: np.ndarray | None = None, forces: np.ndarray | float = 0.0,
+              t: float = 0.0) -> None:
+        """Put the robot at rest at ``alpha`` (normalised) with each tendon stretched to hold ``forces`` [N]
+        (spindle angles from Eq. 4.30: R_S theta = g^-1(f) - l + l0); motors unpowered, ECUs' memory cleared."""
+        sk = self.robot.skeleton
+        a = sk.normalize(alpha)
+        vv = np.zeros(self.nv) if v is None else np.asarray(v, dtype=float).copy()
+        self._geometry(a)
+        f = np.broadcast_to(np.asarray(forces, dtype=float), (self.m,))
+        theta = np.array([(mu.spring.expansion(fi) - li + l0) / mu.spindle_radius
+                          for mu, fi, li, l0 in zip(self.robot.muscles, f, self.l, self._mp[:, kn.MP_L0],
+                                                    strict=True)])
+        self.state = PlantState(float(t), a, vv, np.zeros(self.m), theta, np.zeros(self.m))
+        self.ecu_state[:] = 0.0
+        self._theta_prev[:] = np.nan
+        self._forces()
+
+    def set_hand(self, alpha: np.ndarray | None, v: np.ndarray | None = None, stiffness: float = 0.0,
+                 damping: float = 0.0) -> None:
+        """An external hand holding the limb: an impedance torque stiffness * dq(alpha_h) + damping * (v_h - v)
+        (dq the moving-frame Eq. 5.23 error, x2 for spherical joints); ``alpha=None`` lets go."""
+        if alpha is None:
+            self._hand_on = False
+            return
+        self._hand_on = True
+        self._hand_q = np.asarray(alpha, dtype=float).copy()
+        self._hand_v = np.zeros(self.nv) if v is None else np.asarray(v, dtype=float).copy()
+        self._hand_k, self._hand_c = float(stiffness), float(damping)
+
+    # ---- ECUs -----------------------------------------------------------------------------------------
+    def configure_ecus(self, mode: int | np.ndarray, gains: np.ndarray | None = None) -> None:
+        """Load each ECU's law (mode) and gains (m x G); resets the laws' memory."""
+        self.mode[:] = mode
+        if gains is not None:
+            g = np.asarray(gains, dtype=float)
+            if g.shape != (self.m, ll.G):
+                raise ValueError(f"gains must have shape {(self.m, ll.G)}")
+            self.gains[:] = g
+            self.gains[:, ll.G_VLIM] = np.where(g[:, ll.G_VLIM] > 0, np.minimum(g[:, ll.G_VLIM],
+                                                self._mp[:, kn.MP_VLIM]), self._mp[:, kn.MP_VLIM])
+        self.ecu_state[:] = 0.0
+
+    # ---- stepping -------------------------------------------------------------------------------------
+    def run_ticks(self, n: int, force_noise: np.ndarray | None = None) -> TickRecord:
+        """Advance ``n`` ECU periods: each runs the ECUs' laws on their sensors, then integrates the plant
+        over the period with the voltages held.  ``force_noise`` (n, m) [N] is added to the sensed force."""
+        s = self.state
+        opt = self.options
+        dt = opt.ecu_period
+        nsub = opt.substeps
+        h = dt / nsub
+        m, nq = self.m, self.nq
+        rec = TickRecord(np.empty(n), np.empty((n, nq)), np.empty((n, self.nv)), np.empty((n, m)), np.empty((n, m)),
+                         np.empty((n, m)))
+        load_end = self.force_sensor == "load-end"
+        model, data, tree = self.model, self.data, self.tree
+        f_sensed = np.empty(m)
+        zeros = np.zeros(m)
+        noise = force_noise if force_noise is not None else None
+        lim, mp, mus_i, mus_pts, w_rot = self._lim, self._mp, self._mus_i, self._mus_pts, self._w_rot
+        tree_i, full, vb, fb = self._tree_i, self._full, opt.velocity_bound, self._f_max_bound
+        hand = (self._hand_on, self._hand_q, self._hand_v, self._hand_k, self._hand_c)
+        aba, minv_fn = pin.aba, pin.computeMinverse
+        for k in range(n):
+            kn.sense_forces(self.f_drive, self.f_load, load_end, zeros if noise is None else noise[k], f_sensed)
+            kn.ecu_tick(self.mode, self.gains, self.setpoint, self.ecu_state, self.enabled, mp, s.theta,
+                        s.current, f_sensed, self._theta_prev, dt, self.meas, self.voltage)
+            for _ in range(nsub):
+                a0 = aba(model, data, s.alpha, s.v, self._tau)
+                minv = minv_fn(model, data, s.alpha)
+                status = kn.substep(a0, minv, h, full, vb, fb, tree_i, tree.axis, tree.rot0, tree.pos0, mus_i,
+                                    mus_pts, w_rot, self._w_radius, mp, self._jf, opt.tendon_epsilon, lim, opt.limit_stiffness,
+                                    opt.limit_damping, hand[0], hand[1], hand[2], hand[3], hand[4], self.tau_ext,
+                                    s.alpha, s.v, s.current, s.theta, s.theta_dot, self.voltage,
+                                    self.l, self.L, self._wstatus, self.f_drive, self.f_load, self._tau,
+                                    self._damp)
+                s.t += h
+                if status != kn.OK:
+                    what = "a non-finite state" if status == kn.NONFINITE else "a diverging state"
+                    raise FaultError("diverged", f"simulation stopped at t = {s.t:.4f} s: {what} "
+                                                 "(joint velocity or muscle force beyond its bound)", t=s.t,
+                                     source="sim")
+            rec.t[k] = s.t
+            rec.alpha[k] = s.alpha
+            rec.v[k] = s.v
+            rec.voltage[k] = self.voltage
+            rec.f_drive[k] = self.f_drive
+            rec.f_load[k] = self.f_load
+        return rec

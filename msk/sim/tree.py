@@ -1,0 +1,205 @@
+"""The skeleton's kinematic tree as flat arrays, with compiled forward kinematics and point Jacobians.
+
+The simulator evaluates muscle paths at every ECU tick (1 kHz); calling Pinocchio from Python for every
+frame placement and Jacobian would cost more than the whole step budget, so the tree is extracted once
+from the ``pinocchio.Model`` into arrays and walked by numba code.  The results are checked against
+Pinocchio in ``tests/test_sim_tree.py``.
+
+Conventions as in Pinocchio: joint 0 is the fixed base; a revolute joint turns about its local axis, a
+prismatic joint slides along it, a spherical joint's configuration is a unit quaternion (x, y, z, w) and
+its velocity the angular velocity in its moving frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from numba import njit
+
+from msk.model.skeleton import Skeleton
+
+KIND_REVOLUTE, KIND_PRISMATIC, KIND_SPHERICAL = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class TreeArrays:
+    """Flat description of the joint tree (index 0 = base).
+
+    parent (nj,), kind (nj,), idx_q (nj,), idx_v (nj,), axis (nj, 3) local motion axis,
+    rot0 (nj, 3, 3) / pos0 (nj, 3): placement of each joint frame in its parent joint frame at q = 0.
+    """
+
+    parent: np.ndarray
+    kind: np.ndarray
+    idx_q: np.ndarray
+    idx_v: np.ndarray
+    axis: np.ndarray
+    rot0: np.ndarray
+    pos0: np.ndarray
+    nv: int
+
+
+def tree_from_skeleton(skeleton: Skeleton) -> TreeArrays:
+    model = skeleton.model
+    nj = model.njoints
+    parent = np.zeros(nj, dtype=np.int64)
+    kind = np.full(nj, -1, dtype=np.int64)
+    idx_q = np.zeros(nj, dtype=np.int64)
+    idx_v = np.zeros(nj, dtype=np.int64)
+    axis = np.zeros((nj, 3))
+    rot0 = np.tile(np.eye(3), (nj, 1, 1))
+    pos0 = np.zeros((nj, 3))
+    by_index = {j.index: j for j in skeleton.joints}
+    for j in range(1, nj):
+        jj = by_index[j]
+        parent[j] = model.parents[j]
+        kind[j] = {"revolute": KIND_REVOLUTE, "prismatic": KIND_PRISMATIC, "spherical": KIND_SPHERICAL}[jj.kind]
+        idx_q[j] = jj.idx_q
+        idx_v[j] = jj.idx_v
+        axis[j] = jj.axis
+        placement: pin.SE3 = model.jointPlacements[j]
+        rot0[j] = placement.rotation
+        pos0[j] = placement.translation
+    return TreeArrays(parent, kind, idx_q, idx_v, axis, rot0, pos0, int(model.nv))
+
+
+@njit(cache=True)
+def _axis_angle_matrix(ax: np.ndarray, angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    x, y, z = ax[0], ax[1], ax[2]
+    t = 1.0 - c
+    out = np.empty((3, 3))
+    out[0, 0] = c + x * x * t
+    out[0, 1] = x * y * t - z * s
+    out[0, 2] = x * z * t + y * s
+    out[1, 0] = y * x * t + z * s
+    out[1, 1] = c + y * y * t
+    out[1, 2] = y * z * t - x * s
+    out[2, 0] = z * x * t - y * s
+    out[2, 1] = z * y * t + x * s
+    out[2, 2] = c + z * z * t
+    return out
+
+
+@njit(cache=True)
+def quat_xyzw_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
+    """Rotation matrix of a unit quaternion given in Pinocchio order (x, y, z, w)."""
+    out = np.empty((3, 3))
+    out[0, 0] = 1 - 2 * (y * y + z * z)
+    out[0, 1] = 2 * (x * y - w * z)
+    out[0, 2] = 2 * (x * z + w * y)
+    out[1, 0] = 2 * (x * y + w * z)
+    out[1, 1] = 1 - 2 * (x * x + z * z)
+    out[1, 2] = 2 * (y * z - w * x)
+    out[2, 0] = 2 * (x * z - w * y)
+    out[2, 1] = 2 * (y * z + w * x)
+    out[2, 2] = 1 - 2 * (x * x + y * y)
+    return out
+
+
+@njit(cache=True, inline="always")
+def matvec3(r, x):  # type: ignore[no-untyped-def]
+    """r @ x for a 3x3 matrix and a 3-vector, without BLAS (tiny sizes)."""
+    out = np.empty(3)
+    for a in range(3):
+        out[a] = r[a, 0] * x[0] + r[a, 1] * x[1] + r[a, 2] * x[2]
+    return out
+
+
+@njit(cache=True, inline="always")
+def matmul3(a, b):  # type: ignore[no-untyped-def]
+    """a @ b for 3x3 matrices, without BLAS."""
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
+    return out
+
+
+@njit(cache=True)
+def forward_kinematics(parent, kind, idx_q, axis, rot0, pos0, q, rot, pos):  # type: ignore[no-untyped-def]
+    """World placement (rot[j], pos[j]) of every joint's moving frame at configuration q (written in place)."""
+    nj = parent.shape[0]
+    rot[0] = np.eye(3)
+    pos[0] = 0.0
+    for j in range(1, nj):
+        p = parent[j]
+        r_j = matmul3(rot[p], rot0[j])
+        pos[j] = matvec3(rot[p], pos0[j]) + pos[p]
+        k = kind[j]
+        iq = idx_q[j]
+        if k == 0:
+            r_j = matmul3(r_j, _axis_angle_matrix(axis[j], q[iq]))
+        elif k == 1:
+            pos[j] = pos[j] + matvec3(r_j, axis[j] * q[iq])
+        else:
+            r_j = matmul3(r_j, quat_xyzw_matrix(q[iq], q[iq + 1], q[iq + 2], q[iq + 3]))
+        rot[j] = r_j
+
+
+@njit(cache=True)
+def point_jacobian(parent, kind, idx_v, axis, rot, pos, joint, x, out):  # type: ignore[no-untyped-def]
+    """Linear-velocity Jacobian (3 x nv, written into ``out``) of the world point ``x`` rigidly attached to
+    the body of ``joint``: x_dot = out @ v.  Revolute: (R_k a_k) x (x - p_k); prismatic: R_k a_k;
+    spherical (moving-frame angular velocity): (R_k e_i) x (x - p_k), i = 0, 1, 2."""
+    nv = out.shape[1]
+    for a in range(3):
+        for b in range(nv):
+            out[a, b] = 0.0
+    j = joint
+    while j > 0:
+        k = kind[j]
+        iv = idx_v[j]
+        d0, d1, d2 = x[0] - pos[j, 0], x[1] - pos[j, 1], x[2] - pos[j, 2]
+        if k == 2:
+            for i in range(3):
+                w0, w1, w2 = rot[j, 0, i], rot[j, 1, i], rot[j, 2, i]
+                out[0, iv + i] = w1 * d2 - w2 * d1
+                out[1, iv + i] = w2 * d0 - w0 * d2
+                out[2, iv + i] = w0 * d1 - w1 * d0
+        else:
+            a0, a1, a2 = axis[j, 0], axis[j, 1], axis[j, 2]
+            w0 = rot[j, 0, 0] * a0 + rot[j, 0, 1] * a1 + rot[j, 0, 2] * a2
+            w1 = rot[j, 1, 0] * a0 + rot[j, 1, 1] * a1 + rot[j, 1, 2] * a2
+            w2 = rot[j, 2, 0] * a0 + rot[j, 2, 1] * a1 + rot[j, 2, 2] * a2
+            if k == 0:
+                out[0, iv] = w1 * d2 - w2 * d1
+                out[1, iv] = w2 * d0 - w0 * d2
+                out[2, iv] = w0 * d1 - w1 * d0
+            else:
+                out[0, iv] = w0
+                out[1, iv] = w1
+                out[2, iv] = w2
+        j = parent[j]
+
+
+@njit(cache=True)
+def integrate_config(kind, idx_q, idx_v, q, v, dt, out):  # type: ignore[no-untyped-def]
+    """out = q (+) v dt on the configuration manifold: exact exponential map for spherical joints
+    (q_new = q o exp(v dt / 2), then normalised, Eq. A.43-A.44), Euler for 1-dof joints."""
+    out[:] = q
+    for j in range(1, kind.shape[0]):
+        iq, iv = idx_q[j], idx_v[j]
+        if kind[j] == 2:
+            wx, wy, wz = v[iv] * dt, v[iv + 1] * dt, v[iv + 2] * dt
+            th = np.sqrt(wx * wx + wy * wy + wz * wz)
+            if th < 1e-12:
+                c, s = 1.0, 0.5
+            else:
+                c, s = np.cos(0.5 * th), np.sin(0.5 * th) / th
+            dx, dy, dz, dw = wx * s, wy * s, wz * s, c
+            x, y, z, w = q[iq], q[iq + 1], q[iq + 2], q[iq + 3]
+            # Hamilton product q o dq, (x, y, z, w) order
+            nx = w * dx + x * dw + y * dz - z * dy
+            ny = w * dy - x * dz + y * dw + z * dx
+            nz = w * dz + x * dy - y * dx + z * dw
+            nw = w * dw - x * dx - y * dy - z * dz
+            n = np.sqrt(nx * nx + ny * ny + nz * nz + nw * nw)
+            out[iq] = nx / n
+            out[iq + 1] = ny / n
+            out[iq + 2] = nz / n
+            out[iq + 3] = nw / n
+        else:
+            out[iq] = q[iq] + v[iv] * dt

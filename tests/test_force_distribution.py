@@ -1,0 +1,198 @@
+"""Contracts of the force distribution QP (Eq. 5.28): constraints, the analytic minimum-norm solution,
+the fallback on infeasible poses, the objective weights."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pytest
+
+from msk import load_robot
+from msk.control.force_distribution import (
+    ForceDistributor,
+    ForceSolution,
+    build_force_problem,
+    solve_force_distribution,
+)
+from msk.errors import FaultError, InputError
+
+M, NV = 11, 4  # the Anthrob: 11 muscles, 4 DoF
+
+
+def random_jacobian(rng: np.random.Generator, m: int = M, nv: int = NV) -> np.ndarray:
+    """Lever arms of 1-3 cm with mixed signs (antagonists), full column rank."""
+    return rng.uniform(0.01, 0.03, (m, nv)) * rng.choice([-1.0, 1.0], (m, nv))
+
+
+def assert_meets_constraints(problem, sol: ForceSolution, atol: float = 1e-8) -> None:
+    assert np.all(sol.f >= problem.lb - 1e-12) and np.all(sol.f <= problem.ub + 1e-12)
+    np.testing.assert_allclose(problem.A @ sol.f, problem.b, atol=atol)
+
+
+def test_problem_is_inspectable_and_read_only():
+    rng = np.random.default_rng(0)
+    L, tau = random_jacobian(rng), rng.normal(0, 0.2, NV)
+    p = build_force_problem(L, tau, 2.0, 50.0)
+    np.testing.assert_array_equal(p.A, -L.T)
+    np.testing.assert_array_equal(p.b, tau)
+    np.testing.assert_array_equal(p.P, 2 * np.eye(M))  # G = diag(2) of Eq. 5.29
+    assert p.m == M and p.nv == NV and np.all(p.lb == 2.0) and np.all(p.ub == 50.0)
+    with pytest.raises(ValueError):
+        p.A[0, 0] = 1.0
+
+
+def test_constraints_hold_on_random_poses():
+    rng = np.random.default_rng(1)
+    n_feasible = 0
+    for _ in range(50):
+        L, tau = random_jacobian(rng), rng.normal(0, 0.3, NV)
+        p = build_force_problem(L, tau, 2.0, 50.0)
+        sol = solve_force_distribution(p)
+        assert np.all(sol.f >= 2.0) and np.all(sol.f <= 50.0)
+        if sol.feasible:
+            n_feasible += 1
+            assert not sol.fallback_used and sol.solver == "quadprog"
+            assert_meets_constraints(p, sol)
+            assert sol.residual < 1e-8
+        else:
+            assert sol.fallback_used and sol.message
+    assert n_feasible >= 25  # most random poses are feasible
+
+
+def test_inactive_bounds_give_the_minimum_norm_solution():
+    rng = np.random.default_rng(2)
+    for _ in range(10):
+        L, tau = random_jacobian(rng), rng.normal(0, 0.3, NV)
+        sol = solve_force_distribution(build_force_problem(L, tau, -1e4, 1e4))
+        f_pinv = -np.linalg.pinv(L.T) @ tau
+        assert sol.feasible and not sol.active_bounds
+        np.testing.assert_allclose(sol.f, f_pinv, atol=1e-8)
+
+
+def test_inactive_bounds_positive_forces():
+    # tau produced by forces in the range of L: the minimum-norm forces are that f0, all inside [2, 50]
+    rng = np.random.default_rng(3)
+    f0 = rng.uniform(5.0, 40.0, M)
+    L = random_jacobian(rng)
+    L[:, 0] = 0.02 * f0 / np.linalg.norm(f0)  # f0 in range(L): the minimum-norm solution of -L^T f = tau
+    tau = -L.T @ f0
+    sol = solve_force_distribution(build_force_problem(L, tau, 2.0, 50.0))
+    np.testing.assert_allclose(sol.f, -np.linalg.pinv(L.T) @ tau, atol=1e-8)
+    np.testing.assert_allclose(sol.f, f0, atol=1e-8)
+
+
+def test_active_bounds_reported():
+    rng = np.random.default_rng(4)
+    L, tau = random_jacobian(rng), rng.normal(0, 0.2, NV)
+    sol = solve_force_distribution(build_force_problem(L, tau, 2.0, 50.0))
+    assert sol.feasible
+    at_min = np.isclose(sol.f, 2.0, atol=1e-6)
+    np.testing.assert_array_equal(sol.active_lower, at_min)
+    assert set(sol.active_bounds) == set(np.flatnonzero(at_min))
+    assert at_min.any()  # minimising the forces presses some muscles onto f_min
+
+
+def test_infeasible_pose_uses_the_bounded_least_squares_fallback():
+    rng = np.random.default_rng(5)
+    L = np.abs(random_jacobian(rng))  # every muscle lengthens with every joint: -L^T f <= 0 always
+    tau = np.full(NV, 0.5)            # ... so a positive torque is unreachable
+    p = build_force_problem(L, tau, 2.0, 50.0)
+    sol = solve_force_distribution(p)
+    assert not sol.feasible and sol.fallback_used and sol.solver == "lsq_linear"
+    assert np.all(sol.f >= 2.0) and np.all(sol.f <= 50.0)  # never a silent zero: the bounds hold
+    # the closest torque the bounds allow: all muscles at f_min here
+    np.testing.assert_allclose(sol.f, 2.0, atol=1e-6)
+    assert sol.residual == pytest.approx(np.linalg.norm(-L.T @ sol.f - tau))
+
+
+def test_fallback_residual_is_minimal_over_bounded_forces():
+    rng = np.random.default_rng(6)
+    L = random_jacobian(rng)
+    tau = -L.T @ np.full(M, 30.0) * 3.0  # asks for more than 50 N in many muscles
+    p = build_force_problem(L, tau, 2.0, 50.0)
+    sol = solve_force_distribution(p)
+    assert sol.fallback_used and not sol.feasible
+    # no bounded force does better (random candidates, and the clipped pseudo-inverse)
+    candidates = rng.uniform(2.0, 50.0, (2000, M))
+    candidates = np.vstack([candidates, np.clip(-np.linalg.pinv(L.T) @ tau, 2.0, 50.0)])
+    best = np.min(np.linalg.norm(candidates @ p.A.T - p.b, axis=1))
+    assert sol.residual <= best + 1e-9
+    assert sol.residual < np.linalg.norm(tau)  # bounded: better than producing nothing
+
+
+def test_distributor_counts_fallbacks_and_logs(caplog):
+    robot = load_robot("anthrob")
+    d = ForceDistributor.from_robot(robot)
+    assert d.m == len(robot.muscles)
+    np.testing.assert_array_equal(d.f_max, [m.force_max for m in robot.muscles])
+    rng = np.random.default_rng(7)
+    L = random_jacobian(rng)
+    bad_L = np.abs(L)
+    with caplog.at_level(logging.WARNING, logger="msk.control.force_distribution"):
+        s1 = d.solve(L, rng.normal(0, 0.2, NV))
+        s2 = d.solve(bad_L, np.full(NV, 0.5))
+        s3 = d.solve(bad_L, np.full(NV, 0.6))
+        s4 = d(L, rng.normal(0, 0.2, NV))
+    assert not s1.fallback_used and s2.fallback_used and s3.fallback_used and not s4.fallback_used
+    assert d.stats.solves == 4 and d.stats.fallbacks == 2
+    assert d.stats.max_residual == pytest.approx(max(s2.residual, s3.residual))
+    assert d.stats.mean_time > 0
+    assert sum("infeasible" in r.message for r in caplog.records) == 1  # one warning per infeasible run
+    d.reset_stats()
+    assert d.stats.solves == 0
+
+
+def test_distributor_matches_one_shot_solve():
+    rng = np.random.default_rng(8)
+    d = ForceDistributor(2.0, 50.0, m=M)
+    for _ in range(5):
+        L, tau = random_jacobian(rng), rng.normal(0, 0.2, NV)
+        a = d.solve(L, tau)
+        b = solve_force_distribution(build_force_problem(L, tau, 2.0, 50.0))
+        np.testing.assert_allclose(a.f, b.f, atol=1e-9)
+        assert a.feasible == b.feasible
+
+
+def test_weights_shift_the_distribution():
+    rng = np.random.default_rng(9)
+    L, tau = random_jacobian(rng), rng.normal(0, 0.3, NV)
+    base = solve_force_distribution(build_force_problem(L, tau, -1e4, 1e4))
+    w = np.ones(M)
+    w[0] = 10.0  # make muscle 0 expensive
+    heavy = solve_force_distribution(build_force_problem(L, tau, -1e4, 1e4, weights=w))
+    assert heavy.feasible
+    assert abs(heavy.f[0]) < abs(base.f[0])
+    np.testing.assert_allclose(-L.T @ heavy.f, tau, atol=1e-9)  # the torque is unchanged
+    # weighted minimum norm: f = W^-1 (-L^T W^-1)^+ tau
+    Winv = np.diag(1.0 / w)
+    np.testing.assert_allclose(heavy.f, Winv @ np.linalg.pinv(-L.T @ Winv) @ tau, atol=1e-8)
+    # uniform weights change nothing
+    uni = solve_force_distribution(build_force_problem(L, tau, -1e4, 1e4, weights=3.0))
+    np.testing.assert_allclose(uni.f, base.f, atol=1e-8)
+
+
+def test_rank_deficient_jacobian_falls_back_not_crashes():
+    rng = np.random.default_rng(10)
+    L = random_jacobian(rng)
+    L[:, 3] = L[:, 2]  # two joints indistinguishable for the muscles
+    tau = np.array([0.1, -0.1, 0.2, 0.3])  # inconsistent with the duplicated column
+    sol = solve_force_distribution(build_force_problem(L, tau, 2.0, 50.0))
+    assert sol.fallback_used and np.all(np.isfinite(sol.f)) and np.all(sol.f >= 2.0)
+
+
+def test_bad_input_raises_msk_errors():
+    rng = np.random.default_rng(11)
+    L = random_jacobian(rng)
+    with pytest.raises(InputError):
+        build_force_problem(L, np.zeros(3), 2.0, 50.0)
+    with pytest.raises(InputError):
+        build_force_problem(L, np.zeros(NV), 50.0, 2.0)
+    with pytest.raises(InputError):
+        build_force_problem(L, np.zeros(NV), 2.0, 50.0, weights=-np.ones(M))
+    with pytest.raises(FaultError):
+        build_force_problem(L, np.array([np.nan, 0, 0, 0]), 2.0, 50.0)
+    with pytest.raises(InputError, match="not available"):
+        solve_force_distribution(build_force_problem(L, np.zeros(NV), 2.0, 50.0), solver="nonexistent")
+    with pytest.raises(InputError):
+        ForceDistributor(2.0, 50.0, m=M).solve(L[:5], np.zeros(NV))
