@@ -169,7 +169,8 @@ def test_run_metrics_mean_and_max_of_a_varying_error():
     # one revolute joint, dq = 0, 1, 2, 3 in rep 0 and 4, 4 in rep 1; dv = 3-4-5 triangle in rep 1
     joints = [{"name": "j", "kind": "revolute", "nv": 1}]
     frame = pd.DataFrame({"t": np.arange(6.0), "rep": [0, 0, 0, 0, 1, 1], "dq.0": [0, 1, -2, 3, 4, 4],
-                          "q.j": 0.0, "q_ref.j": 0.0, "v.j": [0, 0, 0, 0, 1, 1], "v_ref.j": [0, 0, 0, 0, 1, 6]})
+                          "q.j": 0.0, "q_ref.j": 0.0, "v.j": [0, 0, 0, 0, 1, 1],
+                          "v_ref.j": [0, 0, 0, 0, 1, 6]})
     m = run_metrics(frame, joints)
     assert m[0] == {"rep": 0, "dq_mean": 1.5, "dq_max": 3.0, "dv_mean": 0.0, "dv_max": 0.0,
                     "angle_mean": None, "angle_max": None}
@@ -185,7 +186,8 @@ def test_run_metrics_spherical_and_revolute(tmp_path):
         assert x["dv_mean"] == pytest.approx(math.hypot(0.05, 0.01), abs=1e-12)
         assert x["angle_mean"] == pytest.approx(delta, abs=1e-9)   # only the spherical joint counts
     per = joint_metrics(log.frame, log.joints)
-    assert [(p["rep"], p["joint"]) for p in per] == [(0, "shoulder"), (0, "elbow"), (1, "shoulder"), (1, "elbow")]
+    assert [(p["rep"], p["joint"]) for p in per] == [(0, "shoulder"), (0, "elbow"), (1, "shoulder"),
+                                                     (1, "elbow")]
     assert per[1]["dq_mean"] == pytest.approx(0.05) and per[1]["angle_mean"] is None
     assert per[1]["dv_max"] == pytest.approx(0.01)
     assert per[2]["dq_max"] == pytest.approx(math.sin(0.15)) and per[2]["angle_max"] == pytest.approx(0.3)
@@ -280,7 +282,8 @@ def test_extended_columns_may_be_absent(tmp_path):
     assert s["qp_fallback"] is None
     assert s["timing"]["source"] == "metadata" and s["timing"]["p99"] == 3e-4 and s["timing"]["overruns"] == 1
     assert s["timing"]["wall_time"] == 2.0
-    log2 = read_run_log(make_run_log(tmp_path / "bare.parquet", drop=("qp_fallback", "step_latency", "overrun")))
+    bare = make_run_log(tmp_path / "bare.parquet", drop=("qp_fallback", "step_latency", "overrun"))
+    log2 = read_run_log(bare)
     assert timing(log2.frame, {}) is None and summarize_run(log2)["timing"] is None
 
 

@@ -102,7 +102,8 @@ def test_run_without_muscles_or_extended_columns(tmp_path):
     plots = write_plots(report, tmp_path / "out")
     assert sorted(p.path.name.rsplit("-", 1)[-1] for p in plots) == ["comparison.png", "errors.png",
                                                                      "trajectory.png"]
-    assert "report" not in write_html(tmp_path / "out" / "page.html", report, plots).read_text().lower()[:0]
+    text = write_html(tmp_path / "out" / "page.html", report, plots).read_text()
+    assert "Low-level force tracking" not in text and "Run health" in text
 
 
 def test_envelope_keeps_the_extremes():

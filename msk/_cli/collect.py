@@ -1,12 +1,99 @@
-"""``msk collect``: not built yet (see the open issues)."""
+"""``msk collect``: record a force-controlled sampling session (Section 4.3.2) to a session/1 Parquet file."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import typer
 
+from msk._cli.common import err, out, print_json, progress_bar, show_progress
 
-def command(ctx: typer.Context) -> None:
-    """Not built yet in this version of msk."""
-    from msk.errors import NotBuiltError
 
-    raise NotBuiltError("msk collect is not built yet")
+def command(
+    robot: str = typer.Option("anthrob", "--robot", "-r", help="Shipped robot name or path to a robot.toml."),
+    target: str = typer.Option("sim", "--target", help="sim (built-in simulator) or can."),
+    duration: float = typer.Option(60.0, "--duration", help="Session length [s of robot time]."),
+    rate: float = typer.Option(50.0, "--rate", help="Sample rate [Hz]; must divide the 200 Hz host rate."),
+    force: float = typer.Option(2.0, "--force", help="Force setpoint every muscle is held at [N]."),
+    force_band: float = typer.Option(1.0, "--force-band", help="Band around the setpoint counted as 'in band' [N]."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the simulator's noise and the hand's path."),
+    output: Path = typer.Option(..., "-o", "--output", help="Session file to write (Parquet, session/1)."),
+    gains: Path | None = typer.Option(None, "--gains", help="gains.toml from msk tune-force (default: the robot's)."),
+    friction: str | None = typer.Option(None, "--friction", help="Friction preset of robot.toml (sim)."),
+    speed: float | None = typer.Option(None, "--speed",
+                                       help="Peak joint speed of the simulated hand [rad/s] (sim; default: "
+                                            "control.toml [collect] hand_speed, else 0.3)."),
+    json_out: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout and nothing else."),
+) -> None:
+    """Record a sampling session: every muscle held at --force by its ECU while the limb moves through the
+    workspace (on the simulator an external hand moves it; on a robot, you do).
+
+    Example: msk collect --robot anthrob --target sim --duration 120 --rate 50 --force 2.0 --seed 1 -o s.parquet
+    """
+    import numpy as np
+
+    from msk.collect.recorder import collect_settings, record_session
+    from msk.collect.workspace import Workspace
+    from msk.control.low_level import ecu_gains
+    from msk.errors import InputError, NotBuiltError
+    from msk.model.robot import load_robot
+
+    r = load_robot(robot)
+    if target not in ("sim", "can"):
+        raise InputError(f"--target must be sim or can, got {target!r}")
+    if target == "can":
+        raise NotBuiltError("--target can needs the CAN driver, which this version of msk does not have yet")
+    if output.exists() and output.is_dir():
+        raise InputError(f"-o {output}: is a directory")
+    g = None
+    if gains is not None:
+        from msk.control.gains import load_gains
+
+        g = ecu_gains(r, load_gains(gains, r))
+    from msk.sim.backend import SimBackend
+    from msk.sim.hand import WorkspaceHand
+    from msk.sim.plant import PlantOptions
+
+    backend = SimBackend(r, PlantOptions(friction=friction), seed=seed)
+    if speed is None:
+        speed = collect_settings(r).get("hand_speed", 0.3)
+    if not speed > 0:
+        raise InputError(f"--speed must be positive, got {speed}")
+    hand = WorkspaceHand(r, Workspace(r), np.random.default_rng([seed, 3]), speed=speed)
+    plant = backend.plant
+
+    def drive(t: float, meas) -> None:  # type: ignore[no-untyped-def]
+        a, v = hand.target(t)
+        plant.set_hand(a, v, hand.stiffness, hand.damping)
+        plant.tau_ext[:] = r.skeleton.gravity(plant.state.alpha)  # the person also carries the limb's weight
+        hand.note_visit(meas.alpha)
+
+    enabled = show_progress(json_out)
+    fields = "{task.fields[rows]} samples  cov {task.fields[cov]}  in band {task.fields[band]}"
+    with progress_bar(enabled, "collect", duration, fields) as bar:
+        bar.update(completed=0, rows=0, cov="0%", band="-")
+
+        def on_progress(s) -> None:  # type: ignore[no-untyped-def]
+            if s.rows % 25 == 0:
+                bar.update(completed=s.duration, rows=s.rows, cov=f"{100 * s.coverage:.1f}%",
+                           band=f"{100 * s.in_band:.1f}%")
+
+        summary = record_session(backend, output, duration, rate, force, "sim", gains=g, driver=drive,
+                                 force_band=force_band, progress=on_progress,
+                                 metadata={"msk.seed": str(seed), "msk.friction": plant.friction.name})
+    d = summary.to_dict()
+    d.update(robot=r.name, target=target, seed=seed)
+    if json_out:
+        print_json(d)
+    else:
+        out.print(f"wrote {summary.rows} samples to {output} ({summary.duration:.1f} s robot time in "
+                  f"{summary.wall_time:.1f} s wall, {summary.duration / max(summary.wall_time, 1e-9):.0f}x real time)")
+        out.print(f"workspace coverage {100 * summary.coverage:.1f}% of {summary.cells_total} cells; "
+                  f"{100 * summary.in_band:.1f}% of samples with every force within +-{force_band:g} N of "
+                  f"{force:g} N")
+    if summary.exit_reason == "fault":
+        err.print(f"[bold red]fault:[/bold red] {summary.fault['message'] if summary.fault else ''}")
+        raise typer.Exit(1)
+    if summary.exit_reason == "interrupted":
+        err.print(f"interrupted: kept {summary.rows} samples in {output}")
+        raise typer.Exit(130)

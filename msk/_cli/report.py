@@ -10,20 +10,27 @@ import typer
 from msk._cli.common import out, print_json, progress_bar, show_progress
 
 _INPUTS = typer.Argument(
-    ..., metavar="RUN...", show_default=False,
+    ..., metavar="RUN", show_default=False,
     help="Run logs (run/1 Parquet from msk run), and optionally fitted-model directories (msk fit-jacobian "
          "-o DIR) and tune-force JSON documents (msk tune-force --json); each is recognised by its content.")
+
+_JSON = typer.Option(False, "--json", help="Print the figures as one JSON document on stdout (nothing else).")
+_OUT = typer.Option(None, "-o", "--output", metavar="DIR",
+                    help="Write PNG plots, a self-contained report.html and report.json into DIR.")
 
 
 def command(
     inputs: list[Path] = _INPUTS,
-    json_out: bool = typer.Option(False, "--json", help="Print the figures as one JSON document on stdout."),
-    out_dir: Path | None = typer.Option(None, "-o", "--output", metavar="DIR",
-                                        help="Write PNG plots and a self-contained report.html into DIR."),
+    json_out: bool = _JSON,
+    out_dir: Path | None = _OUT,
 ) -> None:
-    """Compare runs: per run and repetition the mean and max of ||dv|| [rad/s], ||dq|| (Eq. 5.23) [rad] and
-    the geodesic angle error [rad] as Tables B.5-B.9, runs ranked and the best figures marked; per-joint
-    and per-muscle breakdowns, QP fallbacks, step latency and overruns.
+    """Compare runs: tracking-error tables (Tables B.5-B.9), plots and an HTML page.
+
+    Per run and repetition: mean and max of ||dv|| (rad/s), ||dq|| (Eq. 5.23, rad), geodesic angle (rad).
+
+    Runs ranked, the best figure of each column marked; per joint, per muscle; QP fallbacks, latency.
+
+    Fitted-model directories and tune-force JSON documents are documented in the same tables and page.
 
     Examples:
 
@@ -56,11 +63,10 @@ def _wide_console():  # type: ignore[no-untyped-def]
 
 
 def _write_outputs(report, out_dir: Path, json_mode: bool) -> None:  # type: ignore[no-untyped-def]
-    from msk.report.html import write_html
-    from msk.report.plots import write_plots
-
     from msk._cli.common import _clean
     from msk.errors import DataFileError
+    from msk.report.html import write_html
+    from msk.report.plots import write_plots
 
     with progress_bar(show_progress(json_mode), "plotting", total=1.0) as bar:
         def step(done: int, n: int, what: str) -> None:

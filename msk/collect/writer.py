@@ -47,6 +47,11 @@ class ParquetLog:
         self.rows_written = 0
         self._closed = False
 
+    @property
+    def rows(self) -> int:
+        """Rows appended so far (written or still buffered)."""
+        return self.rows_written + self._n
+
     def append(self, row: np.ndarray) -> None:
         """Append one row (len(columns) floats)."""
         self._buf[self._n] = row

@@ -137,7 +137,8 @@ def _weights(weights: ArrayLike | None, m: int) -> Array:
     if w.ndim == 0:
         w = np.full(m, float(w))
     if w.shape != (m,):
-        raise InputError(f"force distribution weights: expected {m} values (one per muscle), got shape {w.shape}")
+        raise InputError(f"force distribution weights: expected {m} values (one per muscle), "
+                         f"got shape {w.shape}")
     if not np.all(np.isfinite(w)) or np.any(w <= 0):
         raise InputError("force distribution weights must be positive and finite")
     return w
@@ -156,8 +157,8 @@ def _check_L_tau(L: ArrayLike, tau: ArrayLike, m: int | None = None) -> tuple[Ar
     tt = np.asarray(tau, dtype=float)
     if LL.ndim != 2 or tt.shape != (LL.shape[1],) or (m is not None and LL.shape[0] != m):
         want = f"({m}, nv)" if m is not None else "(m, nv)"
-        raise InputError(f"force distribution: L must have shape {want} and tau shape (nv,), got L {LL.shape} "
-                         f"and tau {tt.shape}")
+        raise InputError(f"force distribution: L must have shape {want} and tau shape (nv,), "
+                         f"got L {LL.shape} and tau {tt.shape}")
     if not math.isfinite(float(LL.sum()) + float(tt.sum())):
         raise FaultError("nonfinite", "force distribution: the muscle Jacobian or the torque is not finite",
                          source="force_distribution")
@@ -173,8 +174,8 @@ def build_force_problem(L: ArrayLike, tau: ArrayLike, f_min: ArrayLike, f_max: A
     m = LL.shape[0]
     w = _weights(weights, m)
     lo, hi = _bounds(f_min, f_max, m)
-    return ForceProblem(P=_ro(np.diag(2.0 * w * w)), q=_ro(np.zeros(m)), A=_ro(-LL.T.copy()), b=_ro(tt.copy()),
-                        lb=_ro(lo), ub=_ro(hi), weights=_ro(w))
+    return ForceProblem(P=_ro(np.diag(2.0 * w * w)), q=_ro(np.zeros(m)), A=_ro(-LL.T.copy()),
+                        b=_ro(tt.copy()), lb=_ro(lo), ub=_ro(hi), weights=_ro(w))
 
 
 def bounded_least_squares(problem: ForceProblem, regularization: float = FALLBACK_REGULARIZATION) -> Array:
@@ -292,9 +293,11 @@ class ForceDistributor:
         self._streak = 0
 
     @classmethod
-    def from_robot(cls, robot: Robot, weights: ArrayLike | None = None, solver: str = "quadprog") -> ForceDistributor:
+    def from_robot(cls, robot: Robot, weights: ArrayLike | None = None,
+                   solver: str = "quadprog") -> ForceDistributor:
         """Bounds from each muscle's ``force_min``/``force_max`` of robot.toml, in robot.toml order."""
-        return cls([m.force_min for m in robot.muscles], [m.force_max for m in robot.muscles], weights, solver)
+        return cls([m.force_min for m in robot.muscles], [m.force_max for m in robot.muscles], weights,
+                   solver)
 
     @property
     def m(self) -> int:
@@ -323,7 +326,8 @@ class ForceDistributor:
         return ForceProblem(P=self._P, q=self._q, A=A, b=b, lb=self._lb, ub=self._ub, weights=self._w)
 
     def solve(self, L: ArrayLike, tau: ArrayLike) -> ForceSolution:
-        """Forces [N] for the muscle Jacobian ``L`` (m, nv) [m] and the torque ``tau`` (nv,) [Nm] (Eq. 5.28)."""
+        """Forces [N] for the muscle Jacobian ``L`` (m, nv) [m] and the torque ``tau`` (nv,) [Nm]
+        (Eq. 5.28)."""
         t0 = time.perf_counter()
         problem = self.build(L, tau)
         qp = qpsolvers.Problem(self._P_work, self._q_work, G=self._G, h=self._h, A=problem.A, b=problem.b)

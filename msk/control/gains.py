@@ -77,19 +77,25 @@ class ForceControlSettings:
     position_omega: float
 
 
-def _control_toml(robot: Robot) -> tuple[Path, dict[str, Any]]:
-    path = robot.file("control.toml")
-    if not path.is_file():
-        return path, {}
+def _control_toml(robot: Robot, control: str | Path | None = None) -> tuple[Path, dict[str, Any]]:
+    if control is None:
+        path = robot.file("control.toml")
+        if not path.is_file():
+            return path, {}
+    else:
+        path = Path(control)
+        if not path.is_file():
+            raise InputError(f"control file {str(path)!r} not found")
     try:
         return path, tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as e:
         raise RobotDescriptionError(path, None, f"not valid TOML: {e}") from e
 
 
-def ecu_period(robot: Robot) -> float:
-    """The robot's ECU period [s]: control.toml ``[periods] ecu``, else :data:`DEFAULT_PERIOD`."""
-    path, raw = _control_toml(robot)
+def ecu_period(robot: Robot, control: str | Path | None = None) -> float:
+    """The robot's ECU period [s]: control.toml ``[periods] ecu``, else :data:`DEFAULT_PERIOD`.
+    ``control`` is another control file to read instead of the robot's control.toml."""
+    path, raw = _control_toml(robot, control)
     val = raw.get("periods", {}).get("ecu", DEFAULT_PERIOD)
     if isinstance(val, bool) or not isinstance(val, int | float) or not val > 0:
         raise RobotDescriptionError(path, "periods.ecu", f"must be a positive number of seconds, got {val!r}")
@@ -110,13 +116,15 @@ def _read_overrides(path: Path, table: Any, where: str) -> dict[str, float]:
     return out
 
 
-def force_control_settings(robot: Robot) -> dict[str, ForceControlSettings]:
-    """Per-muscle design settings from control.toml ``[force_control]`` (robot.toml order of muscles).
+def force_control_settings(robot: Robot,
+                           control: str | Path | None = None) -> dict[str, ForceControlSettings]:
+    """Per-muscle design settings from control.toml ``[force_control]`` (robot.toml order of muscles);
+    ``control`` is another control file to read instead (e.g. ``robots/anthrob/control_shoulder.toml``).
 
     Precedence: ``[force_control.muscles.NAME]`` > ``[force_control.actuators.NAME]`` > ``[force_control]``
     > :data:`BUILTIN_SETTINGS`.  Malformed entries raise :class:`RobotDescriptionError` naming the field.
     """
-    path, raw = _control_toml(robot)
+    path, raw = _control_toml(robot, control)
     fc = raw.get("force_control", {})
     if not isinstance(fc, dict):
         raise RobotDescriptionError(path, "force_control", "expected a table")
@@ -261,11 +269,14 @@ def muscle_gains(design: Any, muscle: Muscle) -> MuscleGains:
 
 def design_robot(robot: Robot | str | Path, muscles: list[str] | None = None, *, period: float | None = None,
                  zeta: float | None = None, omega: float | None = None, pole3: float | None = None,
-                 operating_force: float | None = None, steps: bool = True) -> list[Any]:
+                 operating_force: float | None = None, steps: bool = True,
+                 control: str | Path | None = None) -> list[Any]:
     """Design the force controllers of ``muscles`` (default: all, robot.toml order) of ``robot``.
 
     Settings come from :func:`force_control_settings`; any keyword given here overrides them for every
-    designed muscle.  ``period`` [s] defaults to :func:`ecu_period`.  Returns the list of
+    designed muscle.  ``period`` [s] defaults to :func:`ecu_period`; ``control`` is a control file to read
+    instead of the robot's control.toml.  ``steps`` simulates the step responses of Fig. 5.3 (and checks the
+    saturation warning); without it only what the gains need is simulated.  Returns the list of
     :class:`~msk.control.force_design.ForceDesign`.  Raises :class:`InputError` for an unknown muscle and
     :class:`~msk.errors.DesignError` for an infeasible design.
     """
@@ -278,8 +289,8 @@ def design_robot(robot: Robot | str | Path, muscles: list[str] | None = None, *,
         raise InputError(f"unknown muscle {unknown[0]!r} for robot {r.name}; valid: "
                          f"{', '.join(r.muscle_names)}")
     names = [n for n in r.muscle_names if n in names]  # robot.toml order
-    T = ecu_period(r) if period is None else float(period)
-    settings = force_control_settings(r)
+    T = ecu_period(r, control) if period is None else float(period)
+    settings = force_control_settings(r, control)
     designs = []
     for name in names:
         s = settings[name]
@@ -305,11 +316,13 @@ def gain_set(robot: Robot, designs: list[Any], source: str = "") -> GainSet:
                    muscles=tuple(muscle_gains(d, robot.muscle(d.name)) for d in ds), source=source)
 
 
-def default_gains(robot: Robot | str | Path) -> GainSet:
-    """The gains designed from the robot's control.toml defaults, for every muscle (what
-    ``msk tune-force --robot R -o FILE`` writes; the simulator's gains when it is given no file)."""
+def default_gains(robot: Robot | str | Path, control: str | Path | None = None) -> GainSet:
+    """The gains designed from the robot's control.toml defaults (or those of the control file ``control``),
+    for every muscle: what ``msk tune-force --robot R -o FILE`` writes, and the simulator's gains when it
+    is given no gains file."""
     r = robot if isinstance(robot, Robot) else load_robot(robot)
-    return gain_set(r, design_robot(r, steps=False), source=f"defaults of {r.file('control.toml')}")
+    src = control if control is not None else r.file("control.toml")
+    return gain_set(r, design_robot(r, steps=False, control=control), source=f"defaults of {src}")
 
 
 # ------------------------------------------------------------------------------------------------- TOML

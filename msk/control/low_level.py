@@ -116,3 +116,30 @@ def ecu_law(mode, gains, setpoint, meas, state, dt):  # type: ignore[no-untyped-
     if not np.isfinite(v):
         return 0.0
     return _clamp(v, gains[G_VLIM])
+
+
+def ecu_gains(robot, gain_set=None):  # type: ignore[no-untyped-def]
+    """The (m x G) ECU gain array of a :class:`msk.control.gains.GainSet` (default: the robot's defaults,
+    :func:`msk.control.gains.default_gains`), with each muscle's force limits and voltage limit."""
+    if gain_set is None:
+        from msk.control.gains import default_gains
+
+        gain_set = default_gains(robot)
+    if gain_set.names != robot.muscle_names:
+        from msk.errors import InputError
+
+        raise InputError(f"the gains are for muscles {', '.join(gain_set.names)}, the robot {robot.name} has "
+                         f"{', '.join(robot.muscle_names)}")
+    m = len(robot.muscles)
+    g = np.zeros((m, G))
+    g[:, G_K0:G_K2 + 1] = gain_set.k
+    g[:, G_V] = gain_set.V
+    g[:, G_PD_KP] = gain_set.pd_kp
+    g[:, G_PD_KD] = gain_set.pd_kd
+    g[:, G_FFW] = gain_set.pd_ff
+    g[:, G_POS_KP] = gain_set.position_kp
+    g[:, G_POS_KD] = gain_set.position_kd
+    g[:, G_VLIM] = [mu.actuator.voltage_limit for mu in robot.muscles]
+    g[:, G_FMIN] = 0.0
+    g[:, G_FMAX] = [mu.force_max for mu in robot.muscles]
+    return g

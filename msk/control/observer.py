@@ -24,8 +24,9 @@ caller says so with ``new_sample``).  Two modes (control.toml ``[observer] mode`
 
 * ``predict`` (default): the latest sample is held and predicted forward to the current time with the
   estimated velocity over its age (time since capture: the configured latency, plus half a period for
-  the mean wait until the tick that reads it, plus the ticks since), ``y_pred = y (+) x2_hat age``, and the correction uses ``y_pred``.  The hold and the latency
-  then add no lag; for age < h1/h2 the error dynamics stay stable (trace -h1 + h2 age < 0, det h2).
+  the mean wait until the tick that reads it, plus the ticks since), ``y_pred = y (+) x2_hat age``,
+  and the correction uses ``y_pred``.  The hold and the latency then add no lag; for age < h1/h2 the
+  error dynamics stay stable (trace -h1 + h2 age < 0, det h2).
 * ``hold``: the latest sample is used as it is every tick (a zero-order hold).  Simple; the estimate lags
   the motion by about half a sample period plus the latency.
 """
@@ -154,7 +155,8 @@ class HighGainObserver:
             raise FaultError("sensor-nan", "observer: the joint measurement is not finite", source="observer")
         yy = skel.normalize(yy)
         if new_sample is None:
-            new_sample = self._y_last is None or not np.array_equal(yy[self._q_obs], self._y_last[self._q_obs])
+            new_sample = (self._y_last is None
+                          or not np.array_equal(yy[self._q_obs], self._y_last[self._q_obs]))
         if self._alpha is None:
             self._alpha = yy.copy()
             self._v = np.zeros(skel.nv)
@@ -194,7 +196,8 @@ class HighGainObserver:
             self._gamma0 = np.where(self._v_obs, g, 0.0)
         else:
             self._gamma0 = np.zeros(skel.nv)
-        return ObserverEstimate(alpha=_ro(alpha.copy()), v=_ro(v.copy()), dq=_ro(dq), new_sample=bool(new_sample))
+        return ObserverEstimate(alpha=_ro(alpha.copy()), v=_ro(v.copy()), dq=_ro(dq),
+                                new_sample=bool(new_sample))
 
     @property
     def alpha(self) -> Array:

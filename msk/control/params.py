@@ -181,7 +181,8 @@ class ControlParams:
         """The section ``section`` (``trajectory``, ``cfc``, ``backstepping``, ``dsc``, ``joint_friction``,
         ``muscle_friction``, ``observer``); an :class:`~msk.errors.InputError` naming the file if absent."""
         if section not in _SECTION_TOML:
-            raise InputError(f"unknown control-parameter section {section!r}; valid: {', '.join(_SECTION_TOML)}")
+            raise InputError(f"unknown control-parameter section {section!r}; "
+                             f"valid: {', '.join(_SECTION_TOML)}")
         val = getattr(self, section)
         if val is None:
             where = str(self.path) if self.path else f"the control parameters of {self.robot}"
@@ -249,6 +250,7 @@ _SECTION_KEYS = {
                                  "spacing"),
     "observer": ("h1", "h2", "joints", "mode", "latency"),
 }
+_KNOWN_TOP = frozenset({"periods", "trajectory", "cfc", "backstepping", "dsc", "adaptive", "observer"})
 _SHORT_KEYS = {
     "Kd": ("backstepping", "Kd"), "Lambda1": ("backstepping", "Lambda1"),
     "Lambda2": ("backstepping", "Lambda2"), "Lambda3": ("backstepping", "Lambda3"),
@@ -381,8 +383,8 @@ class _Fields:
         if section in self.created:
             given = ", ".join(k for k in self.overridden if k.startswith(section + "."))
             return InputError(f"override {given}: [{section}] is not in "
-                              f"{self.path or 'the control parameters'}, so the override must give all of it; "
-                              f"{fld}: {problem}")
+                              f"{self.path or 'the control parameters'}, so the override must give all "
+                              f"of it; {fld}: {problem}")
         if self.path is None:
             return InputError(f"control parameters of {self.ctx.robot_name}: {fld}: {problem}")
         return DataFileError(self.path, f"{fld}: {problem}")
@@ -428,9 +430,11 @@ class _Fields:
                     raise self.fail(f"{fld}.{key}", f"unknown muscle; the robot has {', '.join(names)}")
             missing = [n for n in names if n not in val]
             if missing:
-                raise self.fail(fld, f"missing muscle(s) {', '.join(missing)} (a table must give every muscle)")
+                raise self.fail(fld, f"missing muscle(s) {', '.join(missing)} "
+                                     "(a table must give every muscle)")
             return _ro([self.number(val[n], f"{fld}.{n}", **checks) for n in names])
-        return _ro(self._vector(val, len(names), fld, f"entries (one per muscle, m = {len(names)})", **checks))
+        what = f"entries (one per muscle, m = {len(names)})"
+        return _ro(self._vector(val, len(names), fld, what, **checks))
 
     def _vector(self, val: Any, n: int, fld: str, what: str, **checks: bool) -> Array:
         if isinstance(val, list):
@@ -498,12 +502,12 @@ def _parse(raw: Mapping[str, Any], path: Path | None, ctx: _Context,
     backstepping = None
     bs = r.table(raw, "backstepping")
     if bs is not None:
-        backstepping = BacksteppingGains(
-            Kd=r.per_dof(r.need(bs, "backstepping", "Kd"), "backstepping.Kd", positive=True),
-            Lambda1=r.per_dof(r.need(bs, "backstepping", "Lambda1"), "backstepping.Lambda1", positive=True),
-            Lambda2=r.per_muscle(r.need(bs, "backstepping", "Lambda2"), "backstepping.Lambda2", positive=True),
-            Lambda3=r.per_muscle(r.need(bs, "backstepping", "Lambda3"), "backstepping.Lambda3", positive=True),
-        )
+        def gain(key: str, per: Any) -> Array:
+            return per(r.need(bs, "backstepping", key), f"backstepping.{key}", positive=True)
+
+        backstepping = BacksteppingGains(Kd=gain("Kd", r.per_dof), Lambda1=gain("Lambda1", r.per_dof),
+                                         Lambda2=gain("Lambda2", r.per_muscle),
+                                         Lambda3=gain("Lambda3", r.per_muscle))
     dsc = None
     dt = r.table(raw, "dsc")
     if dt is not None:
@@ -515,9 +519,7 @@ def _parse(raw: Mapping[str, Any], path: Path | None, ctx: _Context,
         trajectory=pd("trajectory"), cfc=pd("cfc"), backstepping=backstepping, dsc=dsc,
         joint_friction=_joint_friction(r, raw), muscle_friction=_muscle_friction(r, raw),
         observer=_observer(r, raw),
-        extra=MappingProxyType({k: copy.deepcopy(v) for k, v in raw.items()
-                                if k not in {"periods", "trajectory", "cfc", "backstepping", "dsc", "adaptive",
-                                             "observer"}}),
+        extra=MappingProxyType({k: copy.deepcopy(v) for k, v in raw.items() if k not in _KNOWN_TOP}),
         overrides=overridden, _raw=MappingProxyType(copy.deepcopy(dict(raw))), _ctx=ctx, _created=created,
     )
 
@@ -558,7 +560,8 @@ def _muscle_friction(r: _Fields, raw: Mapping[str, Any]) -> AdaptiveFrictionPara
         return None
     fmax = np.array(r.ctx.force_max)
     if "bound" in tab and "bound_fraction" in tab:
-        raise r.fail(f"{toml}.bound_fraction", "give either bound [N] or bound_fraction (of force_max), not both")
+        raise r.fail(f"{toml}.bound_fraction",
+                     "give either bound [N] or bound_fraction (of force_max), not both")
     if "bound" in tab:
         lo, hi = r.pair(tab["bound"], f"{toml}.bound")
         lower, upper = np.full(fmax.shape, lo), np.full(fmax.shape, hi)
@@ -605,7 +608,8 @@ def _observer(r: _Fields, raw: Mapping[str, Any]) -> ObserverParams | None:
         if isinstance(lat, dict):
             for j, x in lat.items():
                 if j not in joints:
-                    raise r.fail(f"{toml}.latency.{j}", f"not an observed joint; observed: {', '.join(joints)}")
+                    raise r.fail(f"{toml}.latency.{j}",
+                                 f"not an observed joint; observed: {', '.join(joints)}")
                 latency[j] = r.number(x, f"{toml}.latency.{j}", nonneg=True)
         else:
             x = r.number(lat, f"{toml}.latency", nonneg=True)
@@ -621,5 +625,6 @@ def per_dof_array(value: Any, robot: Robot, fld: str, path: str | Path | None = 
                   positive: bool = False) -> Array:
     """Expand a per-DoF parameter (a scalar, a list of nv, or a table by joint name) to (nv,), with the
     rules and error messages of control.toml (``path``: the file to name in errors)."""
-    r = _Fields(Path(path) if path is not None else None, _Context.of(robot), MappingProxyType({}), frozenset())
+    r = _Fields(Path(path) if path is not None else None, _Context.of(robot), MappingProxyType({}),
+                frozenset())
     return r.per_dof(value, fld, positive=positive)

@@ -119,8 +119,9 @@ class RbfBank:
     ``lower``/``upper`` (n,) the physically consistent output bounds F_min/F_max of Eq. 7.31.
     """
 
-    def __init__(self, layout: RbfLayout, input_lower: ArrayLike, input_upper: ArrayLike, gamma: ArrayLike,
-                 sigma: ArrayLike, lower: ArrayLike, upper: ArrayLike, weights: ArrayLike | None = None) -> None:
+    def __init__(self, layout: RbfLayout, input_lower: ArrayLike, input_upper: ArrayLike,
+                 gamma: ArrayLike, sigma: ArrayLike, lower: ArrayLike, upper: ArrayLike,
+                 weights: ArrayLike | None = None) -> None:
         lo = np.atleast_1d(np.asarray(input_lower, dtype=float))
         n = lo.shape[0]
         hi = _per_net(input_upper, n, "input_upper")
@@ -152,8 +153,9 @@ class RbfBank:
 
     @classmethod
     def from_params(cls, p: AdaptiveFrictionParams, layout: RbfLayout | None = None) -> RbfBank:
-        """The bank of one friction compensator of control.toml (:class:`~msk.control.params.ControlParams`
-        ``joint_friction`` or ``muscle_friction``): its centres, spacing, input range, Gamma, sigma, bounds."""
+        """The bank of one friction compensator of control.toml
+        (:class:`~msk.control.params.ControlParams` ``joint_friction`` or ``muscle_friction``): its centres,
+        spacing, input range, Gamma, sigma and bounds."""
         if layout is None:
             layout = RbfLayout.log(p.centres) if p.spacing == "log" else RbfLayout.linear(p.centres)
         return cls(layout, p.input_lower, p.input_upper, p.gamma, p.sigma, p.lower, p.upper)

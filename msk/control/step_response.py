@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numba
 import numpy as np
@@ -217,3 +219,46 @@ def simulate_force_step(muscle: Muscle, law: int, gains: tuple[float, ...] | Arr
         a.setflags(write=False)
     return StepResponse(f0=float(f0), f1=float(f1), t=t, force=f, voltage=va, command=vc, current=i,
                         velocity=w, voltage_limit=vlim, figures=figs)
+
+
+def plot_steps(designs: list[Any], path: str | Path, dpi: int = 110) -> Path:
+    """A PNG of Fig. 5.3: for each design (a :class:`~msk.control.force_design.ForceDesign` with simulated
+    steps) the 5 -> 10 N and 5 -> 80 N force steps (top row) and their voltages (bottom row), state
+    feedback and PD baseline side by side.  Uses matplotlib's Agg backend; returns the path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [d for d in designs if d.steps]
+    if not rows:
+        raise ValueError("no simulated steps to plot")
+    fig, axes = plt.subplots(2 * len(rows), 2, figsize=(11, 4.6 * len(rows)), squeeze=False,
+                             gridspec_kw={"height_ratios": [2, 1] * len(rows)})
+    for r, d in enumerate(rows):
+        for c, key in enumerate(("small", "large")):
+            ss, pd = d.steps[key], d.pd_steps[key]
+            axf, axv = axes[2 * r, c], axes[2 * r + 1, c]
+            t_end = float(ss.t[-1])
+            pre = -0.04 * t_end
+            axf.plot([pre, 0.0, 0.0, t_end], [ss.f0, ss.f0, ss.f1, ss.f1], "k--", lw=0.9, label="reference")
+            for resp, lw, name in ((ss, 1.6, "state feedback"), (pd, 1.3, "PD + FFW")):
+                axf.plot(np.r_[pre, resp.t], np.r_[resp.f0, resp.force], lw=lw,
+                         label=f"{name} (rise {resp.figures.rise_time * 1e3:.0f} ms)")
+            axf.set_title(f"{d.name}: {ss.f0:g} N -> {ss.f1:g} N")
+            axf.set_ylabel("force [N]")
+            axf.grid(alpha=0.3)
+            axf.legend(loc="lower right", fontsize=8)
+            axv.plot(ss.t, ss.voltage, lw=1.2, drawstyle="steps-post", label="state feedback")
+            axv.plot(pd.t, pd.voltage, lw=1.0, drawstyle="steps-post", label="PD + FFW")
+            axv.axhline(ss.voltage_limit, color="0.5", lw=0.8, ls=":")
+            axv.axhline(-ss.voltage_limit, color="0.5", lw=0.8, ls=":")
+            axv.set_ylabel("voltage [V]")
+            axv.set_xlabel("time [s]")
+            axv.grid(alpha=0.3)
+    fig.suptitle("Force steps on the non-linear muscle (length fixed, voltage limit, Eq. 4.26 gearbox)")
+    fig.tight_layout()
+    p = Path(path)
+    fig.savefig(p, dpi=dpi)
+    plt.close(fig)
+    return p

@@ -14,7 +14,7 @@ phi'' + D phi' + (P / 2) phi = (P / 2) phi_target, as in the thesis, which uses 
 
     traj = load_trajectory("default", robot)            # robots/NAME/trajectories/default.toml
     gen = traj.generator(dt=5e-3)
-    ref = gen.at(k)                                     # Reference(t, rep, alpha, v, a, target) at host tick k
+    ref = gen.at(k)                                     # Reference(t, rep, alpha, v, a, target) at tick k
     samples = traj.sample(5e-3)                         # the whole run as arrays
 
 File format (TOML)::
@@ -22,7 +22,7 @@ File format (TOML)::
     name = "sphere5-step45"        # optional (default: the file name)
     duration = 10.0                # one repetition [s]
     repetitions = 2                # optional (default 1)
-    P = 5.0                        # optional: override control.toml [trajectory] (scalar, nv list, or by joint)
+    P = 5.0                        # optional: overrides control.toml [trajectory] (scalar, nv list, table)
     D = 4.0
     [start]                        # optional: the reference at t = 0 (joints left out: the neutral pose)
     ball = { axis = [0.0, 0.0, 1.0], angle = 0.0 }
@@ -80,7 +80,8 @@ class Reference:
     """The reference at host tick ``k``: time ``t`` [s], repetition ``rep`` (from 0), configuration
     ``alpha`` (nq,), velocity ``v`` (nv,) [rad/s] and acceleration ``a`` (nv,) [rad/s^2] (moving frame for
     spherical joints), and the active ``target`` (nq,).  ``v`` is the backward difference of ``alpha``:
-    ``alpha_k = alpha_{k-1} (+) v_k dt``; ``a`` the forward difference of ``v``: ``v_{k+1} = v_k + dt a_k``."""
+    ``alpha_k = alpha_{k-1} (+) v_k dt``; ``a`` the forward difference of ``v``:
+    ``v_{k+1} = v_k + dt a_k``."""
 
     k: int
     t: float
@@ -129,7 +130,8 @@ class Trajectory:
         if np.shape(self.start) != (nq,) or any(np.shape(p.alpha) != (nq,) for p in self.poses):
             raise InputError(f"trajectory {self.name}: start and pose configurations need {nq} entries")
         if np.shape(self.P) != (nv,) or np.shape(self.D) != (nv,):
-            raise InputError(f"trajectory {self.name}: P and D need {nv} entries (one per velocity component)")
+            raise InputError(f"trajectory {self.name}: P and D need {nv} entries "
+                             "(one per velocity component)")
         if not self.poses:
             raise InputError(f"trajectory {self.name}: at least one pose is needed")
         ts = [p.t for p in self.poses]
@@ -189,7 +191,8 @@ class ReferenceGenerator:
         self.trajectory = trajectory
         self.dt = _check_dt(dt)
         if self.dt > trajectory.duration:
-            raise InputError(f"the reference period dt = {dt} s exceeds the repetition ({trajectory.duration} s)")
+            raise InputError(f"the reference period dt = {dt} s exceeds the repetition "
+                             f"({trajectory.duration} s)")
         self._skel = trajectory.skeleton
         self._ticks_rep = trajectory.ticks_per_repetition(self.dt)
         self._switch = np.array([round(p.t / self.dt) for p in trajectory.poses])
@@ -376,8 +379,8 @@ def _parse(raw: dict[str, Any], path: Path, robot: Robot, params: ControlParams 
             params = load_control_params(robot)
         if params.trajectory is None:
             where = params.path or robot.file("control.toml")
-            raise InputError(f"{path}: no filter gains: give P and D in the trajectory file or a [trajectory] "
-                             f"section (P, D) in {where}")
+            raise InputError(f"{path}: no filter gains: give P and D in the trajectory file or a "
+                             f"[trajectory] section (P, D) in {where}")
         gains.setdefault("P", params.trajectory.P)
         gains.setdefault("D", params.trajectory.D)
     return Trajectory(name=name, skeleton=skel, start=_ro(start), poses=tuple(poses), duration=duration,
@@ -401,8 +404,8 @@ def _pose_config(r: _Reader, tab: dict[str, Any], where: str, base: Array, robot
             alpha[j.idx_q:j.idx_q + 4] = _rotation(r, val, fld)
         else:
             if not isinstance(val, int | float) or isinstance(val, bool):
-                raise r.fail(fld, f"a {j.kind} joint takes a number [{'rad' if j.kind == 'revolute' else 'm'}], "
-                                  f"got {val!r}")
+                unit = "rad" if j.kind == "revolute" else "m"
+                raise r.fail(fld, f"a {j.kind} joint takes a number [{unit}], got {val!r}")
             x = r.number(val, fld)
             rng = robot.ranges.get(j.name)
             if rng is not None and not rng.defaulted and not (rng.lower <= x <= rng.upper):
@@ -431,7 +434,8 @@ def _rotation(r: _Reader, val: Any, fld: str) -> Array:
                                               "with w the real part")
         qt = qt / norm
     else:
-        raise r.fail(fld, f"expected exactly axis and angle, or quaternion; got {', '.join(sorted(keys)) or 'nothing'}")
+        got = ", ".join(sorted(keys)) or "nothing"
+        raise r.fail(fld, f"expected exactly axis and angle, or quaternion; got {got}")
     return quat.to_pinocchio(quat.hemisphere(qt))
 
 

@@ -70,7 +70,8 @@ def classify(path: str | Path) -> str:
         if _looks_like_tune_force(doc):
             return TUNE_FORCE
         raise DataFileError(p, "a JSON document that is neither a tune-force result ({\"period\", "
-                               "\"muscles\": [{\"name\", \"step\", ...}]}) nor a fitted model's metadata.json")
+                               "\"muscles\": [{\"name\", \"step\", ...}]}) nor a fitted model's "
+                               "metadata.json")
     if doc is not None:
         raise DataFileError(p, f"a JSON {type(doc).__name__}, not a run log, model or tune-force document")
     what = "a text file" if _is_text(head) else "a binary file that is not Parquet"
@@ -169,7 +170,8 @@ def load_model_dir(path: str | Path) -> ModelArtifact:
                 if k not in ("schema", "metrics") and isinstance(v, str | int | float | bool)}
     for k, v in meta.items():  # one level of nested settings, e.g. {"fit": {"force_band": 1.0}}
         if isinstance(v, dict) and k != "metrics":
-            settings.update({f"{k}.{kk}": vv for kk, vv in v.items() if isinstance(vv, str | int | float | bool)})
+            settings.update({f"{k}.{kk}": vv for kk, vv in v.items()
+                             if isinstance(vv, str | int | float | bool)})
     return ModelArtifact(d, str(meta.get("robot", "")), str(schema), metrics, plots, settings, summary, notes)
 
 
@@ -216,12 +218,14 @@ def step_figures(step: Any) -> list[tuple[str, dict[str, Any]]]:
     if isinstance(step, dict):
         if any(k in step for k in STEP_FIGURES):
             return [("", step)]
-        return [(str(k), v) for k, v in step.items() if isinstance(v, dict) and any(f in v for f in STEP_FIGURES)]
+        return [(str(k), v) for k, v in step.items()
+                if isinstance(v, dict) and any(f in v for f in STEP_FIGURES)]
     if isinstance(step, list):
         out = []
         for i, v in enumerate(step):
             if isinstance(v, dict):
-                label = v.get("label") or (f"{v['from']}->{v['to']} N" if "from" in v and "to" in v else str(i))
+                label = v.get("label") or (f"{v['from']}->{v['to']} N" if "from" in v and "to" in v
+                                           else str(i))
                 out.append((str(label), v))
         return out
     return []
@@ -256,7 +260,8 @@ class Report:
         return sorted(self.runs, key=lambda r: r.rank)
 
     def to_json(self) -> dict[str, Any]:
-        """``{"runs": [{"log", "controller", "robot", "metrics", ...}], "models": [...], "force_tuning": [...]}``.
+        """The document of ``msk report --json``: ``{"runs": [{"log", "controller", "robot", "metrics",
+        ...}], "models": [...], "force_tuning": [...]}``.
 
         ``runs`` keep the order of the command line; each has its ``rank`` (1 = best, :func:`rank_key`)
         and ``label``.  ``models`` and ``force_tuning`` appear only when such inputs were given.
@@ -281,7 +286,8 @@ def run_labels(logs: list[RunLog]) -> list[str]:
 
 
 def build_report(paths: list[str | Path]) -> Report:
-    """Classify and load every input (all are checked before any figure is computed), then analyse the runs."""
+    """Classify and load every input (all are checked before any figure is computed), then analyse the
+    runs."""
     kinds = [(Path(p), classify(p)) for p in paths]
     logs = [read_run_log(p) for p, k in kinds if k == RUN]
     models = [load_model_dir(p) for p, k in kinds if k == MODEL]

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import base64
 import html
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -20,8 +20,8 @@ if TYPE_CHECKING:
     from msk.report.tables import TableSpec
 
 _CSS = """
-body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; margin: 2em auto; max-width: 72em;
-       padding: 0 1.5em; color: #1d2329; line-height: 1.45; }
+body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; margin: 2em auto;
+       max-width: 72em; padding: 0 1.5em; color: #1d2329; line-height: 1.45; }
 h1 { font-size: 1.7em; margin-bottom: 0.2em; } h2 { border-bottom: 1px solid #d0d7de; padding-bottom: 0.2em;
 margin-top: 2em; } h3 { margin-bottom: 0.3em; }
 .meta { color: #57606a; font-size: 0.92em; }
@@ -86,7 +86,7 @@ def render_html(report: Report, plots: list[Plot]) -> str:
     from msk import __version__
     from msk.report.tables import model_table, run_tables, tuning_table
 
-    created = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    created = datetime.now(UTC).isoformat(timespec="seconds")
     body = ["<h1>msk report</h1>",
             f'<p class="meta">Generated {_e(created)} by msk {_e(__version__)}: '
             f"{len(report.runs)} run(s), {len(report.models)} fitted model(s), "
@@ -99,7 +99,8 @@ def render_html(report: Report, plots: list[Plot]) -> str:
                     f"target {_e(s['target'] or '?')}, {s['duration']:.2f} s, {s['rows']} periods, "
                     f"exit {_e(s.get('exit_reason') or 'not recorded')})</li>")
     for m in report.models:
-        body.append(f"<li>fitted model: {_e(m.path)} (robot {_e(m.robot or '?')}, {len(m.metrics)} muscles)</li>")
+        body.append(f"<li>fitted model: {_e(m.path)} (robot {_e(m.robot or '?')}, "
+                    f"{len(m.metrics)} muscles)</li>")
     for t in report.tunings:
         body.append(f"<li>force-controller design: {_e(t.path)} ({len(t.muscles)} muscles)</li>")
     body.append("</ul>")
@@ -118,13 +119,15 @@ def render_html(report: Report, plots: list[Plot]) -> str:
             body.append(table_html(model_table(m)))
             if m.settings:
                 body.append("<table><thead><tr><th>setting</th><th>value</th></tr></thead><tbody>"
-                            + "".join(f"<tr><td>{_e(k)}</td><td>{_e(v)}</td></tr>" for k, v in m.settings.items())
+                            + "".join(f"<tr><td>{_e(k)}</td><td>{_e(v)}</td></tr>"
+                                      for k, v in m.settings.items())
                             + "</tbody></table>")
             if m.summary:
                 body.append(f"<pre>{_e(m.summary)}</pre>")
             for png in m.plots:
-                body.append(figure_html(png, f"{png.name}: plot written by msk fit-jacobian into {m.path.name} "
-                                             "(fitted against measured lengths, Jacobian sweeps).", png.stem))
+                caption = (f"{png.name}: plot written by msk fit-jacobian into {m.path.name} (fitted against "
+                           "measured lengths, Jacobian sweeps).")
+                body.append(figure_html(png, caption, png.stem))
     if report.tunings:
         body.append("<h2>Force controllers</h2>")
         body += [table_html(tuning_table(t)) for t in report.tunings]

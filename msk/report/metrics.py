@@ -91,7 +91,8 @@ def rotation_vectors(q: Array) -> Array:
 # ------------------------------------------------------------------------------------------------ columns
 
 def joint_columns(joint: dict[str, Any], prefix: str) -> list[str]:
-    """Columns of one joint: ``q``-like prefixes give w/x/y/z (spherical) or the bare name, ``v``-like x/y/z."""
+    """Columns of one joint: ``q``/``q_ref`` give .w/.x/.y/.z (spherical) or the bare name, ``v``/``v_ref``
+    .x/.y/.z."""
     name, spherical = joint["name"], joint.get("kind") == "spherical"
     if not spherical:
         return [f"{prefix}.{name}"]
@@ -185,7 +186,8 @@ def error_series(frame: pd.DataFrame, joints: list[dict[str, Any]] | None) -> Er
 
 
 def _joint_angle(frame: pd.DataFrame, joint: dict[str, Any]) -> Array:
-    return geodesic_angles(_block(frame, joint_columns(joint, "q")), _block(frame, joint_columns(joint, "q_ref")))
+    return geodesic_angles(_block(frame, joint_columns(joint, "q")),
+                           _block(frame, joint_columns(joint, "q_ref")))
 
 
 def _stats(x: Array | None) -> tuple[float | None, float | None]:

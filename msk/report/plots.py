@@ -166,8 +166,10 @@ def plot_trajectory(run: AnalysedRun, path: Path) -> Plot:
     if rev:
         parts.append("the angle of each revolute joint")
     return Plot(path, f"{run.label}: joint trajectories",
-                f"Run {run.label} ({run.summary['controller'] or 'controller unknown'}, {run.summary['robot']}): "
-                f"reference (dashed) and measured (solid) {' and '.join(parts)} over time; dotted vertical lines "
+                f"Run {run.label} ({run.summary['controller'] or 'controller unknown'}, "
+                f"{run.summary['robot']}): "
+                f"reference (dashed) and measured (solid) {' and '.join(parts)} over time; dotted "
+                "vertical lines "
                 "mark the start of each repetition of the trajectory (as Fig. 6.7 and 8.4-8.8, top).")
 
 
@@ -250,9 +252,11 @@ def plot_forces(run: AnalysedRun, path: Path) -> Plot | None:
                 f"({', '.join(active) or 'none'}) and the inactive ones that hold the force floor "
                 f"({', '.join(inactive) or 'none'})"
                 + (", and the motor voltage of each muscle in the same colour (bottom)" if volt else "")
-                + " (as Fig. 6.6). A muscle is active when its reference rises more than max(1 N, 10 % of the "
+                + " (as Fig. 6.6). A muscle is active when its reference rises more than max(1 N, "
+                  "10 % of the "
                 "largest rise) above the floor."
-                + (f" Largest force-tracking RMSE: {worst['muscle']}, {worst['rmse']:.3f} N." if worst else ""))
+                + (f" Largest force-tracking RMSE: {worst['muscle']}, {worst['rmse']:.3f} N." if worst
+                   else ""))
 
 
 def plot_comparison(runs: list[AnalysedRun], path: Path) -> Plot:
@@ -262,7 +266,8 @@ def plot_comparison(runs: list[AnalysedRun], path: Path) -> Plot:
                                                                       else [])
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(max(7.0, 2.0 + 1.1 * len(runs) * 2), 0.8 + 2.4 * len(quantities)), layout="constrained")
+    fig = Figure(figsize=(max(7.0, 2.0 + 2.2 * len(runs)), 0.8 + 2.4 * len(quantities)),
+                 layout="constrained")
     axes = fig.subplots(len(quantities), 2, squeeze=False)
     reps = sorted({m["rep"] for r in runs for m in r.summary["metrics"]})
     width = 0.8 / max(1, len(reps))
@@ -330,7 +335,8 @@ def plot_tasks(report: Report, out_dir: Path) -> list[PlotTask]:
     for i, run in enumerate(report.runs, start=1):
         stem = f"run{i:02d}-{slug(run.label)}"
         tasks += [
-            (f"{run.label}: trajectory", lambda r=run, s=stem: plot_trajectory(r, out_dir / f"{s}-trajectory.png")),
+            (f"{run.label}: trajectory",
+             lambda r=run, s=stem: plot_trajectory(r, out_dir / f"{s}-trajectory.png")),
             (f"{run.label}: errors", lambda r=run, s=stem: plot_errors(r, out_dir / f"{s}-errors.png")),
             (f"{run.label}: forces", lambda r=run, s=stem: plot_forces(r, out_dir / f"{s}-forces.png")),
         ]

@@ -13,7 +13,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -52,8 +52,10 @@ def fmt(x: Any, spec: str = ".4f") -> str:
     return str(x)
 
 
-def _mark_best(spec: TableSpec, values: list[list[float | None]], groups: list[Any], cols: Sequence[int]) -> None:
-    """Mark, per column and per group (e.g. a repetition), the smallest value when two or more rows compete."""
+def _mark_best(spec: TableSpec, values: list[list[float | None]], groups: list[Any],
+               cols: Sequence[int]) -> None:
+    """Mark, per column and per group (e.g. a repetition), the smallest value when two or more rows
+    compete."""
     for c in cols:
         by_group: dict[Any, list[tuple[float, int]]] = {}
         for r, (g, row) in enumerate(zip(groups, values, strict=True)):
@@ -102,7 +104,8 @@ def tracking_table(runs: list[AnalysedRun]) -> TableSpec:
     _mark_best(spec, values, groups, range(n, n + len(keys)))
     spec.caption = (
         "Runs ranked by the mean over repetitions of mean ‖dq‖ (1 = best); * marks the best figure of each "
-        "column among the runs of one robot, per repetition. ‖dq‖: norm of the Eq. 5.23 error over all joints; "
+        "column among the runs of one robot, per repetition. ‖dq‖: norm of the Eq. 5.23 error over "
+        "all joints; "
         "‖dv‖: norm of v_ref - v over all joints"
         + ("; angle: geodesic angle 2 atan2(|ε|, |η|) between measured and reference quaternion "
            "(the largest of the spherical joints at each period)." if with_angle else
@@ -127,8 +130,10 @@ def joints_table(runs: list[AnalysedRun]) -> TableSpec:
             values.append([None] * 4 + [j[k] for k in keys])
             groups.append((j["rep"], j["joint"], run.summary["robot"]))
     _mark_best(spec, values, groups, range(4, 4 + len(keys)))
-    spec.caption = ("Per joint: ‖dq‖ and ‖dv‖ of the joint's own components (|q_ref - q| for a revolute joint), "
-                    "the geodesic angle for a spherical joint; * marks the best run per repetition and joint.")
+    spec.caption = ("Per joint: ‖dq‖ and ‖dv‖ of the joint's own components (|q_ref - q| for a revolute "
+                    "joint), "
+                    "the geodesic angle for a spherical joint; * marks the best run per repetition "
+                    "and joint.")
     return spec
 
 
@@ -144,8 +149,10 @@ def muscles_table(runs: list[AnalysedRun]) -> TableSpec:
                               fmt(m["rmse"], ".3f"), fmt(m["mae"], ".3f"), fmt(m["max_error"], ".3f"),
                               fmt(m["ref_max"], ".2f")])
     spec.caption = ("Measured force against the commanded force_ref of each muscle over the whole run. "
-                    "Active: the reference rises more than max(1 N, 10 % of the largest rise) above the run's "
-                    "force floor (the force_min the force distribution keeps); inactive muscles hold the floor.")
+                    "Active: the reference rises more than max(1 N, 10 % of the largest rise) "
+                    "above the run's "
+                    "force floor (the force_min the force distribution keeps); inactive muscles "
+                    "hold the floor.")
     return spec
 
 
@@ -166,12 +173,15 @@ def health_table(runs: list[AnalysedRun]) -> TableSpec:
         qp_txt = DASH if qp is None else (f"{qp['count']} ({100 * qp['fraction']:.1f} %)"
                                           if qp.get("fraction") is not None else str(qp["count"]))
         spec.rows.append([run.label, s.get("exit_reason") or DASH, fmt(s["duration"], ".2f"), str(s["rows"]),
-                          qp_txt, _ms(tm and tm.get("p50")), _ms(tm and tm.get("p99")), _ms(tm and tm.get("max")),
+                          qp_txt, _ms(tm and tm.get("p50")), _ms(tm and tm.get("p99")),
+                          _ms(tm and tm.get("max")),
                           fmt(tm.get("overruns")) if tm else DASH])
         if s.get("nonfinite_rows"):
-            notes.append(f"{run.label}: {s['nonfinite_rows']} periods with non-finite errors, left out of the "
+            notes.append(f"{run.label}: {s['nonfinite_rows']} periods with non-finite errors, left out of "
+                         "the "
                          "means and maxima")
-    spec.caption = ("QP fallbacks: periods where the force distribution (Eq. 5.28) fell back to bounded least "
+    spec.caption = ("QP fallbacks: periods where the force distribution (Eq. 5.28) fell back to bounded "
+                    "least "
                     "squares. Latency: the high-level control step; overruns: steps longer than the period. "
                     "A dash: the log does not record it." + ("".join(" " + n + "." for n in notes)))
     return spec
@@ -190,14 +200,16 @@ def model_table(model: ModelArtifact) -> TableSpec:
     spec.numeric = [False, False, True, True, True, True, True] + [True] * len(extra)
     for m in model.metrics:
         spec.rows.append([str(m.get("name", "?")), str(m.get("model", DASH)), fmt(m.get("n_train")),
-                          fmt(m.get("n_val")), fmt(_num(m.get("rmse")), ".3e"), fmt(_num(m.get("mae")), ".3e"),
+                          fmt(m.get("n_val")), fmt(_num(m.get("rmse")), ".3e"),
+                          fmt(_num(m.get("mae")), ".3e"),
                           fmt(_num(m.get("r2")), ".4f")] + [fmt(_num(m.get(k)), ".3e") for k in extra])
     if model.metrics:
         avg = [_avg(model.metrics, k) for k in ("rmse", "mae", "r2", *extra)]
         spec.sections.add(len(spec.rows))
         spec.rows.append(["average", "", "", "", fmt(avg[0], ".3e"), fmt(avg[1], ".3e"), fmt(avg[2], ".4f")]
                          + [fmt(a, ".3e") for a in avg[3:]])
-    spec.caption = ("Validation metrics of each muscle-length model as Table 4.2: samples used for training and "
+    spec.caption = ("Validation metrics of each muscle-length model as Table 4.2: samples used for training "
+                    "and "
                     "validation, RMSE and mean absolute error of the length [m], R²."
                     + "".join(f" Note: {n}." for n in model.notes))
     return spec
@@ -226,7 +238,8 @@ def tuning_table(tuning: ForceTuning) -> TableSpec:
     for m in tuning.muscles:
         spec.sections.add(len(spec.rows))
         first = True
-        sets = {design: dict(step_figures(m.get(key))) for design, key in (("state space", "step"), ("PD", "pd"))}
+        sets = {design: dict(step_figures(m.get(key)))
+                for design, key in (("state space", "step"), ("PD", "pd"))}
         labels = list(dict.fromkeys(label for figs in sets.values() for label in figs))
         for label in labels:  # one step after the other, the state-space design above its PD baseline
             for design, figs_by_label in sets.items():
@@ -239,7 +252,8 @@ def tuning_table(tuning: ForceTuning) -> TableSpec:
                 groups.append((m.get("name"), label))
                 first = False
     _mark_best(spec, values, groups, [3, 5])  # rise and settling time: faster is better
-    spec.caption = ("Step responses of each muscle's force loop on the non-linear muscle (msk tune-force): rise "
+    spec.caption = ("Step responses of each muscle's force loop on the non-linear muscle (msk tune-force): "
+                    "rise "
                     "time 10-90 %, overshoot, settling time 2 %, steady-state error, peak voltage; the "
                     "state-space design against the PD baseline, * marks the faster.")
     return spec
@@ -273,7 +287,8 @@ def report_tables(report: Report) -> list[TableSpec]:
 
 
 def to_rich(spec: TableSpec) -> Table:
-    """A rich Table: best cells bold green with a trailing ``*`` (so pipes keep the mark), groups separated."""
+    """A rich Table: best cells bold green with a trailing ``*`` (so pipes keep the mark), groups
+    separated."""
     from rich import box
     from rich.markup import escape
     from rich.table import Table

@@ -172,6 +172,7 @@ class Plant:
         self._theta_prev = np.full(m, np.nan)
         self._f_max_bound = 20.0 * np.array([mu.force_max for mu in robot.muscles]) + 100.0
         self.state = PlantState(0.0, sk.neutral(), np.zeros(sk.nv), np.zeros(m), np.zeros(m), np.zeros(m))
+        self._t0, self._ticks = 0.0, 0
         self._update_geometry()
 
     # ---- construction ---------------------------------------------------------------------------------
@@ -289,6 +290,7 @@ class Plant:
                           for mu, fi, li, l0 in zip(self.robot.muscles, f, self.l, self._mp[:, kn.MP_L0],
                                                     strict=True)])
         self.state = PlantState(float(t), a, vv, np.zeros(self.m), theta, np.zeros(self.m))
+        self._t0, self._ticks = float(t), 0
         self.ecu_state[:] = 0.0
         self._theta_prev[:] = np.nan
         self._forces()
@@ -358,6 +360,8 @@ class Plant:
                     raise FaultError("diverged", f"simulation stopped at t = {s.t:.4f} s: {what} "
                                                  "(joint velocity or muscle force beyond its bound)", t=s.t,
                                      source="sim")
+            self._ticks += 1
+            s.t = self._t0 + self._ticks * dt   # no drift from summing h
             rec.t[k] = s.t
             rec.alpha[k] = s.alpha
             rec.v[k] = s.v

@@ -1,0 +1,154 @@
+"""The sampling procedure of Section 4.3.2: every muscle held at a force setpoint by its ECU's force control
+while the limb moves through the workspace; samples of (q, theta, f) recorded at a fixed rate into a
+session/1 file.
+
+Written once against the backend interface: on the simulator a :class:`msk.sim.hand.WorkspaceHand`
+moves the limb (the ``driver``); on a real robot a person does.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from msk.collect.session import SessionWriter
+from msk.collect.workspace import Workspace
+from msk.control import low_level as ll
+from msk.control.backend import Backend, Measurement
+from msk.errors import FaultError, InputError
+
+
+@dataclass
+class CollectSummary:
+    """What a session recorded: rows, coverage (share of workspace cells visited), robot-time duration [s],
+    wall time [s], the share of rows with every force inside the band, and how it ended."""
+
+    path: str
+    rows: int
+    coverage: float
+    cells_visited: int
+    cells_total: int
+    duration: float
+    wall_time: float
+    in_band: float
+    force_setpoint: float
+    force_band: float
+    rate_hz: float
+    exit_reason: str = "completed"
+    fault: dict[str, Any] | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dict(self.__dict__)
+        d.update(d.pop("extra"))
+        return d
+
+
+def collect_settings(robot) -> dict[str, float]:  # type: ignore[no-untyped-def]
+    """The ``[collect]`` table of the robot's control.toml (force_omega [rad/s], hand_speed [rad/s])."""
+    import tomllib
+
+    path = robot.file("control.toml")
+    if not path.is_file():
+        return {}
+    try:
+        tab = tomllib.loads(path.read_text()).get("collect", {})
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(f"{path}: not valid TOML: {e}") from e
+    out: dict[str, float] = {}
+    for key in ("force_omega", "hand_speed"):
+        if key in tab:
+            val = tab[key]
+            if isinstance(val, bool) or not isinstance(val, int | float) or val <= 0:
+                raise InputError(f"{path}: collect.{key}: expected a positive number, got {val!r}")
+            out[key] = float(val)
+    return out
+
+
+def collect_gains(robot) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """ECU gains for sampling: the robot's force-control design with ``[collect] force_omega`` if given."""
+    settings = collect_settings(robot)
+    if "force_omega" not in settings:
+        return ll.ecu_gains(robot)
+    from msk.control.gains import design_robot, gain_set
+
+    return ll.ecu_gains(robot, gain_set(robot, design_robot(robot, omega=settings["force_omega"], steps=False),
+                                        source="control.toml [collect]"))
+
+
+def record_session(backend: Backend, path: str | Path, duration: float, rate: float, force: float,
+                   source: str, alpha0: np.ndarray | None = None, gains: np.ndarray | None = None,
+                   driver: Callable[[float, Measurement], None] | None = None, force_band: float = 1.0,
+                   progress: Callable[[CollectSummary], None] | None = None,
+                   metadata: dict[str, Any] | None = None) -> CollectSummary:
+    """Record a session of ``duration`` [s] at ``rate`` [Hz] with every muscle force-controlled at ``force``
+    [N], writing ``path`` as it goes (an interruption keeps every row written before it).
+
+    ``gains`` (m x G) default to :func:`collect_gains` (the state-space force control of msk tune-force);
+    ``driver(t, measurement)`` runs before every high-level period (the simulated hand).
+    """
+    robot = backend.robot
+    if not duration > 0:
+        raise InputError(f"--duration must be positive, got {duration}")
+    host_rate = 1.0 / backend.host_period
+    if not rate > 0 or rate > host_rate:
+        raise InputError(f"--rate must be in (0, {host_rate:g}] Hz (the host rate), got {rate}")
+    every = host_rate / rate
+    if abs(every - round(every)) > 1e-6:
+        raise InputError(f"--rate {rate:g} Hz must divide the host rate {host_rate:g} Hz")
+    every = int(round(every))
+    fmaxs = np.array([mu.force_max for mu in robot.muscles])
+    if force > fmaxs.min():
+        raise InputError(f"--force {force} N exceeds the smallest force_max ({fmaxs.min()} N)")
+    if force < 0:
+        raise InputError(f"--force must not be negative, got {force}")
+    ws = Workspace(robot)
+    g = collect_gains(robot) if gains is None else gains
+    n_periods = int(round(duration * host_rate))
+    summary = CollectSummary(str(path), 0, 0.0, 0, ws.n_cells, 0.0, 0.0, 0.0, force, force_band, rate)
+    visited: set[int] = set()
+    in_band = 0
+    wall0 = time.perf_counter()
+    meta = {"msk.force_band": str(force_band), "msk.duration": str(float(duration))}
+    meta.update(metadata or {})
+    writer = SessionWriter(path, robot, rate, force, source, extra_metadata=meta)
+    try:
+        meas = backend.start(alpha0, forces=force)
+        backend.configure(ll.MODE_FORCE_SS, g)
+        backend.command(np.full(len(robot.muscles), force))
+        t_start = meas.t
+        for k in range(n_periods):
+            if driver is not None:
+                driver(meas.t, meas)
+            meas = backend.step()
+            if (k + 1) % every == 0:
+                writer.write(meas.t - t_start, meas.alpha, meas.theta, meas.force, meas.current)
+                visited.add(ws.cell(meas.alpha))
+                if np.all(np.abs(meas.force - force) <= force_band):
+                    in_band += 1
+                summary.rows = writer.rows
+                summary.duration = meas.t - t_start
+                summary.cells_visited = len(visited)
+                summary.coverage = len(visited) / max(ws.n_cells, 1)
+                summary.in_band = in_band / max(summary.rows, 1)
+                if progress is not None:
+                    progress(summary)
+    except KeyboardInterrupt:
+        summary.exit_reason = "interrupted"
+    except FaultError as e:
+        summary.exit_reason = "fault"
+        summary.fault = {"kind": e.kind, "message": e.message, "t_detected": e.t, "source": e.source}
+    finally:
+        try:
+            writer.update_metadata({"msk.exit_reason": summary.exit_reason, "msk.rows": str(writer.rows)})
+        finally:
+            writer.close()
+            backend.shutdown()
+    summary.rows = writer.rows_written
+    summary.wall_time = time.perf_counter() - wall0
+    return summary

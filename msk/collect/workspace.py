@@ -1,0 +1,148 @@
+"""The workspace a sampling session explores and a fitted model covers (design.md "Joint ranges").
+
+A revolute joint ranges over [lower, upper]; a spherical joint's child frame axis ``a`` may tilt up to
+``cone`` from its rest direction and twist about it within [twist_lower, twist_upper].  A unit quaternion
+is split into swing and twist about ``a``: Q = Q_swing o Q_twist with Q_twist a rotation about ``a``
+(twist angle psi = 2 atan2(eps . a, eta)) and Q_swing a rotation about an axis perpendicular to ``a``
+(its angle is the tilt).
+
+Coverage (shown by ``msk collect``) is the share of joint-space cells visited, cells being a product grid:
+per spherical joint the swing vector (tilt x its direction, 2-D) on a square grid of ``swing_cell`` [rad]
+restricted to the cone, times twist bins of ``twist_cell`` [rad]; per revolute joint bins of
+``angle_cell`` [rad].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from msk.model import quaternion as quat
+from msk.model.robot import Robot
+
+
+def _perpendicular_basis(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    a = a / np.linalg.norm(a)
+    t = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = t - a * (a @ t)
+    u /= np.linalg.norm(u)
+    return u, np.cross(a, u)
+
+
+def swing_twist(q_wxyz: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, float]:
+    """Swing rotation vector (3,) [rad], perpendicular to ``axis``, and twist angle [rad] of a quaternion
+    (thesis order) about ``axis`` (unit, child frame)."""
+    q = quat.hemisphere(q_wxyz)
+    a = np.asarray(axis, dtype=float)
+    psi = 2.0 * np.arctan2(float(q[1:] @ a), float(q[0]))
+    psi = (psi + np.pi) % (2 * np.pi) - np.pi
+    q_twist = quat.from_axis_angle(a, psi)
+    q_swing = quat.hemisphere(quat.product(q, quat.conjugate(q_twist)))
+    s = np.linalg.norm(q_swing[1:])
+    if s < 1e-15:
+        return np.zeros(3), psi
+    ang = 2.0 * np.arctan2(s, q_swing[0])
+    return q_swing[1:] / s * ang, psi
+
+
+@dataclass
+class Workspace:
+    """The joint ranges of a robot as a sampling domain and a coverage grid."""
+
+    robot: Robot
+    swing_cell: float = 0.2
+    twist_cell: float = 0.3
+    angle_cell: float = 0.2
+
+    def __post_init__(self) -> None:
+        self._dims: list[tuple[str, object]] = []
+        sizes: list[int] = []
+        valid: list[np.ndarray] = []
+        for j in self.robot.skeleton.joints:
+            rng = self.robot.ranges[j.name]
+            if j.is_spherical:
+                n = max(1, int(np.ceil(2 * rng.cone / self.swing_cell)))
+                nt = max(1, int(np.ceil((rng.twist_upper - rng.twist_lower) / self.twist_cell)))
+                u, w = _perpendicular_basis(np.asarray(rng.axis))
+                self._dims.append(("spherical", (rng, n, nt, u, w)))
+                centres = (np.arange(n) + 0.5) * (2 * rng.cone / n) - rng.cone
+                cx, cy = np.meshgrid(centres, centres, indexing="ij")
+                inside = (np.hypot(cx, cy) <= rng.cone + 0.5 * self.swing_cell).ravel()
+                valid.append(np.repeat(inside, nt))
+                sizes.append(n * n * nt)
+            else:
+                n = max(1, int(np.ceil((rng.upper - rng.lower) / self.angle_cell)))
+                self._dims.append(("revolute", (rng, n)))
+                valid.append(np.ones(n, dtype=bool))
+                sizes.append(n)
+        self._sizes = sizes
+        total = 1
+        for v in valid:
+            total *= int(v.sum())
+        self.n_cells = total
+        self._valid = valid
+
+    def _joint_cell(self, k: int, alpha: np.ndarray) -> int:
+        kind, data = self._dims[k]
+        j = self.robot.skeleton.joints[k]
+        if kind == "spherical":
+            rng, n, nt, u, w = data  # type: ignore[misc]
+            q = quat.to_thesis(alpha[j.idx_q:j.idx_q + 4])
+            sw, psi = swing_twist(q, np.asarray(rng.axis))
+            x, y = float(sw @ u), float(sw @ w)
+            ix = int(np.clip((x + rng.cone) / (2 * rng.cone) * n, 0, n - 1))
+            iy = int(np.clip((y + rng.cone) / (2 * rng.cone) * n, 0, n - 1))
+            it = int(np.clip((psi - rng.twist_lower) / (rng.twist_upper - rng.twist_lower) * nt, 0, nt - 1))
+            return (ix * n + iy) * nt + it
+        rng, n = data  # type: ignore[misc]
+        return int(np.clip((alpha[j.idx_q] - rng.lower) / (rng.upper - rng.lower) * n, 0, n - 1))
+
+    def cell(self, alpha: np.ndarray) -> int:
+        """Index of the product-grid cell that holds ``alpha`` (Pinocchio order)."""
+        idx = 0
+        for k, size in enumerate(self._sizes):
+            idx = idx * size + self._joint_cell(k, alpha)
+        return idx
+
+    def contains(self, alpha: np.ndarray, margin: float = 0.0) -> bool:
+        """Whether ``alpha`` lies inside the ranges (widened by ``margin`` [rad])."""
+        for j in self.robot.skeleton.joints:
+            rng = self.robot.ranges[j.name]
+            if j.is_spherical:
+                sw, psi = swing_twist(quat.to_thesis(alpha[j.idx_q:j.idx_q + 4]), np.asarray(rng.axis))
+                if np.linalg.norm(sw) > rng.cone + margin:
+                    return False
+                if not (rng.twist_lower - margin <= psi <= rng.twist_upper + margin):
+                    return False
+            elif not (rng.lower - margin <= alpha[j.idx_q] <= rng.upper + margin):
+                return False
+        return True
+
+    def sample(self, rng: np.random.Generator, n: int = 1, shrink: float = 1.0) -> np.ndarray:
+        """``n`` poses (n x nq) uniform over the workspace (spherical: uniform on the tilt cap and in twist),
+        optionally shrunk towards the centre by ``shrink`` in (0, 1]."""
+        sk = self.robot.skeleton
+        out = np.tile(sk.neutral(), (n, 1))
+        for j in sk.joints:
+            r = self.robot.ranges[j.name]
+            if j.is_spherical:
+                a = np.asarray(r.axis)
+                u, w = _perpendicular_basis(a)
+                cone = r.cone * shrink
+                cos_t = rng.uniform(np.cos(cone), 1.0, n)
+                tilt = np.arccos(cos_t)
+                phi = rng.uniform(0.0, 2 * np.pi, n)
+                mid = 0.5 * (r.twist_lower + r.twist_upper)
+                half = 0.5 * (r.twist_upper - r.twist_lower) * shrink
+                psi = rng.uniform(mid - half, mid + half, n)
+                for k in range(n):
+                    ax = np.cos(phi[k]) * u + np.sin(phi[k]) * w
+                    qs = quat.from_axis_angle(ax, tilt[k])
+                    qt = quat.from_axis_angle(a, psi[k])
+                    out[k, j.idx_q:j.idx_q + 4] = quat.to_pinocchio(quat.hemisphere(quat.product(qs, qt)))
+            else:
+                mid = 0.5 * (r.lower + r.upper)
+                half = 0.5 * (r.upper - r.lower) * shrink
+                out[:, j.idx_q] = rng.uniform(mid - half, mid + half, n)
+        return out

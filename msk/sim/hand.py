@@ -1,0 +1,103 @@
+"""The simulator's stand-in for the person who moves the limb during a sampling session (Section 4.3.2).
+
+The hand holds the limb with an impedance (a spring-damper towards its own target, applied inside the
+plant's 1 kHz loop) and supports the limb's weight, while its target moves smoothly through the workspace:
+minimum-jerk segments between waypoints, each waypoint chosen among random candidates as the one whose
+coverage cell has been visited least, so the whole workspace is swept "as a person would", slowly enough
+(``speed`` [rad/s] peak) for the force control to keep the tendons near their setpoint.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from msk.collect.workspace import Workspace
+from msk.model import quaternion as quat
+from msk.model.robot import Robot
+
+
+def _log_rotation(q_wxyz: np.ndarray) -> np.ndarray:
+    q = quat.hemisphere(q_wxyz)
+    s = np.linalg.norm(q[1:])
+    if s < 1e-15:
+        return np.zeros(3)
+    return q[1:] / s * 2.0 * np.arctan2(s, q[0])
+
+
+class WorkspaceHand:
+    """Target generator and impedance of the simulated hand (see module docstring)."""
+
+    def __init__(self, robot: Robot, workspace: Workspace, rng: np.random.Generator, speed: float = 0.5,
+                 stiffness: float = 15.0, candidates: int = 24) -> None:
+        self.robot = robot
+        self.ws = workspace
+        self.rng = rng
+        self.speed = float(speed)
+        self.stiffness = float(stiffness)
+        self.candidates = int(candidates)
+        sk = robot.skeleton
+        h = sk.mass_matrix(sk.neutral())
+        self.damping = 2.0 * 0.7 * float(np.sqrt(self.stiffness * np.max(np.diag(h))))
+        self.visits: dict[int, int] = {}
+        self._a = sk.neutral()
+        self._b = sk.neutral()
+        self._t0 = 0.0
+        self._T = 0.0
+        self._omega: list[np.ndarray] = []
+
+    def note_visit(self, alpha: np.ndarray) -> None:
+        c = self.ws.cell(alpha)
+        self.visits[c] = self.visits.get(c, 0) + 1
+
+    def _next_waypoint(self) -> np.ndarray:
+        cands = self.ws.sample(self.rng, self.candidates)
+        counts = np.array([self.visits.get(self.ws.cell(c), 0) for c in cands])
+        best = np.flatnonzero(counts == counts.min())
+        return cands[int(self.rng.choice(best))]
+
+    def _start_segment(self, t: float, a: np.ndarray) -> None:
+        sk = self.robot.skeleton
+        self._a = a.copy()
+        self._b = self._next_waypoint()
+        dist = 0.0
+        self._omega = []
+        for j in sk.joints:
+            if j.is_spherical:
+                qa = quat.to_thesis(self._a[j.idx_q:j.idx_q + 4])
+                qb = quat.to_thesis(self._b[j.idx_q:j.idx_q + 4])
+                w = _log_rotation(quat.product(quat.conjugate(qa), qb))
+                self._omega.append(w)
+                dist = max(dist, float(np.linalg.norm(w)))
+            else:
+                d = self._b[j.idx_q] - self._a[j.idx_q]
+                self._omega.append(np.array([d]))
+                dist = max(dist, abs(float(d)))
+        # minimum-jerk peak speed is 1.875 x the mean speed
+        self._T = max(0.8, 1.875 * dist / self.speed)
+        self._t0 = t
+
+    def target(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """The hand's target configuration (nq) and velocity (nv) at robot time t [s]."""
+        if t >= self._t0 + self._T:
+            self._start_segment(t, self._b)
+        tau = min(max((t - self._t0) / self._T, 0.0), 1.0)
+        s = 10 * tau ** 3 - 15 * tau ** 4 + 6 * tau ** 5
+        sd = (30 * tau ** 2 - 60 * tau ** 3 + 30 * tau ** 4) / self._T
+        sk = self.robot.skeleton
+        alpha = self._a.copy()
+        v = np.zeros(sk.nv)
+        for j, w in zip(sk.joints, self._omega, strict=True):
+            if j.is_spherical:
+                qa = quat.to_thesis(self._a[j.idx_q:j.idx_q + 4])
+                ang = float(np.linalg.norm(w))
+                dq = quat.from_axis_angle(w, s * ang) if ang > 1e-15 else np.array([1.0, 0, 0, 0])
+                alpha[j.idx_q:j.idx_q + 4] = quat.to_pinocchio(quat.product(qa, dq))
+                v[j.idx_v:j.idx_v + 3] = sd * w
+            else:
+                alpha[j.idx_q] = self._a[j.idx_q] + s * w[0]
+                v[j.idx_v] = sd * w[0]
+        return alpha, v
+
+    def reset(self, t: float, alpha: np.ndarray) -> None:
+        self._b = np.asarray(alpha, dtype=float).copy()
+        self._t0, self._T = t, 0.0
