@@ -14,7 +14,7 @@ from msk.control.rbf import (
     log_spaced_centres,
     widths_from_spacing,
 )
-from msk.errors import InputError
+from msk.errors import FaultError, InputError
 from msk.model.friction import JointFriction
 
 DT = 5e-3  # host period [s]
@@ -155,3 +155,6 @@ def test_bad_shapes_raise_input_errors():
         bank.weights = np.zeros((3, 5))
     with pytest.raises(InputError):
         RbfBank(RbfLayout.linear(5), [1.0], [0.0], gamma=1.0, sigma=0.1, lower=0, upper=1)
+    with pytest.raises(FaultError):  # a diverged controller must not poison the weights silently
+        bank.update([0.5, 0.5], [np.nan, 0.0], DT)
+    assert np.all(np.isfinite(bank.weights))

@@ -92,6 +92,17 @@ def record_session(backend: Backend, path: str | Path, duration: float, rate: fl
     ``gains`` (m x G) default to :func:`collect_gains` (the state-space force control of msk tune-force);
     ``driver(t, measurement)`` runs before every high-level period (the simulated hand).
     """
+    try:
+        return _record(backend, path, duration, rate, force, source, alpha0, gains, driver, force_band, progress,
+                       metadata)
+    finally:
+        backend.shutdown()
+
+
+def _record(backend: Backend, path: str | Path, duration: float, rate: float, force: float, source: str,
+            alpha0: np.ndarray | None, gains: np.ndarray | None, driver: Callable[[float, Measurement], None] | None,
+            force_band: float, progress: Callable[[CollectSummary], None] | None,
+            metadata: dict[str, Any] | None) -> CollectSummary:
     robot = backend.robot
     if not duration > 0:
         raise InputError(f"--duration must be positive, got {duration}")
@@ -148,7 +159,6 @@ def record_session(backend: Backend, path: str | Path, duration: float, rate: fl
             writer.update_metadata({"msk.exit_reason": summary.exit_reason, "msk.rows": str(writer.rows)})
         finally:
             writer.close()
-            backend.shutdown()
     summary.rows = writer.rows_written
     summary.wall_time = time.perf_counter() - wall0
     return summary

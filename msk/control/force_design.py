@@ -138,8 +138,8 @@ class PoleSpec:
                               "would not lie in the left half plane")
         if self.zeta <= 0.0:
             raise DesignError(f"--zeta {self.zeta} puts the complex pair on or right of the imaginary axis "
-                              f"(real part {-self.zeta * self.omega:g} rad/s); use a damping ratio > 0, "
-                              "e.g. 1.0")
+                              f"(real part {-self.zeta * self.omega + 0.0:g} rad/s); use a damping ratio "
+                              "> 0, e.g. 1.0")
         if self.pole3 >= 0.0:
             hint = f"; did you mean --pole3 {-self.pole3:g}?" if self.pole3 > 0 else ""
             raise DesignError(f"--pole3 {self.pole3:g} rad/s is not in the left half plane: it is the "
@@ -559,6 +559,10 @@ def solve_force_design(problem: ForceDesignProblem) -> ForceDesign:
         w = saturation_warning(pr, steps["large"], duration)
         if w:
             warnings.append(w)
+    pair_re = min(abs(x.real) for x in sf.poles[:2])
+    if -pr.poles.pole3 < pair_re:
+        warnings.append(f"muscle {m.name}: --pole3 {pr.poles.pole3:g} rad/s lies right of the pole pair "
+                        f"(real part -{pair_re:g} rad/s); the design of Section 5.1.2 places it left")
     else:
         steps = {}
     return ForceDesign(name=m.name, model=pr.model, state_feedback=sf, pd=pd, position=position,
@@ -566,31 +570,46 @@ def solve_force_design(problem: ForceDesignProblem) -> ForceDesign:
 
 
 def saturation_warning(problem: ForceDesignProblem, large: sr.StepResponse, duration: float) -> str | None:
-    """A message if the 5 -> 80 N step spends most of its rise at the voltage limit, naming the pole whose
-    slowing (by 30 %) reduces that time most, or ``None``."""
+    """A message if the 5 -> 80 N step spends most of its rise at the voltage limit, or ``None``.
+
+    It names the pole whose slowing (by 30 %) reduces that time most and suggests a value for it, found by
+    bisection on that pole alone, at which the step is at the limit for at most half of its rise.
+    """
     frac = large.figures.saturated_fraction
     if not (math.isfinite(frac) and frac > SATURATION_WARNING_FRACTION):
         return None
     pr = problem
     p = pr.poles
     m = pr.muscle
-    trials = {
-        "--omega": PoleSpec(p.zeta, 0.7 * p.omega, p.pole3),
-        "--pole3": PoleSpec(p.zeta, p.omega, 0.7 * p.pole3),
-    }
-    best, best_frac = "--omega", math.inf
-    for name, spec in trials.items():
+
+    def spec(knob: str, scale: float) -> PoleSpec:
+        if knob == "--omega":
+            return PoleSpec(p.zeta, scale * p.omega, p.pole3)
+        return PoleSpec(p.zeta, p.omega, scale * p.pole3)
+
+    def saturated(knob: str, scale: float) -> float:
+        trial = spec(knob, scale)
         try:
-            sf = design_state_feedback(pr.model, pr.period, spec)
+            sf = design_state_feedback(pr.model, pr.period, trial)
         except DesignError:
-            continue
+            return math.inf
         r = sr.simulate_force_step(m, sr.STATE_FEEDBACK, (*sf.k, sf.V), *LARGE_STEP, period=pr.period,
-                                   duration=duration, substeps=pr.substeps)
+                                   duration=max(duration, _step_duration(trial)), substeps=pr.substeps)
         f = r.figures.saturated_fraction
-        f = f if math.isfinite(f) else math.inf
-        if f < best_frac:
-            best, best_frac = name, f
+        return f if math.isfinite(f) else math.inf
+
+    best = min(("--omega", "--pole3"), key=lambda knob: saturated(knob, 0.7))
     now = p.omega if best == "--omega" else p.pole3
-    return (f"muscle {m.name}: the {LARGE_STEP[0]:g} -> {LARGE_STEP[1]:g} N step holds the voltage at its "
-            f"{large.voltage_limit:g} V limit for {frac:.0%} of its rise; slow down {best} "
-            f"(now {now:g} rad/s), e.g. {best} {0.7 * now:g}")
+    msg = (f"muscle {m.name}: the {LARGE_STEP[0]:g} -> {LARGE_STEP[1]:g} N step holds the voltage at its "
+           f"{large.voltage_limit:g} V limit for {frac:.0%} of its rise; slow down {best} "
+           f"(now {now:g} rad/s)")
+    lo, hi = 0.1, 1.0  # scale factors: saturated(lo) should be acceptable, saturated(hi) is not
+    if saturated(best, lo) > SATURATION_WARNING_FRACTION:
+        return msg
+    for _ in range(14):
+        mid = 0.5 * (lo + hi)
+        if saturated(best, mid) > SATURATION_WARNING_FRACTION:
+            hi = mid
+        else:
+            lo = mid
+    return msg + f", e.g. {best} {float(f'{lo * now:.2g}'):g}"

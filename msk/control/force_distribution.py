@@ -32,7 +32,7 @@ import math
 import time
 import warnings
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 import qpsolvers
@@ -45,6 +45,8 @@ if TYPE_CHECKING:
     from msk.model.robot import Robot
 
 Array = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+_A = TypeVar("_A", bound=np.ndarray)
 log = logging.getLogger(__name__)
 
 #: A QP solution counts as meeting the torque constraint if ||-L^T f - tau|| <= TORQUE_TOL (1 + ||tau||).
@@ -55,7 +57,7 @@ BOUND_TOL = 1e-6
 FALLBACK_REGULARIZATION = 1e-4
 
 
-def _ro(a: Array) -> Array:
+def _ro(a: _A) -> _A:
     a.setflags(write=False)
     return a
 
@@ -112,8 +114,8 @@ class ForceSolution:
     feasible: bool
     fallback_used: bool
     residual: float
-    active_lower: Array
-    active_upper: Array
+    active_lower: BoolArray
+    active_upper: BoolArray
     solver: str
     solve_time: float
     message: str = ""

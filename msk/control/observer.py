@@ -34,7 +34,7 @@ caller says so with ``new_sample``).  Two modes (control.toml ``[observer] mode`
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -46,6 +46,7 @@ if TYPE_CHECKING:
     from msk.model.skeleton import Skeleton
 
 Array = NDArray[np.float64]
+_A = TypeVar("_A", bound=np.ndarray)
 MODES = ("predict", "hold")
 
 
@@ -60,7 +61,7 @@ class ObserverEstimate:
     new_sample: bool
 
 
-def _ro(a: Array) -> Array:
+def _ro(a: _A) -> _A:
     a.setflags(write=False)
     return a
 
@@ -88,9 +89,9 @@ class HighGainObserver:
         self.h2 = self._gain(h2, nv, "h2")
         names = [j.name for j in skeleton.joints]
         joints = tuple(names if joints is None else joints)
-        for j in joints:
-            if j not in names:
-                raise InputError(f"observer joint {j!r}: the skeleton has {', '.join(names)}")
+        for name in joints:
+            if name not in names:
+                raise InputError(f"observer joint {name!r}: the skeleton has {', '.join(names)}")
         self.joints = joints
         self._q_obs = np.zeros(skeleton.nq, dtype=bool)
         self._v_obs = np.zeros(nv, dtype=bool)

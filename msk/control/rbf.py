@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from msk.errors import InputError
+from msk.errors import FaultError, InputError
 
 if TYPE_CHECKING:
     from msk.control.params import AdaptiveFrictionParams
@@ -204,6 +204,9 @@ class RbfBank:
         ee = np.asarray(e, dtype=float)
         if ee.shape != (self.n,):
             raise InputError(f"RBF error signal: expected {self.n} values, got shape {ee.shape}")
+        if not np.isfinite(ee.sum() + y.sum()):
+            raise FaultError("nonfinite", "RBF adaptation: the input or the error signal is not finite",
+                             source="rbf")
         grad = -(self.gamma * ee)[:, None] * phi
         outside = (y < self.lower) | (y > self.upper)
         if outside.any():

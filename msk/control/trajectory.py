@@ -42,10 +42,10 @@ import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from msk.errors import DataFileError, InputError
 from msk.model import quaternion as quat
@@ -56,13 +56,14 @@ if TYPE_CHECKING:
     from msk.model.skeleton import Skeleton
 
 Array = NDArray[np.float64]
+_A = TypeVar("_A", bound=np.ndarray)
 
 _TOP_KEYS = ("name", "description", "duration", "repetitions", "P", "D", "start", "poses")
 #: How far from unit norm a ``quaternion = [...]`` target may be before it is reported as a typo.
 QUATERNION_NORM_TOL = 1e-3
 
 
-def _ro(a: Array) -> Array:
+def _ro(a: _A) -> _A:
     a.setflags(write=False)
     return a
 
@@ -378,9 +379,9 @@ def _parse(raw: dict[str, Any], path: Path, robot: Robot, params: ControlParams 
         if params is None:
             params = load_control_params(robot)
         if params.trajectory is None:
-            where = params.path or robot.file("control.toml")
+            gains_file = params.path or robot.file("control.toml")
             raise InputError(f"{path}: no filter gains: give P and D in the trajectory file or a "
-                             f"[trajectory] section (P, D) in {where}")
+                             f"[trajectory] section (P, D) in {gains_file}")
         gains.setdefault("P", params.trajectory.P)
         gains.setdefault("D", params.trajectory.D)
     return Trajectory(name=name, skeleton=skel, start=_ro(start), poses=tuple(poses), duration=duration,
@@ -438,10 +439,3 @@ def _rotation(r: _Reader, val: Any, fld: str) -> Array:
         raise r.fail(fld, f"expected exactly axis and angle, or quaternion; got {got}")
     return quat.to_pinocchio(quat.hemisphere(qt))
 
-
-def as_configuration(skeleton: Skeleton, alpha: ArrayLike) -> Array:
-    """``alpha`` (nq,) normalised onto unit quaternions on the hemisphere (for programmatic poses)."""
-    a = np.asarray(alpha, dtype=float)
-    if a.shape != (skeleton.nq,):
-        raise InputError(f"a configuration needs {skeleton.nq} entries, got shape {a.shape}")
-    return skeleton.normalize(a)

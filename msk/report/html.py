@@ -125,8 +125,9 @@ def render_html(report: Report, plots: list[Plot]) -> str:
             if m.summary:
                 body.append(f"<pre>{_e(m.summary)}</pre>")
             for png in m.plots:
-                caption = (f"{png.name}: plot written by msk fit-jacobian into {m.path.name} (fitted against "
-                           "measured lengths, Jacobian sweeps).")
+                caption = (f"{png.name} from the fitted-model directory {m.path.name}, as msk fit-jacobian "
+                           "wrote it (its plots show fitted against measured muscle lengths along the "
+                           "recording and Jacobian sweeps about each joint axis, as Fig. 4.7 and 4.8).")
                 body.append(figure_html(png, caption, png.stem))
     if report.tunings:
         body.append("<h2>Force controllers</h2>")

@@ -289,8 +289,9 @@ def plot_comparison(runs: list[AnalysedRun], path: Path) -> Plot:
             ax.set_title(f"{stat} {label}", fontsize="medium")
             ax.grid(True, axis="y", lw=0.4, alpha=0.5)
     handles, labels = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside upper right", ncol=min(len(reps), 6), fontsize="small",
-               frameon=False)
+    if handles:
+        fig.legend(handles, labels, loc="outside upper right", ncol=min(len(reps), 6), fontsize="small",
+                   frameon=False)
     fig.suptitle("Controller comparison: mean and max tracking errors per repetition", x=0.02, ha="left")
     _save(fig, path)
     order = ", ".join(f"{r.rank}. {r.label}" for r in runs)
@@ -328,11 +329,13 @@ PlotTask = tuple[str, Callable[[], "Plot | None"]]
 
 def plot_tasks(report: Report, out_dir: Path) -> list[PlotTask]:
     """The plots of a report as (description, thunk) pairs, so a caller can show progress between them."""
-    runs = report.ranked_runs()
+    runs = [r for r in report.ranked_runs() if r.summary["metrics"]]  # a run with no period has no plot
     tasks: list[PlotTask] = []
     if runs:
         tasks.append(("comparison", lambda: plot_comparison(runs, out_dir / "comparison.png")))
     for i, run in enumerate(report.runs, start=1):
+        if not run.summary["metrics"]:
+            continue
         stem = f"run{i:02d}-{slug(run.label)}"
         tasks += [
             (f"{run.label}: trajectory",

@@ -93,6 +93,12 @@ def tracking_table(runs: list[AnalysedRun]) -> TableSpec:
     values, groups = [], []
     for run in runs:
         spec.sections.add(len(spec.rows))
+        if not run.summary["metrics"]:  # an empty log (a run interrupted before its first period)
+            head = [str(run.rank), run.label] + ([run.summary["robot"]] if len(robots) > 1 else [])
+            spec.rows.append(head + [DASH] * (1 + len(keys)))
+            values.append([None] * (n + len(keys)))
+            groups.append(None)
+            continue
         for i, m in enumerate(run.summary["metrics"]):
             first = i == 0
             head = [str(run.rank) if first else "", run.label if first else ""]

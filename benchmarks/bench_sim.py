@@ -1,0 +1,77 @@
+"""Simulator real-time factor (issue 3): the Anthrob, 11 muscles in state-space force control at 1 kHz, the
+host at 200 Hz, on one core.  Prints figures; asserts nothing about time.
+
+    python benchmarks/bench_sim.py [--seconds 20] [--robot anthrob]
+
+Also times the end-to-end `msk collect` path (hand, sensors, session writer) over the same duration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from msk import load_robot  # noqa: E402
+from msk.control import low_level as ll  # noqa: E402
+
+
+def plant_only(robot, seconds: float) -> float:
+    from msk.sim.backend import SimBackend
+
+    be = SimBackend(robot, seed=0)
+    be.start(forces=2.0)
+    be.configure(ll.MODE_FORCE_SS, ll.ecu_gains(robot))
+    be.command(np.full(len(robot.muscles), 2.0))
+    for _ in range(20):  # warm-up (numba compile cache load)
+        be.step()
+    n = int(seconds / be.host_period)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        be.step()
+    wall = time.perf_counter() - t0
+    be.shutdown()
+    return n * be.host_period / wall
+
+
+def collect(robot, seconds: float) -> float:
+    from msk.collect.recorder import record_session
+    from msk.collect.workspace import Workspace
+    from msk.sim.backend import SimBackend
+    from msk.sim.hand import WorkspaceHand
+
+    be = SimBackend(robot, seed=0)
+    hand = WorkspaceHand(robot, Workspace(robot), np.random.default_rng(0), speed=0.3)
+    plant = be.plant
+
+    def drive(t, meas):
+        a, v = hand.target(t)
+        plant.set_hand(a, v, hand.stiffness, hand.damping)
+        plant.tau_ext[:] = robot.skeleton.gravity(plant.state.alpha)
+        hand.note_visit(meas.alpha)
+
+    with tempfile.TemporaryDirectory() as d:
+        s = record_session(be, os.path.join(d, "s.parquet"), seconds, 50.0, 2.0, "sim", driver=drive)
+    return s.duration / s.wall_time
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--robot", default="anthrob")
+    args = ap.parse_args()
+    robot = load_robot(args.robot)
+    rtf = plant_only(robot, args.seconds)
+    print(f"{robot.name}: plant + ECUs (force control, 1 kHz) + host loop at 200 Hz: real-time factor {rtf:.1f}x")
+    rtf_c = collect(robot, args.seconds)
+    print(f"{robot.name}: msk collect end to end (hand, sensors, Parquet at 50 Hz): real-time factor {rtf_c:.1f}x")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,78 @@
+"""msk collect: the session/1 file, determinism, clean interruption and bad input."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from msk import load_robot
+from msk.collect.session import read_session
+
+MSK = [sys.executable, "-m", "msk.cli"]
+
+
+def _collect(tmp_path, name, *extra):
+    out = tmp_path / name
+    res = subprocess.run(MSK + ["collect", "--robot", "sphere5", "--duration", "3", "--seed", "4", "-o", str(out),
+                                "--json", *extra], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    return out, res
+
+
+def test_session_file_follows_the_schema_and_is_deterministic(tmp_path):
+    import json
+
+    a, res = _collect(tmp_path, "a.parquet")
+    summary = json.loads(res.stdout)
+    assert summary["rows"] == 150 and summary["exit_reason"] == "completed"
+    md = pq.read_metadata(a).metadata
+    assert md[b"msk.schema"] == b"session/1" and md[b"msk.robot"] == b"sphere5"
+    assert float(md[b"msk.rate_hz"]) == 50.0 and float(md[b"msk.force_setpoint"]) == 2.0
+    assert md[b"msk.source"] == b"sim"
+    table = pq.read_table(a)
+    cols = set(table.column_names)
+    assert {"t", "q.ball.w", "q.ball.x", "q.ball.y", "q.ball.z", "theta.m1", "force.m5"} <= cols
+    assert all(str(f.type) == "double" for f in table.schema)
+    s = read_session(a, load_robot("sphere5"))
+    np.testing.assert_allclose(np.linalg.norm(s.alpha, axis=1), 1.0, atol=1e-12)
+    assert np.all(np.diff(s.t) > 0)
+    b, _ = _collect(tmp_path, "b.parquet")
+    assert pq.read_table(a).equals(pq.read_table(b))
+
+
+def test_sigint_keeps_every_row_written(tmp_path):
+    out = tmp_path / "long.parquet"
+    proc = subprocess.Popen(MSK + ["collect", "--robot", "sphere5", "--duration", "3000", "-o", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline:  # wait until the first row groups are on disk
+        time.sleep(0.5)
+        if out.exists() and out.stat().st_size > 20000:
+            break
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr
+    md = pq.read_metadata(out)
+    assert md.num_rows > 0
+    assert md.metadata[b"msk.exit_reason"] == b"interrupted"
+    t = pq.read_table(out).column("t").to_numpy()
+    assert np.allclose(np.diff(t), 0.02)
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--rate", "70"], "--rate"),
+    (["--duration", "-1"], "--duration"),
+    (["--force", "500"], "--force"),
+    (["--robot", "nosuchrobot"], "unknown robot"),
+])
+def test_bad_input_exits_2_with_one_message(tmp_path, args, needle):
+    res = subprocess.run(MSK + ["collect", "-o", str(tmp_path / "x.parquet"), "--duration", "1", *args],
+                         capture_output=True, text=True, timeout=120, env={**os.environ, "COLUMNS": "200"})
+    assert res.returncode == 2
+    assert needle in res.stderr and "Traceback" not in res.stderr

@@ -1,0 +1,35 @@
+"""Workspace sampling, swing-twist decomposition and coverage cells."""
+
+import numpy as np
+
+from msk import load_robot
+from msk.collect.workspace import Workspace, swing_twist
+from msk.model import quaternion as quat
+
+
+def test_swing_twist_recovers_its_parts():
+    rng = np.random.default_rng(1)
+    a = np.array([0.0, 0.0, 1.0])
+    for _ in range(50):
+        tilt = rng.uniform(0, 1.2)
+        phi = rng.uniform(0, 2 * np.pi)
+        psi = rng.uniform(-1.0, 1.0)
+        q = quat.product(quat.from_axis_angle([np.cos(phi), np.sin(phi), 0.0], tilt), quat.from_axis_angle(a, psi))
+        sw, tw = swing_twist(q, a)
+        assert abs(tw - psi) < 1e-9
+        assert abs(np.linalg.norm(sw) - tilt) < 1e-9
+        assert abs(sw @ a) < 1e-12
+
+
+def test_samples_lie_in_the_workspace_and_cells_are_in_range():
+    r = load_robot("anthrob")
+    ws = Workspace(r)
+    rng = np.random.default_rng(2)
+    poses = ws.sample(rng, 300)
+    assert all(ws.contains(p, margin=1e-9) for p in poses)
+    cells = {ws.cell(p) for p in poses}
+    assert len(cells) > 100
+    assert 0 < ws.n_cells
+    # the shoulder's tilt stays within its cone: quaternions stay far from w = 0 (hemisphere flip)
+    w = poses[:, 3]
+    assert np.all(w >= np.cos(0.5 * (1.1 + 0.6)) - 1e-9)
