@@ -54,7 +54,8 @@ def collect(robot, seconds: float) -> float:
         a, v = hand.target(t)
         plant.set_hand(a, v, hand.stiffness, hand.damping)
         plant.tau_ext[:] = robot.skeleton.gravity(plant.state.alpha)
-        hand.note_visit(meas.alpha)
+        if int(round(t / be.host_period)) % 10 == 0:
+            hand.note_visit(meas.alpha)
 
     with tempfile.TemporaryDirectory() as d:
         s = record_session(be, os.path.join(d, "s.parquet"), seconds, 50.0, 2.0, "sim", driver=drive)

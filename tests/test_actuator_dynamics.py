@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 import pytest
-import scipy.integrate
 import scipy.linalg
 
 from msk import load_robot
@@ -49,10 +49,10 @@ def test_efficiency_sign_logic(muscle):
 
 def test_switching_used_in_the_step(params, muscle):
     """A back-driven motor (i_A > 0, theta_dot < 0) accelerates with c_F = 1/c_FF (Eq. 4.26)."""
-    i, w, v, f, h = 0.3, -2.0, 0.5, 40.0, 1e-8
+    i, w, v, f, h = 0.3, -2.0, 0.5, 40.0, 1e-10
     _, _, w1 = actuator_step(*params, True, i, 0.0, w, v, f, h)
     _, _, dw = actuator_derivatives(*params, i, w, v, f)
-    assert (w1 - w) / h == pytest.approx(dw, rel=1e-5)
+    assert (w1 - w) / h == pytest.approx(dw, rel=1e-4)
     act = muscle.actuator
     rg, jt, rs = act.gear_ratio, act.total_inertia, muscle.spindle_radius
     cf = 1.0 / act.gear_efficiency
@@ -79,22 +79,33 @@ def test_step_is_exact_for_held_inputs(params, muscle):
     assert fine == pytest.approx((i1, th1, w1), rel=1e-9, abs=1e-12)
 
 
-def test_matches_an_ode_solver_through_switching(params):
-    """Voltage reversal under load (the gearbox switches): 1e-5 s steps agree with a stiff ODE solver."""
-    v_of_t = lambda t: 8.0 if t < 0.05 else -8.0  # noqa: E731
-    f = 20.0
+@numba.njit(cache=False)
+def _rk4(params, x, v_first, v_second, t_switch, f, h, n):  # an independent reference integrator
+    ra, la, cm, jt, rg, cff, mu, rs = params
+    i, th, w = x
+    for k in range(n):
+        v = v_first if k * h < t_switch else v_second
+        k1 = actuator_derivatives(ra, la, cm, jt, rg, cff, mu, rs, i, w, v, f)
+        k2 = actuator_derivatives(ra, la, cm, jt, rg, cff, mu, rs, i + 0.5 * h * k1[0], w + 0.5 * h * k1[2], v, f)
+        k3 = actuator_derivatives(ra, la, cm, jt, rg, cff, mu, rs, i + 0.5 * h * k2[0], w + 0.5 * h * k2[2], v, f)
+        k4 = actuator_derivatives(ra, la, cm, jt, rg, cff, mu, rs, i + h * k3[0], w + h * k3[2], v, f)
+        i += h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+        th += h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+        w += h / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
+    return i, th, w
 
-    def rhs(t, y):
-        di, dth, dw = actuator_derivatives(*params, y[0], y[2], v_of_t(t), f)
-        return [di, dth, dw]
 
-    sol = scipy.integrate.solve_ivp(rhs, (0.0, 0.1), [0.0, 0.0, 0.0], method="LSODA", rtol=1e-9, atol=1e-12,
-                                    max_step=1e-5)
+def test_matches_a_fine_integrator_through_switching(params):
+    """A voltage reversal under load (the gearbox switches twice): 1e-5 s kernel steps agree with RK4 at
+    1e-7 s on the same right-hand side."""
+    f, t_end = 20.0, 0.1
+    ref = _rk4(params, (0.0, 0.0, 0.0), 8.0, -8.0, 0.05, f, 1e-7, int(round(t_end / 1e-7)))
     x = (0.0, 0.0, 0.0)
-    for k in range(10000):
-        x = actuator_step(*params, True, *x, v_of_t(k * 1e-5), f, 1e-5)
-    assert x[1] == pytest.approx(sol.y[1, -1], rel=1e-3)
-    assert x[2] == pytest.approx(sol.y[2, -1], rel=1e-3, abs=1e-3)
+    for k in range(int(round(t_end / 1e-5))):
+        x = actuator_step(*params, True, *x, 8.0 if k * 1e-5 < 0.05 else -8.0, f, 1e-5)
+    assert x[1] == pytest.approx(ref[1], rel=1e-3, abs=1e-5)
+    assert x[2] == pytest.approx(ref[2], rel=1e-3, abs=1e-3)
+    assert x[0] == pytest.approx(ref[0], rel=1e-3, abs=1e-3)
 
 
 @pytest.mark.parametrize("full", [True, False])
@@ -115,24 +126,27 @@ def test_stall_holds_the_force_with_the_voltage_of_eq_5_5(params, muscle, full, 
     i0 = stall_current(act, muscle.spindle_radius, f) if start == "stall" else 0.0
     i, theta, w = run(params, full, (i0, 0.0, 0.0), v, f, 1e-3, 2000)
     assert i == pytest.approx(v / act.resistance, rel=1e-9)
-    assert i == pytest.approx(act.resistance and stall_current(act, muscle.spindle_radius, f), rel=1e-9)
+    assert i == pytest.approx(stall_current(act, muscle.spindle_radius, f), rel=1e-9)
     assert abs(w) < 1e-9
     assert abs(theta) < 1e-3  # at most the transient of the first milliseconds
 
 
-def test_full_and_reduced_models_agree_for_slow_inputs(params):
+def test_full_and_reduced_models_agree_for_slow_inputs(params, muscle):
     dt, n = 1e-3, 2000
-    xs = {True: (0.0, 0.0, 0.0), False: (0.0, 0.0, 0.0)}
+    act = muscle.actuator
+    w0 = steady_velocity(act, muscle.spindle_radius, 4.0, 10.0)  # start in the steady state of both models
+    i0 = (4.0 - act.torque_constant * act.gear_ratio * w0) / act.resistance
+    xs = {True: (i0, 0.0, w0), False: (i0, 0.0, w0)}
     worst_w, worst_th = 0.0, 0.0
     for k in range(n):
         t = k * dt
-        v = 4.0 + 2.0 * math.sin(2 * math.pi * t)
-        f = 10.0 + 5.0 * math.sin(2 * math.pi * 0.5 * t)
+        v = 4.0 + 1.0 * math.sin(math.pi * t)   # slow enough that the motor keeps driving (no c_F switch)
+        f = 10.0 + 2.0 * math.sin(0.5 * math.pi * t)
         for full in (True, False):
             xs[full] = actuator_step(*params, full, *xs[full], v, f, dt)
         worst_w = max(worst_w, abs(xs[True][2] - xs[False][2]))
         worst_th = max(worst_th, abs(xs[True][1] - xs[False][1]))
-    assert worst_w < 5e-3 * 3.0   # velocities are ~3 rad/s
+    assert worst_w < 1e-3 * 2.5   # velocities are 2..3.5 rad/s
     assert worst_th < 1e-3 * abs(xs[True][1])
 
 

@@ -62,11 +62,15 @@ def command(
     hand = WorkspaceHand(r, Workspace(r), np.random.default_rng([seed, 3]), speed=speed)
     plant = backend.plant
 
+    calls = [0]
+
     def drive(t: float, meas) -> None:  # type: ignore[no-untyped-def]
         a, v = hand.target(t)
         plant.set_hand(a, v, hand.stiffness, hand.damping)
         plant.tau_ext[:] = r.skeleton.gravity(plant.state.alpha)  # the person also carries the limb's weight
-        hand.note_visit(meas.alpha)
+        calls[0] += 1
+        if calls[0] % 10 == 0:  # 20 Hz is plenty to steer the hand towards unvisited cells
+            hand.note_visit(meas.alpha)
 
     enabled = show_progress(json_out)
     fields = "{task.fields[rows]} samples  cov {task.fields[cov]}  in band {task.fields[band]}"

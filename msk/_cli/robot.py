@@ -24,8 +24,15 @@ def show(robot: str = ROBOT_ARG, json_out: bool = typer.Option(False, "--json", 
     if json_out:
         print_json(describe_robot(r))
         return
+    # In a pipe or a file there is no terminal width to respect: print the tables at their natural width
+    # instead of rich's 80-column default, which cuts muscle, joint and actuator names short.
+    console = out
+    if not out.is_terminal:
+        from rich.console import Console
+
+        console = Console(highlight=False, width=max(out.width, 160))
     for table in robot_tables(r):
-        out.print(table)
+        console.print(table)
     for note in r.notes:
         out.print(f"[yellow]note:[/yellow] {note}")
 
@@ -37,10 +44,9 @@ def check(robot: str = ROBOT_ARG) -> None:
     Exits 0 if it is valid, 2 with one message naming the file, the field and the problem otherwise.
     Example: msk robot check robots/anthrob/robot.toml
     """
-    from msk.model.robot import load_robot
-
     from msk._cli.common import warn
     from msk.model.path import check_paths
+    from msk.model.robot import load_robot
 
     r = load_robot(robot)
     for problem in check_paths(r):

@@ -559,12 +559,12 @@ def solve_force_design(problem: ForceDesignProblem) -> ForceDesign:
         w = saturation_warning(pr, steps["large"], duration)
         if w:
             warnings.append(w)
+    else:
+        steps = {}  # only what the gains needed was simulated
     pair_re = min(abs(x.real) for x in sf.poles[:2])
     if -pr.poles.pole3 < pair_re:
         warnings.append(f"muscle {m.name}: --pole3 {pr.poles.pole3:g} rad/s lies right of the pole pair "
                         f"(real part -{pair_re:g} rad/s); the design of Section 5.1.2 places it left")
-    else:
-        steps = {}
     return ForceDesign(name=m.name, model=pr.model, state_feedback=sf, pd=pd, position=position,
                        poles_spec=pr.poles, steps=steps, pd_steps=pd_steps, warnings=tuple(warnings))
 

@@ -62,7 +62,7 @@ def _ro(a: _A) -> _A:
     return a
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ForceProblem:
     """The QP of Eq. 5.28 in qpsolvers' form: min 1/2 f^T P f + q^T f s.t. A f = b, lb <= f <= ub.
 
@@ -99,7 +99,7 @@ class ForceProblem:
         return float(np.linalg.norm(self.A @ np.asarray(f, dtype=float) - self.b))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ForceSolution:
     """Result of :func:`solve_force_distribution`.
 

@@ -92,12 +92,6 @@ def position_law(gains, setpoint, meas, state, dt):  # type: ignore[no-untyped-d
 
 
 @njit(cache=True)
-def dsc_law(gains, setpoint, meas, state, dt):  # type: ignore[no-untyped-def]
-    """Placeholder dispatch target replaced by msk.control.dsc_ecu (see ecu_law)."""
-    return 0.0
-
-
-@njit(cache=True)
 def ecu_law(mode, gains, setpoint, meas, state, dt):  # type: ignore[no-untyped-def]
     """Run the low-level law of ``mode`` for one muscle and one ECU tick of ``dt`` [s]; returns v_A [V],
     clamped to the voltage limit."""
@@ -143,3 +137,7 @@ def ecu_gains(robot, gain_set=None):  # type: ignore[no-untyped-def]
     g[:, G_FMIN] = 0.0
     g[:, G_FMAX] = [mu.force_max for mu in robot.muscles]
     return g
+
+
+# The DSC/backstepping law lives in its own file; imported last because it uses this module's layouts.
+from msk.control.dsc_ecu import dsc_law  # noqa: E402

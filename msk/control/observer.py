@@ -50,7 +50,7 @@ _A = TypeVar("_A", bound=np.ndarray)
 MODES = ("predict", "hold")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ObserverEstimate:
     """The estimate at one host tick: ``alpha`` (nq,), ``v`` (nv,) [rad/s] (moving frame), the correction
     error ``dq`` (nv,) of Eq. 5.23 (zero on pass-through joints), and whether a ``new_sample`` arrived."""

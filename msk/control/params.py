@@ -56,7 +56,7 @@ def _ro(a: Any) -> Array:
     return out
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PDGains:
     """A PD pair: ``P`` [1/s^2] and ``D`` [1/s], each (nv,) (Eq. 5.30, 5.35, 5.37)."""
 
@@ -64,7 +64,7 @@ class PDGains:
     D: Array
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class BacksteppingGains:
     """Backstepping gains of Section 6.1: ``Kd`` (nv,) [Nm s/rad], ``Lambda1`` (nv,) [1/s],
     ``Lambda2`` (m,) and ``Lambda3`` (m,) [1/s]."""
@@ -75,7 +75,7 @@ class BacksteppingGains:
     Lambda3: Array
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class DscParams:
     """Dynamic-surface filter time constants of Section 6.2: ``mu1``, ``mu2`` (m,) [s]."""
 
@@ -83,7 +83,7 @@ class DscParams:
     mu2: Array
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class AdaptiveFrictionParams:
     """One friction compensator of Section 7.3 (Eq. 7.9-7.15, 7.31), one RBF network per entry.
 
@@ -109,7 +109,7 @@ class AdaptiveFrictionParams:
         return int(self.gamma.shape[0])
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ObserverParams:
     """High-gain observer of Eq. 8.1-8.2: gains ``h1`` [1/s] and ``h2`` [1/s^2] (nv,), the ``joints`` it
     estimates (others pass through), the slow-sample ``mode`` (see :mod:`msk.control.observer`) and each
@@ -145,7 +145,7 @@ class _Context:
         )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ControlParams:
     """The control parameters of one robot, validated and expanded (see the module docstring).
 
@@ -592,6 +592,8 @@ def _observer(r: _Fields, raw: Mapping[str, Any]) -> ObserverParams | None:
         return None
     names = [j[0] for j in r.ctx.joints]
     joints = r.need(tab, toml, "joints")
+    if isinstance(joints, str):
+        joints = [joints]
     if not isinstance(joints, list) or not all(isinstance(j, str) for j in joints):
         raise r.fail(f"{toml}.joints", f"expected a list of joint names, got {joints!r}")
     for j in joints:

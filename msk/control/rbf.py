@@ -84,7 +84,7 @@ def _per_net(x: ArrayLike, n: int, name: str) -> Array:
     return a.copy()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class RbfLayout:
     """Centres and widths of the Gaussians on the normalised input -1..+1 (Eq. 7.10), shared by a bank."""
 

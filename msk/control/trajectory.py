@@ -68,7 +68,7 @@ def _ro(a: _A) -> _A:
     return a
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Pose:
     """A target pose: ``alpha`` (nq,) switches on at ``t`` [s] into each repetition."""
 
@@ -76,7 +76,7 @@ class Pose:
     alpha: Array
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Reference:
     """The reference at host tick ``k``: time ``t`` [s], repetition ``rep`` (from 0), configuration
     ``alpha`` (nq,), velocity ``v`` (nv,) [rad/s] and acceleration ``a`` (nv,) [rad/s^2] (moving frame for
@@ -93,7 +93,7 @@ class Reference:
     target: Array
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ReferenceSamples:
     """A whole run of references at period ``dt`` [s]: ``t`` (N,), ``rep`` (N,) int, ``alpha`` (N, nq),
     ``v``/``a`` (N, nv), ``target`` (N, nq); row k as :class:`Reference` at tick k."""

@@ -56,8 +56,13 @@ def robot_tables(robot: Robot) -> list[Any]:
             ws += " (default)"
         jt.add_row(j["name"], j["kind"], f"{j['nq']}/{j['nv']}", ws)
     mt = Table(title=f"{robot.name}: muscles (robot.toml order)")
-    for c in ("#", "muscle", "joints", "actuator", "K [N/m]", "f_min [N]", "f_max [N]", "wrap", "ECU node/ch"):
-        mt.add_column(escape(c), justify="right" if c in ("#", "K [N/m]", "f_min [N]", "f_max [N]") else "left")
+    # Muscle names are never cut short (rich shortens them to "anter…" on a narrow console).
+    name_width = max(len(m["name"]) for m in d["muscles"])
+    for c in ("#", "muscle", "joints", "actuator", "K [N/m]", "f_min [N]", "f_max [N]", "wrap",
+              "ECU node/ch"):
+        right = c in ("#", "K [N/m]", "f_min [N]", "f_max [N]")
+        mt.add_column(escape(c), justify="right" if right else "left", no_wrap=c == "muscle",
+                      min_width=name_width if c == "muscle" else None)
     for i, m in enumerate(d["muscles"]):
         mt.add_row(str(i), m["name"], ", ".join(m["joints"]), m["actuator"], f"{m['stiffness']:.0f}",
                    f"{m['force_min']:g}", f"{m['force_max']:g}", ", ".join(m["wrap"]) or "-",

@@ -59,11 +59,13 @@ def skew(x: ArrayLike) -> Array:
 
 def product(q1: ArrayLike, q2: ArrayLike) -> Array:
     """Hamilton product Q1 o Q2 (Eq. A.20), thesis order."""
-    a = np.asarray(q1, dtype=float)
-    b = np.asarray(q2, dtype=float)
-    eta1, e1 = a[0], a[1:]
-    eta2, e2 = b[0], b[1:]
-    return np.concatenate([[eta1 * eta2 - e1 @ e2], eta1 * e2 + eta2 * e1 + np.cross(e1, e2)])
+    w1, x1, y1, z1 = np.asarray(q1, dtype=float)
+    w2, x2, y2, z2 = np.asarray(q2, dtype=float)
+    # eta1 eta2 - e1.e2, eta1 e2 + eta2 e1 + e1 x e2 (written out: np.cross is slow on 3-vectors)
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+                     w1 * x2 + w2 * x1 + y1 * z2 - z1 * y2,
+                     w1 * y2 + w2 * y1 + z1 * x2 - x1 * z2,
+                     w1 * z2 + w2 * z1 + x1 * y2 - y1 * x2])
 
 
 def left_matrix(q: ArrayLike) -> Array:

@@ -132,7 +132,8 @@ def _parse_edges(model_el: ET.Element, path: Path, frames: dict[str, _Frame]) ->
             r = rotation_zyx_deg(*_vec3(rot, path, where + "/rotation"))
             t = _vec3(el.find("translation"), path, where + "/translation")
             placement = pin.SE3(r, t)
-        elif el.tag in ("revolute", "prismatic") and el.find("min") is not None and el.find("max") is not None:
+        elif (el.tag in ("revolute", "prismatic") and el.find("min") is not None
+              and el.find("max") is not None):
             lo = _float(el, "min", path, where)
             hi = _float(el, "max", path, where)
             if el.tag == "revolute":

@@ -69,7 +69,8 @@ class Wrap:
 
 @dataclass(frozen=True)
 class Muscle:
-    """One muscle of robot.toml (design.md): its actuator, spindle, spring, force limits, path and ECU address."""
+    """One muscle of robot.toml (design.md): its actuator, spindle, spring, force limits, path and ECU
+    address."""
 
     name: str
     joints: tuple[str, ...]
@@ -128,7 +129,8 @@ class JointSensor:
 
 @dataclass(frozen=True)
 class Sensors:
-    """Sensor models: force sensor position and noise [N], encoder counts per motor revolution, joint sensors."""
+    """Sensor models: force sensor position and noise [N], encoder counts per motor revolution, joint
+    sensors."""
 
     force_sensor: str = "driving-end"
     force_noise: float = 0.0
@@ -220,7 +222,8 @@ def resolve_robot_path(robot: str | Path) -> Path:
         return cand
     from msk.errors import InputError
 
-    raise InputError(f"unknown robot {str(robot)!r}: not a shipped robot ({', '.join(shipped_robot_names())}) "
+    raise InputError(f"unknown robot {str(robot)!r}: not a shipped robot "
+                     f"({', '.join(shipped_robot_names())}) "
                      "and not a path to a robot.toml")
 
 
@@ -348,7 +351,8 @@ def load_robot(robot: str | Path) -> Robot:
             elif kind == "progressive":
                 spring = Spring(k, r.get(st, "hardening", f"{where}.spring", float, positive=True))
             else:
-                raise r.fail(f"{where}.spring.kind", f"unknown spring kind {kind!r}; valid: linear, progressive")
+                raise r.fail(f"{where}.spring.kind",
+                             f"unknown spring kind {kind!r}; valid: linear, progressive")
         fmin = r.get(tab, "force_min", where, float, nonneg=True)
         fmax = r.get(tab, "force_max", where, float, positive=True)
         if fmax <= fmin:
@@ -365,7 +369,8 @@ def load_robot(robot: str | Path) -> Robot:
                 raise r.fail(f"{ww}.kind", f"unknown wrap kind {kind!r}; valid: {', '.join(_WRAP_KINDS)}")
             body = r.get(wt, "body", ww, str)
             if not skeleton.has_frame(body):
-                raise r.fail(f"{ww}.body", f"unknown body {body!r}; frames: {', '.join(skeleton.frame_names())}")
+                raise r.fail(f"{ww}.body",
+                             f"unknown body {body!r}; frames: {', '.join(skeleton.frame_names())}")
             center = r.vec(wt, "center", ww)
             radius = r.get(wt, "radius", ww, float, positive=True)
             axis = r.vec(wt, "axis", ww, default=(0.0, 0.0, 1.0))
@@ -380,14 +385,14 @@ def load_robot(robot: str | Path) -> Robot:
         channel = r.get(ecu, "channel", f"{where}.ecu", int, nonneg=True)
         if channel > 1:
             raise r.fail(f"{where}.ecu.channel", f"an ECU drives two muscles: channel 0 or 1, got {channel}")
-        muscles.append(Muscle(mname, tuple(joints), actuators[aname], rs, spring, fmin, fmax, origin, insertion,
-                              tuple(wraps), node, channel))
+        muscles.append(Muscle(mname, tuple(joints), actuators[aname], rs, spring, fmin, fmax, origin,
+                              insertion, tuple(wraps), node, channel))
     addresses: dict[tuple[int, int], str] = {}
-    for m in muscles:
+    for i, m in enumerate(muscles):
         key = (m.ecu_node, m.ecu_channel)
         if key in addresses:
-            raise r.fail(f"muscles ({m.name}).ecu", f"node {key[0]} channel {key[1]} is also used by "
-                                                   f"{addresses[key]}")
+            raise r.fail(f"muscles[{i}] ({m.name}).ecu", f"node {key[0]} channel {key[1]} is also used by "
+                                                        f"{addresses[key]}")
         addresses[key] = m.name
 
     ranges = _ranges(r, raw, skeleton, notes)
@@ -402,7 +407,8 @@ def _anchor(r: _Reader, tab: dict[str, Any], key: str, where: str, skeleton: Ske
     t = r.get(tab, key, where, dict)
     body = r.get(t, "body", f"{where}.{key}", str)
     if not skeleton.has_frame(body):
-        raise r.fail(f"{where}.{key}.body", f"unknown body {body!r}; frames: {', '.join(skeleton.frame_names())}")
+        raise r.fail(f"{where}.{key}.body",
+                     f"unknown body {body!r}; frames: {', '.join(skeleton.frame_names())}")
     return Anchor(body, r.vec(t, "point", f"{where}.{key}"))
 
 
@@ -410,11 +416,14 @@ def _ranges(r: _Reader, raw: dict[str, Any], skeleton: Skeleton, notes: list[str
     tables = r.get(raw, "joints", "", dict, default={})
     for jn in tables:
         if jn not in {j.name for j in skeleton.joints}:
-            raise r.fail(f"joints.{jn}", f"unknown joint; the skeleton has {', '.join(j.name for j in skeleton.joints)}")
+            raise r.fail(f"joints.{jn}",
+                         f"unknown joint; the skeleton has {', '.join(j.name for j in skeleton.joints)}")
     out: dict[str, JointRange] = {}
     for j in skeleton.joints:
         t = tables.get(j.name, {})
         where = f"joints.{j.name}"
+        if not isinstance(t, dict):
+            raise r.fail(where, f"expected a table, got {type(t).__name__} {t!r}")
         if j.is_spherical:
             cone = r.get(t, "cone", where, float, default=None, positive=True)
             twist = r.vec(t, "twist", where, n=2, default=None)
@@ -428,7 +437,9 @@ def _ranges(r: _Reader, raw: dict[str, Any], skeleton: Skeleton, notes: list[str
                 raise r.fail(f"{where}.cone", f"must be at most pi, got {cone}")
             if twist[1] <= twist[0]:
                 raise r.fail(f"{where}.twist", f"expected [lo, hi] with lo < hi, got {list(twist)}")
-            ax = np.asarray(axis) / max(np.linalg.norm(axis), 1e-12)
+            if np.linalg.norm(axis) < 1e-9:
+                raise r.fail(f"{where}.axis", "must not be zero")
+            ax = np.asarray(axis) / np.linalg.norm(axis)
             out[j.name] = JointRange(j.name, j.kind, cone=cone, twist_lower=twist[0], twist_upper=twist[1],
                                      axis=tuple(float(a) for a in ax), defaulted=defaulted)
             if defaulted:
@@ -443,7 +454,8 @@ def _ranges(r: _Reader, raw: dict[str, Any], skeleton: Skeleton, notes: list[str
                 else:
                     rng = DEFAULT_RANGE
                     defaulted = True
-                    notes.append(f"joint {j.name}: no limits in the skeleton or robot.toml, using {list(rng)}")
+                    notes.append(f"joint {j.name}: no limits in the skeleton or robot.toml, "
+                                 f"using {list(rng)}")
             if rng[1] <= rng[0]:
                 raise r.fail(f"{where}.range", f"expected [lo, hi] with lo < hi, got {list(rng)}")
             out[j.name] = JointRange(j.name, j.kind, lower=rng[0], upper=rng[1], defaulted=defaulted)
@@ -495,6 +507,8 @@ def _sensors(r: _Reader, raw: dict[str, Any], skeleton: Skeleton) -> Sensors:
         w = f"{where}.joints.{jn}"
         if jn not in names:
             raise r.fail(w, f"unknown joint; the skeleton has {', '.join(sorted(names))}")
+        if not isinstance(js, dict):
+            raise r.fail(w, f"expected a table, got {type(js).__name__} {js!r}")
         joints[jn] = JointSensor(
             rate=r.get(js, "rate", w, float, default=1000.0, positive=True),
             latency=r.get(js, "latency", w, float, default=0.0, nonneg=True),

@@ -21,8 +21,10 @@ from msk.model import quaternion as quat
 Array = NDArray[np.float64]
 
 # Pinocchio joint short names -> msk joint kind and (for 1-dof joints) the local axis.
-_REVOLUTE_AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0), "JointModelRZ": (0.0, 0.0, 1.0)}
-_PRISMATIC_AXES = {"JointModelPX": (1.0, 0.0, 0.0), "JointModelPY": (0.0, 1.0, 0.0), "JointModelPZ": (0.0, 0.0, 1.0)}
+_REVOLUTE_AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0),
+                  "JointModelRZ": (0.0, 0.0, 1.0)}
+_PRISMATIC_AXES = {"JointModelPX": (1.0, 0.0, 0.0), "JointModelPY": (0.0, 1.0, 0.0),
+                   "JointModelPZ": (0.0, 0.0, 1.0)}
 
 
 @dataclass(frozen=True)
@@ -153,7 +155,7 @@ class Skeleton:
         return np.array(pin.neutral(self.model))
 
     def normalize(self, alpha: ArrayLike) -> Array:
-        """Normalise every spherical quaternion (Eq. A.44) and put it on the hemisphere w >= 0 (Section 5.2)."""
+        """Normalise every spherical quaternion (Eq. A.44), put it on the hemisphere w >= 0 (Section 5.2)."""
         a = np.array(alpha, dtype=float)
         for j in self.joints:
             if j.is_spherical:
@@ -198,7 +200,7 @@ class Skeleton:
 
     # ---- configuration space ---------------------------------------------------------------------
     def integrate(self, alpha: ArrayLike, v: ArrayLike, dt: float = 1.0) -> Array:
-        """alpha (+) v dt on the configuration manifold (exact exponential map; unit quaternions stay unit)."""
+        """alpha (+) v dt on the configuration manifold (the exact exponential map; quaternions stay unit)."""
         return np.array(pin.integrate(self.model, np.asarray(alpha, float), np.asarray(v, float) * dt))
 
     def difference(self, alpha0: ArrayLike, alpha1: ArrayLike) -> Array:

@@ -89,15 +89,14 @@ def muscle_geometry(parent, kind, idx_q, idx_v, axis, rot0, pos0,
 
 @njit(cache=True)
 def _stribeck(v, fv, eps, fs, fc, vs, ds):  # type: ignore[no-untyped-def]
-    """Extended Stribeck friction torque (Eq. A.61) and its slope d tau / d v."""
+    """Extended Stribeck friction torque (Eq. A.61) and its secant conductance tau / v (>= 0)."""
     a = abs(v)
     if a < eps:
         return fs * v / eps, fs / eps
     e = np.exp(-((a / vs) ** ds))
     sgn = 1.0 if v > 0 else -1.0
     tau = sgn * (fc + (fs - fc) * e) + fv * v
-    slope = fv - (fs - fc) * e * ds * (a / vs) ** (ds - 1.0) / vs
-    return tau, slope
+    return tau, tau / v
 
 
 @njit(cache=True)
@@ -135,15 +134,18 @@ def plant_forces(mp, theta, l, L, v, q, kind, idx_q, idx_v, jf, tendon_eps,
             r = s / tendon_eps
             if r > 1.0:
                 fl = fd * (1.0 - mu)
+                g = fd * mu / s
             elif r < -1.0:
                 fl = fd * (1.0 + mu)
+                g = -fd * mu / s
             else:
                 fl = fd * (1.0 - mu * r)
-                # d(-tau)/dv = L^T (d f_load / d v) ... f_load = fd (1 - mu (-L v)/eps): d f_load/dv = fd mu L / eps
                 g = fd * mu / tendon_eps
-                for a in range(nv):
-                    for b in range(nv):
-                        damp[a, b] += g * L[i, a] * L[i, b]
+            # secant conductance of the routing friction (friction force / sliding velocity >= 0), taken
+            # implicitly: the friction force fd mu sat(s/eps) ~ g s, s = -L v, acts on the joints as L^T (g L v)
+            for a in range(nv):
+                for b in range(nv):
+                    damp[a, b] += g * L[i, a] * L[i, b]
         f_load[i] = fl
         for k in range(nv):
             tau[k] -= L[i, k] * fl
@@ -152,7 +154,7 @@ def plant_forces(mp, theta, l, L, v, q, kind, idx_q, idx_v, jf, tendon_eps,
         for k in range(nv):
             t_f, s_f = _stribeck(v[k], jf[0], jf[1], jf[2], jf[3], jf[4], jf[5])
             tau[k] -= t_f
-            damp[k, k] += max(s_f, 0.0)
+            damp[k, k] += s_f
     # joint limits and the hand
     for j in range(1, kind.shape[0]):
         iq, iv = idx_q[j], idx_v[j]

@@ -22,8 +22,12 @@ The electrical time constant (60 us) and the stiction zone of Eq. A.61 (slope f_
 eps = 1e-5 rad/s) make the equations stiff.  Each substep of length h (the ECU period / ``substeps``):
 
 1. kinematics, l, L and all forces at the start of the step (numba);
-2. skeleton: a0 = ABA(alpha, v, tau); the stiff velocity-dependent terms (friction zones, hand and limit
-   damping: D = d(-tau)/dv) are taken implicitly, (I + h H^-1 D) dv = h a0 (linearly implicit Euler);
+2. skeleton: a0 = ABA(alpha, v, tau); the stiff velocity-dependent terms are taken implicitly,
+   (I + h H^-1 D) dv = h a0 (linearly implicit Euler).  For the friction laws D holds their *secant*
+   conductance tau_F(v)/v >= 0 (f_s/eps inside the stiction zone), not their tangent slope: the Coulomb and
+   Stribeck parts are discontinuous at v = 0, and with the secant the step can bring a sliding joint to
+   rest inside the zone without overshooting into a sign-alternating limit cycle; hand and limit damping
+   enter with their own coefficients;
    v+ = v + dv, then alpha+ = alpha (+) h v+ on the manifold (semi-implicit/symplectic Euler for the
    conservative part, exact quaternion exponential, Eq. A.43-A.44);
 3. muscles: each actuator's linear 2x2 electromechanical system is solved exactly over h under the held

@@ -1,0 +1,240 @@
+"""``msk run``: a controller on a backend, along a trajectory, with state estimation, a safety guard, the
+run/1 log and the run summary of design.md.
+
+The loop, once per high-level period (5 ms):
+
+1. estimate the state: joint sensors, velocities where a sensor reports them, the high-gain observer of
+   Eq. 8.1-8.2 for the slow joints (the Anthrob's 60 Hz shoulder motion capture), backward differences
+   elsewhere;
+2. the trajectory's reference (Eq. 5.37-5.39) and the controller's high-level step -> ECU setpoints;
+3. the guard: commanded forces are clamped to [f_min, f_max] (the force distribution and the ECUs), the
+   ECUs clamp the voltage; a tracking error or a state outside its bounds ends the run as a fault
+   (motors off, exit 1, the log kept);
+4. one log row; the backend advances one period.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from msk.collect.session import alpha_to_columns
+from msk.collect.writer import ParquetLog
+from msk.control.backend import Backend, Measurement
+from msk.control.controller import Controller, HostState
+from msk.errors import FaultError, InputError
+from msk.model.robot import Robot
+from msk.report.runlog import SCHEMA, joints_metadata, run_columns
+
+
+@dataclass
+class Guard:
+    """Bounds that end a run as a fault: the norm of the Eq. 5.23 error [rad] and of the velocity [rad/s]."""
+
+    max_error: float = 1.0
+    max_velocity: float = 20.0
+
+
+@dataclass
+class RunResult:
+    """The run summary of design.md (``to_dict``) plus the controller's own figures."""
+
+    controller: str
+    robot: str
+    target: str
+    exit_reason: str
+    fault: dict[str, Any] | None
+    duration: float
+    wall_time: float
+    step_latency: dict[str, float]
+    log: str
+    can_log: str | None
+    metrics: list[dict[str, Any]]
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.duration / self.wall_time if self.wall_time > 0 else float("inf")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"controller": self.controller, "robot": self.robot, "target": self.target,
+                "exit_reason": self.exit_reason, "fault": self.fault, "duration": self.duration,
+                "wall_time": self.wall_time, "real_time_factor": self.real_time_factor,
+                "step_latency": self.step_latency, "log": self.log, "can_log": self.can_log,
+                "metrics": self.metrics, **self.extra}
+
+
+class StateEstimator:
+    """Joint state for the controller: sensors, the high-gain observer for the configured joints, backward
+    differences where neither gives a velocity."""
+
+    def __init__(self, robot: Robot, host_period: float, observer: Any = None) -> None:
+        self.sk = robot.skeleton
+        self.dt = host_period
+        self.observer = observer
+        self._prev: np.ndarray | None = None
+
+    def estimate(self, meas: Measurement, accel_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        alpha = self.sk.normalize(meas.alpha)
+        v = np.array(meas.v, dtype=float)
+        missing = ~np.isfinite(v)
+        if missing.any():
+            diff = self.sk.difference(self._prev, alpha) / self.dt if self._prev is not None else np.zeros_like(v)
+            v[missing] = diff[missing]
+        self._prev = alpha
+        if self.observer is not None:
+            est = self.observer.step(alpha, gamma0=accel_ref, v_meas=np.where(missing, np.nan, v))
+            return self.sk.normalize(est.alpha), np.array(est.v)
+        return alpha, v
+
+
+def latency_stats(x: np.ndarray) -> dict[str, float]:
+    from msk.report.metrics import latency_stats as ls
+
+    return ls(x)  # type: ignore[no-any-return]
+
+
+def run_controller(robot: Robot, controller: Controller, backend: Backend, trajectory: Any, log_path: Path,
+                   target: str, observer: Any = None, guard: Guard | None = None,
+                   metadata: dict[str, Any] | None = None,
+                   progress: Callable[[float, float], None] | None = None) -> RunResult:
+    """Run ``controller`` on ``backend`` along ``trajectory`` and write the run/1 log to ``log_path``."""
+    guard = guard or Guard()
+    sk = robot.skeleton
+    host_period = backend.host_period
+    if abs(host_period - controller.host_period) > 1e-12:
+        raise InputError(f"the controller's host period ({controller.host_period} s) differs from the backend's "
+                         f"({host_period} s)")
+    gen = trajectory.generator(host_period)
+    n = gen.n_ticks
+    m = len(robot.muscles)
+    cols = run_columns(robot)
+    meta = {
+        "msk.schema": SCHEMA, "msk.robot": robot.name, "msk.controller": controller.name, "msk.target": target,
+        "msk.joints": joints_metadata(robot), "msk.muscles": robot.muscle_names,
+        "msk.host_period": str(host_period), "msk.ecu_period": str(backend.ecu_period),
+        "msk.trajectory": getattr(trajectory, "name", ""),
+        "msk.created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+    }
+    meta.update(metadata or {})
+    estimator = StateEstimator(robot, host_period, observer)
+    latencies = np.zeros(n)
+    exit_reason, fault = "completed", None
+    wall0 = time.perf_counter()
+    duration = 0.0
+    k_done = 0
+    # initial pose and tension: the trajectory's start, each muscle at the static forces that hold it
+    alpha0 = sk.normalize(trajectory.start)
+    L0 = controller.kin.jacobian(alpha0)
+    f0 = controller.distributor.solve(L0, sk.gravity(alpha0)).f
+    log = ParquetLog(log_path, cols, meta, rows_per_group=1000)
+    row = np.empty(len(cols))
+    nq, nv = sk.nq, sk.nv
+    try:
+        meas = backend.start(alpha0, forces=f0)
+        backend.configure(controller.low_level_mode, controller.ecu_gains())
+        t0 = meas.t
+        ref = gen.at(0)
+        alpha, v = estimator.estimate(meas, ref.a)
+        controller.reset(HostState(meas.t, alpha, v, meas.theta, meas.theta_dot, meas.force))
+        for k in range(n):
+            tic = time.perf_counter()
+            ref = gen.at(k)
+            alpha, v = estimator.estimate(meas, ref.a)
+            if not (np.all(np.isfinite(alpha)) and np.all(np.isfinite(meas.force))):
+                raise FaultError("sensor-nan", f"non-finite sensor reading at t = {meas.t - t0:.3f} s", t=meas.t,
+                                 source="sensors")
+            state = HostState(meas.t - t0, alpha, v, meas.theta, meas.theta_dot, meas.force)
+            cmd = controller.step(state, ref)
+            backend.command(cmd.setpoint)
+            latencies[k] = time.perf_counter() - tic
+            dq_fixed = sk.error_fixed(alpha, ref.alpha)
+            # log row: state at the start of the period, the reference, the command
+            i = 0
+            row[0], row[1] = meas.t - t0, ref.rep
+            i = 2
+            row[i:i + nq] = alpha_to_columns(robot, alpha)
+            i += nq
+            row[i:i + nq] = alpha_to_columns(robot, ref.alpha)
+            i += nq
+            row[i:i + nv] = v
+            i += nv
+            row[i:i + nv] = ref.v
+            i += nv
+            row[i:i + nv] = dq_fixed
+            i += nv
+            row[i:i + m] = meas.force
+            i += m
+            row[i:i + m] = cmd.force_ref
+            i += m
+            row[i:i + m] = meas.extra.get("force_load", np.full(m, np.nan))
+            i += m
+            row[i:i + m] = meas.theta
+            i += m
+            row[i:i + m] = meas.voltage
+            i += m
+            row[i] = float(cmd.qp_fallback)
+            row[i + 1] = latencies[k]
+            row[i + 2] = float(latencies[k] > host_period)
+            log.append(row)
+            k_done = k + 1
+            err = float(np.linalg.norm(sk.error(alpha, ref.alpha)))
+            if err > guard.max_error or float(np.linalg.norm(v)) > guard.max_velocity:
+                what = (f"tracking error {err:.3f} rad > {guard.max_error} rad" if err > guard.max_error
+                        else f"joint speed {np.linalg.norm(v):.2f} rad/s > {guard.max_velocity} rad/s")
+                raise FaultError("bound-exceeded", f"{what} at t = {meas.t - t0:.3f} s; motors off",
+                                 t=meas.t - t0, source="guard")
+            meas = backend.step()
+            duration = meas.t - t0
+            if progress is not None:
+                progress(duration, n * host_period)
+    except KeyboardInterrupt:
+        exit_reason = "interrupted"
+    except FaultError as e:
+        exit_reason = "fault"
+        bfault = getattr(backend, "fault", None)
+        fault = dict(bfault) if bfault else {"kind": e.kind, "source": e.source, "t_detected": e.t,
+                                             "t_motors_off": e.t}
+        if bfault:
+            fault["t_detected"] = float(fault["t_detected"]) - (t0 if "t0" in locals() else 0.0)
+            fault["t_motors_off"] = float(fault["t_motors_off"]) - (t0 if "t0" in locals() else 0.0)
+        fault["message"] = e.message
+    finally:
+        backend.shutdown()
+        wall = time.perf_counter() - wall0
+        lat = latency_stats(latencies[:k_done]) if k_done else {"p50": 0.0, "p99": 0.0, "max": 0.0, "mean": 0.0}
+        timing = {**lat, "overruns": int(np.sum(latencies[:k_done] > host_period)), "wall_time": wall,
+                  "real_time_factor": duration / wall if wall > 0 else None}
+        try:
+            log.update_metadata({"msk.timing": json.dumps(timing), "msk.exit_reason": exit_reason,
+                                 "msk.fault": json.dumps(fault), "msk.controller_summary":
+                                     json.dumps(_jsonable(controller.summary()))})
+        finally:
+            log.close()
+    from msk.report.metrics import run_metrics
+    from msk.report.runlog import read_run_log
+
+    frame = read_run_log(log_path).frame
+    metrics = run_metrics(frame, joints_metadata(robot)) if len(frame) else []
+    return RunResult(controller.name, robot.name, target, exit_reason, fault, duration, wall,
+                     {"p50": lat["p50"], "p99": lat["p99"], "max": lat["max"]}, str(log_path), None, metrics,
+                     {"controller_summary": _jsonable(controller.summary())})
+
+
+def _jsonable(d: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        if isinstance(v, np.ndarray):
+            out[k] = v.tolist()
+        elif isinstance(v, np.generic):
+            out[k] = v.item()
+        else:
+            out[k] = v
+    return out

@@ -1,0 +1,377 @@
+"""``fit_muscle_model``: sessions -> fitted muscle model, validation metrics, tendon controllability.
+
+The orchestration of Section 4.3: the training data (:mod:`msk.fit.dataset`), one length model per muscle
+built only from the joints it spans (``muscle.joints``), nothing robot-specific:
+
+* a muscle on a single revolute (or prismatic) joint: a polynomial of the angle, degree chosen by
+  validation (Eq. 4.61-4.62, :mod:`msk.fit.polynomial`);
+* every other muscle (a spherical joint, several joints): a low-degree tensor polynomial of the chart
+  coordinates as a smooth base plus an MLP on the hemisphere-normalised relative quaternion(s) and angles
+  that fits what the base leaves (Section 4.3.3, :mod:`msk.fit.mlp`).  One network per muscle by default
+  (``grouping="muscle"``); ``grouping="group"`` trains one network per set of spanned joints, the
+  thesis' arrangement (docs/fit-jacobian.md compares the two).
+
+The result holds the numpy-only :class:`~msk.fit.model.MuscleModel`, the validation metrics of Table 4.2,
+the tendon-controllability check of Section 4.4 and the warnings a user must see.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from msk.collect.session import Session
+from msk.errors import InputError
+from msk.fit.controllability import ControllabilityResult, tendon_controllability
+from msk.fit.dataset import FitData, build_dataset
+from msk.fit.metrics import LengthMetrics, length_metrics
+from msk.fit.mlp import MLPSettings
+from msk.fit.model import DomainGrid, FeatureMap, JointLayout, MLPStack, MuscleModel
+from msk.fit.polynomial import fit_polynomial, fit_polynomial_by_validation, scale_to_unit
+from msk.model.robot import Robot
+
+Array = NDArray[np.float64]
+GROUPINGS = ("muscle", "group")
+#: A progress callback: (fraction done in [0, 1], what is being done).
+Progress = Callable[[float, str], None]
+
+
+@dataclass
+class FitSettings:
+    """Everything that decides a fit (stored in the artifact's metadata).
+
+    Data: ``force_band`` [N] around the session's setpoint, ``val_fraction``, ``seed``, split ``block`` and
+    ``guard`` [s], ``spring`` (``model``: add g^-1(f), ``none``: Eq. 4.60), ``min_samples`` per muscle.
+    Models: ``max_degree`` of the 1-D polynomials, ``base_degree`` of the polynomial base of the MLP
+    muscles, ``grouping`` (``muscle`` or ``group``), ``mlp`` (:class:`~msk.fit.mlp.MLPSettings`).
+    Checks: a validation RMSE above ``poor_rmse`` [m] or an R^2 below ``poor_r2`` is a poor fit;
+    ``controllability_poses`` covered poses are checked for tendon controllability.
+    """
+
+    force_band: float = 1.0
+    val_fraction: float = 0.2
+    seed: int = 0
+    block: float = 10.0
+    guard: float = 1.0
+    spring: str = "model"
+    min_samples: int = 200
+    max_degree: int = 12
+    base_degree: int = 4
+    grouping: str = "muscle"
+    mlp: MLPSettings = field(default_factory=MLPSettings)
+    poor_rmse: float = 0.5e-3
+    poor_r2: float = 0.99
+    controllability_poses: int = 1000
+
+    def validate(self) -> None:
+        if self.grouping not in GROUPINGS:
+            raise InputError(f"unknown grouping {self.grouping!r}; valid: {', '.join(GROUPINGS)}")
+        if self.max_degree < 1 or self.base_degree < 1:
+            raise InputError("polynomial degrees must be at least 1")
+        self.mlp.validate()
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass
+class MuscleFit:
+    """Validation metrics of one muscle (Table 4.2) and what its model is."""
+
+    name: str
+    model: str                      # "polynomial" or "mlp"
+    joints: list[str]
+    n_train: int
+    n_val: int
+    rmse: float                     # [m]
+    mae: float                      # [m]
+    mse: float                      # [m^2]
+    r2: float
+    detail: str                     # e.g. "degree 3" or "poly4 + mlp 2x64 tanh"
+    degree: int | None = None
+    train_rmse: float = float("nan")
+    poor: bool = False
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass
+class FitResult:
+    """What :func:`fit_muscle_model` found: the model, per-muscle metrics, controllability, warnings."""
+
+    model: MuscleModel
+    muscles: list[MuscleFit]
+    settings: FitSettings
+    controllability: ControllabilityResult
+    data: FitData
+    warnings: list[str]
+    timings: dict[str, float]
+    session_offsets: Array          # (n_sessions, m) [m]: measured length = model + offset of the session
+
+    @property
+    def poor(self) -> list[str]:
+        return [f.name for f in self.muscles if f.poor]
+
+    @property
+    def ok(self) -> bool:
+        return not self.poor
+
+    def metrics_table(self) -> list[dict[str, Any]]:
+        return [f.to_dict() for f in self.muscles]
+
+
+# ---- helpers -----------------------------------------------------------------------------------------
+def mean_quaternion(q: Array) -> Array:
+    """Sign-invariant mean orientation (principal eigenvector of sum q q^T), thesis order, w >= 0."""
+    M = q.T @ q
+    w, V = np.linalg.eigh(M)
+    r = V[:, -1]
+    return r if r[0] >= 0 else -r
+
+
+def joint_layout(robot: Robot) -> list[JointLayout]:
+    out, f, c = [], 0, 0
+    for j in robot.skeleton.joints:
+        lay = JointLayout(j.name, j.kind, j.idx_q, j.idx_v, f, c)
+        out.append(lay)
+        f += lay.n_f
+        c += lay.n_c
+    return out
+
+
+def _domain_grids(fmap: FeatureMap, C: Array, groups: dict[tuple[str, ...], list[int]],
+                  rows: NDArray[np.bool_], min_count: int = 2) -> list[DomainGrid]:
+    """One coverage grid per set of spanned joints, in that set's chart coordinates."""
+    grids = []
+    for joints in groups:
+        vars_ = np.concatenate([np.arange(fmap.joint(j).idx_c, fmap.joint(j).idx_c + fmap.joint(j).n_c)
+                                for j in sorted(joints, key=lambda n: fmap.joint(n).idx_c)])
+        X = C[rows][:, vars_]
+        D = len(vars_)
+        bins = int(np.clip(round((len(X) / 25.0) ** (1.0 / D)), 3, 24))
+        lo, hi = X.min(axis=0), X.max(axis=0)
+        cell = np.maximum((hi - lo) / bins, 1e-9)
+        pad = 2
+        lower = lo - pad * cell
+        shape = np.full(D, bins + 2 * pad, dtype=np.int64)
+        idx = np.clip(np.floor((X - lower) / cell).astype(np.int64), 0, shape - 1)
+        cells, counts = np.unique(idx, axis=0, return_counts=True)
+        occ = cells[counts >= min_count]
+        strides = np.concatenate([np.cumprod(shape[::-1])[::-1][1:], [1]]).astype(np.int64)
+
+        def dilate(c: NDArray[np.int64], r: int) -> NDArray[np.int64]:
+            offs = np.array(np.meshgrid(*[np.arange(-r, r + 1)] * D, indexing="ij")).reshape(D, -1).T
+            allc = (c[:, None, :] + offs[None, :, :]).reshape(-1, D)
+            ok = np.all((allc >= 0) & (allc < shape), axis=1)
+            return np.unique(allc[ok] @ strides)
+
+        grids.append(DomainGrid(name="+".join(joints), vars=vars_.astype(np.int64), lower=lower, cell=cell,
+                                shape=shape, inside=dilate(occ, 1), near=dilate(occ, 2)))
+    return grids
+
+
+# ---- the fit -----------------------------------------------------------------------------------------
+def fit_muscle_model(sessions: list[Session], robot: Robot, settings: FitSettings | None = None,
+                     progress: Progress | None = None) -> FitResult:
+    """Fit lengths l(alpha) and the muscle Jacobian of ``robot`` from sampling ``sessions`` (Section 4.3).
+
+    ``sessions`` as returned by :func:`msk.collect.session.read_session`; ``progress(fraction, text)`` is
+    called as the fit advances.  Raises :class:`~msk.errors.DataFileError` for data that cannot be fitted
+    (too few samples in the force band).  A poor fit is not an error: see :attr:`FitResult.poor`.
+    """
+    settings = settings or FitSettings()
+    settings.validate()
+    report = progress or (lambda f, s: None)
+    timings: dict[str, float] = {}
+    t_start = time.perf_counter()
+    report(0.0, "preparing samples")
+    data = build_dataset(sessions, robot, settings.force_band, settings.val_fraction, settings.seed,
+                         settings.block, settings.guard, settings.spring, settings.min_samples)
+    warn: list[str] = []
+    layout = joint_layout(robot)
+    sk = robot.skeleton
+    any_train = data.train.any(axis=1)
+    from msk.model import quaternion as quat
+
+    refs = []
+    for j in layout:
+        if j.is_spherical:
+            q = quat.to_thesis(data.alpha[any_train, j.idx_q:j.idx_q + 4])
+            q = q / np.linalg.norm(q, axis=1, keepdims=True)
+            refs.append(mean_quaternion(q))
+    fmap = FeatureMap(layout, sk.nq, sk.nv, np.array(refs).reshape(-1, 4))
+    F = fmap.features(data.alpha)
+    C = F[:, fmap.chart_from_f]
+    for j in layout:
+        if j.is_spherical:
+            wmin = float(F[any_train, j.idx_f].min())
+            if wmin < 0.3:
+                warn.append(f"joint {j.name}: the samples reach rotations of {2 * np.degrees(np.arccos(wmin)):.0f}"
+                            " degrees from their mean orientation; near 180 degrees the hemisphere-normalised "
+                            "quaternion input is discontinuous and the model is unreliable there")
+    lo = C[any_train].min(axis=0)
+    hi = C[any_train].max(axis=0)
+    span = hi - lo
+    center, scale = scale_to_unit(C, lo - 0.02 * span, hi + 0.02 * span)
+    Z = (C - center) / scale
+
+    m = len(robot.muscles)
+    groups: dict[tuple[str, ...], list[int]] = {}
+    for i, mu in enumerate(robot.muscles):
+        key = tuple(sorted(mu.joints, key=lambda n: fmap.joint(n).idx_f))
+        groups.setdefault(key, []).append(i)
+
+    def vars_of(joints: tuple[str, ...]) -> NDArray[np.int64]:
+        return np.concatenate([np.arange(fmap.joint(j).idx_c, fmap.joint(j).idx_c + fmap.joint(j).n_c)
+                               for j in joints])
+
+    def feats_of(joints: tuple[str, ...]) -> NDArray[np.int64]:
+        return np.concatenate([np.arange(fmap.joint(j).idx_f, fmap.joint(j).idx_f + fmap.joint(j).n_f)
+                               for j in joints])
+
+    kinds: list[str] = [""] * m
+    poly_terms: dict[int, tuple[NDArray[np.int64], NDArray[np.int64], Array]] = {}  # i -> (vars, E, coef)
+    offsets = np.zeros((data.n_sessions, m))
+    degrees: dict[int, int] = {}
+    residual = np.zeros_like(data.length)
+    report(0.05, "polynomials")
+    t0 = time.perf_counter()
+    for joints, members in groups.items():
+        vars_ = vars_of(joints)
+        single_dof = len(joints) == 1 and not fmap.joint(joints[0]).is_spherical
+        for i in members:
+            y = data.length[:, i]
+            if single_dof:
+                pf = fit_polynomial_by_validation(Z[:, vars_], y, data.train[:, i], data.val[:, i],
+                                                  data.session, data.n_sessions, settings.max_degree)
+                kinds[i] = "polynomial"
+            else:
+                pf = fit_polynomial(Z[:, vars_], y, data.train[:, i], data.session, data.n_sessions,
+                                    settings.base_degree)
+                kinds[i] = "mlp"
+            degrees[i] = pf.degree
+            poly_terms[i] = (vars_, pf.exponents, pf.coef)
+            offsets[:, i] = pf.session_offsets
+            residual[:, i] = y - pf.predict(Z[:, vars_], data.session)
+    timings["polynomials"] = time.perf_counter() - t0
+
+    # ---- MLPs on what the polynomial base leaves ----
+    mlp_muscles = [i for i in range(m) if kinds[i] == "mlp"]
+    stacks: list[MLPStack] = []
+    t0 = time.perf_counter()
+    if mlp_muscles:
+        from msk.fit.mlp import train_mlp_stack
+
+        if settings.grouping == "muscle":
+            nets = [[i] for i in mlp_muscles]
+        else:
+            nets = [[i for i in members if kinds[i] == "mlp"] for members in groups.values()]
+            nets = [n for n in nets if n]
+        G, o = len(nets), max(len(n) for n in nets)
+        N = data.n
+        targets = np.zeros((N, G, o))
+        tr = np.zeros((N, G, o), dtype=bool)
+        va = np.zeros((N, G, o), dtype=bool)
+        fmask = np.zeros((G, fmap.n_features), dtype=bool)
+        tscale = np.ones((G, o))
+        for g, net in enumerate(nets):
+            fmask[g, feats_of(tuple(robot.muscles[net[0]].joints))] = True
+            for k, i in enumerate(net):
+                targets[:, g, k] = residual[:, i]
+                tr[:, g, k] = data.train[:, i]
+                va[:, g, k] = data.val[:, i]
+                r = residual[data.train[:, i], i]
+                tscale[g, k] = max(float(r.std()), 0.25e-3)
+        res = train_mlp_stack(F, targets, tr, va, fmask, settings.mlp, tscale,
+                              progress=lambda f: report(0.1 + 0.75 * f, "training MLPs"))
+        for g, net in enumerate(nets):
+            k = len(net)
+            W = [res.weights[0][:, g:g + 1, :]] + [w[g:g + 1] for w in res.weights[1:-1]] \
+                + [res.weights[-1][g:g + 1, :, :k]]
+            b = [res.biases[0][g:g + 1]] + [x[g:g + 1] for x in res.biases[1:-1]] + [res.biases[-1][g:g + 1, :k]]
+            stacks.append((W, b, np.array([net], dtype=np.int64)))  # type: ignore[arg-type]
+        # merge per-muscle networks into one stack (fast evaluation)
+        if settings.grouping == "muscle":
+            Wm = [np.concatenate([s[0][0] for s in stacks], axis=1)] + \
+                 [np.concatenate([s[0][li] for s in stacks], axis=0) for li in range(1, len(stacks[0][0]))]
+            bm = [np.concatenate([s[1][li] for s in stacks], axis=0) for li in range(len(stacks[0][1]))]
+            rows = np.array([[net[0]] for net in nets], dtype=np.int64)
+            stacks = [MLPStack(Wm, bm, rows, settings.mlp.activation)]
+        else:
+            stacks = [MLPStack(W, b, rows, settings.mlp.activation) for W, b, rows in stacks]
+        timings["mlp"] = res.seconds
+    timings["mlp_wall"] = time.perf_counter() - t0
+
+    # ---- assemble the model ----
+    report(0.86, "assembling the model")
+    n_chart = fmap.n_chart
+    table: dict[tuple[int, ...], int] = {}
+    entries: list[tuple[int, int, float]] = []
+    for i, (vars_, E, coef) in poly_terms.items():
+        for e, c in zip(E, coef, strict=True):
+            full = np.zeros(n_chart, dtype=np.int64)
+            full[vars_] = e
+            key = tuple(int(x) for x in full)
+            if key not in table:
+                table[key] = len(table)
+            entries.append((i, table[key], float(c)))
+    exps = np.array(sorted(table, key=lambda k: table[k]), dtype=np.int64).reshape(len(table), n_chart)
+    coef = np.zeros((m, len(table)))
+    for i, t, c in entries:
+        coef[i, t] += c
+    span_mask = np.zeros((m, sk.nv), dtype=bool)
+    for i, mu in enumerate(robot.muscles):
+        for jn in mu.joints:
+            j = fmap.joint(jn)
+            span_mask[i, j.idx_v:j.idx_v + j.n_v] = True
+    domains = _domain_grids(fmap, C, groups, any_train)
+    model = MuscleModel(robot_name=robot.name, muscle_names=robot.muscle_names, muscle_kinds=kinds,
+                        joints=layout, nq=sk.nq, nv=sk.nv, ref_quats=fmap.ref_quats, offset=offsets[0].copy(),
+                        poly_center=center, poly_scale=scale, poly_exponents=exps, poly_coef=coef, mlps=stacks,
+                        span=span_mask, domains=domains)
+
+    # ---- metrics (Table 4.2) ----
+    report(0.88, "validation metrics")
+    pred = model.lengths_batch(data.alpha) + (offsets - offsets[0])[data.session]
+    fits: list[MuscleFit] = []
+    for i, mu in enumerate(robot.muscles):
+        mv = data.val[:, i]
+        lm: LengthMetrics = length_metrics(data.length[mv, i], pred[mv, i])
+        mt = data.train[:, i]
+        tr_rmse = float(np.sqrt(np.mean((data.length[mt, i] - pred[mt, i]) ** 2)))
+        if kinds[i] == "polynomial":
+            detail = f"degree {degrees[i]}"
+        else:
+            mset = settings.mlp
+            net = "per-muscle" if settings.grouping == "muscle" else "per-group"
+            detail = (f"poly{degrees[i]} + mlp {mset.layers}x{mset.hidden} {mset.activation} ({net})")
+        poor = bool(lm.rmse > settings.poor_rmse or lm.r2 < settings.poor_r2)
+        fits.append(MuscleFit(mu.name, kinds[i], list(mu.joints), int(mt.sum()), int(mv.sum()), lm.rmse,
+                              lm.mae, lm.mse, lm.r2, detail, degrees[i], tr_rmse, poor))
+        if poor:
+            warn.append(f"muscle {mu.name}: POOR FIT, validation RMSE {lm.rmse * 1e3:.3f} mm, R^2 {lm.r2:.5f} "
+                        f"(limits {settings.poor_rmse * 1e3:.3g} mm, {settings.poor_r2}); check the samples "
+                        "(coverage, force band, sensor noise) before using this model")
+
+    # ---- tendon controllability (Section 4.4) over covered poses ----
+    report(0.92, "tendon controllability")
+    t0 = time.perf_counter()
+    rows = np.flatnonzero(any_train)
+    k = min(settings.controllability_poses, len(rows))
+    pick = rows[np.linspace(0, len(rows) - 1, k).astype(int)] if k else rows
+    ctrl = tendon_controllability(model.jacobian_batch(data.alpha[pick]), data.alpha[pick])
+    timings["controllability"] = time.perf_counter() - t0
+    if ctrl.share_uncontrollable > 0:
+        warn.append(f"tendon controllability: {ctrl.share_uncontrollable:.1%} of {ctrl.n_poses} covered poses "
+                    "are not tendon controllable (Section 4.4)")
+    timings["total"] = time.perf_counter() - t_start
+    report(1.0, "done")
+    model.metadata = {"settings": settings.to_dict()}
+    return FitResult(model=model, muscles=fits, settings=settings, controllability=ctrl, data=data,
+                     warnings=warn, timings=timings, session_offsets=offsets)

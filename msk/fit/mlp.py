@@ -1,0 +1,206 @@
+"""Training of the muscle-length MLPs with torch (Section 2.3.2, Eq. 2.17-2.29; Section 4.3.3).
+
+Only fitting needs torch: the trained weights are exported to numpy (:class:`msk.fit.model.MLPStack`,
+input normalisation and output scaling folded into the first and last layers), and the model evaluates
+and differentiates them without torch.
+
+``G`` networks of identical shape are trained together as one batched ("stacked") network: each network
+sees only the features of the joints its muscles span (its other input weights are held at zero), has
+``o`` outputs (one per muscle: ``o = 1`` for per-muscle networks, the group's muscles for per-group
+networks) and its own loss, normalised inputs and outputs, and its own early stopping on the validation
+samples (the weights of its best validation epoch are kept).  Adam with a one-cycle learning-rate schedule;
+smooth activations (tanh by default), so that the derivative -- the muscle Jacobian -- is smooth too.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from msk.errors import InputError
+from msk.fit.model import ACTIVATIONS
+
+Array = NDArray[np.float64]
+
+
+@dataclass
+class MLPSettings:
+    """MLP training settings: ``hidden`` neurons per hidden layer, ``layers`` hidden layers, ``activation``,
+    ``epochs`` (upper bound; early stopping ends a network earlier), minibatch ``batch`` size, peak
+    learning rate ``lr``, ``weight_decay``, ``patience`` (epochs without a validation improvement before
+    training stops), ``seed`` and torch ``threads``."""
+
+    hidden: int = 64
+    layers: int = 2
+    activation: str = "tanh"
+    epochs: int = 300
+    batch: int = 2048
+    lr: float = 3e-3
+    weight_decay: float = 0.0
+    patience: int = 80
+    eval_every: int = 2
+    seed: int = 0
+    threads: int = 2
+
+    def validate(self) -> None:
+        if self.activation not in ACTIVATIONS:
+            raise InputError(f"unknown activation {self.activation!r}; valid: {', '.join(ACTIVATIONS)}")
+        for name in ("hidden", "layers", "epochs", "batch", "threads"):
+            if int(getattr(self, name)) < 1:
+                raise InputError(f"MLP setting {name} must be at least 1, got {getattr(self, name)}")
+        if not self.lr > 0:
+            raise InputError(f"MLP learning rate must be positive, got {self.lr}")
+
+
+@dataclass
+class MLPTrainResult:
+    """Exported weights (see :class:`msk.fit.model.MLPStack`) and the training record.
+
+    ``val_rmse`` (G, o) [target units] at the kept epoch ``best_epoch`` (G,); ``epochs_run``; ``seconds``.
+    """
+
+    weights: list[Array]
+    biases: list[Array]
+    val_rmse: Array
+    best_epoch: NDArray[np.int64]
+    epochs_run: int
+    seconds: float
+    history: list[float] = field(default_factory=list)
+
+
+def train_mlp_stack(F: Array, targets: Array, train: NDArray[np.bool_], val: NDArray[np.bool_],
+                    feature_mask: NDArray[np.bool_], settings: MLPSettings,
+                    target_scale: Array | None = None,
+                    progress: Callable[[float], None] | None = None) -> MLPTrainResult:
+    """Train G stacked MLPs.
+
+    ``F`` (N, n_features) inputs; ``targets`` (N, G, o) [m]; ``train``/``val`` (N, G, o) masks (a False
+    entry leaves that output out of the loss: out-of-band samples, padding of smaller groups);
+    ``feature_mask`` (G, n_features) the inputs each network may use; ``target_scale`` (G, o) the output
+    normalisation (default: the standard deviation of the training targets).
+    """
+    import torch
+
+    settings.validate()
+    N, nf = F.shape
+    _, G, o = targets.shape
+    H, nl = int(settings.hidden), int(settings.layers)
+    old_threads = torch.get_num_threads()
+    torch.set_num_threads(int(settings.threads))
+    t0 = time.perf_counter()
+    try:
+        rows_tr = np.flatnonzero(train.any(axis=(1, 2)))
+        rows_va = np.flatnonzero(val.any(axis=(1, 2)))
+        fm = feature_mask.astype(float)
+        # input normalisation (training rows), output normalisation per network output
+        mx = F[rows_tr].mean(axis=0)
+        sx = F[rows_tr].std(axis=0)
+        sx = np.where(sx > 1e-9, sx, 1.0)
+        w = train.astype(float)
+        cnt = np.maximum(w.sum(axis=0), 1.0)
+        my = (np.where(train, targets, 0.0)).sum(axis=0) / cnt
+        if target_scale is None:
+            var = (np.where(train, (targets - my) ** 2, 0.0)).sum(axis=0) / cnt
+            sy = np.sqrt(np.maximum(var, 1e-24))
+        else:
+            sy = np.asarray(target_scale, dtype=float).reshape(G, o)
+        Xn = torch.tensor((F - mx) / sx, dtype=torch.float32)
+        Yn = torch.tensor(np.where(train | val, (targets - my) / sy, 0.0), dtype=torch.float32)
+        Wtr = torch.tensor(train, dtype=torch.float32)
+        Wva = torch.tensor(val, dtype=torch.float32)
+        mask_in = torch.tensor(fm[:, :, None], dtype=torch.float32)          # (G, nf, 1)
+
+        gen = torch.Generator().manual_seed(int(settings.seed))
+        rng = np.random.default_rng(settings.seed)
+
+        def init(fan_in: int, fan_out: int, gain: float = 1.0) -> torch.Tensor:
+            bound = gain * np.sqrt(6.0 / (fan_in + fan_out))                   # Glorot uniform
+            return ((torch.rand(G, fan_in, fan_out, generator=gen) * 2 - 1) * bound).requires_grad_()
+
+        n_in = np.maximum(fm.sum(axis=1), 1)
+        params: list[torch.Tensor] = []
+        W0 = init(int(n_in.max()), H)
+        with torch.no_grad():
+            W0 *= mask_in
+        params += [W0, torch.zeros(G, 1, H, requires_grad=True)]
+        for _ in range(nl - 1):
+            params += [init(H, H), torch.zeros(G, 1, H, requires_grad=True)]
+        params += [init(H, o, 0.1), torch.zeros(G, 1, o, requires_grad=True)]
+        act = {"tanh": torch.tanh, "silu": torch.nn.functional.silu,
+               "softplus": torch.nn.functional.softplus}[settings.activation]
+
+        def forward(x: torch.Tensor) -> torch.Tensor:                          # (B, nf) -> (B, G, o)
+            h = x.unsqueeze(0).expand(G, -1, -1)
+            h = act(torch.baddbmm(params[1], h, params[0] * mask_in))
+            for k in range(1, nl):
+                h = act(torch.baddbmm(params[2 * k + 1], h, params[2 * k]))
+            out = torch.baddbmm(params[-1], h, params[-2])                    # (G, B, o)
+            return out.permute(1, 0, 2)
+
+        bs = int(min(settings.batch, max(len(rows_tr), 1)))
+        n_batches = max(1, len(rows_tr) // bs)
+        steps = settings.epochs * n_batches
+        opt = torch.optim.Adam(params, lr=settings.lr, weight_decay=settings.weight_decay)
+        sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=settings.lr, total_steps=steps,
+                                                    pct_start=0.15)
+        best = np.full(G, np.inf)
+        best_epoch = np.zeros(G, dtype=np.int64)
+        best_params = [p.detach().clone() for p in params]
+        cnt_tr = torch.tensor(np.maximum(train.sum(axis=0), 1), dtype=torch.float32)
+        history: list[float] = []
+        xv, yv, wv = Xn[rows_va], Yn[rows_va], Wva[rows_va]
+        cnt_va = wv.sum(dim=0).clamp(min=1.0)
+        epochs_run = 0
+        for ep in range(settings.epochs):
+            perm = torch.tensor(rng.permutation(rows_tr))
+            for b in range(n_batches):
+                idx = perm[b * bs:(b + 1) * bs]
+                err = (forward(Xn[idx]) - Yn[idx]) ** 2 * Wtr[idx]
+                # per-output mean over its own samples, scaled to the batch share of its sample count
+                loss = (err.sum(dim=0) / (cnt_tr * (len(idx) / len(rows_tr)))).sum()
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                sched.step()
+            epochs_run = ep + 1
+            if (ep + 1) % settings.eval_every == 0 or ep + 1 == settings.epochs:
+                with torch.no_grad():
+                    ev = (((forward(xv) - yv) ** 2 * wv).sum(dim=0) / cnt_va).numpy()   # (G, o)
+                score = ev.sum(axis=1)
+                history.append(float(score.mean()))
+                improved = score < best * (1.0 - 1e-4)
+                if improved.any():
+                    gi = torch.tensor(np.flatnonzero(improved))
+                    for bp, p in zip(best_params, params, strict=True):
+                        bp[gi] = p.detach()[gi]
+                    best[improved] = score[improved]
+                    best_epoch[improved] = ep + 1
+                if progress is not None:
+                    progress(epochs_run / settings.epochs)
+                if np.all(ep + 1 - best_epoch >= settings.patience):
+                    break
+        with torch.no_grad():
+            for bp, p in zip(best_params, params, strict=True):
+                p.copy_(bp)
+            ev = (((forward(xv) - yv) ** 2 * wv).sum(dim=0) / cnt_va).numpy()
+        val_rmse = np.sqrt(ev) * sy
+        # export: fold the input normalisation into layer 0 and the output scaling into the last layer
+        P = [p.detach().double().numpy() for p in params]
+        W0n = P[0] * fm[:, :, None]                                            # (G, nf, H)
+        W0e = W0n / sx[None, :, None]
+        b0e = P[1][:, 0, :] - np.einsum("f,gfh->gh", mx / sx, W0n)
+        weights = [np.ascontiguousarray(np.transpose(W0e, (1, 0, 2)))]          # (nf, G, H)
+        biases = [b0e]
+        for k in range(1, nl):
+            weights.append(P[2 * k])
+            biases.append(P[2 * k + 1][:, 0, :])
+        weights.append(P[-2] * sy[:, None, :])
+        biases.append(P[-1][:, 0, :] * sy + my)
+    finally:
+        torch.set_num_threads(old_threads)
+    return MLPTrainResult(weights, biases, val_rmse, best_epoch, epochs_run, time.perf_counter() - t0,
+                          history)

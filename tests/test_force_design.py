@@ -1,0 +1,209 @@
+"""Contracts of the force-controller design (msk.control.force_design), judged on sphere5 (Table B.3)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg
+import scipy.signal
+
+from msk import load_robot
+from msk.control import force_design as fd
+from msk.control import step_response as sr
+from msk.errors import DesignError
+from msk.model.spring import Spring
+
+T = 1e-3
+
+
+@pytest.fixture(scope="module")
+def m1():
+    return load_robot("sphere5").muscle("m1")
+
+
+@pytest.fixture(scope="module")
+def default_design(m1):
+    problem = fd.build_force_design(m1, T, fd.PoleSpec(1.1, 14.0, -3000.0))
+    return fd.solve_force_design(problem)
+
+
+def test_continuous_model_is_eq_4_33_with_table_b3(m1):
+    R_A, L_A, c_M, J_T, r_G, c_F, mu_v, R_S, K = 0.516, 3.08e-5, 11.5e-3, 14.3e-7 + 0.4e-7, 128, 0.59, 1.5e-5, \
+        0.006, 5000.0
+    A = np.array([[-R_A / L_A, -c_M * r_G / L_A, 0.0],
+                  [c_M / (r_G * J_T), -mu_v / (c_F * r_G * J_T), -R_S / (c_F * r_G**2 * J_T)],
+                  [0.0, K * R_S, 0.0]])
+    model = fd.build_muscle_model(m1)
+    np.testing.assert_allclose(model.A, A, rtol=1e-14)
+    np.testing.assert_allclose(model.b, [1 / L_A, 0, 0], rtol=1e-14)
+    np.testing.assert_allclose(model.g, [0, 0, K], rtol=1e-14)
+    np.testing.assert_array_equal(model.c, [0, 0, 1])
+    assert not model.A.flags.writeable
+
+
+def test_progressive_spring_is_linearised_at_the_operating_force(m1):
+    m = dataclasses.replace(m1, spring=Spring(5000.0, hardening=50.0))
+    model = fd.build_muscle_model(m, operating_force=20.0)
+    assert model.stiffness == pytest.approx(5000.0 + 50.0 * 20.0)  # K(f) = K0 + b f (Eq. 4.34)
+    assert model.A[2, 1] == pytest.approx(6000.0 * m.spindle_radius)
+    dx = m.spring.expansion(20.0)  # the same as dg/d(dx) at the operating point
+    assert model.stiffness == pytest.approx(float(m.spring.stiffness_at(dx)), rel=1e-12)
+
+
+def test_discrete_model_is_the_exact_zoh(m1):
+    model = fd.build_muscle_model(m1)
+    ad, bd = fd.discretize_zoh(model.A, model.b, T)
+    # Eq. 5.11-5.12 (A is invertible for this muscle)
+    ad_ref = scipy.linalg.expm(model.A * T)
+    bd_ref = np.linalg.solve(model.A, (ad_ref - np.eye(3)) @ model.b)
+    np.testing.assert_allclose(ad, ad_ref, rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(bd, bd_ref, rtol=1e-8, atol=1e-14)
+    # an independent implementation
+    ad2, bd2, *_ = scipy.signal.cont2discrete((model.A, model.b[:, None], model.c[None, :], 0.0), T, "zoh")
+    np.testing.assert_allclose(ad, ad2, rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(bd, bd2[:, 0], rtol=1e-10, atol=1e-14)
+
+
+def test_zoh_works_for_a_singular_matrix():
+    ad, bd = fd.discretize_zoh([[0.0, 1.0], [0.0, 0.0]], [0.0, 1.0], 0.1)  # double integrator, A^-1 undefined
+    np.testing.assert_allclose(ad, [[1.0, 0.1], [0.0, 1.0]], atol=1e-15)
+    np.testing.assert_allclose(bd, [0.005, 0.1], atol=1e-15)
+    with pytest.raises(DesignError, match="positive"):
+        fd.discretize_zoh([[0.0]], [1.0], 0.0)
+
+
+def test_poles_of_eq_5_9_and_5_13():
+    p = fd.PoleSpec(0.5, 10.0, -50.0).continuous()
+    np.testing.assert_allclose(p, [-5 + 10 * math.sqrt(0.75) * 1j, -5 - 10 * math.sqrt(0.75) * 1j, -50])
+    p = fd.PoleSpec(1.25, 8.0, -100.0).continuous()  # zeta > 1: two real poles
+    np.testing.assert_allclose(p[:2], [-10 + 6, -10 - 6])
+    np.testing.assert_allclose(fd.discrete_poles(p, T), np.exp(p * T))
+
+
+def test_closed_loop_has_exactly_the_requested_poles_and_unit_dc_gain(m1):
+    model = fd.build_muscle_model(m1)
+    for spec in (fd.PoleSpec(1.1, 14.0, -3000.0), fd.PoleSpec(0.7, 40.0, -400.0), fd.PoleSpec(1.0, 25.0, -9000)):
+        sf = fd.design_state_feedback(model, T, spec)
+        want = np.sort_complex(np.exp(spec.continuous() * T))
+        got = np.sort_complex(np.linalg.eigvals(sf.Ad - np.outer(sf.bd, sf.k)))
+        np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-9)
+        # unit DC gain of the discrete closed loop with the pre-filter
+        dc = model.c @ np.linalg.solve(np.eye(3) - sf.closed_loop, sf.bd) * sf.V
+        assert dc == pytest.approx(1.0, abs=1e-6)
+        assert sf.dc_gain() == pytest.approx(1.0, abs=1e-6)
+        # V is Eq. 5.15-5.16 (discrete form) too; Mx is the steady state per newton (holding current, rest)
+        mx, mu, v = fd.prefilter_eq_5_15(sf.Ad, sf.bd, model.c, sf.k)
+        assert v == pytest.approx(sf.V, rel=1e-9)
+        assert mx[2] == pytest.approx(1.0) and abs(mx[1]) < 1e-12
+        assert mu == pytest.approx(fd.feedforward_gain(m1.actuator, m1.spindle_radius), rel=1e-9)  # Eq. 5.5
+
+
+def test_ackermann_matches_place_poles(m1):
+    model = fd.build_muscle_model(m1)
+    ad, bd = fd.discretize_zoh(model.A, model.b, T)
+    pd = np.exp(np.array([-10 + 5j, -10 - 5j, -500.0]) * T)
+    k = fd.ackermann(ad, bd, pd)
+    ref = scipy.signal.place_poles(ad, bd[:, None], pd).gain_matrix[0]
+    np.testing.assert_allclose(k, ref, rtol=1e-7)
+    rng = np.random.default_rng(4)
+    for n in (2, 3, 4, 5):
+        a = rng.normal(size=(n, n))
+        b = rng.normal(size=n)
+        poles = -np.arange(1, n + 1) * 0.7
+        if n >= 3:
+            poles = poles.astype(complex)
+            poles[:2] = [-0.5 + 1j, -0.5 - 1j]
+        k = fd.ackermann(a, b, poles)
+        ref = scipy.signal.place_poles(a, b[:, None], poles).gain_matrix[0]
+        np.testing.assert_allclose(k, ref, rtol=1e-8, atol=1e-10)
+
+
+def test_uncontrollable_model_is_rejected(m1):
+    slack = dataclasses.replace(m1, spring=Spring(0.0))  # K = 0: the force does not respond to the motor
+    model = fd.build_muscle_model(slack)
+    with pytest.raises(DesignError, match="not controllable"):
+        fd.design_state_feedback(model, T, fd.PoleSpec(1.0, 10.0, -100.0))
+    with pytest.raises(DesignError, match="not controllable"):
+        fd.ackermann(np.diag([-1.0, -2.0]), [1.0, 0.0], [-3.0, -4.0])
+
+
+@pytest.mark.parametrize("spec, match", [
+    (fd.PoleSpec(1.0, 10.0, 100.0), "pole3 100"),
+    (fd.PoleSpec(-0.2, 10.0, -100.0), "zeta"),
+    (fd.PoleSpec(0.0, 10.0, -100.0), "zeta"),
+    (fd.PoleSpec(1.0, -5.0, -100.0), "omega"),
+    (fd.PoleSpec(1.0, 1e-12, -100.0), "discrete pole"),
+])
+def test_bad_poles_are_rejected(m1, spec, match):
+    model = fd.build_muscle_model(m1)
+    with pytest.raises(DesignError, match=match):
+        fd.design_state_feedback(model, T, spec)
+
+
+def test_bad_period_is_rejected(m1):
+    for period in (0.0, -1e-3, math.nan):
+        with pytest.raises(DesignError, match="period"):
+            fd.build_force_design(m1, period, fd.PoleSpec(1.0, 10.0, -100.0))
+
+
+def test_state_feedback_rises_at_least_as_fast_as_pd_with_the_same_peak_voltage(default_design):
+    """The acceptance criterion of Fig. 5.3 on the 5 -> 80 N step."""
+    ss, pd = default_design.steps["large"].figures, default_design.pd_steps["large"].figures
+    assert pd.peak_command == pytest.approx(ss.peak_command, rel=1e-5)  # same peak (commanded) voltage
+    assert pd.peak_voltage == pytest.approx(ss.peak_voltage)            # both clamp at 12 V
+    assert ss.rise_time <= pd.rise_time
+    assert ss.settling_time <= pd.settling_time
+    small_ss, small_pd = default_design.steps["small"].figures, default_design.pd_steps["small"].figures
+    assert small_ss.rise_time <= small_pd.rise_time
+    assert abs(small_ss.steady_state_error) < 0.05 and small_ss.overshoot < 1.0
+    assert default_design.warnings == ()
+
+
+def test_fast_design_warns_about_saturation_naming_the_pole(m1):
+    d = fd.solve_force_design(fd.build_force_design(m1, T, fd.PoleSpec(1.0, 40.0, -3000.0)))
+    assert len(d.warnings) == 1
+    assert "12 V limit" in d.warnings[0] and "--omega" in d.warnings[0]
+
+
+def test_nonlinear_step_starts_in_steady_state_and_respects_the_limit(m1, default_design):
+    r = default_design.steps["large"]
+    assert r.force[0] == pytest.approx(5.0)
+    assert np.max(np.abs(r.voltage)) <= m1.actuator.voltage_limit + 1e-12
+    sf = default_design.state_feedback
+    hold = fd.feedforward_gain(m1.actuator, m1.spindle_radius) * 5.0
+    i0 = r.current[0]  # the first command equals the holding voltage of the initial force plus V df
+    v0 = -(sf.k[0] * i0 + sf.k[1] * 0.0 + sf.k[2] * 5.0) + sf.V * 80.0
+    assert r.command[0] == pytest.approx(v0)
+    assert -(sf.k[0] * i0 + sf.k[2] * 5.0) + sf.V * 5.0 == pytest.approx(hold, rel=1e-9)
+
+
+def test_step_figures_of_a_first_order_response():
+    tau = 0.1
+    t = np.linspace(0.0, 2.0, 200001)
+    f = 5.0 + 75.0 * (1.0 - np.exp(-t / tau))
+    v = np.where(t < 0.05, 12.0, 3.0)
+    figs = sr.step_figures(t, f, v, v, 5.0, 80.0, 12.0)
+    assert figs.rise_time == pytest.approx(tau * math.log(9.0), rel=1e-4)
+    assert figs.settling_time == pytest.approx(tau * math.log(50.0), rel=1e-4)
+    assert figs.overshoot == 0.0
+    assert figs.peak_voltage == 12.0
+    assert abs(figs.steady_state_error) < 1e-6
+    t10, t90 = tau * math.log(1 / 0.9), tau * math.log(10)
+    assert figs.saturated_fraction == pytest.approx((0.05 - t10) / (t90 - t10), rel=1e-3)
+
+
+def test_position_pd_gains(m1):
+    g = fd.position_pd_gains(m1, T, 1.0, 100.0)
+    act = m1.actuator
+    jt, rg, cm, ra, cf = act.total_inertia, act.gear_ratio, act.torque_constant, act.resistance, act.gear_efficiency
+    alpha = act.viscous_friction / (rg * cf * jt) + cm**2 / (ra * jt)
+    beta = cm / (ra * jt * rg)
+    assert beta * g.kp == pytest.approx(100.0**2)
+    assert alpha + beta * g.kd == pytest.approx(2 * 100.0)
+    assert g.ff == pytest.approx(fd.feedforward_gain(act, m1.spindle_radius))
+    assert np.max(np.abs(g.poles_discrete)) < 1.0
+    with pytest.raises(DesignError, match="damping"):
+        fd.position_pd_gains(m1, T, 0.5, 50.0)  # 2 zeta omega < alpha: needs kd < 0
