@@ -51,6 +51,8 @@ def main(invoke) -> int:  # type: ignore[no-untyped-def]
     from msk.errors import MskError
 
     debug = "--debug" in sys.argv[1:]
+    if debug:  # accept --debug anywhere on the line: move it in front of the subcommand
+        sys.argv[1:] = ["--debug"] + [a for a in sys.argv[1:] if a != "--debug"]
     try:
         invoke()
     except MskError as e:

@@ -1,10 +1,10 @@
 """Shared fixtures: the shipped robots, a writable copy of a test robot, random configurations, the CLI.
 
 * ``anthrob``, ``sphere5``: the shipped robots, loaded once per session.  Treat them as read-only.
-* ``tmp_robot(edits=..., skeleton=..., toml=...)``: copies ``tests/data/hopper2`` (a robot msk does not ship: MJCF
-  ball hip + hinge knee, five muscles, one bi-articular, no wrap) into ``tmp_path``, applies text edits to
-  its robot.toml (each ``old`` must occur exactly once, so a stale edit fails loudly instead of testing
-  nothing) and returns the path of the robot.toml.
+* ``tmp_robot(edits=..., skeleton=..., toml=...)``: copies ``tests/data/hopper2`` (a robot msk does not
+  ship: MJCF ball hip + hinge knee, five muscles, one bi-articular, no wrap) into ``tmp_path``, applies text
+  edits to its robot.toml (each ``old`` must occur exactly once, so a stale edit fails loudly instead of
+  testing nothing; ``toml`` replaces the whole text, ``skeleton`` the MJCF) and returns the robot.toml path.
 * ``random_alpha(skeleton, rng)``: a configuration with uniformly random unit quaternions.
 * ``run_msk(*args, columns=None)``: runs the real CLI entry point in-process (``msk.cli.app()`` ->
   ``main()``, the path that maps MskError to exit codes) and returns ``(exit_code, stdout, stderr)``;

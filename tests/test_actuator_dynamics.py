@@ -56,7 +56,8 @@ def test_switching_used_in_the_step(params, muscle):
     act = muscle.actuator
     rg, jt, rs = act.gear_ratio, act.total_inertia, muscle.spindle_radius
     cf = 1.0 / act.gear_efficiency
-    want = act.torque_constant * i / (rg * jt) - act.viscous_friction * w / (cf * rg * jt) - rs * f / (cf * rg**2 * jt)
+    want = (act.torque_constant * i / (rg * jt) - act.viscous_friction * w / (cf * rg * jt)
+            - rs * f / (cf * rg**2 * jt))
     assert dw == pytest.approx(want)
 
 
@@ -81,14 +82,14 @@ def test_step_is_exact_for_held_inputs(params, muscle):
 
 @numba.njit(cache=False)
 def _rk4(params, x, v_first, v_second, t_switch, f, h, n):  # an independent reference integrator
-    ra, la, cm, jt, rg, cff, mu, rs = params
+    a, b, c, d, e, g, mu, rs = params
     i, th, w = x
     for k in range(n):
         v = v_first if k * h < t_switch else v_second
-        k1 = actuator_derivatives(ra, la, cm, jt, rg, cff, mu, rs, i, w, v, f)
-        k2 = actuator_derivatives(ra, la, cm, jt, rg, cff, mu, rs, i + 0.5 * h * k1[0], w + 0.5 * h * k1[2], v, f)
-        k3 = actuator_derivatives(ra, la, cm, jt, rg, cff, mu, rs, i + 0.5 * h * k2[0], w + 0.5 * h * k2[2], v, f)
-        k4 = actuator_derivatives(ra, la, cm, jt, rg, cff, mu, rs, i + h * k3[0], w + h * k3[2], v, f)
+        k1 = actuator_derivatives(a, b, c, d, e, g, mu, rs, i, w, v, f)
+        k2 = actuator_derivatives(a, b, c, d, e, g, mu, rs, i + 0.5 * h * k1[0], w + 0.5 * h * k1[2], v, f)
+        k3 = actuator_derivatives(a, b, c, d, e, g, mu, rs, i + 0.5 * h * k2[0], w + 0.5 * h * k2[2], v, f)
+        k4 = actuator_derivatives(a, b, c, d, e, g, mu, rs, i + h * k3[0], w + h * k3[2], v, f)
         i += h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
         th += h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
         w += h / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
@@ -114,7 +115,8 @@ def test_steady_state_under_constant_voltage_and_load(params, muscle, full):
     x = run(params, full, (stall_current(act, muscle.spindle_radius, 10.0), 0.0, 0.0), 6.0, 10.0, 1e-3, 1000)
     w_ss = steady_velocity(act, muscle.spindle_radius, 6.0, 10.0)
     assert x[2] == pytest.approx(w_ss, rel=1e-9)
-    assert x[0] == pytest.approx((6.0 - act.torque_constant * act.gear_ratio * w_ss) / act.resistance, rel=1e-9)
+    i_ss = (6.0 - act.torque_constant * act.gear_ratio * w_ss) / act.resistance
+    assert x[0] == pytest.approx(i_ss, rel=1e-9)
 
 
 @pytest.mark.parametrize("full", [True, False])

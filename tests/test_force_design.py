@@ -31,8 +31,8 @@ def default_design(m1):
 
 
 def test_continuous_model_is_eq_4_33_with_table_b3(m1):
-    R_A, L_A, c_M, J_T, r_G, c_F, mu_v, R_S, K = 0.516, 3.08e-5, 11.5e-3, 14.3e-7 + 0.4e-7, 128, 0.59, 1.5e-5, \
-        0.006, 5000.0
+    R_A, L_A, c_M, J_T, r_G, c_F = 0.516, 3.08e-5, 11.5e-3, 14.3e-7 + 0.4e-7, 128, 0.59
+    mu_v, R_S, K = 1.5e-5, 0.006, 5000.0
     A = np.array([[-R_A / L_A, -c_M * r_G / L_A, 0.0],
                   [c_M / (r_G * J_T), -mu_v / (c_F * r_G * J_T), -R_S / (c_F * r_G**2 * J_T)],
                   [0.0, K * R_S, 0.0]])
@@ -85,7 +85,8 @@ def test_poles_of_eq_5_9_and_5_13():
 
 def test_closed_loop_has_exactly_the_requested_poles_and_unit_dc_gain(m1):
     model = fd.build_muscle_model(m1)
-    for spec in (fd.PoleSpec(1.1, 14.0, -3000.0), fd.PoleSpec(0.7, 40.0, -400.0), fd.PoleSpec(1.0, 25.0, -9000)):
+    specs = (fd.PoleSpec(1.1, 14.0, -3000.0), fd.PoleSpec(0.7, 40.0, -400.0), fd.PoleSpec(1.0, 25.0, -9000))
+    for spec in specs:
         sf = fd.design_state_feedback(model, T, spec)
         want = np.sort_complex(np.exp(spec.continuous() * T))
         got = np.sort_complex(np.linalg.eigvals(sf.Ad - np.outer(sf.bd, sf.k)))
@@ -198,7 +199,8 @@ def test_step_figures_of_a_first_order_response():
 def test_position_pd_gains(m1):
     g = fd.position_pd_gains(m1, T, 1.0, 100.0)
     act = m1.actuator
-    jt, rg, cm, ra, cf = act.total_inertia, act.gear_ratio, act.torque_constant, act.resistance, act.gear_efficiency
+    jt, rg, cm = act.total_inertia, act.gear_ratio, act.torque_constant
+    ra, cf = act.resistance, act.gear_efficiency
     alpha = act.viscous_friction / (rg * cf * jt) + cm**2 / (ra * jt)
     beta = cm / (ra * jt * rg)
     assert beta * g.kp == pytest.approx(100.0**2)
@@ -207,3 +209,19 @@ def test_position_pd_gains(m1):
     assert np.max(np.abs(g.poles_discrete)) < 1.0
     with pytest.raises(DesignError, match="damping"):
         fd.position_pd_gains(m1, T, 0.5, 50.0)  # 2 zeta omega < alpha: needs kd < 0
+
+
+def test_default_design_is_robust_to_model_errors(m1, default_design):
+    """The default poles (pole3 far left) keep the loop stable for +-20 % R_A, K x0.5..x2 and either gearbox
+    efficiency of Eq. 4.26 (the reason for pole3 = -3000 rad/s in control.toml)."""
+    from msk.model.actuator import muscle_state_space
+
+    act = m1.actuator
+    k = default_design.state_feedback.k
+    for r_scale in (0.8, 1.2):
+        for k_scale in (0.5, 2.0):
+            for c_f in (act.gear_efficiency, 1.0 / act.gear_efficiency):
+                a, b, _ = muscle_state_space(dataclasses.replace(act, resistance=act.resistance * r_scale),
+                                             m1.spindle_radius, m1.spring.stiffness * k_scale, c_f)
+                ad, bd = fd.discretize_zoh(a, b, T)
+                assert np.max(np.abs(np.linalg.eigvals(ad - np.outer(bd, k)))) < 1.0

@@ -1,12 +1,81 @@
-"""``msk run``: not built yet (see the open issues)."""
+"""``msk run``: run a controller on the built-in simulator (or a CAN bus) and log it (run/1)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import typer
 
+from msk._cli.common import err, out, print_json, progress_bar, show_progress
 
-def command(ctx: typer.Context) -> None:
-    """Not built yet in this version of msk."""
-    from msk.errors import NotBuiltError
+_CONTROLLERS = "cmv, cfc, cmp, backstepping, dsc, dsc-jf, dsc-mf, dsc-adaptive"
 
-    raise NotBuiltError("msk run is not built yet")
+
+def command(
+    controller: str = typer.Option("dsc", "--controller", "-c", help=f"Controller: {_CONTROLLERS}."),
+    robot: str = typer.Option("anthrob", "--robot", "-r", help="Shipped robot name or path to a robot.toml."),
+    target: str = typer.Option("sim", "--target", help="sim (built-in simulator) or can."),
+    jacobian: str | None = typer.Option(None, "--jacobian",
+                                        help="Fitted muscle model DIR (msk fit-jacobian) or 'geometric' (the exact "
+                                             "path model of robot.toml). Default: the robot's shipped model/, "
+                                             "else geometric."),
+    gains: Path | None = typer.Option(None, "--gains", help="gains.toml of msk tune-force (default: the robot's)."),
+    control: Path | None = typer.Option(None, "--control", help="A control.toml to use instead of the robot's "
+                                                                "(e.g. robots/anthrob/control_shoulder.toml)."),
+    trajectory: str | None = typer.Option(None, "--trajectory", "-t",
+                                          help="Trajectory TOML file or a name under the robot's trajectories/."),
+    friction: str | None = typer.Option(None, "--friction", help="Friction preset of robot.toml (low, high, none)."),
+    force_sensor: str | None = typer.Option(None, "--force-sensor", help="driving-end or load-end (Fig. 7.1)."),
+    muscle_model: str = typer.Option("full", "--muscle-model", help="full (Eq. 4.33) or reduced (Eq. 4.35)."),
+    repeat: int | None = typer.Option(None, "--repeat", help="Repetitions of the trajectory."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the simulator's noise."),
+    output: Path | None = typer.Option(None, "-o", "--output", help="Run log to write (Parquet, run/1). Default: "
+                                                                    "msk-run-ROBOT-CONTROLLER.parquet."),
+    overrides: list[str] = typer.Option([], "--set", help="Override a control parameter, e.g. --set Kd=10 "
+                                                           "--set dsc.mu1=0.02 (repeatable)."),
+    inject: list[str] = typer.Option([], "--inject", help="Inject a fault KIND[:ARG]@T: heartbeat-loss, "
+                                                          "ecu-silent:NODE, sensor-nan:MUSCLE, bus-garbage."),
+    observer: bool | None = typer.Option(None, "--observer/--no-observer",
+                                         help="High-gain observer of Eq. 8.1-8.2 (default: on where control.toml "
+                                              "has [observer])."),
+    max_error: float = typer.Option(1.0, "--max-error", help="Tracking error bound [rad] that ends the run as a "
+                                                             "fault."),
+    json_out: bool = typer.Option(False, "--json", help="Print the run summary as JSON on stdout, nothing else."),
+) -> None:
+    """Run a controller along a trajectory and print its tracking figures (Tables B.5, B.7, B.9).
+
+    Example: msk run --controller dsc                  (the Anthrob on the simulator, shipped model and gains)
+    Example: msk run -c dsc-adaptive -r sphere5 --jacobian geometric --friction high -o run.parquet
+    """
+    from msk.control.runner import RunConfig, execute_run
+
+    cfg = RunConfig(controller=controller, robot=robot, target=target, jacobian=jacobian,
+                    gains=str(gains) if gains else None, control=str(control) if control else None,
+                    trajectory=trajectory, friction=friction, force_sensor=force_sensor,
+                    muscle_model=muscle_model, repeat=repeat, seed=seed, output=str(output) if output else None,
+                    overrides=list(overrides), injections=list(inject), observer=observer, max_error=max_error)
+    enabled = show_progress(json_out)
+    with progress_bar(enabled, f"run {controller}", 1.0) as bar:
+        def on_progress(t: float, total: float) -> None:
+            bar.update(completed=t / total if total > 0 else 1.0)
+
+        result = execute_run(cfg, on_progress)
+    summary = result.to_dict()
+    if json_out:
+        print_json(summary)
+    else:
+        from msk.report.artifacts import build_report
+        from msk.report.tables import to_rich, tracking_table
+
+        out.print(to_rich(tracking_table(build_report([result.log]).ranked_runs())))
+        lat = result.step_latency
+        out.print(f"log: {result.log}   duration {result.duration:.2f} s in {result.wall_time:.1f} s wall "
+                  f"({result.real_time_factor:.1f}x real time); high-level step p50 {lat['p50'] * 1e3:.2f} ms, "
+                  f"p99 {lat['p99'] * 1e3:.2f} ms")
+    if result.exit_reason == "fault":
+        f = result.fault or {}
+        err.print(f"[bold red]fault:[/bold red] {f.get('message', f.get('kind'))}")
+        raise typer.Exit(1)
+    if result.exit_reason == "interrupted":
+        err.print(f"interrupted: the log keeps every row written before ({result.log})")
+        raise typer.Exit(130)

@@ -7,6 +7,16 @@ joint velocity component (input v, log-spaced centres) and one per muscle (input
 adapted by Eq. 7.13 with the tracking errors r_JF = r and r_MF = -L r (Eq. 7.14-7.15) and the
 sigma-modification only outside physically consistent bounds (Eq. 7.31).
 
+Muscle friction input (``[adaptive.muscle_friction] input``): the thesis' networks take the force only
+(``input = "force"``), but Coulomb friction in the routing changes sign with the direction the tendon
+slides, which a function of the force alone cannot represent.  msk's default (``input = "length-rate"``)
+keeps the structure (one-input RBF networks per muscle, linear in the weights, Eq. 7.13 and 7.31) with a
+physically shaped regressor: f_F_hat = f mu_hat(l_dot), mu_hat an RBF network of the muscle's length rate
+l_dot = L v with log-spaced centres (the sign change is sharp), bounded to |mu_hat| <= mu_max.  Measured on
+sphere5, high friction, force sensed at the driving end, two repetitions of the default trajectory, mean
+||dq||: plain DSC 0.0104 / 0.0109 rad; thesis networks 0.0087 / 0.0084 rad; length-rate networks 0.0029 /
+0.0021 rad.
+
 Sign of Gamma_JF: Tables B.4, B.6 and B.8 list Gamma_JF < 0.  With Eq. 7.9 (+tau_F_hat in phi_1) and
 Eq. 7.13 as printed, a negative Gamma drives tau_F_hat against the friction it should cancel (for a joint
 lagging behind a positive reference velocity, r < 0, and tau_F_hat(v > 0) must grow), and the Lyapunov
@@ -43,9 +53,10 @@ class AdaptiveDsc(DynamicSurfaceControl):
             self.jf = RbfBank.from_params(p)
             if not ctx.options.get("printed_gamma_sign", False):
                 self.jf.gamma = np.abs(self.jf.gamma)
-        self.mf_input = str(ctx.options.get("mf_input", "force"))
+        self.mf_input = "force"
         if self.muscle_friction:
             p = self.params.require("muscle_friction")
+            self.mf_input = str(ctx.options.get("mf_input", p.input))
             if self.mf_input == "force":
                 self.mf = RbfBank.from_params(p)
             else:
@@ -53,10 +64,9 @@ class AdaptiveDsc(DynamicSurfaceControl):
                 # muscle's length rate (the direction of the tendon's sliding), log-spaced centres
                 from msk.control.rbf import RbfLayout
 
-                mumax = float(ctx.options.get("mf_mu_max", 0.6))
-                rate = float(ctx.options.get("mf_rate_range", 0.02))
+                mumax, rate = p.mu_max, p.rate_range
                 self.mf = RbfBank(RbfLayout.log(15), -rate * np.ones(self.m), rate * np.ones(self.m),
-                                  float(ctx.options.get("mf_gamma", 5.0)), p.sigma, -mumax, mumax)
+                                  float(ctx.options.get("mf_gamma", p.rate_gamma)), p.sigma, -mumax, mumax)
         self._last: dict[str, np.ndarray] = {}
 
     def friction_terms(self, state: HostState, r: np.ndarray, L: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

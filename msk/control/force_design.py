@@ -48,7 +48,7 @@ SATURATION_WARNING_FRACTION = 0.5
 
 
 def _frozen(a: ArrayLike, dtype: type = float) -> NDArray:
-    out = np.array(a, dtype=dtype)
+    out: NDArray = np.array(a, dtype=dtype)
     out.setflags(write=False)
     return out
 
@@ -168,11 +168,11 @@ def _check_discrete_poles(pd: CArray, period: float) -> None:
 
 
 def _poly_real(poles: CArray) -> Array:
-    c = np.poly(poles)
+    c = np.asarray(np.poly(poles), dtype=complex)
     if np.max(np.abs(c.imag)) > 1e-9 * max(1.0, float(np.max(np.abs(c.real)))):
         raise DesignError("the requested poles are not closed under complex conjugation, so no real gain "
                           "places them")
-    return c.real
+    return np.asarray(c.real, dtype=float)
 
 
 # --------------------------------------------------------------------------------- pole placement
@@ -306,7 +306,7 @@ class StateFeedbackDesign:
     closed_loop: Array
 
     def closed_loop_poles(self) -> CArray:
-        return np.linalg.eigvals(self.closed_loop)
+        return np.asarray(np.linalg.eigvals(self.closed_loop), dtype=complex)
 
     def dc_gain(self, c: ArrayLike = (0.0, 0.0, 1.0)) -> float:
         """Force per newton of reference at steady state of the discrete closed loop (1 by design)."""

@@ -155,7 +155,7 @@ def force_control_settings(robot: Robot,
 
 # ------------------------------------------------------------------------------------------------ gains
 def _ro(a: Any, dtype: type = float) -> NDArray:
-    arr = np.array(a, dtype=dtype)
+    arr: NDArray = np.array(a, dtype=dtype)
     arr.setflags(write=False)
     return arr
 
@@ -460,39 +460,39 @@ def load_gains(path: str | Path, robot: Robot | str | Path) -> GainSet:
     if not isinstance(entries, list):
         raise DataFileError(p, "no [[muscles]] entries")
     found: dict[str, MuscleGains] = {}
-    for i, e in enumerate(entries):
+    for i, entry in enumerate(entries):
         where = f"muscles[{i}]"
-        if not isinstance(e, dict) or not isinstance(e.get("name"), str):
+        if not isinstance(entry, dict) or not isinstance(entry.get("name"), str):
             raise DataFileError(p, f"{where}: expected a table with a name")
-        name = e["name"]
+        name = entry["name"]
         where = f"muscles[{i}] ({name})"
         if name not in r.muscle_names:
             raise DataFileError(p, f"{where}: robot {r.name} has no such muscle; it has "
                                    f"{', '.join(r.muscle_names)}")
         if name in found:
             raise DataFileError(p, f"{where}: duplicate entry")
-        k = e.get("k")
+        k = entry.get("k")
         if (not isinstance(k, list) or len(k) != 3 or any(
                 isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x) for x in k)):
             raise DataFileError(p, f"{where}.k: expected 3 finite numbers, got {k!r}")
-        pd_t = e.get("pd", {})
-        pos_t = e.get("position", {})
+        pd_t = entry.get("pd", {})
+        pos_t = entry.get("position", {})
         if not isinstance(pd_t, dict) or not isinstance(pos_t, dict):
             raise DataFileError(p, f"{where}: pd and position must be tables")
         m = r.muscle(name)
         found[name] = MuscleGains(
-            name=name, k=_ro([float(x) for x in k]), V=_num(p, e, "V", where),
+            name=name, k=_ro([float(x) for x in k]), V=_num(p, entry, "V", where),
             pd_kp=_num(p, pd_t, "kp", f"{where}.pd"), pd_kd=_num(p, pd_t, "kd", f"{where}.pd"),
             pd_ff=_num(p, pd_t, "ff", f"{where}.pd"),
             position_kp=_num(p, pos_t, "kp", f"{where}.position"),
             position_kd=_num(p, pos_t, "kd", f"{where}.position"),
             position_ff=_num(p, pos_t, "ff", f"{where}.position"),
-            voltage_limit=float(e.get("voltage_limit", m.actuator.voltage_limit)),
-            zeta=float(e.get("zeta", math.nan)), omega=float(e.get("omega", math.nan)),
-            pole3=float(e.get("pole3", math.nan)), poles=_complex_list(p, e, "poles", where),
-            poles_discrete=_complex_list(p, e, "poles_discrete", where),
-            operating_force=float(e.get("operating_force", math.nan)),
-            stiffness=float(e.get("stiffness", math.nan)))
+            voltage_limit=float(entry.get("voltage_limit", m.actuator.voltage_limit)),
+            zeta=float(entry.get("zeta", math.nan)), omega=float(entry.get("omega", math.nan)),
+            pole3=float(entry.get("pole3", math.nan)), poles=_complex_list(p, entry, "poles", where),
+            poles_discrete=_complex_list(p, entry, "poles_discrete", where),
+            operating_force=float(entry.get("operating_force", math.nan)),
+            stiffness=float(entry.get("stiffness", math.nan)))
     missing = [n for n in r.muscle_names if n not in found]
     if missing:
         raise DataFileError(p, f"no gains for muscle(s) {', '.join(missing)}; write a complete file with "

@@ -103,6 +103,14 @@ class AdaptiveFrictionParams:
     input_upper: Array
     centres: int
     spacing: str
+    #: muscle friction only: ``force`` (the thesis: f_F_hat(f)) or ``length-rate`` (msk's default: a friction
+    #: coefficient network f_F_hat = f mu_hat(l_dot), see msk.control.adaptive), with its coefficient bound
+    #: ``mu_max`` [-], the length-rate range ``rate_range`` [m/s] mapped to +-1 and learning factor
+    #: ``rate_gamma``.
+    input: str = "force"
+    mu_max: float = 0.6
+    rate_range: float = 0.02
+    rate_gamma: float = 5.0
 
     @property
     def n(self) -> int:
@@ -247,7 +255,7 @@ _SECTION_KEYS = {
     "dsc": ("mu1", "mu2"),
     "adaptive.joint_friction": ("gamma", "sigma", "bound", "input_range", "centres", "spacing"),
     "adaptive.muscle_friction": ("gamma", "sigma", "bound", "bound_fraction", "input_range", "centres",
-                                 "spacing"),
+                                 "spacing", "input", "mu_max", "rate_range", "rate_gamma"),
     "observer": ("h1", "h2", "joints", "mode", "latency"),
 }
 _KNOWN_TOP = frozenset({"periods", "trajectory", "cfc", "backstepping", "dsc", "adaptive", "observer"})
@@ -576,7 +584,14 @@ def _muscle_friction(r: _Fields, raw: Mapping[str, Any]) -> AdaptiveFrictionPara
     else:
         in_lo, in_hi = np.zeros(fmax.shape), fmax.copy()
     centres, spacing = _centres_spacing(r, tab, toml, DEFAULT_MUSCLE_CENTRES, "linear")
+    inp = tab.get("input", "length-rate")
+    if inp not in ("force", "length-rate"):
+        raise r.fail(f"{toml}.input", f"expected force or length-rate, got {inp!r}")
+    extra = {}
+    for key, default in (("mu_max", 0.6), ("rate_range", 0.02), ("rate_gamma", 5.0)):
+        extra[key] = r.number(tab.get(key, default), f"{toml}.{key}", positive=True)
     return AdaptiveFrictionParams(
+        input=inp, **extra,
         kind="muscle_friction",
         gamma=r.per_muscle(r.need(tab, toml, "gamma"), f"{toml}.gamma", nonzero=True),
         sigma=r.per_muscle(r.need(tab, toml, "sigma"), f"{toml}.sigma", nonneg=True),

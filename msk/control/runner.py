@@ -238,3 +238,124 @@ def _jsonable(d: dict[str, Any]) -> dict[str, Any]:
         else:
             out[k] = v
     return out
+
+
+@dataclass
+class RunConfig:
+    """Everything ``msk run`` needs (see ``msk run --help``)."""
+
+    controller: str = "dsc"
+    robot: str = "anthrob"
+    target: str = "sim"
+    jacobian: str | None = None         # a fitted-model directory, "geometric", or None: the robot's shipped
+    gains: str | None = None            # gains.toml of msk tune-force, or None: the robot's shipped/default
+    control: str | None = None          # a control.toml to use instead of the robot's
+    trajectory: str | None = None       # a trajectory file or a name under the robot's trajectories/
+    friction: str | None = None
+    force_sensor: str | None = None
+    muscle_model: str = "full"
+    repeat: int | None = None
+    seed: int = 0
+    output: str | None = None
+    overrides: list[str] = field(default_factory=list)
+    injections: list[str] = field(default_factory=list)
+    observer: bool | None = None        # None: on where control.toml has an [observer] section
+    options: dict[str, Any] = field(default_factory=dict)
+    max_error: float = 1.0
+
+
+def resolve_kinematics(robot: Robot, spec: str | None) -> tuple[Any, str]:
+    """The muscle kinematics for a run: ``geometric`` (the exact path model of robot.toml), a fitted-model
+    directory, or (None) the model shipped in the robot's ``model/`` directory, else geometric."""
+    if spec is None:
+        shipped = robot.file("model")
+        if (shipped / "metadata.json").is_file():
+            spec = str(shipped)
+        else:
+            spec = "geometric"
+    if spec == "geometric":
+        from msk.model.path import MusclePaths
+
+        return MusclePaths(robot), "geometric"
+    from msk.fit import load_muscle_model
+
+    mm = load_muscle_model(spec)
+    model_robot = getattr(mm, "robot", None) or getattr(mm, "robot_name", None)
+    if model_robot not in (None, robot.name):
+        raise InputError(f"--jacobian {spec}: a muscle model of robot {model_robot!r}, not of {robot.name!r}")
+    return mm, str(spec)
+
+
+def resolve_gains(robot: Robot, spec: str | None) -> tuple[Any, str]:
+    """The low-level force/position gains: a gains.toml, or (None) the robot's shipped ``gains.toml``, else the
+    design from its control.toml defaults."""
+    from msk.control.gains import default_gains, load_gains
+
+    if spec is None:
+        shipped = robot.file("gains.toml")
+        if shipped.is_file():
+            return load_gains(shipped, robot), str(shipped)
+        return default_gains(robot), "control.toml defaults"
+    return load_gains(spec, robot), spec
+
+
+def prepare_run(cfg: RunConfig) -> dict[str, Any]:
+    """Build robot, parameters, kinematics, controller, backend, trajectory and observer from a config."""
+    from msk.control.controller import ControlContext, controller_class
+    from msk.control.params import load_control_params, parse_overrides
+    from msk.control.trajectory import default_trajectory, load_trajectory
+    from msk.model.robot import load_robot
+
+    cls = controller_class(cfg.controller)
+    robot = load_robot(cfg.robot)
+    params = load_control_params(robot, cfg.control)
+    if cfg.overrides:
+        params = params.with_overrides(**parse_overrides(cfg.overrides))
+    traj = load_trajectory(cfg.trajectory, robot, params) if cfg.trajectory else default_trajectory(robot, params)
+    if cfg.repeat is not None:
+        if cfg.repeat < 1:
+            raise InputError(f"--repeat must be at least 1, got {cfg.repeat}")
+        import dataclasses
+
+        traj = dataclasses.replace(traj, repetitions=int(cfg.repeat))
+    kin, kin_source = resolve_kinematics(robot, cfg.jacobian)
+    gains, gains_source = resolve_gains(robot, cfg.gains)
+    ctx = ControlContext(robot, params, kin, gains, dict(cfg.options))
+    controller = cls(ctx)
+    if cfg.target != "sim":
+        if cfg.target == "can":
+            from msk.errors import NotBuiltError
+
+            raise NotBuiltError("--target can needs the CAN driver, which this version of msk does not have yet")
+        raise InputError(f"--target must be sim or can, got {cfg.target!r}")
+    from msk.sim.backend import Injection, SimBackend
+    from msk.sim.plant import PlantOptions
+
+    popts = PlantOptions(friction=cfg.friction, force_sensor=cfg.force_sensor, muscle_model=cfg.muscle_model,
+                         ecu_period=params.ecu_period)
+    injections = [Injection.parse(s) for s in cfg.injections]
+    backend = SimBackend(robot, popts, host_period=params.host_period, seed=cfg.seed, injections=injections)
+    observer = None
+    use_obs = cfg.observer if cfg.observer is not None else params.observer is not None
+    if use_obs:
+        from msk.control.observer import HighGainObserver
+
+        observer = HighGainObserver.from_params(robot.skeleton, params.require("observer"), params.host_period)
+    output = Path(cfg.output) if cfg.output else Path(f"msk-run-{robot.name}-{cfg.controller}.parquet")
+    if output.is_dir():
+        raise InputError(f"-o {output}: is a directory")
+    plant_meta = {**popts.to_dict(), "friction": backend.plant.friction.name,
+                  "force_sensor": backend.plant.force_sensor, "seed": cfg.seed}
+    meta = {"msk.plant": plant_meta, "msk.kinematics": kin_source, "msk.gains": gains_source,
+            "msk.control": str(params.path) if params.path else "", "msk.overrides": list(cfg.overrides),
+            "msk.observer": observer is not None, "msk.injections": list(cfg.injections)}
+    return {"robot": robot, "params": params, "trajectory": traj, "controller": controller, "backend": backend,
+            "observer": observer, "output": output, "metadata": meta}
+
+
+def execute_run(cfg: RunConfig, progress: Callable[[float, float], None] | None = None) -> RunResult:
+    """Prepare and run (the library side of ``msk run``)."""
+    parts = prepare_run(cfg)
+    return run_controller(parts["robot"], parts["controller"], parts["backend"], parts["trajectory"],
+                          parts["output"], cfg.target, parts["observer"], Guard(max_error=cfg.max_error),
+                          parts["metadata"], progress)

@@ -210,7 +210,7 @@ def simulate_force_step(muscle: Muscle, law: int, gains: tuple[float, ...] | Arr
     theta0 = float(muscle.spring.expansion(f0)) / muscle.spindle_radius
     g = np.zeros(4)
     g[: len(gains)] = np.asarray(gains, dtype=float)
-    t, f, va, vc, i, w = _simulate(*actuator_params(act, muscle.spindle_radius),
+    t, f, va, vc, i, w = _simulate(*actuator_params(act, muscle.spindle_radius),  # type: ignore[call-arg, arg-type]
                                    float(muscle.spring.stiffness), float(muscle.spring.hardening), vlim,
                                    int(law), g, float(f0), float(f1), theta0, float(duration), float(period),
                                    int(substeps), bool(full_model))
@@ -253,6 +253,7 @@ def plot_steps(designs: list[Any], path: str | Path, dpi: int = 110) -> Path:
             axv.plot(pd.t, pd.voltage, lw=1.0, drawstyle="steps-post", label="PD + FFW")
             axv.axhline(ss.voltage_limit, color="0.5", lw=0.8, ls=":")
             axv.axhline(-ss.voltage_limit, color="0.5", lw=0.8, ls=":")
+            axv.set_xlim(axf.get_xlim())
             axv.set_ylabel("voltage [V]")
             axv.set_xlabel("time [s]")
             axv.grid(alpha=0.3)
