@@ -1,12 +1,116 @@
-"""``msk fit-jacobian``: not built yet (see the open issues)."""
+"""``msk fit-jacobian``: learn muscle lengths l(q) and the muscle Jacobian L(q) from sampling sessions."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import typer
 
+from msk._cli.common import err, out, print_json, progress_bar, show_progress, warn
 
-def command(ctx: typer.Context) -> None:
-    """Not built yet in this version of msk."""
-    from msk.errors import NotBuiltError
 
-    raise NotBuiltError("msk fit-jacobian is not built yet")
+def command(
+    sessions: list[Path] = typer.Argument(..., help="session/1 Parquet files from msk collect.",
+                                          show_default=False),
+    robot: str = typer.Option(..., "--robot", "-r", help="Shipped robot name or path to a robot.toml."),
+    output: Path = typer.Option(..., "-o", "--output", help="Model directory to write."),
+    force_band: float = typer.Option(1.0, "--force-band",
+                                     help="Keep samples whose force is within this band around the setpoint [N]."),
+    val_fraction: float = typer.Option(0.2, "--val-fraction", help="Share of validation blocks."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the split and of the network initialisation."),
+    epochs: int = typer.Option(300, "--epochs", help="Maximum MLP training epochs (early stopping ends sooner)."),
+    hidden: int = typer.Option(64, "--hidden", help="Neurons per MLP hidden layer."),
+    layers: int = typer.Option(2, "--layers", help="MLP hidden layers."),
+    activation: str = typer.Option("tanh", "--activation", help="MLP activation: tanh, silu or softplus."),
+    grouping: str = typer.Option("muscle", "--grouping",
+                                 help="One network per muscle (muscle) or per set of spanned joints (group)."),
+    base_degree: int = typer.Option(4, "--base-degree", help="Degree of the polynomial base under the MLPs."),
+    max_degree: int = typer.Option(12, "--max-degree", help="Highest degree tried for 1-joint polynomials."),
+    spring: str = typer.Option("model", "--spring",
+                               help="model: l = l0 - R_S theta + g^-1(f) (Eq. 4.48); none: l0 - R_S theta (4.60)."),
+    block: float = typer.Option(10.0, "--block", help="Length of the train/validation blocks [s]."),
+    max_rmse: float = typer.Option(0.5, "--max-rmse", help="Validation RMSE above this is a poor fit [mm]."),
+    threads: int = typer.Option(2, "--threads", help="torch threads for training."),
+    plots: bool = typer.Option(True, "--plots/--no-plots", help="Write PNG plots into the model directory."),
+    strict: bool = typer.Option(False, "--strict", help="Exit 1 when a muscle's fit is poor."),
+    json_out: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout and nothing else."),
+) -> None:
+    """Fit muscle lengths and the muscle Jacobian (Section 4.3) from sampling sessions.
+
+    Example: msk fit-jacobian s1.parquet s2.parquet --robot anthrob -o model/ --force-band 1.0
+
+    Writes DIR/metadata.json, DIR/model.npz, DIR/summary.md and plots; load it with
+    msk.fit.load_muscle_model(DIR).
+    """
+    from msk.errors import FaultError, InputError
+    from msk.fit.dataset import load_sessions
+    from msk.fit.fitting import FitSettings, fit_muscle_model
+    from msk.fit.mlp import MLPSettings
+    from msk.model.robot import load_robot
+
+    r = load_robot(robot)
+    if output.exists() and not output.is_dir():
+        raise InputError(f"-o {output}: exists and is not a directory")
+    settings = FitSettings(force_band=force_band, val_fraction=val_fraction, seed=seed, block=block,
+                           spring=spring, max_degree=max_degree, base_degree=base_degree, grouping=grouping,
+                           poor_rmse=max_rmse * 1e-3,
+                           mlp=MLPSettings(hidden=hidden, layers=layers, activation=activation, epochs=epochs,
+                                           seed=seed, threads=threads))
+    settings.validate()
+    data = load_sessions(list(sessions), r)
+    enabled = show_progress(json_out)
+    with progress_bar(enabled, "fit-jacobian", 1.0, "{task.fields[stage]}") as bar:
+        bar.update(completed=0.0, stage="reading")
+        result = fit_muscle_model(data, r, settings, progress=lambda f, s: bar.update(completed=f, stage=s))
+        bar.update(completed=1.0, stage="writing")
+        from msk.fit.artifact import write_artifact
+
+        write_artifact(result, output, plots=plots)
+
+    doc = {
+        "robot": r.name,
+        "output": str(output),
+        "sessions": [str(p) for p in sessions],
+        "muscles": [f.to_dict() for f in result.muscles],
+        "controllability": result.controllability.to_dict(),
+        "poor": result.poor,
+        "warnings": result.warnings,
+        "timings": result.timings,
+    }
+    if json_out:
+        print_json(doc)
+    else:
+        _print_table(result)
+        c = result.controllability
+        out.print(f"tendon controllability: {100 * (1 - c.share_uncontrollable):.1f}% of {c.n_poses} covered "
+                  f"poses controllable (rank deficient {100 * c.share_rank_deficient:.1f}%, no positive "
+                  f"null-space force {100 * c.share_no_positive_nullspace:.1f}%)")
+        out.print(f"wrote {output}/ (metadata.json, model.npz, summary.md"
+                  f"{', plots' if plots else ''}) in {result.timings.get('total', 0):.0f} s")
+    for w in result.warnings:
+        if "POOR FIT" in w:
+            err.print(f"[bold red]{w}[/bold red]")
+        else:
+            warn(w)
+    if result.poor and strict:
+        raise FaultError("poor-fit", f"poor fit of {', '.join(result.poor)} (--strict); the model was written "
+                                     f"to {output} for inspection")
+
+
+def _print_table(result) -> None:  # type: ignore[no-untyped-def]
+    """Table 4.2: per muscle the model, samples, and the validation MAE, MSE, RMSE and R^2."""
+    import numpy as np
+    from rich.table import Table
+
+    t = Table(title=f"muscle model of {result.model.robot_name}: validation errors (Table 4.2)")
+    for col, just in (("muscle", "left"), ("model", "left"), ("samples", "right"), ("error [m]", "right"),
+                      ("MSE [m^2]", "right"), ("RMSE [m]", "right"), ("R^2", "right")):
+        t.add_column(col, justify=just)  # type: ignore[arg-type]
+    for f in result.muscles:
+        style = "bold red" if f.poor else None
+        t.add_row(f.name, f"{f.model} ({f.detail})", f"{f.n_train}/{f.n_val}", f"{f.mae:.2e}", f"{f.mse:.2e}",
+                  f"{f.rmse:.2e}", f"{f.r2:.5f}", style=style)
+    ms = result.muscles
+    t.add_row("average", "", "", f"{np.mean([f.mae for f in ms]):.2e}", f"{np.mean([f.mse for f in ms]):.2e}",
+              f"{np.mean([f.rmse for f in ms]):.2e}", "", end_section=True)
+    out.print(t)

@@ -2,7 +2,7 @@
 
 Build, then solve::
 
-    problem = build_force_design(robot.muscle("m1"), period=1e-3, poles=PoleSpec(0.9, 40.0, -200.0))
+    problem = build_force_design(robot.muscle("m1"), period=1e-3, poles=PoleSpec(1.1, 14.0, -3000.0))
     design = solve_force_design(problem)      # -> ForceDesign: model, discrete model, k, V, baselines, steps
     design.state_feedback.k, design.state_feedback.V
 
@@ -327,6 +327,13 @@ def design_state_feedback(model: MuscleModel, period: float, poles: PoleSpec) ->
     k = ackermann(ad, bd, pd)
     v = prefilter(ad, bd, model.c, k)
     acl = ad - np.outer(bd, k)
+    got = list(np.linalg.eigvals(acl))
+    for want in pd:  # never hand out a gain that does not do what was asked
+        j = int(np.argmin([abs(g - want) for g in got]))
+        if abs(got[j] - want) > 1e-5:
+            raise DesignError(f"muscle {model.name}: the placed pole {got[j]:.6g} misses the requested "
+                              f"{want:.6g} (numerically ill-conditioned); choose poles closer to the plant's")
+        got.pop(j)
     return StateFeedbackDesign(period=float(period), Ad=_frozen(ad), bd=_frozen(bd),
                                poles=_frozen(p, complex), poles_discrete=_frozen(pd, complex), k=_frozen(k),
                                V=float(v), closed_loop=_frozen(acl))

@@ -421,6 +421,11 @@ def _num(path: Path, tab: dict[str, Any], key: str, where: str) -> float:
     return float(v)
 
 
+def _opt_num(path: Path, tab: dict[str, Any], key: str, where: str, default: float = math.nan) -> float:
+    """An optional (informational) number: ``default`` when missing."""
+    return _num(path, tab, key, where) if key in tab else float(default)
+
+
 def _complex_list(path: Path, tab: dict[str, Any], key: str, where: str) -> NDArray[np.complex128]:
     v = tab.get(key, [])
     try:
@@ -487,12 +492,12 @@ def load_gains(path: str | Path, robot: Robot | str | Path) -> GainSet:
             position_kp=_num(p, pos_t, "kp", f"{where}.position"),
             position_kd=_num(p, pos_t, "kd", f"{where}.position"),
             position_ff=_num(p, pos_t, "ff", f"{where}.position"),
-            voltage_limit=float(entry.get("voltage_limit", m.actuator.voltage_limit)),
-            zeta=float(entry.get("zeta", math.nan)), omega=float(entry.get("omega", math.nan)),
-            pole3=float(entry.get("pole3", math.nan)), poles=_complex_list(p, entry, "poles", where),
+            voltage_limit=_opt_num(p, entry, "voltage_limit", where, m.actuator.voltage_limit),
+            zeta=_opt_num(p, entry, "zeta", where), omega=_opt_num(p, entry, "omega", where),
+            pole3=_opt_num(p, entry, "pole3", where), poles=_complex_list(p, entry, "poles", where),
             poles_discrete=_complex_list(p, entry, "poles_discrete", where),
-            operating_force=float(entry.get("operating_force", math.nan)),
-            stiffness=float(entry.get("stiffness", math.nan)))
+            operating_force=_opt_num(p, entry, "operating_force", where),
+            stiffness=_opt_num(p, entry, "stiffness", where))
     missing = [n for n in r.muscle_names if n not in found]
     if missing:
         raise DataFileError(p, f"no gains for muscle(s) {', '.join(missing)}; write a complete file with "
