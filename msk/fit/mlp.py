@@ -117,19 +117,19 @@ def train_mlp_stack(F: Array, targets: Array, train: NDArray[np.bool_], val: NDA
         gen = torch.Generator().manual_seed(int(settings.seed))
         rng = np.random.default_rng(settings.seed)
 
-        def init(fan_in: int, fan_out: int, gain: float = 1.0) -> torch.Tensor:
+        def init(rows: int, fan_in: int, fan_out: int, gain: float = 1.0) -> torch.Tensor:
             bound = gain * np.sqrt(6.0 / (fan_in + fan_out))                   # Glorot uniform
-            return ((torch.rand(G, fan_in, fan_out, generator=gen) * 2 - 1) * bound).requires_grad_()
+            return ((torch.rand(G, rows, fan_out, generator=gen) * 2 - 1) * bound).requires_grad_()
 
         n_in = np.maximum(fm.sum(axis=1), 1)
         params: list[torch.Tensor] = []
-        W0 = init(int(n_in.max()), H)
+        W0 = init(nf, int(n_in.max()), H)
         with torch.no_grad():
             W0 *= mask_in
         params += [W0, torch.zeros(G, 1, H, requires_grad=True)]
         for _ in range(nl - 1):
-            params += [init(H, H), torch.zeros(G, 1, H, requires_grad=True)]
-        params += [init(H, o, 0.1), torch.zeros(G, 1, o, requires_grad=True)]
+            params += [init(H, H, H), torch.zeros(G, 1, H, requires_grad=True)]
+        params += [init(H, H, o, 0.1), torch.zeros(G, 1, o, requires_grad=True)]
         act = {"tanh": torch.tanh, "silu": torch.nn.functional.silu,
                "softplus": torch.nn.functional.softplus}[settings.activation]
 

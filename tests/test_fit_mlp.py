@@ -1,0 +1,57 @@
+"""msk.fit.mlp: stacked torch training, feature masks, per-network early stopping, numpy export."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from msk.errors import InputError
+from msk.fit.mlp import MLPSettings, train_mlp_stack
+from msk.fit.model import MLPStack
+
+
+@pytest.fixture(scope="module")
+def trained():
+    rng = np.random.default_rng(0)
+    N = 3000
+    F = rng.uniform(-1, 1, size=(N, 3))
+    y0 = np.sin(1.5 * F[:, 0]) * 0.01 + 0.004 * F[:, 1] ** 2      # uses features 0, 1
+    y1 = 0.01 * np.tanh(F[:, 2])                                     # uses feature 2 only
+    targets = np.stack([y0, y1], axis=1)[:, :, None]                 # (N, G=2, o=1)
+    val = (np.arange(N) // 100) % 5 == 0
+    tr = np.repeat(~val[:, None, None], 2, axis=1)
+    va = np.repeat(val[:, None, None], 2, axis=1)
+    fmask = np.array([[True, True, False], [False, False, True]])
+    s = MLPSettings(hidden=16, layers=2, epochs=60, batch=256, lr=1e-2, patience=1000, threads=1)
+    res = train_mlp_stack(F, targets, tr, va, fmask, s)
+    return F, targets, val, fmask, res
+
+
+def test_fits_smooth_functions(trained):
+    F, targets, val, _, res = trained
+    assert res.val_rmse.shape == (2, 1)
+    assert np.all(res.val_rmse < 0.05 * targets.std(axis=0))
+
+
+def test_export_reproduces_the_training_outputs(trained):
+    F, targets, val, fmask, res = trained
+    st = MLPStack(res.weights, res.biases, np.array([[0], [1]]), "tanh")
+    out, grad = st.evaluate(F[val], jacobian=True)
+    rmse = np.sqrt(np.mean((out[:, :, 0].T - targets[val, :, 0]) ** 2, axis=0))
+    assert np.allclose(rmse, res.val_rmse[:, 0], rtol=1e-3)
+    # unused features have exactly zero weight, so zero derivative
+    assert np.all(res.weights[0][~fmask.T] == 0.0)
+    assert np.all(grad[0, 0, :, 2] == 0.0) and np.all(grad[1, 0, :, :2] == 0.0)
+
+
+def test_early_stopping_keeps_the_best_epoch(trained):
+    *_, res = trained
+    assert np.all(res.best_epoch >= 1) and np.all(res.best_epoch <= res.epochs_run)
+    assert min(res.history) <= res.history[-1] + 1e-12
+
+
+def test_invalid_settings():
+    with pytest.raises(InputError, match="activation"):
+        MLPSettings(activation="relu").validate()
+    with pytest.raises(InputError):
+        MLPSettings(hidden=0).validate()
