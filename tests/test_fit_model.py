@@ -9,50 +9,11 @@ import warnings
 
 import numpy as np
 import pytest
-from fit_synth import random_poses
+from fit_synth import random_model, random_poses
 
 from msk.errors import InputError
-from msk.fit.fitting import _domain_grids, joint_layout
-from msk.fit.model import FeatureMap, MLPStack, MuscleModel, OutOfDomainWarning, total_degree_exponents
+from msk.fit.model import OutOfDomainWarning
 from msk.model import quaternion as quat
-
-
-def random_model(robot, rng, hidden=8, layers=2, activation="tanh", domain_alphas=None) -> MuscleModel:
-    """A model with random polynomial and MLP parts that respects every muscle's joints."""
-    sk = robot.skeleton
-    layout = joint_layout(robot)
-    refs = [quat.normalize(np.array([1.0, *rng.normal(scale=0.2, size=3)])) for j in layout if j.is_spherical]
-    fmap = FeatureMap(layout, sk.nq, sk.nv, np.array(refs).reshape(-1, 4))
-    m = len(robot.muscles)
-    E = total_degree_exponents(fmap.n_chart, 3)
-    coef = np.zeros((m, len(E)))
-    fmask = np.zeros((m, fmap.n_features), bool)
-    span = np.zeros((m, sk.nv), bool)
-    for i, mu in enumerate(robot.muscles):
-        cvars = np.zeros(fmap.n_chart, bool)
-        for jn in mu.joints:
-            j = fmap.joint(jn)
-            cvars[j.idx_c:j.idx_c + j.n_c] = True
-            fmask[i, j.idx_f:j.idx_f + j.n_f] = True
-            span[i, j.idx_v:j.idx_v + j.n_v] = True
-        ok = np.all((E == 0) | cvars[None, :], axis=1)
-        coef[i, ok] = rng.normal(scale=0.01, size=ok.sum())
-    W = [rng.normal(size=(fmap.n_features, m, hidden)) * fmask.T[:, :, None]]
-    b = [rng.normal(size=(m, hidden))]
-    for _ in range(layers - 1):
-        W.append(rng.normal(size=(m, hidden, hidden)) / np.sqrt(hidden))
-        b.append(rng.normal(size=(m, hidden)))
-    W.append(rng.normal(scale=0.003, size=(m, hidden, 1)))
-    b.append(rng.normal(size=(m, 1)))
-    stack = MLPStack(W, b, np.arange(m)[:, None], activation)
-    domains = []
-    if domain_alphas is not None:
-        C = fmap.chart(domain_alphas)
-        groups = {tuple(mu.joints): [] for mu in robot.muscles}
-        domains = _domain_grids(fmap, C, groups, np.ones(len(C), bool))
-    return MuscleModel(robot.name, robot.muscle_names, ["mlp"] * m, layout, sk.nq, sk.nv, fmap.ref_quats,
-                       rng.normal(size=m), np.zeros(fmap.n_chart), np.full(fmap.n_chart, 0.8), E, coef, [stack],
-                       span, domains)
 
 
 def manifold_fd(model, skeleton, alpha, h=1e-6):

@@ -280,12 +280,12 @@ def actuators_step(mp, full_model, i_a, theta, theta_dot, voltage, f_drive, h): 
 
 
 @njit(cache=True)
-def ecu_tick(mode, gains, setpoint, state, enabled, mp, theta, i_a, f_sensed, theta_meas_prev, dt,
-             meas, voltage):  # type: ignore[no-untyped-def]
+def ecu_tick(mode, gains, setpoint, state, enabled, mp, theta, i_a, f_drive, f_load, load_end, noise,
+             theta_meas_prev, dt, meas, voltage):  # type: ignore[no-untyped-def]
     """One 1 kHz tick of every emulated ECU: sample the ECU's own sensors, run its law, write the voltage.
 
     Encoder: theta quantised to ``MP_QUANT`` [rad] (0: ideal); theta_dot by the encoder difference over the
-    tick; current i_A; force ``f_sensed`` (driving or load end, with noise, prepared by the caller).
+    tick; current i_A; force: f_drive (driving end) or f_load (load end, Fig. 7.1) plus ``noise`` [N].
     Muscles whose ECU is not in its On state (``enabled`` 0) get 0 V (motor off, Fig. B.1).
     """
     for i in range(theta.shape[0]):
@@ -299,7 +299,7 @@ def ecu_tick(mode, gains, setpoint, state, enabled, mp, theta, i_a, f_sensed, th
         meas[i, M_THETA] = th
         meas[i, M_THETA_DOT] = thd
         meas[i, M_CURRENT] = i_a[i]
-        meas[i, M_FORCE] = f_sensed[i]
+        meas[i, M_FORCE] = (f_load[i] if load_end else f_drive[i]) + noise[i]
         if enabled[i]:
             voltage[i] = ecu_law(mode[i], gains[i], setpoint[i], meas[i], state[i], dt)
         else:

@@ -334,42 +334,44 @@ class Plant:
         nsub = opt.substeps
         h = dt / nsub
         m, nq = self.m, self.nq
-        rec = TickRecord(np.empty(n), np.empty((n, nq)), np.empty((n, self.nv)), np.empty((n, m)), np.empty((n, m)),
-                         np.empty((n, m)))
+        rec = TickRecord(np.empty(n), np.empty((n, nq)), np.empty((n, self.nv)), np.empty((n, m)),
+                         np.empty((n, m)), np.empty((n, m)))
         load_end = self.force_sensor == "load-end"
         model, data, tree = self.model, self.data, self.tree
-        f_sensed = np.empty(m)
-        zeros = np.zeros(m)
-        noise = force_noise if force_noise is not None else None
-        lim, mp, mus_i, mus_pts, w_rot = self._lim, self._mp, self._mus_i, self._mus_pts, self._w_rot
+        noise = force_noise if force_noise is not None else np.zeros((n, m))
+        lim, mp, mus_i, mus_pts, w_rot, w_rad = (self._lim, self._mp, self._mus_i, self._mus_pts, self._w_rot,
+                                                 self._w_radius)
         tree_i, full, vb, fb = self._tree_i, self._full, opt.velocity_bound, self._f_max_bound
-        hand = (self._hand_on, self._hand_q, self._hand_v, self._hand_k, self._hand_c)
-        aba, minv_fn = pin.aba, pin.computeMinverse
+        hand_on, hand_q, hand_v, hand_k, hand_c = (self._hand_on, self._hand_q, self._hand_v, self._hand_k,
+                                                   self._hand_c)
+        axis, rot0, pos0 = tree.axis, tree.rot0, tree.pos0
+        jf, teps, lim_k, lim_c, tau_ext = (self._jf, opt.tendon_epsilon, opt.limit_stiffness, opt.limit_damping,
+                                           self.tau_ext)
+        alpha, v, cur, theta, thd = s.alpha, s.v, s.current, s.theta, s.theta_dot
+        l, L, wst, fd, fl, tau, damp = self.l, self.L, self._wstatus, self.f_drive, self.f_load, self._tau, self._damp
+        mode, gains, sp, est, en, meas, volt, tprev = (self.mode, self.gains, self.setpoint, self.ecu_state,
+                                                      self.enabled, self.meas, self.voltage, self._theta_prev)
+        aba, minv_fn, substep, ecu_tick = pin.aba, pin.computeMinverse, kn.substep, kn.ecu_tick
         for k in range(n):
-            kn.sense_forces(self.f_drive, self.f_load, load_end, zeros if noise is None else noise[k], f_sensed)
-            kn.ecu_tick(self.mode, self.gains, self.setpoint, self.ecu_state, self.enabled, mp, s.theta,
-                        s.current, f_sensed, self._theta_prev, dt, self.meas, self.voltage)
+            ecu_tick(mode, gains, sp, est, en, mp, theta, cur, fd, fl, load_end, noise[k], tprev, dt, meas, volt)
             for _ in range(nsub):
-                a0 = aba(model, data, s.alpha, s.v, self._tau)
-                minv = minv_fn(model, data, s.alpha)
-                status = kn.substep(a0, minv, h, full, vb, fb, tree_i, tree.axis, tree.rot0, tree.pos0, mus_i,
-                                    mus_pts, w_rot, self._w_radius, mp, self._jf, opt.tendon_epsilon, lim, opt.limit_stiffness,
-                                    opt.limit_damping, hand[0], hand[1], hand[2], hand[3], hand[4], self.tau_ext,
-                                    s.alpha, s.v, s.current, s.theta, s.theta_dot, self.voltage,
-                                    self.l, self.L, self._wstatus, self.f_drive, self.f_load, self._tau,
-                                    self._damp)
-                s.t += h
+                a0 = aba(model, data, alpha, v, tau)
+                minv = minv_fn(model, data, alpha)
+                status = substep(a0, minv, h, full, vb, fb, tree_i, axis, rot0, pos0, mus_i, mus_pts, w_rot, w_rad,
+                                 mp, jf, teps, lim, lim_k, lim_c, hand_on, hand_q, hand_v, hand_k, hand_c, tau_ext,
+                                 alpha, v, cur, theta, thd, volt, l, L, wst, fd, fl, tau, damp)
                 if status != kn.OK:
+                    s.t += h
                     what = "a non-finite state" if status == kn.NONFINITE else "a diverging state"
                     raise FaultError("diverged", f"simulation stopped at t = {s.t:.4f} s: {what} "
                                                  "(joint velocity or muscle force beyond its bound)", t=s.t,
                                      source="sim")
             self._ticks += 1
-            s.t = self._t0 + self._ticks * dt   # no drift from summing h
-            rec.t[k] = s.t
-            rec.alpha[k] = s.alpha
-            rec.v[k] = s.v
-            rec.voltage[k] = self.voltage
-            rec.f_drive[k] = self.f_drive
-            rec.f_load[k] = self.f_load
+            rec.t[k] = self._t0 + self._ticks * dt   # no drift from summing h
+            rec.alpha[k] = alpha
+            rec.v[k] = v
+            rec.voltage[k] = volt
+            rec.f_drive[k] = fd
+            rec.f_load[k] = fl
+        s.t = rec.t[-1] if n else s.t
         return rec

@@ -47,20 +47,27 @@ class JointSensors:
         self._q = np.zeros((n, sk.nq))
         self._v = np.zeros((n, sk.nv))
         self._head = -1
+        self._count = 0
         self._last_k = np.full(len(self.joints), -1, dtype=np.int64)
         self._held = [None] * len(self.joints)  # type: list[tuple[float, np.ndarray, np.ndarray] | None]
 
     def record(self, t: np.ndarray, alpha: np.ndarray, v: np.ndarray) -> None:
         """Record the true state at the end of each tick (rows of t, alpha, v)."""
         n = self._t.shape[0]
-        for k in range(t.shape[0]):
-            self._head = (self._head + 1) % n
-            self._t[self._head] = t[k]
-            self._q[self._head] = alpha[k]
-            self._v[self._head] = v[k]
+        k = t.shape[0]
+        idx = (self._head + 1 + np.arange(k)) % n
+        self._t[idx] = t
+        self._q[idx] = alpha
+        self._v[idx] = v
+        self._head = int(idx[-1])
+        self._count += k
 
     def _true_at(self, ts: float) -> tuple[np.ndarray, np.ndarray]:
-        i = int(np.argmin(np.abs(self._t - ts)))
+        """The recorded state nearest to time ts (ticks are equally spaced: index arithmetic, no search)."""
+        n = self._t.shape[0]
+        back = int(round((self._t[self._head] - ts) / self.tick))
+        back = min(max(back, 0), min(self._count, n) - 1)
+        i = (self._head - back) % n
         return self._q[i], self._v[i]
 
     def read(self, t: float) -> JointReading:
