@@ -49,7 +49,7 @@ def test_shipped_files_load_with_table_values(anthrob, sphere5):
 
     s = load_control_params(sphere5)
     assert np.all(s.trajectory.P == 5.0) and s.backstepping.Lambda2.shape == (len(sphere5.muscles),)
-    assert s.cfc is None and s.observer is None
+    assert np.all(s.cfc.P == 300.0) and s.observer is None  # CFC gains chosen for sphere5 (not in Table B.4)
     np.testing.assert_allclose(s.muscle_friction.upper, 15.0)
 
 
@@ -144,8 +144,8 @@ def test_overrides(sphere5):
     ({"Kx": 1}, "unknown control parameter 'Kx'"),
     ({"cfc.P": 1}, "cfc.D"),
 ])
-def test_bad_overrides(sphere5, kwargs, match):
-    p = load_control_params(sphere5)
+def test_bad_overrides(sphere5, tmp_path, kwargs, match):
+    p = load_control_params(sphere5, _without_cfc(sphere5, tmp_path))
     with pytest.raises(InputError, match=match):
         p.with_overrides(**kwargs)
 
@@ -158,8 +158,18 @@ def test_parse_overrides_and_keys():
     assert resolve_override_key("adaptive.joint_friction.gamma") == ("joint_friction", "gamma")
 
 
-def test_require_names_the_missing_section(sphere5):
-    p = load_control_params(sphere5)
+def _without_cfc(robot, tmp_path):
+    """A copy of the robot's control.toml without its [cfc] section."""
+    import re
+
+    text = robot.file("control.toml").read_text()
+    path = tmp_path / "control.toml"
+    path.write_text(re.sub(r"\n\[cfc\][^\[]*", "\n", text))
+    return path
+
+
+def test_require_names_the_missing_section(sphere5, tmp_path):
+    p = load_control_params(sphere5, _without_cfc(sphere5, tmp_path))
     assert p.require("dsc") is p.dsc
     with pytest.raises(InputError, match=r"\[cfc\]"):
         p.require("cfc")

@@ -49,7 +49,7 @@ M = 4  # measurements per muscle
 M_THETA, M_THETA_DOT, M_CURRENT, M_FORCE = 0, 1, 2, 3
 
 X = 8  # law state per muscle
-X_PREV_ERR = 0
+X_PREV_ERR = 0   # previous error / measurement of the PD law
 X_INIT = 7  # 0 until the law ran once since it was (re)configured
 
 
@@ -74,13 +74,14 @@ def force_ss_law(gains, setpoint, meas, state, dt):  # type: ignore[no-untyped-d
 @njit(cache=True)
 def force_pd_law(gains, setpoint, meas, state, dt):  # type: ignore[no-untyped-def]
     """PD force control with the steady-state feed-forward of Eq. 5.5 (Fig. 5.3a):
-    v_A = FFW(f_ref) + k_p e + k_d de/dt, e = f_ref - f [N], FFW = R_A R_S f_ref / (c_M c_F r_G) [V]."""
+    v_A = FFW(f_ref) + k_p e - k_d df/dt, e = f_ref - f [N], FFW = R_A R_S f_ref / (c_M c_F r_G) [V].
+    The derivative acts on the measured force (no kick on reference steps), as msk tune-force designs it."""
     f_ref = min(max(setpoint[S_REF], gains[G_FMIN]), gains[G_FMAX])
-    e = f_ref - meas[M_FORCE]
-    de = 0.0 if state[X_INIT] == 0.0 else (e - state[X_PREV_ERR]) / dt
-    state[X_PREV_ERR] = e
+    f = meas[M_FORCE]
+    df = 0.0 if state[X_INIT] == 0.0 else (f - state[X_PREV_ERR]) / dt
+    state[X_PREV_ERR] = f
     state[X_INIT] = 1.0
-    return gains[G_FFW] * f_ref + gains[G_PD_KP] * e + gains[G_PD_KD] * de
+    return gains[G_FFW] * f_ref + gains[G_PD_KP] * (f_ref - f) - gains[G_PD_KD] * df
 
 
 @njit(cache=True)

@@ -158,9 +158,12 @@ def error_fixed(q: ArrayLike, q_ref: ArrayLike) -> Array:
     With Hamilton products this is the rotation error expressed in the fixed (parent) frame.
     Zero if and only if Q and Q_ref are the same rotation (up to sign, see :func:`hemisphere`).
     """
-    q = np.asarray(q, dtype=float)
-    r = np.asarray(q_ref, dtype=float)
-    return q[0] * r[1:] - r[0] * q[1:] - np.cross(r[1:], q[1:])
+    w, x, y, z = np.asarray(q, dtype=float)
+    wr, xr, yr, zr = np.asarray(q_ref, dtype=float)
+    # w eps_ref - w_ref eps - eps_ref x eps, written out (np.cross is slow on 3-vectors)
+    return np.array([w * xr - wr * x - (yr * z - zr * y),
+                     w * yr - wr * y - (zr * x - xr * z),
+                     w * zr - wr * z - (xr * y - yr * x)])
 
 
 def error_moving(q: ArrayLike, q_ref: ArrayLike) -> Array:
@@ -169,9 +172,11 @@ def error_moving(q: ArrayLike, q_ref: ArrayLike) -> Array:
     Consistent with moving-frame velocities (Eq. A.37, 5.20-5.22): for a small rotation it is
     half of Pinocchio's ``difference(q, q_ref)``.  Equal in norm to :func:`error_fixed`.
     """
-    q = np.asarray(q, dtype=float)
-    r = np.asarray(q_ref, dtype=float)
-    return q[0] * r[1:] - r[0] * q[1:] + np.cross(r[1:], q[1:])
+    w, x, y, z = np.asarray(q, dtype=float)
+    wr, xr, yr, zr = np.asarray(q_ref, dtype=float)
+    return np.array([w * xr - wr * x + (yr * z - zr * y),
+                     w * yr - wr * y + (zr * x - xr * z),
+                     w * zr - wr * z + (xr * y - yr * x)])
 
 
 def geodesic_angle(q: ArrayLike, q_ref: ArrayLike) -> float:
