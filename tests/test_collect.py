@@ -7,6 +7,7 @@ import sys
 import time
 
 import numpy as np
+from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
@@ -76,3 +77,45 @@ def test_bad_input_exits_2_with_one_message(tmp_path, args, needle):
                          capture_output=True, text=True, timeout=120, env={**os.environ, "COLUMNS": "200"})
     assert res.returncode == 2
     assert needle in res.stderr and "Traceback" not in res.stderr
+
+
+def test_unshipped_mjcf_robot_session_lengths_match_an_independent_model(tmp_path):
+    """A robot msk does not ship (MJCF skeleton, straight muscles): the muscle lengths in a simulated session,
+    l = l0 - R_S theta + f / K (Eq. 4.48), agree with lengths computed independently from the anchor points
+    (Pinocchio frame placements, Eq. 4.59) up to each muscle's constant l0, to well under a millimetre."""
+    import pinocchio as pin
+
+    robot_dir = Path(__file__).parent / "data" / "hopper2"
+    out = tmp_path / "h.parquet"
+    res = subprocess.run(MSK + ["collect", "--robot", str(robot_dir / "robot.toml"), "--duration", "8",
+                                "--seed", "2", "-o", str(out), "--json"], capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 0, res.stderr
+    robot = load_robot(robot_dir / "robot.toml")
+    s = read_session(out, robot)
+    model = robot.model
+    data = model.createData()
+    indep = np.empty((len(s), len(robot.muscles)))
+    for k, a in enumerate(s.alpha):
+        pin.forwardKinematics(model, data, a)
+        pin.updateFramePlacements(model, data)
+
+        def world(anchor):
+            if anchor.body == "base":
+                return np.asarray(anchor.point)
+            return data.oMf[model.getFrameId(anchor.body)].act(np.asarray(anchor.point))
+
+        for i, mu in enumerate(robot.muscles):
+            indep[k, i] = np.linalg.norm(world(mu.origin) - world(mu.insertion))
+    rs = np.array([mu.spindle_radius for mu in robot.muscles])
+    kk = np.array([mu.stiffness for mu in robot.muscles])
+    from_session = -rs * s.theta + s.force / kk
+    # as msk fit-jacobian does, keep the samples whose force is in the band (a tendon that went slack for a
+    # moment has no defined length from theta)
+    band = np.abs(s.force - 2.0) <= 1.0
+    diff = np.where(band, from_session - indep, np.nan)
+    diff -= np.nanmedian(diff, axis=0)      # each muscle's unknown l0
+    print("max deviation [m]:", np.nanmax(np.abs(diff), axis=0), "in band:", band.mean(axis=0))
+    assert np.ptp(indep, axis=0).min() > 0.005  # the limb really moved
+    assert band.mean() > 0.5
+    assert np.nanmax(np.abs(diff)) < 1e-4

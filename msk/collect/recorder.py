@@ -70,15 +70,23 @@ def collect_settings(robot) -> dict[str, float]:  # type: ignore[no-untyped-def]
     return out
 
 
-def collect_gains(robot) -> np.ndarray:  # type: ignore[no-untyped-def]
-    """ECU gains for sampling: the robot's force-control design with ``[collect] force_omega`` if given."""
-    settings = collect_settings(robot)
-    if "force_omega" not in settings:
-        return ll.ecu_gains(robot)
-    from msk.control.gains import design_robot, gain_set
+#: omega [rad/s] of the force control while sampling when control.toml has no [collect] force_omega
+DEFAULT_COLLECT_OMEGA = 100.0
 
-    return ll.ecu_gains(robot, gain_set(robot, design_robot(robot, omega=settings["force_omega"], steps=False),
-                                        source="control.toml [collect]"))
+
+def collect_gains(robot) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """ECU gains for sampling: the robot's force-control design (msk tune-force) with the faster omega of
+    ``[collect] force_omega`` (default 100 rad/s: sampling holds small forces far from the voltage limit);
+    if that design is not feasible for a muscle, the robot's own default design."""
+    from msk.control.gains import design_robot, gain_set
+    from msk.errors import DesignError
+
+    omega = collect_settings(robot).get("force_omega", DEFAULT_COLLECT_OMEGA)
+    try:
+        designs = design_robot(robot, omega=omega, steps=False)
+    except DesignError:
+        return ll.ecu_gains(robot)
+    return ll.ecu_gains(robot, gain_set(robot, designs, source="collect force control"))
 
 
 def record_session(backend: Backend, path: str | Path, duration: float, rate: float, force: float,

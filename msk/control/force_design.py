@@ -376,10 +376,13 @@ class PositionGains:
     poles_discrete: CArray = field(default_factory=lambda: np.zeros(0, dtype=complex))
 
 
-def position_pd_gains(muscle: Muscle, period: float, zeta: float, omega: float) -> PositionGains:
+def position_pd_gains(muscle: Muscle, period: float, zeta: float, omega: float,
+                      allow_overdamped: bool = False) -> PositionGains:
     """Actuator position PD gains from a damping ratio and natural frequency [rad/s] (see
     :class:`PositionGains`).  The derivative gain is kept >= 0 (the back-EMF already damps the motor); a
-    request that needs negative damping raises :class:`DesignError`, as does an unstable discrete loop."""
+    request that needs negative damping raises :class:`DesignError` — or, with ``allow_overdamped``, gets
+    kd = 0 and the back-EMF's own damping (effective zeta = alpha / (2 omega) > zeta) — as does an
+    unstable discrete loop."""
     if not (math.isfinite(zeta) and zeta > 0.0 and math.isfinite(omega) and omega > 0.0):
         raise DesignError(f"muscle {muscle.name}: position poles need zeta > 0 and omega > 0 rad/s, "
                           f"got zeta {zeta}, omega {omega}")
@@ -390,6 +393,8 @@ def position_pd_gains(muscle: Muscle, period: float, zeta: float, omega: float) 
     beta = cm / (ra * jt * rg)  # Eq. 4.35 / 5.4, input gain [rad/s^2 / V]
     kp = omega * omega / beta
     kd = (2.0 * zeta * omega - alpha) / beta
+    if kd < 0.0 and allow_overdamped:
+        kd, zeta = 0.0, alpha / (2.0 * omega)
     if kd < 0.0:
         raise DesignError(f"muscle {muscle.name}: position poles zeta {zeta:g}, omega {omega:g} rad/s ask "
                           f"for less damping than the motor's back-EMF gives ({alpha:.4g} 1/s); raise "
@@ -543,7 +548,8 @@ def solve_force_design(problem: ForceDesignProblem) -> ForceDesign:
     pr = problem
     m = pr.muscle
     sf = design_state_feedback(pr.model, pr.period, pr.poles)
-    position = position_pd_gains(m, pr.period, pr.position_zeta, pr.position_omega)
+    position = position_pd_gains(m, pr.period, pr.position_zeta, pr.position_omega,
+                                 allow_overdamped=True)
     warnings: list[str] = []
     steps: dict[str, sr.StepResponse] = {}
     pd_steps: dict[str, sr.StepResponse] = {}

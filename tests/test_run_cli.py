@@ -1,0 +1,74 @@
+"""msk run end to end: the summary and msk report agree, faults end a run cleanly, bad input exits 2."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+
+MSK = [sys.executable, "-m", "msk.cli"]
+SHORT = str(Path(__file__).parent / "data" / "sphere5_short.toml")
+
+
+def _run(*args, timeout=600):
+    return subprocess.run(MSK + list(args), capture_output=True, text=True, timeout=timeout)
+
+
+def test_run_summary_equals_report(tmp_path):
+    log = tmp_path / "run.parquet"
+    res = _run("run", "-c", "dsc", "-r", "sphere5", "--jacobian", "geometric", "-t", SHORT, "-o", str(log), "--json")
+    assert res.returncode == 0, res.stderr
+    summary = json.loads(res.stdout)
+    for key in ("controller", "robot", "target", "exit_reason", "fault", "duration", "wall_time",
+                "real_time_factor", "step_latency", "log", "can_log", "metrics"):
+        assert key in summary
+    assert summary["exit_reason"] == "completed" and summary["fault"] is None and summary["can_log"] is None
+    assert set(summary["step_latency"]) >= {"p50", "p99", "max"}
+    rep = _run("report", str(log), "--json")
+    assert rep.returncode == 0, rep.stderr
+    (run,) = json.loads(rep.stdout)["runs"]
+    assert run["metrics"] == summary["metrics"]
+    assert run["controller"] == "dsc" and run["robot"] == "sphere5"
+    md = pq.read_metadata(log).metadata
+    assert md[b"msk.schema"] == b"run/1"
+
+
+def test_injected_heartbeat_loss_is_a_fault_with_the_log_kept(tmp_path):
+    log = tmp_path / "fault.parquet"
+    res = _run("run", "-c", "dsc", "-r", "sphere5", "--jacobian", "geometric", "-t", SHORT, "-o", str(log),
+               "--json", "--inject", "heartbeat-loss@0.5")
+    assert res.returncode == 1, res.stderr
+    summary = json.loads(res.stdout)
+    assert summary["exit_reason"] == "fault"
+    f = summary["fault"]
+    assert f["kind"] == "heartbeat-loss"
+    assert 0.69 <= f["t_detected"] <= 0.72 and f["t_motors_off"] <= f["t_detected"]
+    rows = pq.read_metadata(log).num_rows
+    assert 130 <= rows <= 150  # every period up to the detection was logged
+    assert "Traceback" not in res.stderr
+
+
+@pytest.mark.parametrize("spec, kind", [("ecu-silent:2@0.3", "ecu-silent"), ("sensor-nan:m3@0.3", "sensor-nan"),
+                                        ("bus-garbage@0.3", "bus-garbage")])
+def test_other_injected_faults(tmp_path, spec, kind):
+    res = _run("run", "-c", "dsc", "-r", "sphere5", "--jacobian", "geometric", "-t", SHORT, "-o",
+               str(tmp_path / "f.parquet"), "--json", "--inject", spec)
+    assert res.returncode == 1
+    assert json.loads(res.stdout)["fault"]["kind"] == kind
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["-c", "pid"], "unknown controller"),
+    (["--inject", "meteor@1"], "unknown fault kind"),
+    (["--inject", "ecu-silent:99@1"], "no ECU node"),
+    (["--friction", "sticky"], "friction preset"),
+    (["--jacobian", "/nonexistent/model"], "/nonexistent/model"),
+    (["--set", "Kd=-1"], "Kd"),
+    (["--target", "can"], "CAN"),
+])
+def test_bad_input_exits_2(tmp_path, args, needle):
+    res = _run("run", "-r", "sphere5", "-t", SHORT, "-o", str(tmp_path / "x.parquet"), *args)
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert needle in res.stderr and "Traceback" not in res.stderr
