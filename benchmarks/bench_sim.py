@@ -50,11 +50,13 @@ def collect(robot, seconds: float) -> float:
     hand = WorkspaceHand(robot, Workspace(robot), np.random.default_rng(0), speed=0.3)
     plant = be.plant
 
-    def drive(t, meas):
-        a, v = hand.target(t)
-        plant.set_hand(a, v, hand.stiffness, hand.damping)
-        plant.tau_ext[:] = robot.skeleton.gravity(plant.state.alpha)
-        if int(round(t / be.host_period)) % 10 == 0:
+    def drive(t, meas):  # as msk collect: the hand's target at 100 Hz, coverage feedback at 20 Hz
+        k = int(round(t / be.host_period))
+        if k % 2 == 0:
+            a, v = hand.target(t)
+            plant.set_hand(a, v, hand.stiffness, hand.damping)
+            plant.tau_ext[:] = robot.skeleton.gravity(plant.state.alpha)
+        if k % 10 == 0:
             hand.note_visit(meas.alpha)
 
     with tempfile.TemporaryDirectory() as d:
@@ -71,7 +73,18 @@ def main() -> None:
     rtf = plant_only(robot, args.seconds)
     print(f"{robot.name}: plant + ECUs (force control, 1 kHz) + host loop at 200 Hz: real-time factor {rtf:.1f}x")
     rtf_c = collect(robot, args.seconds)
-    print(f"{robot.name}: msk collect end to end (hand, sensors, Parquet at 50 Hz): real-time factor {rtf_c:.1f}x")
+    print(f"{robot.name}: msk collect's recording loop (hand, sensors, Parquet at 50 Hz): real-time factor "
+          f"{rtf_c:.1f}x")
+    import subprocess
+    import sys
+
+    with tempfile.TemporaryDirectory() as d:
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "msk.cli", "collect", "--robot", robot.name, "--duration", "120",
+                        "-o", os.path.join(d, "s.parquet"), "--json"], check=True, capture_output=True)
+        wall = time.perf_counter() - t0
+    print(f"{robot.name}: `msk collect --duration 120` end to end (process start included): {wall:.2f} s wall "
+          f"= 1/{120 / wall:.1f} of the session")
 
 
 if __name__ == "__main__":

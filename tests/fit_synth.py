@@ -237,18 +237,18 @@ def random_model(robot, rng, hidden=8, layers=2, activation="tanh", domain_alpha
     m = len(robot.muscles)
     E = total_degree_exponents(fmap.n_chart, 3)
     coef = np.zeros((m, len(E)))
-    fmask = np.zeros((m, fmap.n_features), bool)
+    fmask = np.zeros((m, fmap.n_inputs), bool)
     span = np.zeros((m, sk.nv), bool)
     for i, mu in enumerate(robot.muscles):
         cvars = np.zeros(fmap.n_chart, bool)
         for jn in mu.joints:
             j = fmap.joint(jn)
             cvars[j.idx_c:j.idx_c + j.n_c] = True
-            fmask[i, j.idx_f:j.idx_f + j.n_f] = True
+            fmask[i, fmap.input_columns(jn)] = True
             span[i, j.idx_v:j.idx_v + j.n_v] = True
         ok = np.all((E == 0) | cvars[None, :], axis=1)
         coef[i, ok] = rng.normal(scale=0.01, size=ok.sum())
-    W = [rng.normal(size=(fmap.n_features, m, hidden)) * fmask.T[:, :, None]]
+    W = [rng.normal(size=(fmap.n_inputs, m, hidden)) * fmask.T[:, :, None]]
     b = [rng.normal(size=(m, hidden))]
     for _ in range(layers - 1):
         W.append(rng.normal(size=(m, hidden, hidden)) / np.sqrt(hidden))

@@ -5,9 +5,9 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
-from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 

@@ -47,8 +47,8 @@ def _lyapunov_run(tmp_path):
     from msk.control.params import load_control_params
     from msk.control.trajectory import load_trajectory
     from msk.model import load_robot
-    from msk.model.path import MusclePaths
     from msk.model import quaternion as quat
+    from msk.model.path import MusclePaths
     from msk.sim.backend import SimBackend
     from msk.sim.plant import PlantOptions
 

@@ -65,10 +65,11 @@ def command(
     calls = [0]
 
     def drive(t: float, meas) -> None:  # type: ignore[no-untyped-def]
-        a, v = hand.target(t)
-        plant.set_hand(a, v, hand.stiffness, hand.damping)
-        plant.tau_ext[:] = r.skeleton.gravity(plant.state.alpha)  # the person also carries the limb's weight
         calls[0] += 1
+        if calls[0] % 2 == 1:  # a person's hand: its target moves at 100 Hz (3 mrad steps at 0.3 rad/s)
+            a, v = hand.target(t)
+            plant.set_hand(a, v, hand.stiffness, hand.damping)
+            plant.tau_ext[:] = r.skeleton.gravity(plant.state.alpha)  # the person also carries the limb's weight
         if calls[0] % 10 == 0:  # 20 Hz is plenty to steer the hand towards unvisited cells
             hand.note_visit(meas.alpha)
 

@@ -18,13 +18,14 @@ def command(
                                      help="Keep samples whose force is within this band around the setpoint [N]."),
     val_fraction: float = typer.Option(0.2, "--val-fraction", help="Share of validation blocks."),
     seed: int = typer.Option(0, "--seed", help="Seed of the split and of the network initialisation."),
-    epochs: int = typer.Option(300, "--epochs", help="Maximum MLP training epochs (early stopping ends sooner)."),
-    hidden: int = typer.Option(64, "--hidden", help="Neurons per MLP hidden layer."),
+    epochs: int = typer.Option(150, "--epochs", help="Maximum MLP training epochs (early stopping ends sooner)."),
+    hidden: int = typer.Option(32, "--hidden", help="Neurons per MLP hidden layer."),
     layers: int = typer.Option(2, "--layers", help="MLP hidden layers."),
     activation: str = typer.Option("tanh", "--activation", help="MLP activation: tanh, silu or softplus."),
     grouping: str = typer.Option("muscle", "--grouping",
                                  help="One network per muscle (muscle) or per set of spanned joints (group)."),
-    base_degree: int = typer.Option(4, "--base-degree", help="Degree of the polynomial base under the MLPs."),
+    ensemble: int = typer.Option(2, "--ensemble", help="Networks averaged per muscle (variance reduction)."),
+    base_degree: int = typer.Option(3, "--base-degree", help="Degree of the polynomial base under the MLPs."),
     max_degree: int = typer.Option(12, "--max-degree", help="Highest degree tried for 1-joint polynomials."),
     spring: str = typer.Option("model", "--spring",
                                help="model: l = l0 - R_S theta + g^-1(f) (Eq. 4.48); none: l0 - R_S theta (4.60)."),
@@ -53,6 +54,7 @@ def command(
         raise InputError(f"-o {output}: exists and is not a directory")
     settings = FitSettings(force_band=force_band, val_fraction=val_fraction, seed=seed, block=block,
                            spring=spring, max_degree=max_degree, base_degree=base_degree, grouping=grouping,
+                           ensemble=ensemble,
                            poor_rmse=max_rmse * 1e-3,
                            mlp=MLPSettings(hidden=hidden, layers=layers, activation=activation, epochs=epochs,
                                            seed=seed, threads=threads))
@@ -100,17 +102,20 @@ def command(
 def _print_table(result) -> None:  # type: ignore[no-untyped-def]
     """Table 4.2: per muscle the model, samples, and the validation MAE, MSE, RMSE and R^2."""
     import numpy as np
+    from rich.markup import escape
     from rich.table import Table
 
-    t = Table(title=f"muscle model of {result.model.robot_name}: validation errors (Table 4.2)")
-    for col, just in (("muscle", "left"), ("model", "left"), ("samples", "right"), ("error [m]", "right"),
-                      ("MSE [m^2]", "right"), ("RMSE [m]", "right"), ("R^2", "right")):
-        t.add_column(col, justify=just)  # type: ignore[arg-type]
+    grouping = result.settings.grouping
+    t = Table(title=f"muscle model of {result.model.robot_name}: validation errors (Table 4.2; MLPs "
+                    f"{'per muscle' if grouping == 'muscle' else 'per group of joints'})")
+    for col, just in (("muscle", "left"), ("model", "left"), ("neurons / degree", "left"), ("samples", "right"),
+                      ("error [m]", "right"), ("MSE [m^2]", "right"), ("RMSE [m]", "right"), ("R^2", "right")):
+        t.add_column(escape(col), justify=just)  # type: ignore[arg-type]
     for f in result.muscles:
         style = "bold red" if f.poor else None
-        t.add_row(f.name, f"{f.model} ({f.detail})", f"{f.n_train}/{f.n_val}", f"{f.mae:.2e}", f"{f.mse:.2e}",
+        t.add_row(f.name, f.model, escape(f.detail), f"{f.n_train}/{f.n_val}", f"{f.mae:.2e}", f"{f.mse:.2e}",
                   f"{f.rmse:.2e}", f"{f.r2:.5f}", style=style)
     ms = result.muscles
-    t.add_row("average", "", "", f"{np.mean([f.mae for f in ms]):.2e}", f"{np.mean([f.mse for f in ms]):.2e}",
+    t.add_row("average", "", "", "", f"{np.mean([f.mae for f in ms]):.2e}", f"{np.mean([f.mse for f in ms]):.2e}",
               f"{np.mean([f.rmse for f in ms]):.2e}", "", end_section=True)
     out.print(t)

@@ -83,7 +83,8 @@ def collect_gains(robot) -> np.ndarray:  # type: ignore[no-untyped-def]
 
     omega = collect_settings(robot).get("force_omega", DEFAULT_COLLECT_OMEGA)
     try:
-        designs = design_robot(robot, omega=omega, steps=False)
+        # only the state feedback is used while sampling: a fixed PD gain skips the PD baseline's tuning
+        designs = design_robot(robot, omega=omega, steps=False, pd_kp=0.0)
     except DesignError:
         return ll.ecu_gains(robot)
     return ll.ecu_gains(robot, gain_set(robot, designs, source="collect force control"))

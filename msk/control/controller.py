@@ -92,7 +92,7 @@ class Controller(ABC):
         """The (m x G) parameters of the low-level law (default: the force/position laws of tune-force)."""
         return ll.ecu_gains(self.robot, self.ctx.gains)
 
-    def reset(self, state: HostState) -> None:
+    def reset(self, state: HostState) -> None:  # noqa: B027 - optional hook, most controllers keep no state
         """Called once before the first step."""
 
     @abstractmethod

@@ -270,7 +270,7 @@ def muscle_gains(design: Any, muscle: Muscle) -> MuscleGains:
 def design_robot(robot: Robot | str | Path, muscles: list[str] | None = None, *, period: float | None = None,
                  zeta: float | None = None, omega: float | None = None, pole3: float | None = None,
                  operating_force: float | None = None, steps: bool = True,
-                 control: str | Path | None = None) -> list[Any]:
+                 control: str | Path | None = None, pd_kp: float | None = None) -> list[Any]:
     """Design the force controllers of ``muscles`` (default: all, robot.toml order) of ``robot``.
 
     Settings come from :func:`force_control_settings`; any keyword given here overrides them for every
@@ -295,7 +295,7 @@ def design_robot(robot: Robot | str | Path, muscles: list[str] | None = None, *,
     for name in names:
         s = settings[name]
         over = {k: v for k, v in (("zeta", zeta), ("omega", omega), ("pole3", pole3),
-                                  ("operating_force", operating_force)) if v is not None}
+                                  ("operating_force", operating_force), ("pd_kp", pd_kp)) if v is not None}
         s = replace(s, **over)
         m = r.muscle(name)
         problem = build_force_design(m, T, PoleSpec(s.zeta, s.omega, s.pole3),

@@ -166,17 +166,7 @@ def write_artifact(result: FitResult, directory: str | Path, plots: bool = True)
     Returns the metadata dict that was written.
     """
     d = Path(directory)
-    files: dict[str, Any] = {}
-    plot_files: list[str] = []
-    if plots:
-        from msk.fit.plots import write_plots
-
-        try:
-            d.mkdir(parents=True, exist_ok=True)
-        except OSError as e:
-            raise DataFileError(d, f"cannot create the model directory: {e}") from e
-        plot_files = write_plots(result, d)
-    files["plots"] = plot_files
+    files: dict[str, Any] = {"plots": []}
     extra = {
         "metrics": [f.to_dict() for f in result.muscles],
         "settings": result.settings.to_dict(),
@@ -190,7 +180,17 @@ def write_artifact(result: FitResult, directory: str | Path, plots: bool = True)
         "robot_path": str(result.data.robot.path),
         "files": files,
     }
-    save_model(result.model, d, extra)
+    save_model(result.model, d, extra)          # the model first: a plotting problem must not lose it
+    plot_files: list[str] = []
+    if plots:
+        from msk.fit.plots import write_plots
+
+        try:
+            plot_files = write_plots(result, d)
+        except Exception as e:  # matplotlib backends and fonts fail in many ways; the model is written
+            extra["warnings"] = list(result.warnings) + [f"plots not written: {type(e).__name__}: {e}"]
+        files["plots"] = plot_files
+        save_model(result.model, d, extra)
     (d / SUMMARY).write_text(summary_markdown(result, plot_files))
     return json.loads((d / METADATA).read_text())
 
@@ -233,6 +233,7 @@ def summary_markdown(result: FitResult, plot_files: list[str]) -> str:
         lines += ["", "## Plots", ""] + [f"- ![{p}]({p})" for p in plot_files]
     lines += ["", "## Use", "", "```python", "from msk.fit import load_muscle_model",
               "mm = load_muscle_model(DIR)", "mm.lengths(alpha)    # (m,) [m], up to a constant per muscle",
-              "mm.jacobian(alpha)   # (m, nv): ldot = L v, tau = -L^T f", "mm.in_domain(alpha)  # covered by the samples?",
+              "mm.jacobian(alpha)   # (m, nv): ldot = L v, tau = -L^T f",
+              "mm.in_domain(alpha)  # covered by the samples?",
               "```", ""]
     return "\n".join(lines)

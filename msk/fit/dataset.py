@@ -150,7 +150,6 @@ def build_dataset(sessions: list[Session], robot: Robot, force_band: float = 1.0
     rng = np.random.default_rng(seed)
     parts: dict[str, list] = {k: [] for k in ("t", "s", "alpha", "length", "force", "band", "val", "guard")}
     setpoints = []
-    m = len(robot.muscles)
     for k, s in enumerate(sessions):
         if len(s) == 0:
             raise DataFileError(s.path, "the session holds no samples")

@@ -48,7 +48,8 @@ class FitSettings:
     Data: ``force_band`` [N] around the session's setpoint, ``val_fraction``, ``seed``, split ``block`` and
     ``guard`` [s], ``spring`` (``model``: add g^-1(f), ``none``: Eq. 4.60), ``min_samples`` per muscle.
     Models: ``max_degree`` of the 1-D polynomials, ``base_degree`` of the polynomial base of the MLP
-    muscles, ``grouping`` (``muscle`` or ``group``), ``mlp`` (:class:`~msk.fit.mlp.MLPSettings`).
+    muscles, ``grouping`` (``muscle`` or ``group``), ``ensemble`` networks averaged per muscle (or group),
+    ``mlp`` (:class:`~msk.fit.mlp.MLPSettings`).
     Checks: a validation RMSE above ``poor_rmse`` [m] or an R^2 below ``poor_r2`` is a poor fit;
     ``controllability_poses`` covered poses are checked for tendon controllability.
     """
@@ -61,8 +62,9 @@ class FitSettings:
     spring: str = "model"
     min_samples: int = 200
     max_degree: int = 12
-    base_degree: int = 4
+    base_degree: int = 3
     grouping: str = "muscle"
+    ensemble: int = 2
     mlp: MLPSettings = field(default_factory=MLPSettings)
     poor_rmse: float = 0.5e-3
     poor_r2: float = 0.99
@@ -92,7 +94,7 @@ class MuscleFit:
     mae: float                      # [m]
     mse: float                      # [m^2]
     r2: float
-    detail: str                     # e.g. "degree 3" or "poly4 + mlp 2x64 tanh"
+    detail: str                     # e.g. "degree 3" or "2x32 tanh x2 + poly3" (layers x neurons, ensemble)
     degree: int | None = None
     train_rmse: float = float("nan")
     poor: bool = False
@@ -165,7 +167,8 @@ def _domain_grids(fmap: FeatureMap, C: Array, groups: dict[tuple[str, ...], list
         occ = cells[counts >= min_count]
         strides = np.concatenate([np.cumprod(shape[::-1])[::-1][1:], [1]]).astype(np.int64)
 
-        def dilate(c: NDArray[np.int64], r: int) -> NDArray[np.int64]:
+        def dilate(c: NDArray[np.int64], r: int, D: int = D, shape: NDArray[np.int64] = shape,
+                   strides: NDArray[np.int64] = strides) -> NDArray[np.int64]:
             offs = np.array(np.meshgrid(*[np.arange(-r, r + 1)] * D, indexing="ij")).reshape(D, -1).T
             allc = (c[:, None, :] + offs[None, :, :]).reshape(-1, D)
             ok = np.all((allc >= 0) & (allc < shape), axis=1)
@@ -231,10 +234,6 @@ def fit_muscle_model(sessions: list[Session], robot: Robot, settings: FitSetting
         return np.concatenate([np.arange(fmap.joint(j).idx_c, fmap.joint(j).idx_c + fmap.joint(j).n_c)
                                for j in joints])
 
-    def feats_of(joints: tuple[str, ...]) -> NDArray[np.int64]:
-        return np.concatenate([np.arange(fmap.joint(j).idx_f, fmap.joint(j).idx_f + fmap.joint(j).n_f)
-                               for j in joints])
-
     kinds: list[str] = [""] * m
     poly_terms: dict[int, tuple[NDArray[np.int64], NDArray[np.int64], Array]] = {}  # i -> (vars, E, coef)
     offsets = np.zeros((data.n_sessions, m))
@@ -268,43 +267,45 @@ def fit_muscle_model(sessions: list[Session], robot: Robot, settings: FitSetting
     if mlp_muscles:
         from msk.fit.mlp import train_mlp_stack
 
+        ens = max(1, int(settings.ensemble))
         if settings.grouping == "muscle":
-            nets = [[i] for i in mlp_muscles]
+            nets = [[i] for i in mlp_muscles for _ in range(ens)]
         else:
-            nets = [[i for i in members if kinds[i] == "mlp"] for members in groups.values()]
+            nets = [[i for i in members if kinds[i] == "mlp"] for members in groups.values() for _ in range(ens)]
             nets = [n for n in nets if n]
+        E_in, _ = fmap.inputs(F)
         G, o = len(nets), max(len(n) for n in nets)
         N = data.n
         targets = np.zeros((N, G, o))
         tr = np.zeros((N, G, o), dtype=bool)
         va = np.zeros((N, G, o), dtype=bool)
-        fmask = np.zeros((G, fmap.n_features), dtype=bool)
+        fmask = np.zeros((G, fmap.n_inputs), dtype=bool)
         tscale = np.ones((G, o))
         for g, net in enumerate(nets):
-            fmask[g, feats_of(tuple(robot.muscles[net[0]].joints))] = True
+            for jn in robot.muscles[net[0]].joints:
+                fmask[g, fmap.input_columns(jn)] = True
             for k, i in enumerate(net):
                 targets[:, g, k] = residual[:, i]
                 tr[:, g, k] = data.train[:, i]
                 va[:, g, k] = data.val[:, i]
                 r = residual[data.train[:, i], i]
                 tscale[g, k] = max(float(r.std()), 0.25e-3)
-        res = train_mlp_stack(F, targets, tr, va, fmask, settings.mlp, tscale,
+        res = train_mlp_stack(E_in, targets, tr, va, fmask, settings.mlp, tscale,
                               progress=lambda f: report(0.1 + 0.75 * f, "training MLPs"))
-        for g, net in enumerate(nets):
-            k = len(net)
-            W = [res.weights[0][:, g:g + 1, :]] + [w[g:g + 1] for w in res.weights[1:-1]] \
-                + [res.weights[-1][g:g + 1, :, :k]]
-            b = [res.biases[0][g:g + 1]] + [x[g:g + 1] for x in res.biases[1:-1]] + [res.biases[-1][g:g + 1, :k]]
-            stacks.append((W, b, np.array([net], dtype=np.int64)))  # type: ignore[arg-type]
-        # merge per-muscle networks into one stack (fast evaluation)
+        # an ensemble's members each add 1/ens of their output
+        res.weights[-1] /= ens
+        res.biases[-1] /= ens
+        rows = np.array([net + [net[0]] * (o - len(net)) for net in nets], dtype=np.int64)
         if settings.grouping == "muscle":
-            Wm = [np.concatenate([s[0][0] for s in stacks], axis=1)] + \
-                 [np.concatenate([s[0][li] for s in stacks], axis=0) for li in range(1, len(stacks[0][0]))]
-            bm = [np.concatenate([s[1][li] for s in stacks], axis=0) for li in range(len(stacks[0][1]))]
-            rows = np.array([[net[0]] for net in nets], dtype=np.int64)
-            stacks = [MLPStack(Wm, bm, rows, settings.mlp.activation)]
+            stacks = [MLPStack(res.weights, res.biases, rows, settings.mlp.activation)]
         else:
-            stacks = [MLPStack(W, b, rows, settings.mlp.activation) for W, b, rows in stacks]
+            for g, net in enumerate(nets):
+                k = len(net)
+                W = [res.weights[0][:, g:g + 1, :]] + [w[g:g + 1] for w in res.weights[1:-1]] \
+                    + [res.weights[-1][g:g + 1, :, :k]]
+                b = [res.biases[0][g:g + 1]] + [x[g:g + 1] for x in res.biases[1:-1]] \
+                    + [res.biases[-1][g:g + 1, :k]]
+                stacks.append(MLPStack(W, b, rows[g:g + 1, :k], settings.mlp.activation))
         timings["mlp"] = res.seconds
     timings["mlp_wall"] = time.perf_counter() - t0
 
@@ -338,7 +339,7 @@ def fit_muscle_model(sessions: list[Session], robot: Robot, settings: FitSetting
 
     # ---- metrics (Table 4.2) ----
     report(0.88, "validation metrics")
-    pred = model.lengths_batch(data.alpha) + (offsets - offsets[0])[data.session]
+    pred = model.lengths_batch(data.alpha, check_domain=False) + (offsets - offsets[0])[data.session]
     fits: list[MuscleFit] = []
     for i, mu in enumerate(robot.muscles):
         mv = data.val[:, i]
@@ -349,8 +350,8 @@ def fit_muscle_model(sessions: list[Session], robot: Robot, settings: FitSetting
             detail = f"degree {degrees[i]}"
         else:
             mset = settings.mlp
-            net = "per-muscle" if settings.grouping == "muscle" else "per-group"
-            detail = (f"poly{degrees[i]} + mlp {mset.layers}x{mset.hidden} {mset.activation} ({net})")
+            ens = f" x{settings.ensemble}" if settings.ensemble > 1 else ""
+            detail = f"{mset.layers}x{mset.hidden} {mset.activation}{ens} + poly{degrees[i]}"
         poor = bool(lm.rmse > settings.poor_rmse or lm.r2 < settings.poor_r2)
         fits.append(MuscleFit(mu.name, kinds[i], list(mu.joints), int(mt.sum()), int(mv.sum()), lm.rmse,
                               lm.mae, lm.mse, lm.r2, detail, degrees[i], tr_rmse, poor))
@@ -365,7 +366,7 @@ def fit_muscle_model(sessions: list[Session], robot: Robot, settings: FitSetting
     rows = np.flatnonzero(any_train)
     k = min(settings.controllability_poses, len(rows))
     pick = rows[np.linspace(0, len(rows) - 1, k).astype(int)] if k else rows
-    ctrl = tendon_controllability(model.jacobian_batch(data.alpha[pick]), data.alpha[pick])
+    ctrl = tendon_controllability(model.jacobian_batch(data.alpha[pick], check_domain=False), data.alpha[pick])
     timings["controllability"] = time.perf_counter() - t0
     if ctrl.share_uncontrollable > 0:
         warn.append(f"tendon controllability: {ctrl.share_uncontrollable:.1%} of {ctrl.n_poses} covered poses "

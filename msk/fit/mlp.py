@@ -34,10 +34,10 @@ class MLPSettings:
     learning rate ``lr``, ``weight_decay``, ``patience`` (epochs without a validation improvement before
     training stops), ``seed`` and torch ``threads``."""
 
-    hidden: int = 64
+    hidden: int = 32
     layers: int = 2
     activation: str = "tanh"
-    epochs: int = 300
+    epochs: int = 150
     batch: int = 2048
     lr: float = 3e-3
     weight_decay: float = 0.0

@@ -19,8 +19,10 @@ angles.  Every muscle's length is
     l_i(alpha) = l0_i + p_i(c) + n_i(features)                                   (Eq. 4.61 / Section 4.3.3)
 
 with ``p_i`` a polynomial in a tensor Legendre basis (Eq. 4.61; for a muscle on one revolute joint the
-whole model, its degree chosen by validation) and ``n_i`` a multilayer perceptron (Eq. 2.17-2.23; absent
-for polynomial muscles) that fits what the polynomial leaves.  Both depend only on the joints the muscle
+whole model, its degree chosen by validation) and ``n_i`` the mean of one or more multilayer perceptrons
+(Eq. 2.17-2.23; absent for polynomial muscles) that fit what the polynomial leaves.  The networks' first,
+fixed layer expands the features into the network inputs (:meth:`FeatureMap.inputs`): each quaternion and
+its rotation matrix R(x), each revolute angle with its cosine and sine.  Both depend only on the joints the muscle
 spans (``muscle.joints`` in robot.toml); the Jacobian columns of the other joints are exactly zero.
 
 Jacobian (Eq. 4.56-4.58).  ``L = dl/dfeatures . dfeatures/dv``: a revolute angle maps 1:1; for a
@@ -31,6 +33,7 @@ written in the relative chart.  The hemisphere sign cancels: ``U(-x)^T = -U(x)^T
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -143,6 +146,36 @@ class JointLayout:
         return 3 if self.is_spherical else 1
 
 
+def _rotation_quadratic_forms() -> tuple[Array, Array]:
+    """R(x)_k = c_k + x^T Q_k x for a unit quaternion x = (w, x, y, z) (Eq. A.23, row-major k)."""
+    c = np.zeros(9)
+    Q = np.zeros((9, 4, 4))
+
+    def sym(k: int, a: int, b: int, v: float) -> None:
+        Q[k, a, b] += v / 2.0
+        Q[k, b, a] += v / 2.0
+
+    W, X, Y, Z = 0, 1, 2, 3
+    c[0] = c[4] = c[8] = 1.0
+    Q[0, Y, Y] = Q[0, Z, Z] = -2.0
+    sym(1, X, Y, 2.0), sym(1, W, Z, -2.0)
+    sym(2, X, Z, 2.0), sym(2, W, Y, 2.0)
+    sym(3, X, Y, 2.0), sym(3, W, Z, 2.0)
+    Q[4, X, X] = Q[4, Z, Z] = -2.0
+    sym(5, Y, Z, 2.0), sym(5, W, X, -2.0)
+    sym(6, X, Z, 2.0), sym(6, W, Y, -2.0)
+    sym(7, Y, Z, 2.0), sym(7, W, X, 2.0)
+    Q[8, X, X] = Q[8, Y, Y] = -2.0
+    return c, Q
+
+
+_R_CONST, _R_QUAD = _rotation_quadratic_forms()
+
+
+def _levi_civita(i: int, j: int, k: int) -> int:
+    return int((i - j) * (j - k) * (k - i) / 2)
+
+
 class FeatureMap:
     """alpha (N, nq) -> model features (N, n_features) and chart coordinates (N, n_chart).
 
@@ -177,6 +210,68 @@ class FeatureMap:
                                       for j in self.joints for k in range(j.n_c)], dtype=np.int64)
         self.dof_f = np.array([j.idx_f for j in self.joints if not j.is_spherical], dtype=np.int64)
         self.dof_v = np.array([j.idx_v for j in self.joints if not j.is_spherical], dtype=np.int64)
+        # network inputs: per spherical joint (w, x, y, z) and the 9 entries of R(x); per revolute joint
+        # (q, cos q, sin q); per prismatic joint q.  idx_e[j] = first input of joint j.
+        self.idx_e: dict[str, int] = {}
+        k = 0
+        for j in self.joints:
+            self.idx_e[j.name] = k
+            k += self.n_inputs_of(j)
+        self.n_inputs = k
+        self._rev = [j for j in self.joints if j.kind == "revolute"]
+
+    @staticmethod
+    def n_inputs_of(j: JointLayout) -> int:
+        return 13 if j.is_spherical else (3 if j.kind == "revolute" else 1)
+
+    def input_columns(self, name: str) -> NDArray[np.int64]:
+        j = self.joint(name)
+        return np.arange(self.idx_e[name], self.idx_e[name] + self.n_inputs_of(j))
+
+    def inputs(self, F: Array, derivative: bool = False) -> tuple[Array, list[Array] | None]:
+        """Network inputs (N, n_inputs) from features F, and per joint d inputs / d features.
+
+        A spherical joint's inputs are its quaternion and the rotation matrix R(x) (Eq. A.23; positions of
+        points on the child body are linear in R, so muscle paths are simple functions of it); a revolute
+        joint's its angle, cos and sin.  The derivative list holds one (N, n_in_j, n_f_j) block per joint.
+        """
+        N = F.shape[0]
+        E = np.empty((N, self.n_inputs))
+        blocks: list[Array] = []
+        for j in self.joints:
+            e0, f0 = self.idx_e[j.name], j.idx_f
+            if j.is_spherical:
+                x = F[:, f0:f0 + 4]
+                E[:, e0:e0 + 4] = x
+                E[:, e0 + 4:e0 + 13] = _R_CONST + np.einsum("ni,kij,nj->nk", x, _R_QUAD, x)
+                if derivative:
+                    d = np.empty((N, 13, 4))
+                    d[:, :4] = np.eye(4)
+                    d[:, 4:] = 2.0 * np.einsum("kij,nj->nki", _R_QUAD, x)
+                    blocks.append(d)
+            elif j.kind == "revolute":
+                q = F[:, f0]
+                c, sn = np.cos(q), np.sin(q)
+                E[:, e0] = q
+                E[:, e0 + 1] = c
+                E[:, e0 + 2] = sn
+                if derivative:
+                    blocks.append(np.stack([np.ones(N), -sn, c], axis=1)[:, :, None])
+            else:
+                E[:, e0] = F[:, f0]
+                if derivative:
+                    blocks.append(np.ones((N, 1, 1)))
+        return E, (blocks if derivative else None)
+
+    def input_grad_to_features(self, gE: Array, blocks: list[Array]) -> Array:
+        """Chain rule: d out / d inputs (N, k, n_inputs) -> d out / d features (N, k, n_features)."""
+        N, k = gE.shape[0], gE.shape[1]
+        gF = np.zeros((N, k, self.n_features))
+        for j, d in zip(self.joints, blocks, strict=True):
+            e0 = self.idx_e[j.name]
+            n_in = d.shape[1]
+            gF[:, :, j.idx_f:j.idx_f + j.n_f] = np.matmul(gE[:, :, e0:e0 + n_in], d)
+        return gF
 
     def joint(self, name: str) -> JointLayout:
         for j in self.joints:
@@ -200,10 +295,11 @@ class FeatureMap:
 class MLPStack:
     """G multilayer perceptrons of identical shape evaluated together (batched matrix products).
 
-    ``weights[0]`` (n_features, G, H1) acts on the raw features (input normalisation folded in; rows of
-    features a network does not use are zero), ``weights[i]`` (G, H_i, H_{i+1}), the last (G, H_last, o)
-    maps to the ``o`` outputs of each network (output scaling folded in); ``biases`` match.  ``rows``
-    (G, o): the muscle index of each output.  ``activation`` in :data:`ACTIVATIONS`.
+    ``weights[0]`` (n_inputs, G, H1) acts on the network inputs (:meth:`FeatureMap.inputs`; input
+    normalisation folded in; rows of inputs a network does not use are zero), ``weights[i]``
+    (G, H_i, H_{i+1}), the last (G, H_last, o) maps to the ``o`` outputs of each network (output scaling
+    folded in); ``biases`` match.  ``rows`` (G, o): the muscle each output adds to (several networks may add
+    to one muscle: an ensemble, its 1/E folded into the last layer).  ``activation`` in :data:`ACTIVATIONS`.
     """
 
     weights: list[Array]
@@ -245,8 +341,14 @@ class MLPStack:
             return a * s, s * (1.0 + a * (1.0 - s))
         return np.logaddexp(0.0, a), s
 
+    def aggregation(self, m: int) -> Array:
+        """(G*o, m) matrix summing the outputs into the muscles they belong to."""
+        agg = np.zeros((self.rows.size, m))
+        agg[np.arange(self.rows.size), self.rows.reshape(-1)] = 1.0
+        return agg
+
     def evaluate(self, F: Array, jacobian: bool) -> tuple[Array, Array | None]:
-        """Outputs (G, N, o) and, if asked, d outputs / d features (G, o, N, n_features). ``F`` (N, n_f)."""
+        """Outputs (G, N, o) and, if asked, d outputs / d inputs (G, o, N, n_inputs). ``F`` (N, n_inputs)."""
         N = F.shape[0]
         a = F @ self._W0 + self._b0                                  # (N, G*H)
         h, d = self._act(a)
@@ -342,31 +444,37 @@ class MuscleModel:
         self._chart_cols = np.arange(self.n_chart)
         self._others = np.array([[i for i in range(self.n_chart) if i != j] for j in range(self.n_chart)],
                                 dtype=np.int64).reshape(self.n_chart, max(self.n_chart - 1, 0))
-        self._coef_scaled = self.poly_coef  # (m, n_terms)
         self._inv_scale = 1.0 / self.poly_scale
         self._span_f = np.ascontiguousarray(self.span.astype(float))
+        self._aggs = [st.aggregation(self.m) for st in self.mlps]
         self._warned = False
+        self._prepare_single()
 
     # ---- public API ----------------------------------------------------------------------------------
     def lengths(self, alpha: ArrayLike) -> Array:
         """Muscle lengths l(alpha) [m], shape (m,), each up to its constant offset l0 (Eq. 4.44)."""
-        return self._evaluate(self._alpha(alpha), jacobian=False)[0][0]
+        return self._single(alpha, False)[0]
 
     def jacobian(self, alpha: ArrayLike) -> Array:
-        """Muscle Jacobian L(alpha) = L_alpha A(alpha) (Eq. 4.58), shape (m, nv) [m/rad]: ldot = L v."""
-        return self._evaluate(self._alpha(alpha), jacobian=True)[1][0]
+        """Muscle Jacobian L(alpha) = L_alpha A(alpha) (Eq. 4.58), shape (m, nv) [m/rad]: ldot = L v.
+
+        The fast single-pose path of the control loop; it warns once (:class:`OutOfDomainWarning`) when
+        ``alpha`` lies outside the padded bounding box of the samples.
+        """
+        return self._single(alpha, True)[1]
 
     def lengths_and_jacobian(self, alpha: ArrayLike) -> tuple[Array, Array]:
-        l, L = self._evaluate(self._alpha(alpha), jacobian=True)
-        return l[0], L[0]
+        """``(lengths(alpha), jacobian(alpha))`` from one evaluation."""
+        return self._single(alpha, True)
 
-    def lengths_batch(self, alphas: ArrayLike) -> Array:
-        """Lengths at many configurations: (N, nq) -> (N, m) [m]."""
-        return self._evaluate(self._alphas(alphas), jacobian=False)[0]
+    def lengths_batch(self, alphas: ArrayLike, check_domain: bool = True) -> Array:
+        """Lengths at many configurations: (N, nq) -> (N, m) [m].  ``check_domain=False`` evaluates
+        without the out-of-domain warning (for plots that show the extrapolation on purpose)."""
+        return self._evaluate(self._alphas(alphas), jacobian=False, check=check_domain)[0]
 
-    def jacobian_batch(self, alphas: ArrayLike) -> Array:
+    def jacobian_batch(self, alphas: ArrayLike, check_domain: bool = True) -> Array:
         """Jacobians at many configurations: (N, nq) -> (N, m, nv)."""
-        return self._evaluate(self._alphas(alphas), jacobian=True)[1]
+        return self._evaluate(self._alphas(alphas), jacobian=True, check=check_domain)[1]
 
     def in_domain(self, alpha: ArrayLike) -> bool | NDArray[np.bool_]:
         """Whether ``alpha`` (nq,) lies in the region the samples covered (every group of joints within
@@ -412,9 +520,164 @@ class MuscleModel:
     def _features(self, A: Array) -> Array:
         return self.fmap.features(A)
 
-    def _check_domain(self, C: Array) -> None:
+    # ---- the single-pose path (few numpy calls; the control loop's) ---------------------------------
+    def _prepare_single(self) -> None:
+        """Precompute the flattened structures of :meth:`_single` (same maths as :meth:`_evaluate`).
+
+        The velocity-space map M (n_inputs x nv), L = dl/dinputs . M, is gathered from the input vector
+        itself: for a spherical joint, d(w,x,y,z)/dv = 1/2 U(x)^T and dR/dv_k = R S(e_k) (the moving-frame
+        derivative of R(x)), whose entries are +-1/2 the quaternion's or +-R's entries; for a revolute
+        joint d(q, cos q, sin q)/dq = (1, -sin q, cos q).
+        """
+        d = self._deg
+        nc, n_in = self.n_chart, self.fmap.n_inputs
+        # [P | dP/dchart] = Zp @ [T | D / s_j] per chart variable j: D[k, n] = (k+1) T[k+1, n]
+        D = np.zeros_like(self._T)
+        D[:-1] = self._T[1:] * np.arange(1, d + 1)[:, None]
+        self._s_TD = np.stack([np.hstack([self._T, D * self._inv_scale[j]]) for j in range(nc)])
+        w = 2 * (d + 1)
+        base = (np.arange(nc) * w)[None, :]
+        self._s_fidx = np.hstack([base + self.poly_exponents, base + (d + 1) + self.poly_exponents])
+        self._s_ar = np.arange(d + 1, dtype=float)
+        self._s_center = self.poly_center.tolist()
+        self._s_iscale = self._inv_scale.tolist()
+        self._s_joints = [(j.kind, j.idx_q, self.fmap.idx_e[j.name]) for j in self.joints]
+        self._s_sph_ref = [self.fmap.G[j.idx_q:j.idx_q + 4, j.idx_f:j.idx_f + 4].copy()
+                           for j in self.joints if j.is_spherical]
+        # input vector with two constants at the end: 1 (bias) and 0 (for M's zero entries)
+        self._s_E = np.zeros(n_in + 2)
+        self._s_E[n_in] = 1.0
+        one, zero = n_in, n_in + 1
+        Midx = np.full((n_in, self.nv), zero, dtype=np.int64)
+        Msgn = np.zeros((n_in, self.nv))
+        for j in self.joints:
+            e0, v0 = self.fmap.idx_e[j.name], j.idx_v
+            if j.is_spherical:
+                W, X, Y, Z = e0, e0 + 1, e0 + 2, e0 + 3
+                ut = [[(X, -1), (Y, -1), (Z, -1)], [(W, 1), (Z, -1), (Y, 1)],
+                      [(Z, 1), (W, 1), (X, -1)], [(Y, -1), (X, 1), (W, 1)]]       # U(x)^T
+                for r, row in enumerate(ut):
+                    for c, (src, sg) in enumerate(row):
+                        Midx[e0 + r, v0 + c], Msgn[e0 + r, v0 + c] = src, 0.5 * sg
+                R = [[e0 + 4 + 3 * a + b for b in range(3)] for a in range(3)]      # R[a][b] input index
+                for k in range(3):                                                  # d R / d v_k = R S(e_k)
+                    for a in range(3):
+                        for b in range(3):
+                            # (R S(e_k))[a, b] = sum_c R[a, c] S(e_k)[c, b];  S(e_k)[c, b] = eps_{c k b}
+                            for c in range(3):
+                                eps = _levi_civita(c, k, b)
+                                if eps != 0:
+                                    Midx[R[a][b], v0 + k], Msgn[R[a][b], v0 + k] = R[a][c], float(eps)
+            elif j.kind == "revolute":
+                Midx[e0, v0], Msgn[e0, v0] = one, 1.0
+                Midx[e0 + 1, v0], Msgn[e0 + 1, v0] = e0 + 2, -1.0
+                Midx[e0 + 2, v0], Msgn[e0 + 2, v0] = e0 + 1, 1.0
+            else:
+                Midx[e0, v0], Msgn[e0, v0] = one, 1.0
+        self._s_Midx, self._s_Msgn = Midx, Msgn
+        # chart variables are inputs too (quaternion vector parts, angles): the polynomial gradient's place
+        cin = []
+        for j in self.joints:
+            e0 = self.fmap.idx_e[j.name]
+            cin += [e0 + 1, e0 + 2, e0 + 3] if j.is_spherical else [e0]
+        S = np.zeros((nc, n_in))
+        S[np.arange(nc), cin] = 1.0
+        self._s_S = S
+        lo = np.full(nc, -np.inf)
+        hi = np.full(nc, np.inf)
+        if self.domains:
+            lo[:], hi[:] = np.inf, -np.inf
+            for g in self.domains:
+                lo[g.vars] = np.minimum(lo[g.vars], g.lower)
+                hi[g.vars] = np.maximum(hi[g.vars], g.lower + g.shape * g.cell)
+            lo = np.where(np.isfinite(lo), lo, -np.inf)
+            hi = np.where(np.isfinite(hi), hi, np.inf)
+        self._s_lo, self._s_hi = lo.tolist(), hi.tolist()
+        const = self.offset.copy()
+        self._s_mlp = []
+        for st, agg in zip(self.mlps, self._aggs, strict=True):
+            W0 = np.vstack([st._W0, st._b0[None, :], np.zeros((1, st._W0.shape[1]))])   # bias folded in
+            const += st._bout.reshape(-1) @ agg
+            self._s_mlp.append((st, W0, st._hidden, st._hiddenT, st._Wout, st._WoutT,
+                                np.ascontiguousarray(st._W0g), np.ascontiguousarray(agg.T), agg))
+        self._s_const = const
+
+    def _single(self, alpha: ArrayLike, jacobian: bool) -> tuple[Array, Array]:
+        a = np.asarray(alpha, dtype=float)
+        if a.shape != (self.nq,):
+            raise InputError(f"configuration alpha must have nq = {self.nq} entries for {self.robot_name}, "
+                             f"got shape {a.shape}")
+        chart: list[float] = []
+        E = self._s_E
+        k = 0
+        for kind, iq, e0 in self._s_joints:
+            if kind == "spherical":
+                w, x1, y1, z1 = (a[iq:iq + 4] @ self._s_sph_ref[k]).tolist()
+                k += 1
+                n = math.sqrt(w * w + x1 * x1 + y1 * y1 + z1 * z1)
+                if w < 0.0:
+                    n = -n
+                w, x1, y1, z1 = w / n, x1 / n, y1 / n, z1 / n
+                chart += (x1, y1, z1)
+                E[e0:e0 + 13] = (w, x1, y1, z1,
+                                 1 - 2 * (y1 * y1 + z1 * z1), 2 * (x1 * y1 - w * z1), 2 * (x1 * z1 + w * y1),
+                                 2 * (x1 * y1 + w * z1), 1 - 2 * (x1 * x1 + z1 * z1), 2 * (y1 * z1 - w * x1),
+                                 2 * (x1 * z1 - w * y1), 2 * (y1 * z1 + w * x1), 1 - 2 * (x1 * x1 + y1 * y1))
+            else:
+                q = float(a[iq])
+                chart.append(q)
+                if kind == "revolute":
+                    E[e0:e0 + 3] = (q, math.cos(q), math.sin(q))
+                else:
+                    E[e0] = q
+        if not self._warned and self.domains:
+            for v, lo, hi in zip(chart, self._s_lo, self._s_hi, strict=True):
+                if v < lo or v > hi:
+                    self._check_domain(np.array([chart]), force=True)
+                    break
+        # polynomial part: [P | dP] of every chart variable from its powers, then the tensor terms
+        Z = np.array([(v - c) * s for v, c, s in zip(chart, self._s_center, self._s_iscale, strict=True)])
+        PD = np.matmul((Z[:, None] ** self._s_ar)[:, None, :], self._s_TD)      # (nc, 1, 2(d+1))
+        X = PD.ravel()[self._s_fidx]                                          # (nt, 2 nc)
+        nc = self.n_chart
+        V = X[:, :nc]
+        lengths = self.poly_coef @ V.prod(axis=1) + self._s_const
+        gE: Array | None = None
+        n_in = E.shape[0] - 2
+        for st, W0, hidden, hiddenT, Wout, WoutT, W0g, aggT, agg in self._s_mlp:
+            if st.activation != "tanh":                                       # other activations: general path
+                out, g = st.evaluate(E[None, :n_in], jacobian)
+                lengths = lengths + (out.reshape(-1) - st._bout.reshape(-1)) @ agg
+                if jacobian:
+                    ge = aggT @ g.reshape(-1, n_in)
+                    gE = ge if gE is None else gE + ge
+                continue
+            h = np.tanh(E @ W0).reshape(st._G, 1, st._H)
+            if not jacobian:
+                for W, b in hidden:
+                    h = np.tanh(np.matmul(h, W) + b)
+                lengths = lengths + np.matmul(h, Wout).reshape(-1) @ agg
+                continue
+            ds = [1.0 - h * h]
+            for W, b in hidden:
+                h = np.tanh(np.matmul(h, W) + b)
+                ds.append(1.0 - h * h)
+            lengths = lengths + np.matmul(h, Wout).reshape(-1) @ agg
+            g = WoutT * ds[-1]                                                # (G, o, H)
+            for i in range(len(hidden) - 1, -1, -1):
+                g = np.matmul(g, hiddenT[i]) * ds[i]
+            ge = aggT @ np.matmul(g, W0g).reshape(-1, n_in)                  # (m, n_in)
+            gE = ge if gE is None else gE + ge
+        if not jacobian:
+            return lengths, np.empty(0)
+        dB = X[:, nc:] * V[:, self._others].prod(axis=2) if nc > 1 else X[:, nc:]
+        gp = (self.poly_coef @ dB) @ self._s_S                               # chart vars are inputs
+        gE = gp if gE is None else gE + gp
+        return lengths, gE @ (E[self._s_Midx] * self._s_Msgn)
+
+    def _check_domain(self, C: Array, force: bool = False) -> None:
         for d in self.domains:
-            far = ~d.contains(C, near=True)
+            far = np.ones(len(C), bool) if force else ~d.contains(C, near=True)
             if far.any():
                 self._warned = True
                 warnings.warn(OutOfDomainWarning(
@@ -424,11 +687,11 @@ class MuscleModel:
                     "(warned once per model)"), stacklevel=4)
                 return
 
-    def _evaluate(self, A: Array, jacobian: bool) -> tuple[Array, Array | None]:
+    def _evaluate(self, A: Array, jacobian: bool, check: bool = True) -> tuple[Array, Array | None]:
         N = A.shape[0]
         F = self._features(A)
         C = F[:, self._chart_from_f]
-        if not self._warned and self.domains:
+        if check and not self._warned and self.domains:
             self._check_domain(C)
         # polynomial part: Legendre values from powers (P = z^k @ T)
         Z = (C - self.poly_center) * self._inv_scale                         # (N, nc)
@@ -448,12 +711,18 @@ class MuscleModel:
             gradC = np.einsum("mt,ntc->nmc", self.poly_coef, dB) * self._inv_scale   # (N, m, nc)
             gradF = np.zeros((N, self.m, self.n_features))
             gradF[:, :, self._chart_from_f] = gradC
-        for stack in self.mlps:
-            out, g = stack.evaluate(F, jacobian)                              # (G, N, o), (G, o, N, nf)
-            rows = stack.rows                                                  # (G, o)
-            lengths[:, rows.reshape(-1)] += out.transpose(1, 0, 2).reshape(N, -1)
+        if self.mlps:
+            E, blocks = self.fmap.inputs(F, derivative=jacobian)
+            gE = None
+            for stack, agg in zip(self.mlps, self._aggs, strict=True):
+                out, g = stack.evaluate(E, jacobian)                          # (G, N, o), (G, o, N, n_in)
+                lengths += out.transpose(1, 0, 2).reshape(N, -1) @ agg
+                if jacobian:
+                    go = g.reshape(-1, N, E.shape[1])                          # (G*o, N, n_in)
+                    contrib = np.tensordot(agg, go, axes=(0, 0)).transpose(1, 0, 2)   # (N, m, n_in)
+                    gE = contrib if gE is None else gE + contrib
             if jacobian:
-                gradF[:, rows.reshape(-1), :] += g.transpose(2, 0, 1, 3).reshape(N, -1, self.n_features)
+                gradF += self.fmap.input_grad_to_features(gE, blocks)
         if not jacobian:
             return lengths, None
         L = np.zeros((N, self.m, self.nv))

@@ -72,7 +72,8 @@ def plot_lengths(result: FitResult, path: Path, max_points: int = 6000) -> None:
     for k in range(1, d.n_sessions):
         prev = t[d.session == k - 1]
         t[d.session == k] += (prev.max() if prev.size else 0.0) + 1.0 - t[d.session == k].min()
-    pred = mm.lengths_batch(d.alpha) + (result.session_offsets - result.session_offsets[0])[d.session]
+    offsets = (result.session_offsets - result.session_offsets[0])[d.session]
+    pred = mm.lengths_batch(d.alpha, check_domain=False) + offsets
     step = max(1, d.n // max_points)
     val_idx = np.flatnonzero(d.val_rows)
     if val_idx.size:
@@ -121,8 +122,8 @@ def plot_revolute(result: FitResult, joint: str, path: Path) -> None:
     q = d.alpha[:, j.idx_q]
     angles = np.linspace(q.min(), q.max(), 200)
     A = sweep(result, joint, 0, angles)
-    L = mm.jacobian_batch(A)
-    lens = mm.lengths_batch(A)
+    L = mm.jacobian_batch(A, check_domain=False)
+    lens = mm.lengths_batch(A, check_domain=False)
     inside = np.asarray(mm.in_domain(A))
     fig, ax = plt.subplots(1, 2, figsize=(11, 4))
     for c, i in enumerate(rows):
@@ -162,7 +163,7 @@ def plot_spherical(result: FitResult, joint: str, path: Path, reach: float = 1.2
     fig, axes = plt.subplots(len(rows), 3, figsize=(12, 2.0 * len(rows) + 1), sharex=True, squeeze=False)
     for ax_k in range(3):
         A = sweep(result, joint, ax_k, angles)
-        L = mm.jacobian_batch(A)
+        L = mm.jacobian_batch(A, check_domain=False)
         inside = np.asarray(mm.in_domain(A))
         for r, i in enumerate(rows):
             ax = axes[r, ax_k]

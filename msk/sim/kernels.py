@@ -13,10 +13,12 @@ from numba import njit
 from msk.control.low_level import M_CURRENT, M_FORCE, M_THETA, M_THETA_DOT, ecu_law
 from msk.model.actuator_dynamics import actuator_step
 from msk.model.wrapping import jacobian_row_into
-from msk.sim.tree import forward_kinematics, integrate_config, matmul3, matvec3, point_jacobian
+from msk.sim.dynamics import mass_matrix_and_bias
+from msk.sim.tree import forward_kinematics, integrate_config, point_jacobian
 
 # muscle parameter columns (MP[:, k])
-MP_RA, MP_LA, MP_CM, MP_JT, MP_RG, MP_CFF, MP_MUV, MP_RS, MP_K0, MP_B, MP_L0, MP_MUC, MP_VLIM, MP_QUANT, MP_WRAD = range(15)
+(MP_RA, MP_LA, MP_CM, MP_JT, MP_RG, MP_CFF, MP_MUV, MP_RS, MP_K0, MP_B, MP_L0, MP_MUC, MP_VLIM, MP_QUANT,
+ MP_WRAD) = range(15)
 N_MP = 15
 
 # status codes
@@ -367,3 +369,84 @@ def check_state(q, v, i_a, theta_dot, f_drive, v_max, f_max):  # type: ignore[no
         if f_drive[k] > f_max[k]:
             return DIVERGED
     return OK
+
+
+@njit(cache=True)
+def _solve_inplace(a, b, x):  # type: ignore[no-untyped-def]
+    """x = a^-1 b by Gaussian elimination with partial pivoting (a, b overwritten; n is small)."""
+    n = b.shape[0]
+    for c in range(n):
+        piv = c
+        for r in range(c + 1, n):
+            if abs(a[r, c]) > abs(a[piv, c]):
+                piv = r
+        if piv != c:
+            for k in range(n):
+                a[c, k], a[piv, k] = a[piv, k], a[c, k]
+            b[c], b[piv] = b[piv], b[c]
+        for r in range(c + 1, n):
+            fct = a[r, c] / a[c, c]
+            for k in range(c, n):
+                a[r, k] -= fct * a[c, k]
+            b[r] -= fct * b[c]
+    for c in range(n - 1, -1, -1):
+        acc = b[c]
+        for k in range(c + 1, n):
+            acc -= a[c, k] * x[k]
+        x[c] = acc / a[c, c]
+
+
+@njit(cache=True)
+def run_period(n, nsub, dt, full_model, v_bound, f_bound, load_end, tree_i, axis, rot0, pos0, inertia, gravity,
+               mus_i, mus_pts, w_rot, w_radius, mp, jf, tendon_eps, lim, lim_k, lim_c,
+               hand_on, hand_q, hand_v, hand_k, hand_c, tau_ext,
+               q, v, i_a, theta, theta_dot, voltage, l, L, wstatus, f_drive, f_load, tau, damp,
+               mode, gains, setpoint, ecu_state, enabled, meas, theta_prev, noise,
+               rec_q, rec_v, rec_volt, rec_fd, rec_fl):  # type: ignore[no-untyped-def]
+    """``n`` ECU periods of the plant with the compiled dynamics (msk.sim.dynamics): each the ECU tick, then
+    ``nsub`` substeps of the scheme of msk.sim.plant with (H + h D) dv = h (tau - C v - tau_G) for the
+    linearly implicit velocity update.  Records each tick's end state.  Returns (status, ticks done)."""
+    parent, kind, idx_q, idx_v = tree_i[:, 0], tree_i[:, 1], tree_i[:, 2], tree_i[:, 3]
+    nv = v.shape[0]
+    nj = parent.shape[0]
+    h = dt / nsub
+    H = np.empty((nv, nv))
+    bias = np.empty(nv)
+    rhs = np.empty(nv)
+    dv = np.empty(nv)
+    qnew = np.empty(q.shape[0])
+    rot = np.empty((nj, 3, 3))
+    pos = np.empty((nj, 3))
+    jp = np.empty((3, nv))
+    jq = np.empty((3, nv))
+    jo = np.empty((3, nv))
+    for k in range(n):
+        ecu_tick(mode, gains, setpoint, ecu_state, enabled, mp, theta, i_a, f_drive, f_load, load_end, noise[k],
+                 theta_prev, dt, meas, voltage)
+        for _s in range(nsub):
+            mass_matrix_and_bias(parent, kind, idx_q, idx_v, axis, rot0, pos0, inertia, gravity, q, v, H, bias)
+            for a in range(nv):
+                rhs[a] = h * (tau[a] - bias[a])
+                for b in range(nv):
+                    H[a, b] += h * damp[a, b]
+            _solve_inplace(H, rhs, dv)
+            actuators_step(mp, full_model, i_a, theta, theta_dot, voltage, f_drive, h)
+            for a in range(nv):
+                v[a] += dv[a]
+            integrate_config(kind, idx_q, idx_v, q, v, h, qnew)
+            q[:] = qnew
+            muscle_geometry(parent, kind, idx_q, idx_v, axis, rot0, pos0,
+                            mus_i[0], mus_pts[0], mus_i[1], mus_pts[1], mus_i[3], mus_i[2],
+                            mus_pts[2], w_rot, w_radius, q, rot, pos, jp, jq, jo, l, L, wstatus)
+            plant_forces(mp, theta, l, L, v, q, kind, idx_q, idx_v, jf, tendon_eps, lim[:, 0], lim[:, 1],
+                         lim[:, 2:7], lim_k, lim_c, hand_on, hand_q, hand_v, hand_k, hand_c, tau_ext,
+                         f_drive, f_load, tau, damp)
+            st = check_state(q, v, i_a, theta_dot, f_drive, v_bound, f_bound)
+            if st != OK:
+                return st, k
+        rec_q[k] = q
+        rec_v[k] = v
+        rec_volt[k] = voltage
+        rec_fd[k] = f_drive
+        rec_fl[k] = f_load
+    return OK, n

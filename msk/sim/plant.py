@@ -65,7 +65,10 @@ class PlantOptions:
     tendon_epsilon [m/s]: half width of the linear zone of the tendon friction;
     limit_margin [rad]: joint stops lie this far outside the workspace ranges;
     limit_stiffness [Nm/rad], limit_damping [Nm s/rad]: the joint stops;
-    velocity_bound [rad/s]: a joint faster than this is a diverged simulation.
+    velocity_bound [rad/s]: a joint faster than this is a diverged simulation;
+    dynamics: ``compiled`` (msk's own RNEA-based forward dynamics, checked against Pinocchio to 1e-10, the
+    whole host period in one compiled call) or ``pinocchio`` (Pinocchio's ABA and H^-1 called from a Python
+    loop every substep; the same trajectory to rounding, about 2x slower).
     """
 
     friction: str | None = None
@@ -79,6 +82,7 @@ class PlantOptions:
     limit_stiffness: float = 50.0
     limit_damping: float = 0.5
     velocity_bound: float = 100.0
+    dynamics: str = "compiled"
 
     def to_dict(self) -> dict[str, object]:
         return dict(self.__dict__)
@@ -122,6 +126,8 @@ class Plant:
         self.options = opt = options or PlantOptions()
         if opt.muscle_model not in ("full", "reduced"):
             raise InputError(f"muscle model must be 'full' or 'reduced', got {opt.muscle_model!r}")
+        if opt.dynamics not in ("compiled", "pinocchio"):
+            raise InputError(f"dynamics must be 'compiled' or 'pinocchio', got {opt.dynamics!r}")
         if opt.substeps < 1:
             raise InputError(f"substeps must be >= 1, got {opt.substeps}")
         if not opt.ecu_period > 0:
@@ -133,7 +139,11 @@ class Plant:
         sk = robot.skeleton
         self.model = sk.model
         self.data = sk.model.createData()
-        self.tree = t = tree_from_skeleton(sk)
+        self.tree = tree_from_skeleton(sk)
+        from msk.sim.dynamics import body_inertias
+
+        self._inertia = body_inertias(sk)
+        self._gravity = np.array(sk.model.gravity.linear, dtype=float)
         nj = self.model.njoints
         m = len(robot.muscles)
         self.m, self.nq, self.nv = m, sk.nq, sk.nv
@@ -183,8 +193,8 @@ class Plant:
     def _build_muscles(self) -> None:
         robot, sk = self.robot, self.robot.skeleton
         m = self.m
-        t = self.tree
-        self._tree_i = np.column_stack([t.parent, t.kind, t.idx_q, t.idx_v]).astype(np.int64)
+        tree = self.tree
+        self._tree_i = np.column_stack([tree.parent, tree.kind, tree.idx_q, tree.idx_v]).astype(np.int64)
         mp = np.zeros((m, kn.N_MP))
         mus_i = np.zeros((m, 4), dtype=np.int64)      # origin joint, insertion joint, obstacle joint, wrap kind
         mus_pts = np.zeros((m, 3, 3))                 # origin, insertion, obstacle centre (joint frames)
@@ -351,6 +361,21 @@ class Plant:
         l, L, wst, fd, fl, tau, damp = self.l, self.L, self._wstatus, self.f_drive, self.f_load, self._tau, self._damp
         mode, gains, sp, est, en, meas, volt, tprev = (self.mode, self.gains, self.setpoint, self.ecu_state,
                                                       self.enabled, self.meas, self.voltage, self._theta_prev)
+        if opt.dynamics == "compiled":
+            status, done = kn.run_period(n, nsub, dt, full, vb, fb, load_end, tree_i, axis, rot0, pos0,
+                                         self._inertia, self._gravity, mus_i, mus_pts, w_rot, w_rad, mp, jf, teps,
+                                         lim, lim_k, lim_c, hand_on, hand_q, hand_v, hand_k, hand_c, tau_ext,
+                                         alpha, v, cur, theta, thd, volt, l, L, wst, fd, fl, tau, damp,
+                                         mode, gains, sp, est, en, meas, tprev, noise,
+                                         rec.alpha, rec.v, rec.voltage, rec.f_drive, rec.f_load)
+            self._ticks += done
+            rec.t[:] = self._t0 + (self._ticks - done + 1 + np.arange(n)) * dt
+            s.t = self._t0 + self._ticks * dt
+            if status != kn.OK:
+                what = "a non-finite state" if status == kn.NONFINITE else "a diverging state"
+                raise FaultError("diverged", f"simulation stopped at t = {s.t:.4f} s: {what} "
+                                             "(joint velocity or muscle force beyond its bound)", t=s.t, source="sim")
+            return rec
         aba, minv_fn, substep, ecu_tick = pin.aba, pin.computeMinverse, kn.substep, kn.ecu_tick
         for k in range(n):
             ecu_tick(mode, gains, sp, est, en, mp, theta, cur, fd, fl, load_end, noise[k], tprev, dt, meas, volt)

@@ -122,21 +122,56 @@ def matmul3(a, b):  # type: ignore[no-untyped-def]
 def forward_kinematics(parent, kind, idx_q, axis, rot0, pos0, q, rot, pos):  # type: ignore[no-untyped-def]
     """World placement (rot[j], pos[j]) of every joint's moving frame at configuration q (written in place)."""
     nj = parent.shape[0]
-    rot[0] = np.eye(3)
-    pos[0] = 0.0
+    for a in range(3):
+        pos[0, a] = 0.0
+        for b in range(3):
+            rot[0, a, b] = 1.0 if a == b else 0.0
+    rj = np.empty((3, 3))
+    tmp = np.empty((3, 3))
     for j in range(1, nj):
         p = parent[j]
-        r_j = matmul3(rot[p], rot0[j])
-        pos[j] = matvec3(rot[p], pos0[j]) + pos[p]
         k = kind[j]
         iq = idx_q[j]
+        # tmp = R_parent rot0; pos = R_parent pos0 + p_parent
+        for a in range(3):
+            pos[j, a] = (rot[p, a, 0] * pos0[j, 0] + rot[p, a, 1] * pos0[j, 1] + rot[p, a, 2] * pos0[j, 2]
+                         + pos[p, a])
+            for b in range(3):
+                tmp[a, b] = rot[p, a, 0] * rot0[j, 0, b] + rot[p, a, 1] * rot0[j, 1, b] + rot[p, a, 2] * rot0[j, 2, b]
+        if k == 1:
+            d = q[iq]
+            for a in range(3):
+                pos[j, a] += (tmp[a, 0] * axis[j, 0] + tmp[a, 1] * axis[j, 1] + tmp[a, 2] * axis[j, 2]) * d
+                for b in range(3):
+                    rot[j, a, b] = tmp[a, b]
+            continue
         if k == 0:
-            r_j = matmul3(r_j, _axis_angle_matrix(axis[j], q[iq]))
-        elif k == 1:
-            pos[j] = pos[j] + matvec3(r_j, axis[j] * q[iq])
+            c, s = np.cos(q[iq]), np.sin(q[iq])
+            x, y, z = axis[j, 0], axis[j, 1], axis[j, 2]
+            t = 1.0 - c
+            rj[0, 0] = c + x * x * t
+            rj[0, 1] = x * y * t - z * s
+            rj[0, 2] = x * z * t + y * s
+            rj[1, 0] = y * x * t + z * s
+            rj[1, 1] = c + y * y * t
+            rj[1, 2] = y * z * t - x * s
+            rj[2, 0] = z * x * t - y * s
+            rj[2, 1] = z * y * t + x * s
+            rj[2, 2] = c + z * z * t
         else:
-            r_j = matmul3(r_j, quat_xyzw_matrix(q[iq], q[iq + 1], q[iq + 2], q[iq + 3]))
-        rot[j] = r_j
+            x, y, z, w = q[iq], q[iq + 1], q[iq + 2], q[iq + 3]
+            rj[0, 0] = 1 - 2 * (y * y + z * z)
+            rj[0, 1] = 2 * (x * y - w * z)
+            rj[0, 2] = 2 * (x * z + w * y)
+            rj[1, 0] = 2 * (x * y + w * z)
+            rj[1, 1] = 1 - 2 * (x * x + z * z)
+            rj[1, 2] = 2 * (y * z - w * x)
+            rj[2, 0] = 2 * (x * z - w * y)
+            rj[2, 1] = 2 * (y * z + w * x)
+            rj[2, 2] = 1 - 2 * (x * x + y * y)
+        for a in range(3):
+            for b in range(3):
+                rot[j, a, b] = tmp[a, 0] * rj[0, b] + tmp[a, 1] * rj[1, b] + tmp[a, 2] * rj[2, b]
 
 
 @njit(cache=True)

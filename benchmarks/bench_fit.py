@@ -1,0 +1,87 @@
+"""Benchmark of msk fit-jacobian (issue 5): fit time and the per-call time of MuscleModel.jacobian.
+
+    python benchmarks/bench_fit.py                     # 60 000 synthetic Anthrob samples (20 min at 50 Hz)
+    python benchmarks/bench_fit.py --session s.parquet # a recorded session (e.g. from msk collect)
+
+Prints the fit wall and CPU time with torch threads = 2 (target: <= 180 s for 60 000 samples of 11
+muscles on 2 cores), the per-call time of ``jacobian(alpha)`` and ``lengths(alpha)`` (target: <= 50 us),
+and the accuracy against the exact path model (validation RMSE, Jacobian MAE on covered poses).
+Asserts nothing about time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--robot", default="anthrob")
+    ap.add_argument("--session", type=Path, default=None, help="a session/1 file (default: synthetic)")
+    ap.add_argument("--duration", type=float, default=1200.0, help="synthetic session length [s]")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--calls", type=int, default=5000)
+    a = ap.parse_args()
+
+    from fit_synth import exact_paths, write_synthetic_session
+
+    from msk import load_robot
+    from msk.collect.session import read_session
+    from msk.fit.fitting import FitSettings, fit_muscle_model
+    from msk.fit.metrics import jacobian_errors
+    from msk.fit.mlp import MLPSettings
+
+    robot = load_robot(a.robot)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = a.session
+        if path is None:
+            path = Path(tmp) / "synthetic.parquet"
+            t0 = time.perf_counter()
+            write_synthetic_session(path, robot, duration=a.duration, seed=11)
+            print(f"synthetic session: {a.duration:.0f} s at 50 Hz written in {time.perf_counter() - t0:.1f} s")
+        session = read_session(path, robot)
+        settings = FitSettings(mlp=MLPSettings(threads=a.threads))
+        t0, c0 = time.perf_counter(), time.process_time()
+        res = fit_muscle_model([session], robot, settings)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    print(f"fit: {len(session)} samples x {len(robot.muscles)} muscles: wall {wall:.1f} s, CPU {cpu:.1f} s "
+          f"(torch threads {a.threads}); stages: "
+          + ", ".join(f"{k} {v:.1f} s" for k, v in res.timings.items()))
+    rm = np.array([f.rmse for f in res.muscles])
+    print(f"validation RMSE [mm]: max {rm.max() * 1e3:.3f}, mean {rm.mean() * 1e3:.3f}")
+    for f in res.muscles:
+        print(f"  {f.name:20s} {f.model:10s} {f.detail:42s} RMSE {f.rmse * 1e3:.3f} mm  R^2 {f.r2:.6f}")
+
+    d = res.data
+    A = d.alpha[np.flatnonzero(d.val_rows)[::20]]
+    A = A[np.asarray(res.model.in_domain(A))]
+    paths = exact_paths(robot)
+    e = jacobian_errors(res.model.jacobian_batch(A), np.array([paths.jacobian(x) for x in A]), A,
+                        res.model.span)
+    print(f"Jacobian MAE vs exact L on {e.n} covered validation poses [mm/rad]: mean over muscles "
+          f"{e.mean * 1e3:.3f}, worst muscle {e.mae.max() * 1e3:.3f}, over all entries {e.mae_all * 1e3:.3f}")
+    print("  per muscle: " + ", ".join(f"{n} {v * 1e3:.3f}" for n, v in zip(robot.muscle_names, e.mae,
+                                                                                  strict=True)))
+
+    mm = res.model
+    poses = d.alpha[np.linspace(0, d.n - 1, 100).astype(int)]
+    for p in poses[:10]:
+        mm.jacobian(p)
+    for name, fn in (("jacobian", mm.jacobian), ("lengths", mm.lengths)):
+        t0 = time.perf_counter()
+        for k in range(a.calls):
+            fn(poses[k % len(poses)])
+        us = (time.perf_counter() - t0) / a.calls * 1e6
+        print(f"{name}(alpha): {us:.1f} us per call (target <= 50 us)")
+
+
+if __name__ == "__main__":
+    main()
