@@ -66,6 +66,7 @@ class SimBackend(Backend):
         for inj in self.injections:
             self._validate_injection(inj)
         self._heartbeat = True
+        self._period = 0
         self._nan_muscles: set[int] = set()
         self._silent_nodes: set[int] = set()
         self.fault: dict[str, object] | None = None
@@ -142,14 +143,18 @@ class SimBackend(Backend):
         t0 = p.state.t
         n = self.ticks_per_period
         self._apply_injections(t0, t0 + self.host_period)
-        for f in self.fsm:
-            if self._heartbeat:
-                f.heartbeat(t0)
-            f.tick(t0)
-        # an ECU whose force sensor fails (NaN) detects a hardware failure and goes silent
-        for i in self._nan_muscles:
-            self.fsm[i].hardware_failure(t0, "force sensor reads NaN (injected)")
-        p.enabled[:] = [f.motor_on for f in self.fsm]
+        self._period += 1
+        # the host broadcasts its heartbeat every period; the ECUs' 200 ms timeout is checked every 10 ms
+        # (the state machines are Python objects: no need to touch them at the 200 Hz rate)
+        if self._period % 2 == 0 or self._nan_muscles or not self._heartbeat:
+            for f in self.fsm:
+                if self._heartbeat:
+                    f.heartbeat(t0)
+                f.tick(t0)
+            # an ECU whose force sensor fails (NaN) detects a hardware failure and goes silent
+            for i in self._nan_muscles:
+                self.fsm[i].hardware_failure(t0, "force sensor reads NaN (injected)")
+            p.enabled[:] = [f.motor_on for f in self.fsm]
         noise = (self._rng_force.normal(0.0, self._force_noise, (n, self.m)) if self._force_noise > 0 else None)
         rec = p.run_ticks(n, noise)
         self.sensors.record(rec.t, rec.alpha, rec.v)
