@@ -22,7 +22,7 @@ def command(
     friction: str | None = typer.Option(None, "--friction", help="Friction preset of robot.toml (sim)."),
     speed: float | None = typer.Option(None, "--speed",
                                        help="Peak joint speed of the simulated hand [rad/s] (sim; default: "
-                                            "control.toml [collect] hand_speed, else 0.3)."),
+                                            "control.toml [collect] hand_speed, else 0.8)."),
     json_out: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout and nothing else."),
 ) -> None:
     """Record a sampling session: every muscle held at --force by its ECU while the limb moves through the
@@ -32,7 +32,7 @@ def command(
     """
     import numpy as np
 
-    from msk.collect.recorder import collect_settings, record_session
+    from msk.collect.recorder import DEFAULT_HAND_SPEED, collect_settings, record_session
     from msk.collect.workspace import Workspace
     from msk.control.low_level import ecu_gains
     from msk.errors import InputError, NotBuiltError
@@ -56,7 +56,7 @@ def command(
 
     backend = SimBackend(r, PlantOptions(friction=friction), seed=seed)
     if speed is None:
-        speed = collect_settings(r).get("hand_speed", 0.3)
+        speed = collect_settings(r).get("hand_speed", DEFAULT_HAND_SPEED)
     if not speed > 0:
         raise InputError(f"--speed must be positive, got {speed}")
     hand = WorkspaceHand(r, Workspace(r), np.random.default_rng([seed, 3]), speed=speed)

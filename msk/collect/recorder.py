@@ -72,6 +72,10 @@ def collect_settings(robot) -> dict[str, float]:  # type: ignore[no-untyped-def]
 
 #: omega [rad/s] of the force control while sampling when control.toml has no [collect] force_omega
 DEFAULT_COLLECT_OMEGA = 100.0
+#: peak joint speed [rad/s] of the simulated hand when control.toml has no [collect] hand_speed (faster
+#: sweeps cover more of the workspace per minute; the spring term of msk fit-jacobian keeps the samples that
+#: leave the force band usable)
+DEFAULT_HAND_SPEED = 0.8
 
 
 def collect_gains(robot) -> np.ndarray:  # type: ignore[no-untyped-def]
