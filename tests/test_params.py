@@ -7,19 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from msk import load_robot
 from msk.control.params import load_control_params, parse_overrides, resolve_override_key
 from msk.errors import DataFileError, InputError, MskError
-
-
-@pytest.fixture(scope="module")
-def anthrob():
-    return load_robot("anthrob")
-
-
-@pytest.fixture(scope="module")
-def sphere5():
-    return load_robot("sphere5")
 
 
 def write(tmp_path: Path, text: str, name: str = "control.toml") -> Path:

@@ -35,14 +35,8 @@ from msk.model.wrapping import (
 R0 = 0.02  # obstacle radius of the kernel tests [m]
 
 
-@pytest.fixture(scope="module")
-def anthrob():
-    return load_robot("anthrob")
 
 
-@pytest.fixture(scope="module")
-def sphere5():
-    return load_robot("sphere5")
 
 
 def _random_points(rng, n, scale=0.05):

@@ -6,22 +6,11 @@ import pinocchio as pin
 import pytest
 from scipy.optimize import nnls
 
-from msk import load_robot
 from msk.control import low_level as ll
 from msk.errors import FaultError
 from msk.model.actuator import holding_voltage
 from msk.model.path import MusclePaths
 from msk.sim.plant import Plant, PlantOptions
-
-
-@pytest.fixture(scope="module")
-def anthrob():
-    return load_robot("anthrob")
-
-
-@pytest.fixture(scope="module")
-def sphere5():
-    return load_robot("sphere5")
 
 
 def _energy(robot, state):

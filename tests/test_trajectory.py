@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from msk import load_robot
 from msk.control.params import load_control_params
 from msk.control.trajectory import available_trajectories, default_trajectory, load_trajectory
 from msk.errors import DataFileError, InputError
@@ -17,14 +16,8 @@ from msk.model import quaternion as quat
 DT = 5e-3
 
 
-@pytest.fixture(scope="module")
-def anthrob():
-    return load_robot("anthrob")
 
 
-@pytest.fixture(scope="module")
-def sphere5():
-    return load_robot("sphere5")
 
 
 def write(tmp_path: Path, text: str, name: str = "traj.toml") -> Path:

@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 
 from msk.model.actuator_dynamics import actuator_params, actuator_step
 from msk.model.robot import Muscle
+from msk.model.spring import spring_force
 
 Array = NDArray[np.float64]
 
@@ -64,15 +65,6 @@ def _pd_force_law(kp: float, kd: float, ff: float, f: float, f_prev: float, f_re
 
 
 @numba.njit(cache=True)
-def _spring_force(k0: float, hardening: float, dx: float) -> float:
-    if dx <= 0.0:
-        return 0.0
-    if hardening == 0.0:
-        return k0 * dx
-    return k0 / hardening * math.expm1(hardening * dx)
-
-
-@numba.njit(cache=True)
 def _simulate(R_A: float, L_A: float, c_M: float, J_T: float, r_G: float, c_FF: float, mu_v: float,
               R_S: float, k0: float, hardening: float, v_limit: float, law: int, gains: Array, f0: float,
               f1: float, theta0: float, duration: float, period: float, substeps: int,
@@ -88,7 +80,7 @@ def _simulate(R_A: float, L_A: float, c_M: float, J_T: float, r_G: float, c_FF: 
     h = period / substeps
     theta = theta0
     w = 0.0
-    f = _spring_force(k0, hardening, R_S * theta)
+    f = spring_force(k0, hardening, R_S * theta)
     i = R_S * f / (c_M * c_FF * r_G)  # holding current (Eq. 5.5)
     f_prev = f
     idx = 0
@@ -108,7 +100,7 @@ def _simulate(R_A: float, L_A: float, c_M: float, J_T: float, r_G: float, c_FF: 
         for _s in range(substeps):
             i, theta, w = actuator_step(R_A, L_A, c_M, J_T, r_G, c_FF, mu_v, R_S, full_model, i, theta, w, ua,
                                         f, h)
-            f = _spring_force(k0, hardening, R_S * theta)
+            f = spring_force(k0, hardening, R_S * theta)
             idx += 1
             t[idx] = idx * h
             force[idx] = f

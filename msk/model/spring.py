@@ -15,9 +15,11 @@ Two kinds:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 Array = NDArray[np.float64]
@@ -57,3 +59,14 @@ class Spring:
         if self.hardening == 0.0:
             return ff / self.stiffness
         return np.log1p(self.hardening * ff / self.stiffness) / self.hardening
+
+
+@njit(cache=True)
+def spring_force(k0: float, hardening: float, dx: float) -> float:
+    """Scalar, compiled :meth:`Spring.force` for the simulator and the step responses: f = g(dx) [N]
+    (Eq. 4.29), K0 dx or K0/b (exp(b dx) - 1) for dx > 0, 0 when slack."""
+    if dx <= 0.0:
+        return 0.0
+    if hardening == 0.0:
+        return k0 * dx
+    return k0 / hardening * math.expm1(hardening * dx)

@@ -17,6 +17,7 @@ import numpy as np
 from numba import njit
 
 from msk.model.skeleton import Skeleton
+from msk.sim.tree import axis_angle_into, quat_matrix_into
 
 
 def body_inertias(skeleton: Skeleton) -> np.ndarray:
@@ -40,42 +41,22 @@ def _cross(a0, a1, a2, b0, b1, b2):  # type: ignore[no-untyped-def]
 @njit(cache=True)
 def joint_transforms(parent, kind, idx_q, axis, rot0, pos0, q, R, p):  # type: ignore[no-untyped-def]
     """R[j] (3x3), p[j] (3): orientation and origin of joint j's moving frame in its parent's frame at q."""
+    rj = np.empty((3, 3))
     for j in range(1, parent.shape[0]):
         iq = idx_q[j]
         k = kind[j]
         for a in range(3):
             p[j, a] = pos0[j, a]
         if k == 0:
-            c, s = np.cos(q[iq]), np.sin(q[iq])
-            x, y, z = axis[j, 0], axis[j, 1], axis[j, 2]
-            t = 1.0 - c
-            rj = np.empty((3, 3))
-            rj[0, 0] = c + x * x * t
-            rj[0, 1] = x * y * t - z * s
-            rj[0, 2] = x * z * t + y * s
-            rj[1, 0] = y * x * t + z * s
-            rj[1, 1] = c + y * y * t
-            rj[1, 2] = y * z * t - x * s
-            rj[2, 0] = z * x * t - y * s
-            rj[2, 1] = z * y * t + x * s
-            rj[2, 2] = c + z * z * t
+            axis_angle_into(axis[j], q[iq], rj)
         elif k == 1:
-            rj = np.eye(3)
             for a in range(3):
+                for b in range(3):
+                    rj[a, b] = 1.0 if a == b else 0.0
                 p[j, a] += (rot0[j, a, 0] * axis[j, 0] + rot0[j, a, 1] * axis[j, 1]
                             + rot0[j, a, 2] * axis[j, 2]) * q[iq]
         else:
-            x, y, z, w = q[iq], q[iq + 1], q[iq + 2], q[iq + 3]
-            rj = np.empty((3, 3))
-            rj[0, 0] = 1 - 2 * (y * y + z * z)
-            rj[0, 1] = 2 * (x * y - w * z)
-            rj[0, 2] = 2 * (x * z + w * y)
-            rj[1, 0] = 2 * (x * y + w * z)
-            rj[1, 1] = 1 - 2 * (x * x + z * z)
-            rj[1, 2] = 2 * (y * z - w * x)
-            rj[2, 0] = 2 * (x * z - w * y)
-            rj[2, 1] = 2 * (y * z + w * x)
-            rj[2, 2] = 1 - 2 * (x * x + y * y)
+            quat_matrix_into(q[iq], q[iq + 1], q[iq + 2], q[iq + 3], rj)
         for a in range(3):
             for b in range(3):
                 R[j, a, b] = rot0[j, a, 0] * rj[0, b] + rot0[j, a, 1] * rj[1, b] + rot0[j, a, 2] * rj[2, b]

@@ -12,6 +12,7 @@ from numba import njit
 
 from msk.control.low_level import M_CURRENT, M_FORCE, M_THETA, M_THETA_DOT, ecu_law
 from msk.model.actuator_dynamics import actuator_step
+from msk.model.spring import spring_force
 from msk.model.wrapping import jacobian_row_into
 from msk.sim.dynamics import mass_matrix_and_bias
 from msk.sim.tree import forward_kinematics, integrate_config, point_jacobian
@@ -23,16 +24,6 @@ N_MP = 15
 
 # status codes
 OK, DIVERGED, NONFINITE = 0, 1, 2
-
-
-@njit(cache=True)
-def spring_force(k0: float, b: float, dx: float) -> float:
-    """f = g(dx) [N] of Eq. 4.29: linear K0 dx or progressive K0/b (exp(b dx) - 1); 0 when slack."""
-    if dx <= 0.0:
-        return 0.0
-    if b == 0.0:
-        return k0 * dx
-    return k0 / b * np.expm1(b * dx)
 
 
 @njit(cache=True)
@@ -236,38 +227,47 @@ def plant_forces(mp, theta, l, L, v, q, kind, idx_q, idx_v, jf, tendon_eps,
 
 
 @njit(cache=True)
+def _solve_inplace(a, b, x):  # type: ignore[no-untyped-def]
+    """x = a^-1 b by Gaussian elimination with partial pivoting (a, b overwritten; n is small)."""
+    n = b.shape[0]
+    for c in range(n):
+        piv = c
+        for r in range(c + 1, n):
+            if abs(a[r, c]) > abs(a[piv, c]):
+                piv = r
+        if piv != c:
+            for k in range(n):
+                a[c, k], a[piv, k] = a[piv, k], a[c, k]
+            b[c], b[piv] = b[piv], b[c]
+        for r in range(c + 1, n):
+            fct = a[r, c] / a[c, c]
+            for k in range(c, n):
+                a[r, k] -= fct * a[c, k]
+            b[r] -= fct * b[c]
+    for c in range(n - 1, -1, -1):
+        acc = b[c]
+        for k in range(c + 1, n):
+            acc -= a[c, k] * x[k]
+        x[c] = acc / a[c, c]
+
+
+@njit(cache=True)
 def implicit_velocity_step(v, a0, minv, damp, h, v_out):  # type: ignore[no-untyped-def]
     """Linearly implicit Euler for the stiff velocity terms: (I + h M^-1 D) dv = h a0, v_out = v + dv.
 
     a0 = ABA(q, v, tau) [rad/s^2]; minv = H^-1 (symmetric); D = damp (d(-tau)/dv).
     """
     nv = v.shape[0]
-    a = np.empty((nv, nv + 1))
+    a = np.empty((nv, nv))
+    rhs = np.empty(nv)
     for i in range(nv):
         for j in range(nv):
             acc = 0.0
             for k in range(nv):
                 acc += minv[i, k] * damp[k, j]
             a[i, j] = h * acc + (1.0 if i == j else 0.0)
-        a[i, nv] = h * a0[i]
-    # Gaussian elimination with partial pivoting (nv is small)
-    for c in range(nv):
-        piv = c
-        for r in range(c + 1, nv):
-            if abs(a[r, c]) > abs(a[piv, c]):
-                piv = r
-        if piv != c:
-            for k in range(nv + 1):
-                a[c, k], a[piv, k] = a[piv, k], a[c, k]
-        for r in range(c + 1, nv):
-            fct = a[r, c] / a[c, c]
-            for k in range(c, nv + 1):
-                a[r, k] -= fct * a[c, k]
-    for c in range(nv - 1, -1, -1):
-        acc = a[c, nv]
-        for k in range(c + 1, nv):
-            acc -= a[c, k] * v_out[k]
-        v_out[c] = acc / a[c, c]
+        rhs[i] = h * a0[i]
+    _solve_inplace(a, rhs, v_out)
     for k in range(nv):
         v_out[k] += v[k]
 
@@ -369,31 +369,6 @@ def check_state(q, v, i_a, theta_dot, f_drive, v_max, f_max):  # type: ignore[no
         if f_drive[k] > f_max[k]:
             return DIVERGED
     return OK
-
-
-@njit(cache=True)
-def _solve_inplace(a, b, x):  # type: ignore[no-untyped-def]
-    """x = a^-1 b by Gaussian elimination with partial pivoting (a, b overwritten; n is small)."""
-    n = b.shape[0]
-    for c in range(n):
-        piv = c
-        for r in range(c + 1, n):
-            if abs(a[r, c]) > abs(a[piv, c]):
-                piv = r
-        if piv != c:
-            for k in range(n):
-                a[c, k], a[piv, k] = a[piv, k], a[c, k]
-            b[c], b[piv] = b[piv], b[c]
-        for r in range(c + 1, n):
-            fct = a[r, c] / a[c, c]
-            for k in range(c, n):
-                a[r, k] -= fct * a[c, k]
-            b[r] -= fct * b[c]
-    for c in range(n - 1, -1, -1):
-        acc = b[c]
-        for k in range(c + 1, n):
-            acc -= a[c, k] * x[k]
-        x[c] = acc / a[c, c]
 
 
 @njit(cache=True)

@@ -66,11 +66,11 @@ def tree_from_skeleton(skeleton: Skeleton) -> TreeArrays:
 
 
 @njit(cache=True)
-def _axis_angle_matrix(ax: np.ndarray, angle: float) -> np.ndarray:
+def axis_angle_into(ax: np.ndarray, angle: float, out: np.ndarray) -> None:
+    """Rotation matrix of ``angle`` [rad] about the unit axis ``ax`` (Rodrigues), written into ``out``."""
     c, s = np.cos(angle), np.sin(angle)
     x, y, z = ax[0], ax[1], ax[2]
     t = 1.0 - c
-    out = np.empty((3, 3))
     out[0, 0] = c + x * x * t
     out[0, 1] = x * y * t - z * s
     out[0, 2] = x * z * t + y * s
@@ -80,13 +80,11 @@ def _axis_angle_matrix(ax: np.ndarray, angle: float) -> np.ndarray:
     out[2, 0] = z * x * t - y * s
     out[2, 1] = z * y * t + x * s
     out[2, 2] = c + z * z * t
-    return out
 
 
 @njit(cache=True)
-def quat_xyzw_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
-    """Rotation matrix of a unit quaternion given in Pinocchio order (x, y, z, w)."""
-    out = np.empty((3, 3))
+def quat_matrix_into(x: float, y: float, z: float, w: float, out: np.ndarray) -> None:
+    """Rotation matrix of a unit quaternion in Pinocchio order (x, y, z, w) (Eq. A.25), written into ``out``."""
     out[0, 0] = 1 - 2 * (y * y + z * z)
     out[0, 1] = 2 * (x * y - w * z)
     out[0, 2] = 2 * (x * z + w * y)
@@ -96,7 +94,6 @@ def quat_xyzw_matrix(x: float, y: float, z: float, w: float) -> np.ndarray:
     out[2, 0] = 2 * (x * z - w * y)
     out[2, 1] = 2 * (y * z + w * x)
     out[2, 2] = 1 - 2 * (x * x + y * y)
-    return out
 
 
 @njit(cache=True, inline="always")
@@ -146,29 +143,9 @@ def forward_kinematics(parent, kind, idx_q, axis, rot0, pos0, q, rot, pos):  # t
                     rot[j, a, b] = tmp[a, b]
             continue
         if k == 0:
-            c, s = np.cos(q[iq]), np.sin(q[iq])
-            x, y, z = axis[j, 0], axis[j, 1], axis[j, 2]
-            t = 1.0 - c
-            rj[0, 0] = c + x * x * t
-            rj[0, 1] = x * y * t - z * s
-            rj[0, 2] = x * z * t + y * s
-            rj[1, 0] = y * x * t + z * s
-            rj[1, 1] = c + y * y * t
-            rj[1, 2] = y * z * t - x * s
-            rj[2, 0] = z * x * t - y * s
-            rj[2, 1] = z * y * t + x * s
-            rj[2, 2] = c + z * z * t
+            axis_angle_into(axis[j], q[iq], rj)
         else:
-            x, y, z, w = q[iq], q[iq + 1], q[iq + 2], q[iq + 3]
-            rj[0, 0] = 1 - 2 * (y * y + z * z)
-            rj[0, 1] = 2 * (x * y - w * z)
-            rj[0, 2] = 2 * (x * z + w * y)
-            rj[1, 0] = 2 * (x * y + w * z)
-            rj[1, 1] = 1 - 2 * (x * x + z * z)
-            rj[1, 2] = 2 * (y * z - w * x)
-            rj[2, 0] = 2 * (x * z - w * y)
-            rj[2, 1] = 2 * (y * z + w * x)
-            rj[2, 2] = 1 - 2 * (x * x + y * y)
+            quat_matrix_into(q[iq], q[iq + 1], q[iq + 2], q[iq + 3], rj)
         for a in range(3):
             for b in range(3):
                 rot[j, a, b] = tmp[a, 0] * rj[0, b] + tmp[a, 1] * rj[1, b] + tmp[a, 2] * rj[2, b]
