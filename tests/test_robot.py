@@ -4,6 +4,7 @@ broken descriptions, each reported as a RobotDescriptionError naming the file an
 from __future__ import annotations
 
 from collections import Counter
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -194,3 +195,58 @@ def test_any_mistyped_value_is_a_description_error(tmp_robot):
             except RobotDescriptionError:
                 n += 1
     assert n > 300
+
+
+URDF = """<?xml version="1.0"?>
+<robot name="elbow1">
+  <link name="base_link"/>
+  <link name="forearm">
+    <inertial><origin xyz="0 0 -0.1"/><mass value="0.5"/>
+      <inertia ixx="2e-3" iyy="2e-3" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial>
+  </link>
+  <joint name="elbow" type="revolute">
+    <parent link="base_link"/><child link="forearm"/>
+    <origin xyz="0 0 0"/><axis xyz="0 1 0"/>
+    <limit lower="-0.5" upper="1.5" effort="10" velocity="5"/>
+  </joint>
+</robot>
+"""
+
+
+def test_urdf_skeleton_loads_with_its_limits(tmp_path):
+    """A URDF skeleton through Pinocchio's parser: joint kind, axis and limits as the file gives them."""
+    robot_toml = (Path(__file__).parent / "data" / "hopper2" / "robot.toml").read_text()
+    head, _, _ = robot_toml.partition("[joints.hip]")
+    head = head.replace('skeleton = "hopper2.xml"', 'skeleton = "elbow1.urdf"')
+    muscles = """
+[[muscles]]
+name = "flexor"
+joints = ["elbow"]
+actuator = "ec16_gp16"
+spindle_radius = 0.005
+stiffness = 3000.0
+force_min = 1.0
+force_max = 60.0
+origin = { body = "base", point = [0.03, 0.0, 0.05] }
+insertion = { body = "forearm", point = [0.02, 0.0, -0.05] }
+ecu = { node = 1, channel = 0 }
+
+[[muscles]]
+name = "extensor"
+joints = ["elbow"]
+actuator = "ec16_gp16"
+spindle_radius = 0.005
+stiffness = 3000.0
+force_min = 1.0
+force_max = 60.0
+origin = { body = "base", point = [-0.03, 0.0, 0.05] }
+insertion = { body = "forearm", point = [-0.02, 0.0, -0.05] }
+ecu = { node = 1, channel = 1 }
+"""
+    (tmp_path / "elbow1.urdf").write_text(URDF)
+    (tmp_path / "robot.toml").write_text(head + muscles)
+    robot = load_robot(tmp_path / "robot.toml")
+    (j,) = robot.skeleton.joints
+    assert j.kind == "revolute" and j.nq == 1
+    assert robot.ranges["elbow"].lower == -0.5 and robot.ranges["elbow"].upper == 1.5
+    assert robot.skeleton.total_mass() == 0.5

@@ -6,6 +6,7 @@ import pinocchio as pin
 import pytest
 from scipy.optimize import nnls
 
+from msk import load_robot
 from msk.control import low_level as ll
 from msk.errors import FaultError
 from msk.model.actuator import holding_voltage
@@ -140,3 +141,32 @@ def test_diverging_state_is_a_fault_not_nan(sphere5):
         p.run_ticks(2000)
     assert e.value.kind == "diverged"
     assert np.all(np.isfinite(p.state.v))
+
+
+def test_progressive_spring_force_and_steady_state(tmp_path):
+    """A progressive spring (f = K0/b (exp(b dx) - 1), Eq. 4.29) in the plant: the tendon force follows the
+    law for the stretch the plant holds, and the stalled motor still balances it as Eq. 5.5 says."""
+    import shutil
+
+    src = load_robot("sphere5").directory
+    for f in ("robot.toml", "sphere5.xml", "control.toml"):
+        shutil.copy(src / f, tmp_path / f)
+    text = (tmp_path / "robot.toml").read_text()
+    text = text.replace('ecu = { node = 1, channel = 0 }',
+                        'ecu = { node = 1, channel = 0 }\nspring = { kind = "progressive", hardening = 60.0 }', 1)
+    (tmp_path / "robot.toml").write_text(text)
+    robot = load_robot(tmp_path / "robot.toml")
+    mu = robot.muscles[0]
+    assert mu.spring.kind == "progressive"
+    p = Plant(robot, PlantOptions(sensor_noise=False, friction="none"))
+    a = robot.skeleton.neutral()
+    p.reset(a, forces=20.0)
+    dx = mu.spindle_radius * p.state.theta[0] + p.l[0] - p.l0[0]
+    np.testing.assert_allclose(p.f_drive[0], 5000.0 / 60.0 * np.expm1(60.0 * dx), rtol=1e-12)
+    np.testing.assert_allclose(p.f_drive[0], 20.0, rtol=1e-12)
+    p.set_hand(a, stiffness=2000.0, damping=20.0)
+    p.configure_ecus(ll.MODE_VOLTAGE)
+    p.setpoint[:, 0] = holding_voltage(mu.actuator, mu.spindle_radius, 20.0)
+    p.enabled[:] = True
+    p.run_ticks(3000)
+    np.testing.assert_allclose(p.f_drive[0], 20.0, rtol=2e-3)
