@@ -38,6 +38,11 @@ def main() -> None:
     be.configure(ctl.low_level_mode, ctl.ecu_gains())
     n = min(args.steps, gen.n_ticks)
     lat = np.empty(n)
+    import gc
+
+    gc.collect()
+    gc.freeze()      # as msk run does: no garbage-collector pauses inside the control loop
+    gc.disable()
     for k in range(n):
         ref = gen.at(k)
         t0 = time.perf_counter()
@@ -51,6 +56,7 @@ def main() -> None:
         lat[k] = time.perf_counter() - t0
         be.command(cmd.setpoint)
         meas = be.step()
+    gc.enable()
     be.shutdown()
     p50, p99 = np.percentile(lat, [50, 99])
     print(f"{args.controller} on {args.robot} ({parts['metadata']['msk.kinematics']}): high-level step over {n} "

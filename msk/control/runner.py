@@ -137,6 +137,14 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
     log = ParquetLog(log_path, cols, meta, rows_per_group=1000)
     row = np.empty(len(cols))
     nq, nv = sk.nq, sk.nv
+    # no garbage-collector pauses inside the control loop: the loop's objects are freed by reference
+    # counting; what forms cycles is collected when the run ends
+    import gc
+
+    gc_was_enabled = gc.isenabled()
+    gc.collect()
+    gc.freeze()
+    gc.disable()
     try:
         meas = backend.start(alpha0, forces=f0)
         backend.configure(controller.low_level_mode, controller.ecu_gains())
@@ -207,6 +215,9 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
             fault["t_motors_off"] = float(fault["t_motors_off"]) - (t0 if "t0" in locals() else 0.0)
         fault["message"] = e.message
     finally:
+        if gc_was_enabled:
+            gc.enable()
+        gc.unfreeze()
         backend.shutdown()
         wall = time.perf_counter() - wall0
         lat = latency_stats(latencies[:k_done]) if k_done else {"p50": 0.0, "p99": 0.0, "max": 0.0, "mean": 0.0}
