@@ -593,6 +593,11 @@ class MuscleModel:
             lo = np.where(np.isfinite(lo), lo, -np.inf)
             hi = np.where(np.isfinite(hi), hi, np.inf)
         self._s_lo, self._s_hi = lo.tolist(), hi.tolist()
+        # the same box in the normalised chart variables Z = (v - centre) * inv_scale, so the single-pose
+        # path checks it with one vectorised comparison
+        zc, zs = np.asarray(self._s_center), np.asarray(self._s_iscale)
+        za, zb = (lo - zc) * zs, (hi - zc) * zs
+        self._z_lo, self._z_hi = np.minimum(za, zb).tolist(), np.maximum(za, zb).tolist()
         const = self.offset.copy()
         self._s_mlp = []
         for st, agg in zip(self.mlps, self._aggs, strict=True):
@@ -630,13 +635,14 @@ class MuscleModel:
                     E[e0:e0 + 3] = (q, math.cos(q), math.sin(q))
                 else:
                     E[e0] = q
+        # polynomial part: [P | dP] of every chart variable from its powers, then the tensor terms
+        zl = [(v - c) * s for v, c, s in zip(chart, self._s_center, self._s_iscale, strict=True)]
         if not self._warned and self.domains:
-            for v, lo, hi in zip(chart, self._s_lo, self._s_hi, strict=True):
-                if v < lo or v > hi:
+            for z, lo, hi in zip(zl, self._z_lo, self._z_hi, strict=True):
+                if z < lo or z > hi:
                     self._check_domain(np.array([chart]), force=True)
                     break
-        # polynomial part: [P | dP] of every chart variable from its powers, then the tensor terms
-        Z = np.array([(v - c) * s for v, c, s in zip(chart, self._s_center, self._s_iscale, strict=True)])
+        Z = np.array(zl)
         PD = np.matmul((Z[:, None] ** self._s_ar)[:, None, :], self._s_TD)      # (nc, 1, 2(d+1))
         X = PD.ravel()[self._s_fidx]                                          # (nt, 2 nc)
         nc = self.n_chart
