@@ -33,7 +33,10 @@ class DynamicSurfaceControl(Controller):
         else:
             self.mu1 = self.mu2 = np.zeros(self.m)
         self.local_rate = bool(ctx.options.get("ecu_length_rate", True))
-        self.extrapolate = bool(ctx.options.get("extrapolate", False))
+        # phi_1 extrapolated between host updates with its backward-difference rate: without it the filter
+        # derivative (phi_1 - s1)/mu_1 kicks at every 5 ms step (measured on sphere5: mean ||dv|| 0.022
+        # rad/s held, 0.0013 rad/s extrapolated; ||dq|| unchanged at 0.0005 rad)
+        self.extrapolate = bool(ctx.options.get("extrapolate", True))
         self.derivatives = bool(ctx.options.get("derivatives", False))
         self.k0 = np.array([mu.spring.stiffness for mu in self.robot.muscles])
         self.kb = np.array([mu.spring.hardening for mu in self.robot.muscles])
