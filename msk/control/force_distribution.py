@@ -39,6 +39,7 @@ import qpsolvers
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import lsq_linear
 
+from msk._arrays import frozen as _ro
 from msk.errors import FaultError, InputError
 
 if TYPE_CHECKING:
@@ -55,11 +56,6 @@ TORQUE_TOL = 1e-6
 BOUND_TOL = 1e-6
 #: lambda of the fallback's regulariser, relative to the largest singular value of L.
 FALLBACK_REGULARIZATION = 1e-4
-
-
-def _ro(a: _A) -> _A:
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True, eq=False)

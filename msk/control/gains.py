@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from msk._arrays import readonly as _ro
 from msk.errors import DataFileError, InputError, RobotDescriptionError
 from msk.model.robot import Muscle, Robot, load_robot
 
@@ -154,12 +155,6 @@ def force_control_settings(robot: Robot,
 
 
 # ------------------------------------------------------------------------------------------------ gains
-def _ro(a: Any, dtype: type = float) -> NDArray:
-    arr: NDArray = np.array(a, dtype=dtype)
-    arr.setflags(write=False)
-    return arr
-
-
 @dataclass(frozen=True)
 class MuscleGains:
     """One muscle's ECU gains (laws in the module docstring).

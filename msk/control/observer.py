@@ -39,6 +39,7 @@ from typing import TYPE_CHECKING, TypeVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from msk._arrays import frozen as _ro
 from msk.errors import FaultError, InputError
 
 if TYPE_CHECKING:
@@ -59,11 +60,6 @@ class ObserverEstimate:
     v: Array
     dq: Array
     new_sample: bool
-
-
-def _ro(a: _A) -> _A:
-    a.setflags(write=False)
-    return a
 
 
 class HighGainObserver:

@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from msk._arrays import readonly as _ro
 from msk.errors import DataFileError, InputError
 
 if TYPE_CHECKING:
@@ -50,12 +51,6 @@ OBSERVER_MODES = ("predict", "hold")
 # ---------------------------------------------------------------------------------------------------------
 # Result types
 # ---------------------------------------------------------------------------------------------------------
-def _ro(a: Any) -> Array:
-    out = np.array(a, dtype=float)
-    out.setflags(write=False)
-    return out
-
-
 @dataclass(frozen=True, eq=False)
 class PDGains:
     """A PD pair: ``P`` [1/s^2] and ``D`` [1/s], each (nv,) (Eq. 5.30, 5.35, 5.37)."""

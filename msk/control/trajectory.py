@@ -47,6 +47,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
+from msk._arrays import frozen as _ro
 from msk.errors import DataFileError, InputError
 from msk.model import quaternion as quat
 
@@ -61,11 +62,6 @@ _A = TypeVar("_A", bound=np.ndarray)
 _TOP_KEYS = ("name", "description", "duration", "repetitions", "P", "D", "start", "poses")
 #: How far from unit norm a ``quaternion = [...]`` target may be before it is reported as a typo.
 QUATERNION_NORM_TOL = 1e-3
-
-
-def _ro(a: _A) -> _A:
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True, eq=False)

@@ -316,6 +316,27 @@ def sense_forces(f_drive, f_load, load_end, noise, out):  # type: ignore[no-unty
 
 
 @njit(cache=True)
+def _advance(h, full_model, v_bound, f_bound, kind, idx_q, idx_v, parent, axis, rot0, pos0, mus_i, mus_pts,
+             w_rot, w_radius, mp, jf, tendon_eps, lim, lim_k, lim_c, hand_on, hand_q, hand_v, hand_k, hand_c,
+             tau_ext, q, v, dv, i_a, theta, theta_dot, voltage, l, L, wstatus, f_drive, f_load, tau, damp, qnew,
+             rot, pos, jp, jq, jo):  # type: ignore[no-untyped-def]
+    """The common part of a substep once dv is known: the actuators over h, v += dv, alpha (+) h v, then the
+    geometry and forces at the new state; returns the state check's status."""
+    actuators_step(mp, full_model, i_a, theta, theta_dot, voltage, f_drive, h)
+    for a in range(v.shape[0]):
+        v[a] += dv[a]
+    integrate_config(kind, idx_q, idx_v, q, v, h, qnew)
+    q[:] = qnew
+    muscle_geometry(parent, kind, idx_q, idx_v, axis, rot0, pos0,
+                    mus_i[0], mus_pts[0], mus_i[1], mus_pts[1], mus_i[3], mus_i[2],
+                    mus_pts[2], w_rot, w_radius, q, rot, pos, jp, jq, jo, l, L, wstatus)
+    plant_forces(mp, theta, l, L, v, q, kind, idx_q, idx_v, jf, tendon_eps, lim[:, 0], lim[:, 1],
+                 lim[:, 2:7], lim_k, lim_c, hand_on, hand_q, hand_v, hand_k, hand_c, tau_ext,
+                 f_drive, f_load, tau, damp)
+    return check_state(q, v, i_a, theta_dot, f_drive, v_bound, f_bound)
+
+
+@njit(cache=True)
 def substep(a0, minv_upper, h, full_model, v_bound, f_bound,
             tree_i, axis, rot0, pos0, mus_i, mus_pts, w_rot, w_radius, mp,
             jf, tendon_eps, lim, lim_k, lim_c, hand_on, hand_q, hand_v, hand_k, hand_c, tau_ext,
@@ -331,25 +352,14 @@ def substep(a0, minv_upper, h, full_model, v_bound, f_bound,
             minv[a, b] = minv_upper[a, b] if a <= b else minv_upper[b, a]
     vnew = np.empty(nv)
     implicit_velocity_step(v, a0, minv, damp, h, vnew)
-    actuators_step(mp, full_model, i_a, theta, theta_dot, voltage, f_drive, h)
-    v[:] = vnew
+    dv = vnew - v
     parent, kind, idx_q, idx_v = tree_i[:, 0], tree_i[:, 1], tree_i[:, 2], tree_i[:, 3]
-    qnew = np.empty(q.shape[0])
-    integrate_config(kind, idx_q, idx_v, q, v, h, qnew)
-    q[:] = qnew
     nj = parent.shape[0]
-    rot = np.empty((nj, 3, 3))
-    pos = np.empty((nj, 3))
-    jp = np.empty((3, nv))
-    jq = np.empty((3, nv))
-    jo = np.empty((3, nv))
-    muscle_geometry(parent, kind, idx_q, idx_v, axis, rot0, pos0,
-                    mus_i[0], mus_pts[0], mus_i[1], mus_pts[1], mus_i[3], mus_i[2],
-                    mus_pts[2], w_rot, w_radius, q, rot, pos, jp, jq, jo, l, L, wstatus)
-    plant_forces(mp, theta, l, L, v, q, kind, idx_q, idx_v, jf, tendon_eps, lim[:, 0], lim[:, 1],
-                 lim[:, 2:7], lim_k, lim_c, hand_on, hand_q, hand_v, hand_k, hand_c, tau_ext,
-                 f_drive, f_load, tau, damp)
-    return check_state(q, v, i_a, theta_dot, f_drive, v_bound, f_bound)
+    return _advance(h, full_model, v_bound, f_bound, kind, idx_q, idx_v, parent, axis, rot0, pos0, mus_i,
+                    mus_pts, w_rot, w_radius, mp, jf, tendon_eps, lim, lim_k, lim_c, hand_on, hand_q, hand_v,
+                    hand_k, hand_c, tau_ext, q, v, dv, i_a, theta, theta_dot, voltage, l, L, wstatus, f_drive,
+                    f_load, tau, damp, np.empty(q.shape[0]), np.empty((nj, 3, 3)), np.empty((nj, 3)),
+                    np.empty((3, nv)), np.empty((3, nv)), np.empty((3, nv)))
 
 
 @njit(cache=True)
@@ -405,18 +415,10 @@ def run_period(n, nsub, dt, full_model, v_bound, f_bound, load_end, tree_i, axis
                 for b in range(nv):
                     H[a, b] += h * damp[a, b]
             _solve_inplace(H, rhs, dv)
-            actuators_step(mp, full_model, i_a, theta, theta_dot, voltage, f_drive, h)
-            for a in range(nv):
-                v[a] += dv[a]
-            integrate_config(kind, idx_q, idx_v, q, v, h, qnew)
-            q[:] = qnew
-            muscle_geometry(parent, kind, idx_q, idx_v, axis, rot0, pos0,
-                            mus_i[0], mus_pts[0], mus_i[1], mus_pts[1], mus_i[3], mus_i[2],
-                            mus_pts[2], w_rot, w_radius, q, rot, pos, jp, jq, jo, l, L, wstatus)
-            plant_forces(mp, theta, l, L, v, q, kind, idx_q, idx_v, jf, tendon_eps, lim[:, 0], lim[:, 1],
-                         lim[:, 2:7], lim_k, lim_c, hand_on, hand_q, hand_v, hand_k, hand_c, tau_ext,
-                         f_drive, f_load, tau, damp)
-            st = check_state(q, v, i_a, theta_dot, f_drive, v_bound, f_bound)
+            st = _advance(h, full_model, v_bound, f_bound, kind, idx_q, idx_v, parent, axis, rot0, pos0, mus_i,
+                          mus_pts, w_rot, w_radius, mp, jf, tendon_eps, lim, lim_k, lim_c, hand_on, hand_q,
+                          hand_v, hand_k, hand_c, tau_ext, q, v, dv, i_a, theta, theta_dot, voltage, l, L,
+                          wstatus, f_drive, f_load, tau, damp, qnew, rot, pos, jp, jq, jo)
             if st != OK:
                 return st, k
         rec_q[k] = q
