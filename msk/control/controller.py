@@ -99,11 +99,6 @@ class Controller(ABC):
     def step(self, state: HostState, ref: Any) -> Command:
         """One high-level period: ``ref`` is a :class:`msk.control.trajectory.Reference`."""
 
-    def setpoints(self) -> np.ndarray:
-        sp = np.zeros((self.m, ll.S))
-        self._k += 1
-        return sp
-
     def summary(self) -> dict[str, Any]:
         """Figures for the run summary (QP fallbacks, adaptive weights ...)."""
         st = self.distributor.stats

@@ -31,6 +31,7 @@ from msk.control.backend import Backend, Measurement
 from msk.control.controller import Controller, HostState
 from msk.errors import FaultError, InputError
 from msk.model.robot import Robot
+from msk.report.metrics import latency_stats
 from msk.report.runlog import SCHEMA, joints_metadata, run_columns
 
 
@@ -95,12 +96,6 @@ class StateEstimator:
         return alpha, v
 
 
-def latency_stats(x: np.ndarray) -> dict[str, float]:
-    from msk.report.metrics import latency_stats as ls
-
-    return ls(x)  # type: ignore[no-any-return]
-
-
 def run_controller(robot: Robot, controller: Controller, backend: Backend, trajectory: Any, log_path: Path,
                    target: str, observer: Any = None, guard: Guard | None = None,
                    metadata: dict[str, Any] | None = None,
@@ -130,6 +125,7 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
     wall0 = time.perf_counter()
     duration = 0.0
     k_done = 0
+    t0 = 0.0
     # initial pose and tension: the trajectory's start, each muscle at the static forces that hold it
     alpha0 = sk.normalize(trajectory.start)
     L0 = controller.kin.jacobian(alpha0)
@@ -165,7 +161,6 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
             latencies[k] = time.perf_counter() - tic
             dq_fixed = sk.error_fixed(alpha, ref.alpha)
             # log row: state at the start of the period, the reference, the command
-            i = 0
             row[0], row[1] = meas.t - t0, ref.rep
             i = 2
             row[i:i + nq] = alpha_to_columns(robot, alpha)
@@ -193,7 +188,8 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
             row[i + 2] = float(latencies[k] > host_period)
             log.append(row)
             k_done = k + 1
-            err = float(np.linalg.norm(sk.error(alpha, ref.alpha)))
+            dq = cmd.info.get("dq")  # the controllers' own Eq. 5.23 error, else computed here
+            err = float(np.linalg.norm(sk.error(alpha, ref.alpha) if dq is None else dq))
             if err > guard.max_error or float(np.linalg.norm(v)) > guard.max_velocity:
                 what = (f"tracking error {err:.3f} rad > {guard.max_error} rad" if err > guard.max_error
                         else f"joint speed {np.linalg.norm(v):.2f} rad/s > {guard.max_velocity} rad/s")
@@ -210,9 +206,9 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
         bfault = getattr(backend, "fault", None)
         fault = dict(bfault) if bfault else {"kind": e.kind, "source": e.source, "t_detected": e.t,
                                              "t_motors_off": e.t}
-        if bfault:
-            fault["t_detected"] = float(fault["t_detected"]) - (t0 if "t0" in locals() else 0.0)
-            fault["t_motors_off"] = float(fault["t_motors_off"]) - (t0 if "t0" in locals() else 0.0)
+        if bfault:  # the backend reports robot time; the summary counts from the run's start
+            fault["t_detected"] = float(fault["t_detected"]) - t0
+            fault["t_motors_off"] = float(fault["t_motors_off"]) - t0
         fault["message"] = e.message
     finally:
         if gc_was_enabled:
@@ -221,12 +217,13 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
         backend.shutdown()
         wall = time.perf_counter() - wall0
         lat = latency_stats(latencies[:k_done]) if k_done else {"p50": 0.0, "p99": 0.0, "max": 0.0, "mean": 0.0}
+        ctl_summary = _jsonable(controller.summary())
         timing = {**lat, "overruns": int(np.sum(latencies[:k_done] > host_period)), "wall_time": wall,
                   "real_time_factor": duration / wall if wall > 0 else None}
         try:
             log.update_metadata({"msk.timing": json.dumps(timing), "msk.exit_reason": exit_reason,
                                  "msk.fault": json.dumps(fault), "msk.controller_summary":
-                                     json.dumps(_jsonable(controller.summary()))})
+                                     json.dumps(ctl_summary)})
         finally:
             log.close()
     from msk.report.metrics import run_metrics
@@ -236,7 +233,7 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
     metrics = run_metrics(frame, joints_metadata(robot)) if len(frame) else []
     return RunResult(controller.name, robot.name, target, exit_reason, fault, duration, wall,
                      {"p50": lat["p50"], "p99": lat["p99"], "max": lat["max"]}, str(log_path), None, metrics,
-                     {"controller_summary": _jsonable(controller.summary())})
+                     {"controller_summary": ctl_summary})
 
 
 def _jsonable(d: dict[str, Any]) -> dict[str, Any]:

@@ -240,22 +240,14 @@ class Skeleton:
     def _error(self, alpha: ArrayLike, alpha_ref: ArrayLike, qerr) -> Array:  # type: ignore[no-untyped-def]
         a, r = np.asarray(alpha, dtype=float), np.asarray(alpha_ref, dtype=float)
         out = np.empty(self.nv)
-        sign = 1.0 if qerr is quat.error_moving else -1.0
         for j in self.joints:
             if j.is_spherical:
-                # hemisphere representatives (eta >= 0) of both, then Eq. 5.19 (quat.error_moving /
-                # error_fixed, written out here: this runs in every control period)
+                # hemisphere representatives (eta >= 0) in the thesis' order, then Eq. 5.19 (``qerr``)
                 iq = j.idx_q
-                x, y, z, w = a[iq], a[iq + 1], a[iq + 2], a[iq + 3]
-                if w < 0.0:
-                    x, y, z, w = -x, -y, -z, -w
-                xr, yr, zr, wr = r[iq], r[iq + 1], r[iq + 2], r[iq + 3]
-                if wr < 0.0:
-                    xr, yr, zr, wr = -xr, -yr, -zr, -wr
-                iv = j.idx_v
-                out[iv] = w * xr - wr * x + sign * (yr * z - zr * y)
-                out[iv + 1] = w * yr - wr * y + sign * (zr * x - xr * z)
-                out[iv + 2] = w * zr - wr * z + sign * (xr * y - yr * x)
+                x, y, z, w = a[iq:iq + 4]
+                xr, yr, zr, wr = r[iq:iq + 4]
+                s, sr = (1.0 if w >= 0.0 else -1.0), (1.0 if wr >= 0.0 else -1.0)
+                out[j.idx_v:j.idx_v + 3] = qerr((s * w, s * x, s * y, s * z), (sr * wr, sr * xr, sr * yr, sr * zr))
             else:
                 out[j.idx_v] = r[j.idx_q] - a[j.idx_q]
         return out

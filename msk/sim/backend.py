@@ -65,10 +65,10 @@ class SimBackend(Backend):
         self.injections = sorted(injections, key=lambda i: i.t)
         for inj in self.injections:
             self._validate_injection(inj)
+        self._pending = list(self.injections)
         self._heartbeat = True
         self._period = 0
         self._nan_muscles: set[int] = set()
-        self._silent_nodes: set[int] = set()
         self.fault: dict[str, object] | None = None
 
     def _validate_injection(self, inj: Injection) -> None:
@@ -120,29 +120,28 @@ class SimBackend(Backend):
         self.plant.enabled[:] = False
         self.plant.voltage[:] = 0.0
 
-    def _apply_injections(self, t0: float, t1: float) -> None:
-        for inj in self.injections:
-            if t0 <= inj.t < t1 or (inj.t < t0 and not getattr(inj, "_done", False)):
-                object.__setattr__(inj, "_done", True)
-                if inj.kind == "heartbeat-loss":
-                    self._heartbeat = False
-                elif inj.kind == "ecu-silent":
-                    node = int(inj.arg or 0)
-                    self._silent_nodes.add(node)
-                    for f, mu in zip(self.fsm, self.robot.muscles, strict=True):
-                        if mu.ecu_node == node:
-                            f.hardware_failure(inj.t, "ECU stopped answering (injected)")
-                elif inj.kind == "sensor-nan":
-                    self._nan_muscles.add(self.robot.muscle_names.index(inj.arg or ""))
-                elif inj.kind == "bus-garbage":
-                    for f in self.fsm:
-                        f.protocol_error(inj.t, "malformed frame on the bus (injected)")
+    def _apply_injections(self, t1: float) -> None:
+        """Fire, once each and in time order, the injections due before robot time ``t1`` [s]."""
+        while self._pending and self._pending[0].t < t1:
+            inj = self._pending.pop(0)
+            if inj.kind == "heartbeat-loss":
+                self._heartbeat = False
+            elif inj.kind == "ecu-silent":
+                node = int(inj.arg or 0)
+                for f, mu in zip(self.fsm, self.robot.muscles, strict=True):
+                    if mu.ecu_node == node:
+                        f.hardware_failure(inj.t, "ECU stopped answering (injected)")
+            elif inj.kind == "sensor-nan":
+                self._nan_muscles.add(self.robot.muscle_names.index(inj.arg or ""))
+            elif inj.kind == "bus-garbage":
+                for f in self.fsm:
+                    f.protocol_error(inj.t, "malformed frame on the bus (injected)")
 
     def _step(self) -> Measurement:
         p = self.plant
         t0 = p.state.t
         n = self.ticks_per_period
-        self._apply_injections(t0, t0 + self.host_period)
+        self._apply_injections(t0 + self.host_period)
         self._period += 1
         # the host broadcasts its heartbeat every period; the ECUs' 200 ms timeout is checked every 10 ms
         # (the state machines are Python objects: no need to touch them at the 200 Hz rate)

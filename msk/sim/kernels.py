@@ -309,13 +309,6 @@ def ecu_tick(mode, gains, setpoint, state, enabled, mp, theta, i_a, f_drive, f_l
 
 
 @njit(cache=True)
-def sense_forces(f_drive, f_load, load_end, noise, out):  # type: ignore[no-untyped-def]
-    """The force each ECU senses: f_drive (driving end) or f_load (load end, Fig. 7.1), plus noise [N]."""
-    for i in range(out.shape[0]):
-        out[i] = (f_load[i] if load_end else f_drive[i]) + noise[i]
-
-
-@njit(cache=True)
 def _advance(h, full_model, v_bound, f_bound, kind, idx_q, idx_v, parent, axis, rot0, pos0, mus_i, mus_pts,
              w_rot, w_radius, mp, jf, tendon_eps, lim, lim_k, lim_c, hand_on, hand_q, hand_v, hand_k, hand_c,
              tau_ext, q, v, dv, i_a, theta, theta_dot, voltage, l, L, wstatus, f_drive, f_load, tau, damp, qnew,

@@ -40,7 +40,7 @@ non-finite reaches an output.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
@@ -100,10 +100,6 @@ class PlantState:
     theta: np.ndarray
     theta_dot: np.ndarray
 
-    def copy(self) -> PlantState:
-        return PlantState(self.t, self.alpha.copy(), self.v.copy(), self.current.copy(), self.theta.copy(),
-                          self.theta_dot.copy())
-
 
 @dataclass
 class TickRecord:
@@ -115,7 +111,6 @@ class TickRecord:
     voltage: np.ndarray                 # (k, m) [V]
     f_drive: np.ndarray                 # (k, m) [N]
     f_load: np.ndarray                  # (k, m) [N]
-    extra: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 class Plant:
@@ -152,6 +147,10 @@ class Plant:
         self._jp = np.zeros((3, sk.nv))
         self._jq = np.zeros((3, sk.nv))
         self._jo = np.zeros((3, sk.nv))
+        # geometry outputs (allocated before _build_muscles, which evaluates the neutral pose for l0)
+        self.l = np.zeros(m)
+        self.L = np.zeros((m, sk.nv))
+        self._wstatus = np.zeros(m, dtype=np.int64)
         self._build_muscles()
         self._build_limits()
         jf = self.friction.joint
@@ -159,9 +158,6 @@ class Plant:
                              jf.stribeck_exponent])
         self._full = opt.muscle_model == "full"
         # working arrays
-        self.l = np.zeros(m)
-        self.L = np.zeros((m, sk.nv))
-        self._wstatus = np.zeros(m, dtype=np.int64)
         self.f_drive = np.zeros(m)
         self.f_load = np.zeros(m)
         self._tau = np.zeros(sk.nv)
@@ -255,10 +251,6 @@ class Plant:
     # ---- geometry -------------------------------------------------------------------------------------
     def _geometry(self, q: np.ndarray) -> None:
         t = self.tree
-        if not hasattr(self, "l"):
-            self.l = np.zeros(self.m)
-            self.L = np.zeros((self.m, self.nv))
-            self._wstatus = np.zeros(self.m, dtype=np.int64)
         mi, mpts = self._mus_i, self._mus_pts
         kn.muscle_geometry(t.parent, t.kind, t.idx_q, t.idx_v, t.axis, t.rot0, t.pos0,
                            mi[0], mpts[0], mi[1], mpts[1], mi[3], mi[2], mpts[2],

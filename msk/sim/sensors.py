@@ -15,7 +15,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from msk.model.robot import JointSensor, Robot
-from msk.sim.tree import KIND_SPHERICAL
 
 
 @dataclass
@@ -117,4 +116,4 @@ def _perturb_quaternion(q_xyzw: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
     return out / np.linalg.norm(out)
 
 
-__all__ = ["JointReading", "JointSensors", "KIND_SPHERICAL"]
+__all__ = ["JointReading", "JointSensors"]

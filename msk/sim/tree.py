@@ -96,25 +96,6 @@ def quat_matrix_into(x: float, y: float, z: float, w: float, out: np.ndarray) ->
     out[2, 2] = 1 - 2 * (x * x + y * y)
 
 
-@njit(cache=True, inline="always")
-def matvec3(r, x):  # type: ignore[no-untyped-def]
-    """r @ x for a 3x3 matrix and a 3-vector, without BLAS (tiny sizes)."""
-    out = np.empty(3)
-    for a in range(3):
-        out[a] = r[a, 0] * x[0] + r[a, 1] * x[1] + r[a, 2] * x[2]
-    return out
-
-
-@njit(cache=True, inline="always")
-def matmul3(a, b):  # type: ignore[no-untyped-def]
-    """a @ b for 3x3 matrices, without BLAS."""
-    out = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
-    return out
-
-
 @njit(cache=True)
 def forward_kinematics(parent, kind, idx_q, axis, rot0, pos0, q, rot, pos):  # type: ignore[no-untyped-def]
     """World placement (rot[j], pos[j]) of every joint's moving frame at configuration q (written in place)."""
