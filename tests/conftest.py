@@ -9,6 +9,8 @@
 * ``run_msk(*args, columns=None)``: runs the real CLI entry point in-process (``msk.cli.app()`` ->
   ``main()``, the path that maps MskError to exit codes) and returns ``(exit_code, stdout, stderr)``;
   ``columns`` sets the console width rich sees (default: none, i.e. 80 columns off a terminal).
+* every test (autouse): a test that leaves a python-can virtual bus open fails (``open_virtual_buses``);
+  the leaked handles are closed so that the next test starts clean.
 """
 
 from __future__ import annotations
@@ -25,6 +27,33 @@ from msk.model.robot import Robot, load_robot
 
 DATA = Path(__file__).parent / "data"
 HOPPER2 = DATA / "hopper2"
+
+
+def open_virtual_buses() -> dict[str, int]:
+    """Open python-can virtual bus handles per channel (empty when python-can was never imported)."""
+    virtual = sys.modules.get("can.interfaces.virtual")
+    if virtual is None:
+        return {}
+    return {str(ch): len(queues) for ch, queues in virtual.channels.items() if queues}
+
+
+def close_virtual_buses() -> None:
+    virtual = sys.modules.get("can.interfaces.virtual")
+    if virtual is not None:
+        with virtual.channels_lock:
+            virtual.channels.clear()
+
+
+@pytest.fixture(autouse=True)
+def no_open_can_bus():
+    """Fail a test that leaves a CAN bus open (a host or ECU handle that was never shut down)."""
+    before = open_virtual_buses()
+    yield
+    left = {ch: n - before.get(ch, 0) for ch, n in open_virtual_buses().items() if n > before.get(ch, 0)}
+    if left:
+        close_virtual_buses()
+        pytest.fail(f"the test left CAN bus handles open: {left} (shut the backend down, or use it as a "
+                    "context manager)")
 
 
 @pytest.fixture(scope="session")

@@ -46,6 +46,25 @@ def test_session_file_follows_the_schema_and_is_deterministic(tmp_path):
     assert pq.read_table(a).equals(pq.read_table(b))
 
 
+
+def test_session_over_the_virtual_bus_matches_the_simulator(tmp_path):
+    """--target can with emulated ECUs: the same session as on the simulator, to the protocol's resolution."""
+    import json
+
+    import can
+
+    sim, _ = _collect(tmp_path, "sim.parquet")
+    bus, res = _collect(tmp_path, "can.parquet", "--target", "can", "--interface", "virtual", "--emulate-ecus")
+    summary = json.loads(res.stdout)
+    assert summary["rows"] == 150 and summary["can_log"] == str(tmp_path / "can.blf")
+    assert pq.read_metadata(bus).metadata[b"msk.source"] == b"can"
+    assert sum(1 for _ in can.LogReader(summary["can_log"])) > 150 * 5
+    robot = load_robot("sphere5")
+    a, b = read_session(sim, robot), read_session(bus, robot)
+    np.testing.assert_allclose(b.alpha, a.alpha, atol=2e-4)       # 16-bit quaternion components
+    np.testing.assert_allclose(b.theta, a.theta, atol=2e-3)       # 24-bit spindle angle
+    np.testing.assert_allclose(b.force, a.force, atol=0.5)        # 0.01 N steps, float32 gains
+
 def test_sigint_keeps_every_row_written(tmp_path):
     out = tmp_path / "long.parquet"
     proc = subprocess.Popen(MSK + ["collect", "--robot", "sphere5", "--duration", "3000", "-o", str(out)],

@@ -50,8 +50,7 @@ def test_injected_heartbeat_loss_is_a_fault_with_the_log_kept(tmp_path):
     assert "Traceback" not in res.stderr
 
 
-@pytest.mark.parametrize("spec, kind", [("ecu-silent:2@0.3", "ecu-silent"), ("sensor-nan:m3@0.3", "sensor-nan"),
-                                        ("bus-garbage@0.3", "bus-garbage")])
+@pytest.mark.parametrize("spec, kind", [("ecu-silent:2@0.3", "ecu-silent"), ("sensor-nan:m3@0.3", "sensor-nan")])
 def test_other_injected_faults(tmp_path, spec, kind):
     res = _run("run", "-c", "dsc", "-r", "sphere5", "--jacobian", "geometric", "-t", SHORT, "-o",
                str(tmp_path / "f.parquet"), "--json", "--inject", spec)
@@ -63,12 +62,31 @@ def test_other_injected_faults(tmp_path, spec, kind):
     (["-c", "pid"], "unknown controller"),
     (["--inject", "meteor@1"], "unknown fault kind"),
     (["--inject", "ecu-silent:99@1"], "no ECU node"),
+    (["--inject", "bus-garbage@1"], "--target can"),
     (["--friction", "sticky"], "friction preset"),
     (["--jacobian", "/nonexistent/model"], "/nonexistent/model"),
     (["--set", "Kd=-1"], "Kd"),
-    (["--target", "can"], "CAN"),
+    (["--target", "can"], "did not answer MuscleInit"),            # nobody on the virtual bus
+    (["--target", "can", "--interface", "nosuchbus"], "not a python-can interface"),
+    (["--target", "can", "--interface", "socketcan"], "needs --channel"),
+    (["--emulate-ecus"], "apply to --target can"),
+    (["--target", "can", "--emulate-ecus", "--can-log", "x.txt"], ".blf or .asc"),
 ])
 def test_bad_input_exits_2(tmp_path, args, needle):
     res = _run("run", "-r", "sphere5", "-t", SHORT, "-o", str(tmp_path / "x.parquet"), *args)
     assert res.returncode == 2, res.stdout + res.stderr
     assert needle in res.stderr and "Traceback" not in res.stderr
+
+
+def test_run_on_the_virtual_bus_names_its_can_log(tmp_path):
+    log = tmp_path / "can.parquet"
+    res = _run("run", "-c", "dsc", "-r", "sphere5", "--jacobian", "geometric", "-t", SHORT, "-o", str(log),
+               "--target", "can", "--interface", "virtual", "--emulate-ecus", "--json")
+    assert res.returncode == 0, res.stderr
+    summary = json.loads(res.stdout)
+    assert summary["target"] == "can" and summary["can_log"] == str(tmp_path / "can.blf")
+    import can
+
+    assert sum(1 for _ in can.LogReader(summary["can_log"])) == summary["can"]["frames"] > 1000
+    md = pq.read_metadata(log).metadata
+    assert md[b"msk.target"] == b"can" and md[b"msk.can_log"] == summary["can_log"].encode()

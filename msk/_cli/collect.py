@@ -6,12 +6,32 @@ from pathlib import Path
 
 import typer
 
-from msk._cli.common import err, out, print_json, progress_bar, show_progress
+from msk._cli.common import (
+    BITRATE,
+    CAN_LOG,
+    CHANNEL,
+    EMULATE,
+    INTERFACE,
+    REALTIME,
+    can_options,
+    err,
+    escape,
+    out,
+    print_json,
+    progress_bar,
+    show_progress,
+)
 
 
 def command(
     robot: str = typer.Option("anthrob", "--robot", "-r", help="Shipped robot name or path to a robot.toml."),
     target: str = typer.Option("sim", "--target", help="sim (built-in simulator) or can."),
+    interface: str = INTERFACE,
+    channel: str | None = CHANNEL,
+    bitrate: int = BITRATE,
+    emulate_ecus: bool = EMULATE,
+    realtime: bool = REALTIME,
+    can_log: Path | None = CAN_LOG,
     duration: float = typer.Option(60.0, "--duration", help="Session length [s of robot time]."),
     rate: float = typer.Option(50.0, "--rate", help="Sample rate [Hz]; must divide the 200 Hz host rate."),
     force: float = typer.Option(2.0, "--force", help="Force setpoint every muscle is held at [N]."),
@@ -28,21 +48,21 @@ def command(
     """Record a sampling session: every muscle held at --force by its ECU while the limb moves through the
     workspace (on the simulator an external hand moves it; on a robot, you do).
 
+    \b
     Example: msk collect --robot anthrob --target sim --duration 120 --rate 50 --force 2.0 --seed 1 -o s.parquet
+    Example: msk collect --robot anthrob --target can --interface virtual --emulate-ecus --duration 60 -o s.parquet
+    Example: msk collect --robot anthrob --target can --interface socketcan --channel can0 --duration 600 -o s.parquet
     """
     import numpy as np
 
     from msk.collect.recorder import DEFAULT_HAND_SPEED, collect_settings, record_session
     from msk.collect.workspace import Workspace
     from msk.control.low_level import ecu_gains
-    from msk.errors import InputError, NotBuiltError
+    from msk.errors import InputError
     from msk.model.robot import load_robot
 
     r = load_robot(robot)
-    if target not in ("sim", "can"):
-        raise InputError(f"--target must be sim or can, got {target!r}")
-    if target == "can":
-        raise NotBuiltError("--target can needs the CAN driver, which this version of msk does not have yet")
+    copts = can_options(target, interface, channel, bitrate, emulate_ecus, realtime, can_log)
     if output.exists() and output.is_dir():
         raise InputError(f"-o {output}: is a directory")
     g = None
@@ -50,28 +70,41 @@ def command(
         from msk.control.gains import load_gains
 
         g = ecu_gains(r, load_gains(gains, r))
-    from msk.sim.backend import SimBackend
     from msk.sim.hand import WorkspaceHand
     from msk.sim.plant import PlantOptions
 
-    backend = SimBackend(r, PlantOptions(friction=friction), seed=seed)
     if speed is None:
         speed = collect_settings(r).get("hand_speed", DEFAULT_HAND_SPEED)
     if not speed > 0:
         raise InputError(f"--speed must be positive, got {speed}")
-    hand = WorkspaceHand(r, Workspace(r), np.random.default_rng([seed, 3]), speed=speed)
-    plant = backend.plant
+    if copts is None:
+        from msk.sim.backend import SimBackend
 
-    calls = [0]
+        backend = SimBackend(r, PlantOptions(friction=friction), seed=seed)
+        plant = backend.plant
+    else:
+        import dataclasses
 
-    def drive(t: float, meas) -> None:  # type: ignore[no-untyped-def]
-        calls[0] += 1
-        if calls[0] % 2 == 1:  # a person's hand: its target moves at 100 Hz (3 mrad steps at 0.3 rad/s)
-            a, v = hand.target(t)
-            plant.set_hand(a, v, hand.stiffness, hand.damping)
-            plant.tau_ext[:] = r.skeleton.gravity(plant.state.alpha)  # the person also carries the limb's weight
-        if calls[0] % 10 == 0:  # 20 Hz is plenty to steer the hand towards unvisited cells
-            hand.note_visit(meas.alpha)
+        from msk.deploy.target import can_backend, default_can_log
+
+        if copts.can_log is None:
+            copts = dataclasses.replace(copts, can_log=default_can_log(output))
+        backend = can_backend(r, copts, PlantOptions(friction=friction), seed=seed)
+        em = backend.link.emulator
+        plant = em.plant if em is not None else None
+    drive = None
+    if plant is not None:  # simulated: a hand moves the limb (on a robot, you do)
+        hand = WorkspaceHand(r, Workspace(r), np.random.default_rng([seed, 3]), speed=speed)
+        calls = [0]
+
+        def drive(t: float, meas) -> None:  # type: ignore[no-untyped-def]
+            calls[0] += 1
+            if calls[0] % 2 == 1:  # a person's hand: its target moves at 100 Hz (3 mrad steps at 0.3 rad/s)
+                a, v = hand.target(t)
+                plant.set_hand(a, v, hand.stiffness, hand.damping)
+                plant.tau_ext[:] = r.skeleton.gravity(plant.state.alpha)  # the person also carries the limb
+            if calls[0] % 10 == 0:  # 20 Hz is plenty to steer the hand towards unvisited cells
+                hand.note_visit(meas.alpha)
 
     enabled = show_progress(json_out)
     fields = "{task.fields[rows]} samples  cov {task.fields[cov]}  in band {task.fields[band]}"
@@ -83,21 +116,25 @@ def command(
                 bar.update(completed=s.duration, rows=s.rows, cov=f"{100 * s.coverage:.1f}%",
                            band=f"{100 * s.in_band:.1f}%")
 
-        summary = record_session(backend, output, duration, rate, force, "sim", gains=g, driver=drive,
-                                 force_band=force_band, progress=on_progress,
-                                 metadata={"msk.seed": str(seed), "msk.friction": plant.friction.name})
+        meta = {"msk.seed": str(seed)}
+        if plant is not None:
+            meta["msk.friction"] = plant.friction.name
+        summary = record_session(backend, output, duration, rate, force, target, gains=g, driver=drive,
+                                 force_band=force_band, progress=on_progress, metadata=meta)
     d = summary.to_dict()
-    d.update(robot=r.name, target=target, seed=seed)
+    d.update(robot=r.name, target=target, seed=seed, can_log=getattr(backend, "can_log", None))
     if json_out:
         print_json(d)
     else:
         out.print(f"wrote {summary.rows} samples to {output} ({summary.duration:.1f} s robot time in "
                   f"{summary.wall_time:.1f} s wall, {summary.duration / max(summary.wall_time, 1e-9):.0f}x real time)")
+        if d["can_log"]:
+            out.print(f"CAN log: {d['can_log']}")
         out.print(f"workspace coverage {100 * summary.coverage:.1f}% of {summary.cells_total} cells; "
                   f"{100 * summary.in_band:.1f}% of samples with every force within +-{force_band:g} N of "
                   f"{force:g} N")
     if summary.exit_reason == "fault":
-        err.print(f"[bold red]fault:[/bold red] {summary.fault['message'] if summary.fault else ''}")
+        err.print(f"[bold red]fault:[/bold red] {escape(summary.fault['message'] if summary.fault else '')}")
         raise typer.Exit(1)
     if summary.exit_reason == "interrupted":
         err.print(f"interrupted: kept {summary.rows} samples in {output}")

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from msk._cli.common import err, out, print_json, progress_bar, show_progress, warn
+from msk._cli.common import err, escape, out, print_json, progress_bar, show_progress, warn
 
 
 def command(
@@ -38,6 +38,7 @@ def command(
 ) -> None:
     """Fit muscle lengths and the muscle Jacobian (Section 4.3) from sampling sessions.
 
+    \b
     Example: msk fit-jacobian s1.parquet s2.parquet --robot anthrob -o model/ --force-band 1.0
 
     Writes DIR/metadata.json, DIR/model.npz, DIR/summary.md and plots; load it with
@@ -91,7 +92,7 @@ def command(
                   f"{', plots' if plots else ''}) in {result.timings.get('total', 0):.0f} s")
     for w in result.warnings:
         if "POOR FIT" in w:
-            err.print(f"[bold red]{w}[/bold red]")
+            err.print(f"[bold red]{escape(w)}[/bold red]")
         else:
             warn(w)
     if result.poor and strict:

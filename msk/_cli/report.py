@@ -32,6 +32,7 @@ def command(
 
     Fitted-model directories and tune-force JSON documents are documented in the same tables and page.
 
+    \b
     Examples:
 
       msk report dsc.parquet cfc.parquet

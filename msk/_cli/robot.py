@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import typer
 
-from msk._cli.common import out, print_json
+from msk._cli.common import escape, out, print_json
 
-app = typer.Typer(help="Inspect robot descriptions (robot.toml).", no_args_is_help=True)
+app = typer.Typer(help="Inspect robot descriptions (robot.toml).", no_args_is_help=True, rich_markup_mode=None)
 
 ROBOT_ARG = typer.Argument(..., help="A shipped robot (anthrob, sphere5) or a path to a robot.toml.")
 
@@ -15,6 +15,7 @@ ROBOT_ARG = typer.Argument(..., help="A shipped robot (anthrob, sphere5) or a pa
 def show(robot: str = ROBOT_ARG, json_out: bool = typer.Option(False, "--json", help="Print JSON.")) -> None:
     """Print a robot's joints, muscles and bodies as tables.
 
+    \b
     Example: msk robot show anthrob
     """
     from msk.model.describe import describe_robot, robot_tables
@@ -34,7 +35,7 @@ def show(robot: str = ROBOT_ARG, json_out: bool = typer.Option(False, "--json", 
     for table in robot_tables(r):
         console.print(table)
     for note in r.notes:
-        out.print(f"[yellow]note:[/yellow] {note}")
+        out.print(f"[yellow]note:[/yellow] {escape(note)}")
 
 
 @app.command("check")
@@ -42,6 +43,8 @@ def check(robot: str = ROBOT_ARG) -> None:
     """Validate a robot description: the TOML fields, the skeleton, every body, joint and actuator named.
 
     Exits 0 if it is valid, 2 with one message naming the file, the field and the problem otherwise.
+
+    \b
     Example: msk robot check robots/anthrob/robot.toml
     """
     from msk._cli.common import warn
@@ -54,4 +57,4 @@ def check(robot: str = ROBOT_ARG) -> None:
     out.print(f"[green]ok[/green] {r.name}: {r.path} ({len(r.skeleton.joints)} joints, nq={r.skeleton.nq}, "
               f"nv={r.skeleton.nv}, {len(r.muscles)} muscles)")
     for note in r.notes:
-        out.print(f"[yellow]note:[/yellow] {note}")
+        out.print(f"[yellow]note:[/yellow] {escape(note)}")

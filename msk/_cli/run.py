@@ -6,7 +6,21 @@ from pathlib import Path
 
 import typer
 
-from msk._cli.common import err, out, print_json, progress_bar, show_progress
+from msk._cli.common import (
+    BITRATE,
+    CAN_LOG,
+    CHANNEL,
+    EMULATE,
+    INTERFACE,
+    REALTIME,
+    can_options,
+    err,
+    escape,
+    out,
+    print_json,
+    progress_bar,
+    show_progress,
+)
 
 _CONTROLLERS = "cmv, cfc, cmp, backstepping, dsc, dsc-jf, dsc-mf, dsc-adaptive"
 
@@ -15,6 +29,12 @@ def command(
     controller: str = typer.Option("dsc", "--controller", "-c", help=f"Controller: {_CONTROLLERS}."),
     robot: str = typer.Option("anthrob", "--robot", "-r", help="Shipped robot name or path to a robot.toml."),
     target: str = typer.Option("sim", "--target", help="sim (built-in simulator) or can."),
+    interface: str = INTERFACE,
+    channel: str | None = CHANNEL,
+    bitrate: int = BITRATE,
+    emulate_ecus: bool = EMULATE,
+    realtime: bool = REALTIME,
+    can_log: Path | None = CAN_LOG,
     jacobian: str | None = typer.Option(None, "--jacobian",
                                         help="Fitted muscle model DIR (msk fit-jacobian) or 'geometric' (the exact "
                                              "path model of robot.toml). Default: the robot's shipped model/, "
@@ -44,8 +64,11 @@ def command(
 ) -> None:
     """Run a controller along a trajectory and print its tracking figures (Tables B.5, B.7, B.9).
 
+    \b
     Example: msk run --controller dsc                  (the Anthrob on the simulator, shipped model and gains)
     Example: msk run -c dsc-adaptive -r sphere5 --jacobian geometric --friction high -o run.parquet
+    Example: msk run -c dsc --target can --interface virtual --emulate-ecus -o can.parquet   (CAN log can.blf)
+    Example: msk run -c dsc --target can --interface socketcan --channel can0 -o robot.parquet
     """
     from msk.control.runner import RunConfig, execute_run
 
@@ -53,7 +76,8 @@ def command(
                     gains=str(gains) if gains else None, control=str(control) if control else None,
                     trajectory=trajectory, friction=friction, force_sensor=force_sensor,
                     muscle_model=muscle_model, repeat=repeat, seed=seed, output=str(output) if output else None,
-                    overrides=list(overrides), injections=list(inject), observer=observer, max_error=max_error)
+                    overrides=list(overrides), injections=list(inject), observer=observer, max_error=max_error,
+                    can=can_options(target, interface, channel, bitrate, emulate_ecus, realtime, can_log))
     enabled = show_progress(json_out)
     with progress_bar(enabled, f"run {controller}", 1.0) as bar:
         def on_progress(t: float, total: float) -> None:
@@ -72,9 +96,13 @@ def command(
         out.print(f"log: {result.log}   duration {result.duration:.2f} s in {result.wall_time:.1f} s wall "
                   f"({result.real_time_factor:.1f}x real time); high-level step p50 {lat['p50'] * 1e3:.2f} ms, "
                   f"p99 {lat['p99'] * 1e3:.2f} ms")
+        if result.can_log:
+            bus = result.extra.get("can", {})
+            out.print(f"CAN log: {result.can_log} ({bus.get('frames')} frames; {bus.get('garbage', 0)} garbage frames "
+                      f"ignored by the host, {bus.get('ecu_garbage', 0)} by the ECUs)")
     if result.exit_reason == "fault":
         f = result.fault or {}
-        err.print(f"[bold red]fault:[/bold red] {f.get('message', f.get('kind'))}")
+        err.print(f"[bold red]fault:[/bold red] {escape(str(f.get('message', f.get('kind'))))}")
         raise typer.Exit(1)
     if result.exit_reason == "interrupted":
         err.print(f"interrupted: the log keeps every row written before ({result.log})")

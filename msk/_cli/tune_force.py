@@ -63,14 +63,14 @@ def command(
     muscle: list[str] | None = typer.Option(  # noqa: B008 (typer's idiom)
         None, "--muscle", "-m", help="Design only this muscle (repeatable). Default: all."),
     period: float | None = typer.Option(
-        None, "--period", help=r"ECU period \[s]. Default: control.toml \[periods] ecu, else 0.001."),
+        None, "--period", help="ECU period [s]. Default: control.toml [periods] ecu, else 0.001."),
     zeta: float | None = typer.Option(None, "--zeta", help="Damping ratio of the pole pair (Eq. 5.9)."),
-    omega: float | None = typer.Option(None, "--omega", help=r"Natural frequency of the pole pair \[rad/s]."),
+    omega: float | None = typer.Option(None, "--omega", help="Natural frequency of the pole pair [rad/s]."),
     pole3: float | None = typer.Option(
-        None, "--pole3", help=r"The real third pole \[rad/s], negative, left of the pair (e.g. -3000)."),
+        None, "--pole3", help="The real third pole [rad/s], negative, left of the pair (e.g. -3000)."),
     operating_force: float | None = typer.Option(
         None, "--operating-force",
-        help=r"Force \[N] where a progressive spring is linearised (Eq. 4.34). Default: control.toml, "
+        help="Force [N] where a progressive spring is linearised (Eq. 4.34). Default: control.toml, "
              "else the middle of the muscle's force range."),
     control: Path | None = typer.Option(  # noqa: B008
         None, "--control", help="Read the defaults from this control file instead of the robot's "
@@ -83,15 +83,16 @@ def command(
         None, "--emit-c", help="Write a C header with the gains for the ECU firmware."),
     json_out: bool = typer.Option(False, "--json", help="Print the design as JSON (only that) on stdout."),
 ) -> None:
-    r"""Design each muscle's low-level force controller (thesis Section 5.1).
+    """Design each muscle's low-level force controller (thesis Section 5.1).
 
     Per muscle: the linear model of Eq. 4.33 and its zero-order-hold
     discretisation, the state-feedback gain k (Ackermann) for the poles of
     Eq. 5.9 (--zeta, --omega) and --pole3, the pre-filter V, the PD force
     and actuator-position baselines, and the 5 -> 10 N and 5 -> 80 N steps
     on the non-linear muscle: state feedback against a PD with the same
-    peak voltage. Defaults: the robot's control.toml \[force_control].
+    peak voltage. Defaults: the robot's control.toml [force_control].
 
+    \b
     Examples:
 
       msk tune-force --robot anthrob -o gains.toml --emit-c gains.h

@@ -231,9 +231,13 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
 
     frame = read_run_log(log_path).frame
     metrics = run_metrics(frame, joints_metadata(robot)) if len(frame) else []
+    extra: dict[str, Any] = {"controller_summary": ctl_summary}
+    bus_summary = getattr(backend, "summary", None)
+    if callable(bus_summary):
+        extra["can"] = bus_summary()
     return RunResult(controller.name, robot.name, target, exit_reason, fault, duration, wall,
-                     {"p50": lat["p50"], "p99": lat["p99"], "max": lat["max"]}, str(log_path), None, metrics,
-                     {"controller_summary": ctl_summary})
+                     {"p50": lat["p50"], "p99": lat["p99"], "max": lat["max"]}, str(log_path),
+                     getattr(backend, "can_log", None), metrics, extra)
 
 
 def _jsonable(d: dict[str, Any]) -> dict[str, Any]:
@@ -270,6 +274,7 @@ class RunConfig:
     observer: bool | None = None        # None: on where control.toml has an [observer] section
     options: dict[str, Any] = field(default_factory=dict)
     max_error: float = 1.0
+    can: Any = None                     # msk.deploy.target.CanOptions for target "can" (None: the defaults)
 
 
 def resolve_kinematics(robot: Robot, spec: str | None) -> tuple[Any, str]:
@@ -330,33 +335,49 @@ def prepare_run(cfg: RunConfig) -> dict[str, Any]:
     gains, gains_source = resolve_gains(robot, cfg.gains)
     ctx = ControlContext(robot, params, kin, gains, dict(cfg.options))
     controller = cls(ctx)
-    if cfg.target != "sim":
-        if cfg.target == "can":
-            from msk.errors import NotBuiltError
-
-            raise NotBuiltError("--target can needs the CAN driver, which this version of msk does not have yet")
+    if cfg.target not in ("sim", "can"):
         raise InputError(f"--target must be sim or can, got {cfg.target!r}")
-    from msk.sim.backend import Injection, SimBackend
+    from msk.control.faults import Injection
     from msk.sim.plant import PlantOptions
 
     popts = PlantOptions(friction=cfg.friction, force_sensor=cfg.force_sensor, muscle_model=cfg.muscle_model,
                          ecu_period=params.ecu_period)
     injections = [Injection.parse(s) for s in cfg.injections]
-    backend = SimBackend(robot, popts, host_period=params.host_period, seed=cfg.seed, injections=injections)
+    output = Path(cfg.output) if cfg.output else Path(f"msk-run-{robot.name}-{cfg.controller}.parquet")
+    if output.is_dir():
+        raise InputError(f"-o {output}: is a directory")
+    backend: Backend
+    if cfg.target == "sim":
+        from msk.sim.backend import SimBackend
+
+        backend = SimBackend(robot, popts, host_period=params.host_period, seed=cfg.seed, injections=injections)
+        plant_meta = {**popts.to_dict(), "friction": backend.plant.friction.name,
+                      "force_sensor": backend.plant.force_sensor, "seed": cfg.seed}
+    else:
+        import dataclasses
+
+        from msk.deploy.target import CanOptions, can_backend, default_can_log
+
+        copts = cfg.can or CanOptions()
+        if copts.can_log is None:
+            copts = dataclasses.replace(copts, can_log=default_can_log(output))
+        backend = can_backend(robot, copts, popts, params.host_period, cfg.seed, injections)
+        em = backend.link.emulator
+        plant_meta = {"interface": copts.interface, "channel": copts.channel, "emulated": em is not None,
+                      "realtime": copts.realtime, "seed": cfg.seed}
+        if em is not None:
+            plant_meta.update({**popts.to_dict(), "friction": em.plant.friction.name,
+                               "force_sensor": em.plant.force_sensor})
     observer = None
     use_obs = cfg.observer if cfg.observer is not None else params.observer is not None
     if use_obs:
         from msk.control.observer import HighGainObserver
 
         observer = HighGainObserver.from_params(robot.skeleton, params.require("observer"), params.host_period)
-    output = Path(cfg.output) if cfg.output else Path(f"msk-run-{robot.name}-{cfg.controller}.parquet")
-    if output.is_dir():
-        raise InputError(f"-o {output}: is a directory")
-    plant_meta = {**popts.to_dict(), "friction": backend.plant.friction.name,
-                  "force_sensor": backend.plant.force_sensor, "seed": cfg.seed}
     meta = {"msk.plant": plant_meta, "msk.kinematics": kin_source, "msk.gains": gains_source,
             "msk.control": str(params.path) if params.path else "", "msk.overrides": list(cfg.overrides),
-            "msk.observer": observer is not None, "msk.injections": list(cfg.injections)}
+            "msk.observer": observer is not None, "msk.injections": list(cfg.injections),
+            "msk.can_log": getattr(backend, "can_log", None) or ""}
     return {"robot": robot, "params": params, "trajectory": traj, "controller": controller, "backend": backend,
             "observer": observer, "output": output, "metadata": meta}
 

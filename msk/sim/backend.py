@@ -1,50 +1,20 @@
-"""The simulator behind the :class:`~msk.control.backend.Backend` interface: plant, emulated ECUs with the
-state machine of Fig. B.1, joint sensors, and fault injection for drills and tests.
+"""The simulator behind the :class:`~msk.control.backend.Backend` interface: the host calls the
+:class:`~msk.sim.rig.SimRig` (plant, emulated ECUs with the state machine of Fig. B.1, joint sensors)
+directly, without a bus; fault injection for drills and tests.
 
-Determinism: one seed feeds every random source (force-sensor noise, joint-sensor noise) through numpy's
-PCG64 generator in a fixed order, so one seed gives one result, bit for bit.
+``bus-garbage`` needs a bus and is refused here (``--target can`` has it, :mod:`msk.deploy`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from msk.control.backend import Backend, Measurement
-from msk.deploy.ecu_state import EcuStateMachine
-from msk.errors import FaultError, InputError
+from msk.control.faults import Injection, validate_injection
+from msk.errors import FaultError
 from msk.model.robot import Robot
-from msk.sim.plant import Plant, PlantOptions
-from msk.sim.sensors import JointSensors
-
-INJECTION_KINDS = ("heartbeat-loss", "ecu-silent", "sensor-nan", "bus-garbage")
-
-
-@dataclass(frozen=True)
-class Injection:
-    """A fault to inject at robot time ``t`` [s]: ``kind`` with an optional ``arg`` (a node or a muscle)."""
-
-    kind: str
-    t: float
-    arg: str | None = None
-
-    @staticmethod
-    def parse(spec: str) -> Injection:
-        """``KIND[:ARG]@T``, e.g. ``heartbeat-loss@2.0``, ``ecu-silent:3@1.5``, ``sensor-nan:biceps@4``."""
-        if "@" not in spec:
-            raise InputError(f"--inject {spec!r}: expected KIND[:ARG]@T, e.g. heartbeat-loss@2.0")
-        what, _, t_s = spec.rpartition("@")
-        kind, _, arg = what.partition(":")
-        if kind not in INJECTION_KINDS:
-            raise InputError(f"--inject {spec!r}: unknown fault kind {kind!r}; valid: {', '.join(INJECTION_KINDS)}")
-        try:
-            t = float(t_s)
-        except ValueError:
-            raise InputError(f"--inject {spec!r}: {t_s!r} is not a time in seconds") from None
-        if kind in ("ecu-silent", "sensor-nan") and not arg:
-            raise InputError(f"--inject {spec!r}: {kind} needs an argument ({kind}:NODE@T or {kind}:MUSCLE@T)")
-        return Injection(kind, t, arg or None)
+from msk.sim.plant import PlantOptions
+from msk.sim.rig import SimRig
 
 
 class SimBackend(Backend):
@@ -56,68 +26,46 @@ class SimBackend(Backend):
         super().__init__(robot, host_period, options.ecu_period)
         self.options = options
         self.seed = int(seed)
-        self.plant = Plant(robot, options)
-        self._rng_force = np.random.default_rng([self.seed, 1])
-        self._rng_joint = np.random.default_rng([self.seed, 2])
-        self.sensors = JointSensors(robot, options.ecu_period, self._rng_joint, ideal=not options.sensor_noise)
-        self.fsm = [EcuStateMachine(mu.name) for mu in robot.muscles]
-        self._force_noise = robot.sensors.force_noise if options.sensor_noise else 0.0
+        self.rig = SimRig(robot, options, seed)
+        self.plant = self.rig.plant
+        self.sensors = self.rig.sensors
+        self.fsm = self.rig.fsm
         self.injections = sorted(injections, key=lambda i: i.t)
         for inj in self.injections:
-            self._validate_injection(inj)
+            validate_injection(robot, inj, target="sim")
         self._pending = list(self.injections)
         self._heartbeat = True
         self._period = 0
-        self._nan_muscles: set[int] = set()
         self.fault: dict[str, object] | None = None
-
-    def _validate_injection(self, inj: Injection) -> None:
-        if inj.kind == "ecu-silent":
-            nodes = {mu.ecu_node for mu in self.robot.muscles}
-            if not (inj.arg or "").isdigit() or int(inj.arg or -1) not in nodes:
-                raise InputError(f"--inject ecu-silent:{inj.arg}: no ECU node {inj.arg!r}; nodes: "
-                                 f"{', '.join(str(n) for n in sorted(nodes))}")
-        if inj.kind == "sensor-nan" and inj.arg not in self.robot.muscle_names:
-            raise InputError(f"--inject sensor-nan:{inj.arg}: unknown muscle; muscles: "
-                             f"{', '.join(self.robot.muscle_names)}")
 
     # ---- Backend implementation --------------------------------------------------------------------------
     def _start(self, alpha0: np.ndarray | None, forces: float | np.ndarray) -> Measurement:
-        sk = self.robot.skeleton
-        a0 = sk.neutral() if alpha0 is None else np.asarray(alpha0, dtype=float)
-        if a0.shape != (sk.nq,):
-            raise InputError(f"initial configuration must have {sk.nq} entries, got {a0.shape}")
-        self.plant.reset(a0, forces=forces)
-        t = self.plant.state.t
+        self.rig.reset(alpha0, forces)
+        t = self.rig.t
         for f in self.fsm:
             f.initialize(t)
             f.on_msg(t)
-        self.plant.enabled[:] = [f.motor_on for f in self.fsm]
-        s = self.plant.state
-        self.sensors.record(np.array([t]), s.alpha[None, :], s.v[None, :])
+        self.rig.sync_motors()
         return self._measurement(np.zeros(self.m))
 
     def _configure(self, mode: np.ndarray, gains: np.ndarray) -> None:
-        t = self.plant.state.t
+        t = self.rig.t
         was_on = [f.motor_on for f in self.fsm]
         self.plant.configure_ecus(mode, gains)
         for f, on in zip(self.fsm, was_on, strict=True):
             f.initialize(t)
             if on or not self._started:
                 f.on_msg(t)
-        self.plant.enabled[:] = [f.motor_on for f in self.fsm]
+        self.rig.sync_motors()
 
     def _command(self, setpoint: np.ndarray) -> None:
         self.plant.setpoint[:] = setpoint
 
     def _time(self) -> float:
-        return self.plant.state.t
+        return self.rig.t
 
     def _shutdown(self) -> None:
-        t = self.plant.state.t
-        for f in self.fsm:
-            f.off_msg(t)
-        self.plant.enabled[:] = False
+        self.shutdown_motors()
         self.plant.voltage[:] = 0.0
 
     def _apply_injections(self, t1: float) -> None:
@@ -132,31 +80,25 @@ class SimBackend(Backend):
                     if mu.ecu_node == node:
                         f.hardware_failure(inj.t, "ECU stopped answering (injected)")
             elif inj.kind == "sensor-nan":
-                self._nan_muscles.add(self.robot.muscle_names.index(inj.arg or ""))
-            elif inj.kind == "bus-garbage":
-                for f in self.fsm:
-                    f.protocol_error(inj.t, "malformed frame on the bus (injected)")
+                self.rig.nan_muscles.add(self.robot.muscle_names.index(inj.arg or ""))
 
     def _step(self) -> Measurement:
-        p = self.plant
-        t0 = p.state.t
-        n = self.ticks_per_period
+        t0 = self.rig.t
         self._apply_injections(t0 + self.host_period)
         self._period += 1
+        nan = self.rig.nan_muscles
         # the host broadcasts its heartbeat every period; the ECUs' 200 ms timeout is checked every 10 ms
         # (the state machines are Python objects: no need to touch them at the 200 Hz rate)
-        if self._period % 2 == 0 or self._nan_muscles or not self._heartbeat:
+        if self._period % 2 == 0 or nan or not self._heartbeat:
             for f in self.fsm:
                 if self._heartbeat:
                     f.heartbeat(t0)
                 f.tick(t0)
             # an ECU whose force sensor fails (NaN) detects a hardware failure and goes silent
-            for i in self._nan_muscles:
+            for i in nan:
                 self.fsm[i].hardware_failure(t0, "force sensor reads NaN (injected)")
-            p.enabled[:] = [f.motor_on for f in self.fsm]
-        noise = (self._rng_force.normal(0.0, self._force_noise, (n, self.m)) if self._force_noise > 0 else None)
-        rec = p.run_ticks(n, noise)
-        self.sensors.record(rec.t, rec.alpha, rec.v)
+            self.rig.sync_motors()
+        rec = self.rig.advance(self.ticks_per_period)
         meas = self._measurement(rec.voltage.mean(axis=0))
         meas.extra["force_load"] = rec.f_load[-1].copy()
         meas.extra["force_drive"] = rec.f_drive[-1].copy()
@@ -174,8 +116,6 @@ class SimBackend(Backend):
             kind = "heartbeat-loss"
         elif "NaN" in reason:
             kind = "sensor-nan"
-        elif "malformed" in reason:
-            kind = "bus-garbage"
         else:
             kind = "ecu-silent"
         self.shutdown_motors()
@@ -186,22 +126,12 @@ class SimBackend(Backend):
 
     def shutdown_motors(self) -> None:
         for f in self.fsm:
-            f.off_msg(self.plant.state.t)
+            f.off_msg(self.rig.t)
         self.plant.enabled[:] = False
 
     def _measurement(self, voltage: np.ndarray) -> Measurement:
-        p = self.plant
-        t = p.state.t
-        jr = self.sensors.read(t)
-        meas = p.meas
-        theta = meas[:, 0].copy()
-        force = meas[:, 3].copy()
-        if not self._started:
-            # before the first tick the ECUs report their sensors directly
-            theta = p.state.theta.copy()
-            force = (p.f_load if p.force_sensor == "load-end" else p.f_drive).copy()
-        for i in self._nan_muscles:
-            force[i] = np.nan
-        return Measurement(t=t, alpha=jr.alpha, v=jr.v, joint_time=jr.sample_time, joint_fresh=jr.fresh,
-                           theta=theta, theta_dot=meas[:, 1].copy(), force=force, current=meas[:, 2].copy(),
+        jr = self.rig.joints()
+        theta, theta_dot, force, current = self.rig.muscle_readings()
+        return Measurement(t=self.rig.t, alpha=jr.alpha, v=jr.v, joint_time=jr.sample_time, joint_fresh=jr.fresh,
+                           theta=theta, theta_dot=theta_dot, force=force, current=current,
                            voltage=np.asarray(voltage, dtype=float).copy())

@@ -316,15 +316,22 @@ class Plant:
     # ---- ECUs -----------------------------------------------------------------------------------------
     def configure_ecus(self, mode: int | np.ndarray, gains: np.ndarray | None = None) -> None:
         """Load each ECU's law (mode) and gains (m x G); resets the laws' memory."""
-        self.mode[:] = mode
+        if gains is not None and np.shape(gains) != (self.m, ll.G):
+            raise ValueError(f"gains must have shape {(self.m, ll.G)}")
+        modes = np.broadcast_to(np.asarray(mode), (self.m,))
+        for i in range(self.m):
+            self.configure_ecu(i, int(modes[i]), None if gains is None else gains[i])
+
+    def configure_ecu(self, i: int, mode: int, gains: np.ndarray | None = None) -> None:
+        """Load muscle ``i``'s law and gains (G,) (a MuscleInit sequence); resets its law's memory.  A voltage
+        limit of 0 (or above the actuator's) means the actuator's own."""
+        self.mode[i] = mode
         if gains is not None:
             g = np.asarray(gains, dtype=float)
-            if g.shape != (self.m, ll.G):
-                raise ValueError(f"gains must have shape {(self.m, ll.G)}")
-            self.gains[:] = g
-            self.gains[:, ll.G_VLIM] = np.where(g[:, ll.G_VLIM] > 0, np.minimum(g[:, ll.G_VLIM],
-                                                self._mp[:, kn.MP_VLIM]), self._mp[:, kn.MP_VLIM])
-        self.ecu_state[:] = 0.0
+            self.gains[i] = g
+            vlim = self._mp[i, kn.MP_VLIM]
+            self.gains[i, ll.G_VLIM] = min(g[ll.G_VLIM], vlim) if g[ll.G_VLIM] > 0 else vlim
+        self.ecu_state[i] = 0.0
 
     # ---- stepping -------------------------------------------------------------------------------------
     def run_ticks(self, n: int, force_noise: np.ndarray | None = None) -> TickRecord:

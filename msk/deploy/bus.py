@@ -1,0 +1,105 @@
+"""Opening a python-can bus with one clear error, recording its traffic, and the bus-garbage drill.
+
+Interfaces and channels are python-can's (``socketcan``/``can0``, ``pcan``/``PCAN_USBBUS1``, ``kvaser``/``0``,
+``virtual``/any name, ...).  A bus that cannot be opened raises :class:`BusError` (exit 2) naming the
+interface and channel.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import can
+import numpy as np
+
+from msk.errors import InputError
+
+#: Classic CAN at 1 Mbit/s (Section 3.5).
+DEFAULT_BITRATE = 1_000_000
+#: The virtual bus's default channel name.
+VIRTUAL_CHANNEL = "msk"
+
+
+class BusError(InputError):
+    """A CAN bus that cannot be opened, or an ECU that does not answer the bring-up (exit 2)."""
+
+
+def open_bus(interface: str, channel: str | None, bitrate: int = DEFAULT_BITRATE) -> can.BusABC:
+    """A python-can bus on ``interface``/``channel`` (see module docstring)."""
+    valid = sorted(can.interfaces.VALID_INTERFACES)
+    if interface not in valid:
+        raise BusError(f"--interface {interface!r}: not a python-can interface; valid: {', '.join(valid)}")
+    if channel is None:
+        if interface != "virtual":
+            raise BusError(f"--interface {interface} needs --channel (e.g. can0 for socketcan)")
+        channel = VIRTUAL_CHANNEL
+    kwargs: dict[str, object] = {}
+    if interface == "virtual":
+        kwargs["receive_own_messages"] = False
+    else:
+        kwargs["bitrate"] = int(bitrate)
+    try:
+        return can.Bus(interface=interface, channel=channel, **kwargs)
+    except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as e:
+        raise BusError(f"cannot open the CAN bus {interface}/{channel}: {e}") from e
+
+
+class BusRecorder:
+    """Every frame the host sends or receives, written to a python-can log file (``.blf`` or ``.asc``)
+    with robot-time timestamps (offset by the wall-clock time the recording started)."""
+
+    SUFFIXES = (".blf", ".asc")
+
+    def __init__(self, path: str | Path, t_wall0: float) -> None:
+        self.path = Path(path)
+        if self.path.suffix.lower() not in self.SUFFIXES:
+            raise InputError(f"--can-log {self.path}: the CAN log must be a .blf or .asc file")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._writer = can.Logger(str(self.path))
+        except OSError as e:
+            raise InputError(f"--can-log {self.path}: cannot write: {e}") from e
+        self.t_wall0 = float(t_wall0)
+        self.frames = 0
+        self._open = True
+
+    def record(self, frame: can.Message, t: float, rx: bool) -> None:
+        if not self._open:
+            return
+        frame.timestamp = self.t_wall0 + t
+        frame.is_rx = rx
+        self._writer.on_message_received(frame)
+        self.frames += 1
+
+    def close(self) -> None:
+        if self._open:
+            self._open = False
+            self._writer.stop()
+
+
+class GarbageSource:
+    """Malformed frames for the bus-garbage drill: unknown identifiers and known identifiers with the wrong
+    length, from a bus participant of their own."""
+
+    def __init__(self, bus: can.BusABC, rng: np.random.Generator, known: list[tuple[int, int]]) -> None:
+        """``known``: (identifier, length) of the protocol's frames on this bus."""
+        self.bus = bus
+        self.rng = rng
+        self.known = known
+        self.sent = 0
+
+    def burst(self, n: int = 4) -> None:
+        for _ in range(n):
+            if self.rng.random() < 0.5:
+                arb = int(self.rng.integers(0x500, 0x800))           # no msk function
+                dlc = int(self.rng.integers(0, 9))
+            else:
+                arb, length = self.known[int(self.rng.integers(len(self.known)))]
+                dlc = int(self.rng.integers(0, 8))
+                dlc = dlc if dlc < length else dlc + 1               # any length but the right one
+            data = bytes(self.rng.integers(0, 256, dlc).astype(np.uint8))
+            self.bus.send(can.Message(arbitration_id=arb, data=data, dlc=dlc, is_extended_id=False))
+            self.sent += 1
+
+    def close(self) -> None:
+        self.bus.shutdown()

@@ -1,0 +1,400 @@
+"""The host-side CAN driver: the :class:`~msk.control.backend.Backend` that controllers and ``msk collect``
+talk to when ``--target can``.
+
+Lifetime (a context manager; :meth:`shutdown` is safe twice and leaves the motors off):
+
+1. bring-up (:meth:`start`): HeartBeat, then every muscle's MuscleInit sequence (first ... last); each ECU
+   must answer with a MuscleStatus (Ack init) and, after MuscleOn, with MuscleStatus (Ack on) and its first
+   MuscleSensor frame.  A muscle that does not answer within ``reply_timeout`` is a bring-up failure
+   (:class:`~msk.deploy.bus.BusError`, exit 2, naming the ECU), motors off;
+2. :meth:`configure` loads the controller's low-level law the same way (MuscleInit ... MuscleOn);
+3. every high-level period: :meth:`command` sends each muscle's MuscleCommand, :meth:`step` broadcasts
+   the HeartBeat, waits for the period to pass (lockstep with emulated ECUs, or the wall clock) and decodes
+   what arrived: MuscleSensor, MuscleStatus, the joint frames;
+4. faults: a muscle whose MuscleSensor misses 3 periods in a row (kind ``ecu-silent``, or ``heartbeat-loss``
+   when the host's own heartbeat had stopped), a non-finite sensor value (``sensor-nan``; it never reaches a
+   command) and a non-finite command end the job: MuscleOff to all, wait for the acknowledgements, then
+   :class:`~msk.errors.FaultError` (exit 1);
+5. :meth:`shutdown` (end, fault or Ctrl-C): MuscleOff to every muscle, wait for the acknowledgements, close
+   the CAN log and the bus.
+
+Garbage (unknown identifiers, wrong lengths) is counted and ignored (:attr:`counters`).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+
+from msk.control import low_level as ll
+from msk.control.backend import Backend, Measurement
+from msk.control.faults import Injection, validate_injection
+from msk.deploy import protocol as pr
+from msk.deploy.bus import BusError, BusRecorder, GarbageSource
+from msk.deploy.ecu_state import HEARTBEAT_TIMEOUT
+from msk.errors import FaultError, InputError
+from msk.model.robot import Robot
+
+#: A muscle whose sensor frames miss this many periods in a row is a fault.
+MISSED_PERIODS = 3
+#: The bus-garbage drill lasts this long [s] (a few bursts per period).
+GARBAGE_DURATION = 1.0
+
+
+class Link:
+    """How the host's time relates to the ECUs': real hardware runs against the wall clock."""
+
+    realtime = True
+    emulator: Any = None
+
+    def place(self, alpha0: np.ndarray | None, forces: float | np.ndarray) -> None:
+        """Power-on set-up of a simulated robot (nothing on hardware: the limb is where it is)."""
+
+    def exchange(self) -> None:
+        """Let the ECUs answer what was sent (lockstep: they handle it now)."""
+
+    def go(self) -> None:
+        """The run begins (real-time emulation: its thread starts)."""
+
+    def period(self, t_end: float) -> None:
+        """Robot time advances to ``t_end`` (lockstep: the emulated ECUs run the period)."""
+
+    def check(self) -> None:
+        """Raise if the other side failed."""
+
+    def close(self) -> None:
+        """Release what the link owns."""
+
+
+class EmulatorLink(Link):
+    """Emulated ECUs on the same python-can bus: lockstep with simulated time (default) or real time."""
+
+    def __init__(self, emulator: Any, realtime: bool = False) -> None:
+        self.emulator = emulator
+        self.realtime = bool(realtime)
+
+    def place(self, alpha0: np.ndarray | None, forces: float | np.ndarray) -> None:
+        self.emulator.place(alpha0, forces)
+        if self.realtime:  # powered on: the ECUs answer from now on, robot time runs from go()
+            self.emulator.start_realtime()
+
+    def exchange(self) -> None:
+        if not self.realtime:
+            self.emulator.poll()
+
+    def go(self) -> None:
+        if self.realtime:
+            self.emulator.release_time()
+
+    def period(self, t_end: float) -> None:
+        if not self.realtime:
+            self.emulator.advance_to(t_end)
+
+    def check(self) -> None:
+        e = self.emulator.thread_error
+        if e is not None:
+            if isinstance(e, FaultError):
+                raise e
+            raise FaultError("emulator", f"the emulated ECUs stopped: {e}", source="emulator") from e
+
+    def close(self) -> None:
+        self.emulator.close()
+
+
+class CanBackend(Backend):
+    """The host's CAN driver (see module docstring)."""
+
+    def __init__(self, robot: Robot, bus: can.BusABC, link: Link | None = None, host_period: float = 5e-3,
+                 ecu_period: float = 1e-3, injections: list[Injection] | tuple[Injection, ...] = (),
+                 can_log: str | Path | None = None, reply_timeout: float = 0.1,
+                 garbage: GarbageSource | None = None) -> None:
+        super().__init__(robot, host_period, ecu_period)
+        self.bus = bus
+        self.link = link or Link()
+        self.proto = pr.Protocol()
+        self.addresses = pr.robot_addresses(robot)
+        self._index = {a: i for i, a in enumerate(self.addresses)}
+        self.joints = robot.skeleton.joints
+        self.reply_timeout = float(reply_timeout)
+        for inj in injections:
+            validate_injection(robot, inj, target="can")
+            if inj.kind in ("ecu-silent", "sensor-nan") and self.link.emulator is None:
+                raise InputError(f"--inject {inj.kind}: staged by the emulated ECUs (--emulate-ecus); on a robot, "
+                                 "unplug the ECU or the sensor instead")
+        self._pending = sorted((i for i in injections if i.kind in ("heartbeat-loss", "bus-garbage")),
+                               key=lambda i: i.t)
+        self._garbage = garbage
+        self._garbage_until = -np.inf
+        m, sk = self.m, robot.skeleton
+        self.theta = np.full(m, np.nan)
+        self.theta_dot = np.full(m, np.nan)
+        self.force = np.full(m, np.nan)
+        self.current = np.full(m, np.nan)
+        self.voltage = np.full(m, np.nan)
+        self.state_code = np.zeros(m, dtype=np.int64)
+        self._last_seen = np.full(m, -1, dtype=np.int64)
+        self.alpha = sk.neutral()
+        self.v = np.full(sk.nv, np.nan)
+        self.joint_time = np.full(len(self.joints), -np.inf)
+        self.joint_fresh = np.zeros(len(self.joints), dtype=bool)
+        self._joint_seen = np.zeros(len(self.joints), dtype=bool)
+        self._acks: dict[int, set[int]] = {pr.ACK_INIT: set(), pr.ACK_ON: set(), pr.ACK_OFF: set()}
+        self._ctype = np.zeros(m, dtype=np.int64)
+        self._t = 0.0
+        self._period = 0
+        self._seq = 0
+        self._heartbeat = True
+        self._hb_counter = 0
+        self.t_last_heartbeat: float | None = None
+        self.fault: dict[str, object] | None = None
+        self.off_acknowledged: list[str] = []
+        self.can_log = str(can_log) if can_log else None
+        self._wall0 = time.perf_counter()
+        self.recorder = BusRecorder(can_log, time.time()) if can_log else None
+
+    # ---- frames -----------------------------------------------------------------------------------------
+    @property
+    def counters(self) -> pr.Counters:
+        return self.proto.counters
+
+    def _send(self, frame: can.Message) -> None:
+        try:
+            self.bus.send(frame)
+        except can.CanError as e:
+            raise FaultError("bus", f"CAN send failed at t = {self._t:.3f} s: {e}", t=self._t, source="bus") from e
+        if self.recorder is not None:
+            self.recorder.record(frame, self._t, rx=False)
+
+    def _drain(self, timeout: float = 0.0) -> None:
+        """Handle every frame that has arrived (waiting up to ``timeout`` [s] for the first)."""
+        frame = self.bus.recv(timeout=timeout) if timeout > 0 else self.bus.recv(timeout=0.0)
+        while frame is not None:
+            if self.recorder is not None:
+                self.recorder.record(frame, self._t, rx=True)
+            self._handle(frame)
+            frame = self.bus.recv(timeout=0.0)
+
+    def _handle(self, frame: can.Message) -> None:
+        d = self.proto.decode(frame)
+        if d is None:
+            return
+        v = d.values
+        if d.name == "MuscleSensor":
+            i = self._index.get(d.address)
+            if i is None:
+                return
+            self.theta[i] = v["Theta"]
+            self.theta_dot[i] = v["ThetaDot"]
+            f = float(v["Force"])
+            self.force[i] = np.nan if f >= pr.FORCE_INVALID - 1e-9 else f
+            self.state_code[i] = int(v["State"])
+            self._last_seen[i] = self._period
+        elif d.name == "MuscleStatus":
+            i = self._index.get(d.address)
+            if i is None:
+                return
+            self.state_code[i] = int(v["State"])
+            self.current[i] = v["Current"]
+            self.voltage[i] = v["Voltage"]
+            ack = int(v["Ack"])
+            if ack in self._acks:
+                self._acks[ack].add(i)
+        elif d.name in ("JointAngle", "JointQuat", "JointQuatInfo"):
+            n = d.address
+            if n >= len(self.joints):
+                return
+            j = self.joints[n]
+            if d.name == "JointQuat":
+                q = np.array([v["X"], v["Y"], v["Z"], v["W"]])
+                nrm = float(np.linalg.norm(q))
+                self.alpha[j.idx_q:j.idx_q + 4] = q / nrm if nrm > 0 else np.nan
+                self._joint_seen[n] = True
+                return
+            self.joint_time[n] = self._t - float(v["Age"])
+            self.joint_fresh[n] = bool(v["Fresh"])
+            valid = bool(v["VelocityValid"])
+            if d.name == "JointAngle":
+                self.alpha[j.idx_q] = v["Angle"]
+                self.v[j.idx_v] = v["Velocity"] if valid else np.nan
+                self._joint_seen[n] = True
+            else:
+                self.v[j.idx_v:j.idx_v + 3] = [v["Wx"], v["Wy"], v["Wz"]] if valid else np.nan
+
+    def _await(self, ack: int, indices: list[int], what: str) -> list[int]:
+        """Wait up to ``reply_timeout`` for the MuscleStatus replies ``ack`` of ``indices``; the missing."""
+        self.link.exchange()
+        deadline = time.perf_counter() + self.reply_timeout
+        while True:
+            self._drain(timeout=0.0 if not self.link.realtime else 2e-3)
+            missing = [i for i in indices if i not in self._acks[ack]]
+            if not missing or time.perf_counter() > deadline:
+                return missing
+            if not self.link.realtime:
+                self.link.exchange()
+                time.sleep(1e-4)
+
+    def _who(self, i: int) -> str:
+        mu = self.robot.muscles[i]
+        return f"ECU node {mu.ecu_node} channel {mu.ecu_channel} ({mu.name})"
+
+    def _heartbeat_frame(self) -> None:
+        self._send(self.proto.encode("HeartBeat", 0, {"Counter": self._hb_counter % 256}))
+        self._hb_counter += 1
+        self.t_last_heartbeat = self._t
+
+    def _load_law(self, mode: np.ndarray, gains: np.ndarray) -> None:
+        """MuscleInit first ... last for every muscle, then MuscleOn; every reply checked (bring-up)."""
+        idx = list(range(self.m))
+        self._heartbeat_frame()
+        self._acks[pr.ACK_INIT].clear()
+        for i in idx:
+            for frame in self.proto.init_frames(self.addresses[i], int(mode[i]), gains[i]):
+                self._send(frame)
+        missing = self._await(pr.ACK_INIT, idx, "MuscleInit")
+        if missing:
+            self._bring_up_failed(missing, "MuscleInit")
+        self._acks[pr.ACK_ON].clear()
+        for i in idx:
+            self._send(self.proto.encode("MuscleOn", self.addresses[i], {"Confirm": pr.CONFIRM}))
+        missing = self._await(pr.ACK_ON, idx, "MuscleOn")
+        if missing:
+            self._bring_up_failed(missing, "MuscleOn")
+        self._last_seen[:] = self._period
+        for i in idx:
+            self._ctype[i] = pr.control_type(int(mode[i]), gains[i]) if int(mode[i]) != ll.MODE_OFF else 0
+
+    def _bring_up_failed(self, missing: list[int], what: str) -> None:
+        self._switch_off_all()
+        names = "; ".join(self._who(i) for i in missing[:4]) + (f" and {len(missing) - 4} more" if len(missing) > 4
+                                                                 else "")
+        raise BusError(f"bring-up failed: {names} did not answer {what} within {self.reply_timeout * 1e3:.0f} ms "
+                       f"(is it powered, on the bus, and is robot.toml's ecu node right?); motors off")
+
+    def _switch_off_all(self) -> list[int]:
+        """MuscleOff to every muscle; returns the muscles that did not acknowledge."""
+        self._acks[pr.ACK_OFF].clear()
+        for a in self.addresses:
+            self._send(self.proto.encode("MuscleOff", a, {"Confirm": pr.CONFIRM}))
+        missing = self._await(pr.ACK_OFF, list(range(self.m)), "MuscleOff")
+        self.off_acknowledged = [self.robot.muscles[i].name for i in range(self.m) if i not in missing]
+        return missing
+
+    # ---- Backend implementation -------------------------------------------------------------------------
+    def _start(self, alpha0: np.ndarray | None, forces: float | np.ndarray) -> Measurement:
+        self.link.place(alpha0, forces)
+        self._load_law(np.full(self.m, ll.MODE_OFF), np.zeros((self.m, ll.G)))
+        self._drain()
+        if not self._joint_seen.all():
+            deadline = time.perf_counter() + self.reply_timeout
+            while not self._joint_seen.all() and time.perf_counter() < deadline:
+                self._drain(timeout=2e-3)
+            if not self._joint_seen.all():
+                names = [j.name for j, s in zip(self.joints, self._joint_seen, strict=True) if not s]
+                self._switch_off_all()
+                raise BusError(f"bring-up failed: no joint-sensor frames for {', '.join(names)} within "
+                               f"{self.reply_timeout * 1e3:.0f} ms; motors off")
+        self.link.go()
+        self._wall0 = time.perf_counter()
+        return self._measurement()
+
+    def _configure(self, mode: np.ndarray, gains: np.ndarray) -> None:
+        self._load_law(mode, gains)
+
+    def _command(self, setpoint: np.ndarray) -> None:
+        if not np.all(np.isfinite(setpoint)):
+            bad = [self.robot.muscles[i].name for i in np.nonzero(~np.all(np.isfinite(setpoint), axis=1))[0]]
+            self._fault("nonfinite-command", "host", f"a non-finite command for {', '.join(bad)} was not sent")
+        self._seq += 1
+        for i, a in enumerate(self.addresses):
+            if self._ctype[i]:
+                self._send(self.proto.command_frame(a, int(self._ctype[i]), setpoint[i], self._seq))
+
+    def _time(self) -> float:
+        return self._t
+
+    def _apply_injections(self, t1: float) -> None:
+        while self._pending and self._pending[0].t < t1:
+            inj = self._pending.pop(0)
+            if inj.kind == "heartbeat-loss":
+                self._heartbeat = False
+            elif inj.kind == "bus-garbage" and self._garbage is not None:
+                self._garbage_until = inj.t + GARBAGE_DURATION
+
+    def _step(self) -> Measurement:
+        t0 = self._t
+        t1 = t0 + self.host_period
+        self._apply_injections(t1)
+        if self._heartbeat:
+            self._heartbeat_frame()
+        if self._garbage is not None and t0 < self._garbage_until:
+            self._garbage.burst()
+        self.link.period(t1)
+        self._period += 1
+        self._t = t1
+        if self.link.realtime:
+            deadline = self._wall0 + t1 + 0.4 * self.host_period
+            while True:
+                left = deadline - time.perf_counter()
+                if left <= 0:
+                    break
+                self._drain(timeout=min(left, 1e-3))
+        self._drain()
+        self.link.check()
+        missed = np.nonzero(self._period - self._last_seen >= MISSED_PERIODS)[0]
+        if missed.size:
+            i = int(missed[0])
+            if not self._heartbeat:
+                kind, why = "heartbeat-loss", "after the host's heartbeat stopped"
+            else:
+                kind, why = "ecu-silent", "the ECU went silent"
+            self._fault(kind, f"node {self.robot.muscles[i].ecu_node}",
+                        f"{self._who(i)} sent no sensor frame for {MISSED_PERIODS} periods ({why})",
+                        motors_off=(self.t_last_heartbeat + HEARTBEAT_TIMEOUT + self.host_period
+                                    if kind == "heartbeat-loss" and self.t_last_heartbeat is not None else None))
+        bad = np.nonzero(~np.isfinite(self.force) | ~np.isfinite(self.theta))[0]
+        if bad.size:
+            i = int(bad[0])
+            self._fault("sensor-nan", f"node {self.robot.muscles[i].ecu_node}",
+                        f"{self._who(i)} reports an invalid sensor value")
+        return self._measurement()
+
+    def _fault(self, kind: str, source: str, what: str, motors_off: float | None = None) -> None:
+        t = self._t
+        self._switch_off_all()
+        self.fault = {"kind": kind, "source": source, "t_detected": t,
+                      "t_motors_off": min(t, motors_off) if motors_off is not None else t}
+        raise FaultError(kind, f"fault at t = {t:.3f} s: {what}; motors off", t=t, source=source)
+
+    def _measurement(self) -> Measurement:
+        fresh = self.joint_fresh.copy()
+        self.joint_fresh[:] = False
+        return Measurement(t=self._t, alpha=self.alpha.copy(), v=self.v.copy(), joint_time=self.joint_time.copy(),
+                           joint_fresh=fresh, theta=self.theta.copy(), theta_dot=self.theta_dot.copy(),
+                           force=self.force.copy(), current=self.current.copy(), voltage=self.voltage.copy())
+
+    def _shutdown(self) -> None:
+        try:
+            try:
+                self._switch_off_all()
+            except Exception:  # the bus itself failed: the ECUs' heartbeat timeout switches them off
+                pass
+        finally:
+            if self.recorder is not None:
+                self.recorder.close()
+            if self._garbage is not None:
+                self._garbage.close()
+            self.link.close()
+            self.bus.shutdown()
+
+    def summary(self) -> dict[str, Any]:
+        """Bus figures for the run summary: frames logged, garbage ignored, saturated values."""
+        c = self.counters.to_dict()
+        em = self.link.emulator
+        if em is not None:
+            c["ecu_garbage"] = em.counters.garbage
+        return {"can_log": self.can_log, "frames": self.recorder.frames if self.recorder else None, **c,
+                "off_acknowledged": len(self.off_acknowledged)}
