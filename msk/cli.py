@@ -11,6 +11,7 @@ import sys
 import typer
 
 from msk._cli import collect as _collect
+from msk._cli import deploy as _deploy
 from msk._cli import fit_jacobian as _fit
 from msk._cli import report as _report
 from msk._cli import robot as _robot
@@ -23,19 +24,73 @@ Pipeline: tune-force -> collect -> fit-jacobian -> run -> report.
 Quick start:  msk run --controller dsc   (the Anthrob on the built-in simulator)
 """
 
+#: What a bare ``msk`` prints: the pipeline in order, one line per command, and the quick start.
+OVERVIEW = """msk {version}: a toolchain for musculoskeletal robots, from identification to deployment.
+
+The pipeline, in order (each output feeds the next):
+
+  1. msk tune-force    design each muscle's force controller (pole placement)   -> gains.toml
+  2. msk collect       record a force-controlled sampling session               -> session.parquet
+  3. msk fit-jacobian  learn muscle lengths l(q) and the muscle Jacobian L(q)   -> model directory
+  4. msk run           run a controller (cfc, dsc, dsc-adaptive, ...)           -> run.parquet
+  5. msk report        compare runs: tracking tables, plots, report.html
+
+  msk robot show|check ROBOT   print and validate a robot description (robot.toml)
+  msk deploy bus-load          CAN bus load of a controller's traffic (--target can runs on a CAN bus)
+
+Quick start (the Anthrob on the built-in simulator, shipped model and gains):
+
+  msk run --controller dsc
+
+The whole pipeline:
+
+  msk tune-force --robot anthrob -o gains.toml
+  msk collect --robot anthrob --duration 1200 --seed 1 -o session.parquet
+  msk fit-jacobian session.parquet --robot anthrob -o model/
+  msk run --controller dsc --jacobian model/ --gains gains.toml -o dsc.parquet
+  msk report dsc.parquet -o report/
+
+Every command has --help with an example; msk --version prints the version.
+Docs: README.md, docs/pipeline.md, docs/robot-description.md, docs/controllers.md.
+"""
+
+
+def version() -> str:
+    """The installed package's version (package metadata), else the source tree's ``msk.__version__``."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("msk")
+    except metadata.PackageNotFoundError:  # pragma: no cover - running from a bare source tree
+        from msk import __version__
+
+        return __version__
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        typer.echo(f"msk {version()}")
+        raise typer.Exit(0)
+
 
 class _App(typer.Typer):
     def __call__(self, *args, **kwargs):  # type: ignore[no-untyped-def]
         return main(lambda: super(_App, self).__call__(*args, **kwargs))
 
 
-app = _App(help=_HELP, no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False,
+app = _App(help=_HELP, add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None,
            context_settings={"help_option_names": ["-h", "--help"]})
 
 
-@app.callback()
-def _root(debug: bool = typer.Option(False, "--debug", help="Show the full traceback of an error.")) -> None:
+@app.callback(invoke_without_command=True)
+def _root(ctx: typer.Context,
+          debug: bool = typer.Option(False, "--debug", help="Show the full traceback of an error."),
+          show_version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True,
+                                            help="Print the version of msk and exit.")) -> None:
     """msk: identification, control and deployment of musculoskeletal robots."""
+    if ctx.invoked_subcommand is None:  # a bare `msk`: the pipeline overview, exit 0
+        typer.echo(OVERVIEW.format(version=version()), nl=False)
+        raise typer.Exit(0)
 
 
 app.add_typer(_robot.app, name="robot")
@@ -44,6 +99,7 @@ app.command("collect")(_collect.command)
 app.command("fit-jacobian")(_fit.command)
 app.command("run")(_run.command)
 app.command("report")(_report.command)
+app.add_typer(_deploy.app, name="deploy")
 
 
 def main(invoke) -> int:  # type: ignore[no-untyped-def]
@@ -58,9 +114,9 @@ def main(invoke) -> int:  # type: ignore[no-untyped-def]
     except MskError as e:
         if debug:
             raise
-        from msk._cli.common import err
+        from msk._cli.common import err, escape
 
-        err.print(f"[bold red]error:[/bold red] {e.message}", markup=True, highlight=False, soft_wrap=True)
+        err.print(f"[bold red]error:[/bold red] {escape(e.message)}", markup=True, highlight=False, soft_wrap=True)
         sys.exit(e.exit_code)
     except KeyboardInterrupt:
         sys.exit(130)

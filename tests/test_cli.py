@@ -1,0 +1,67 @@
+"""The top-level ``msk`` command: ``msk --version`` and the pipeline overview of a bare ``msk``."""
+
+import re
+import subprocess
+import sys
+from importlib import metadata
+
+import pytest
+
+MSK = [sys.executable, "-m", "msk.cli"]
+PIPELINE = ["tune-force", "collect", "fit-jacobian", "run", "report"]
+
+
+def _msk(*args):
+    return subprocess.run(MSK + list(args), capture_output=True, text=True, timeout=120)
+
+
+def test_version_prints_the_package_metadata_version():
+    res = _msk("--version")
+    assert res.returncode == 0, res.stderr
+    assert res.stdout == f"msk {metadata.version('msk')}\n"
+    assert re.fullmatch(r"msk \d+\.\d+\.\d+\S*\n", res.stdout)
+
+
+def test_version_is_eager(run_msk):
+    # --version wins over a subcommand and over --debug, and runs nothing else
+    code, out, _ = run_msk("--debug", "--version")
+    assert code == 0 and out.strip() == f"msk {metadata.version('msk')}"
+
+
+def test_bare_msk_prints_the_pipeline_overview():
+    res = _msk()
+    assert res.returncode == 0, res.stderr
+    out = res.stdout
+    assert out.startswith(f"msk {metadata.version('msk')}")
+    # the five commands, in pipeline order, one numbered line each
+    lines = [ln.strip() for ln in out.splitlines()]
+    steps = [ln for ln in lines if re.match(r"\d\. msk ", ln)]
+    assert [ln.split()[2] for ln in steps] == PIPELINE
+    assert [int(ln.split(".")[0]) for ln in steps] == [1, 2, 3, 4, 5]
+    # each says what it produces or does, on the same line
+    assert all(len(ln.split(None, 3)[3]) > 20 for ln in steps)
+    # the quick start, as in the README
+    assert "Quick start" in out
+    assert "msk run --controller dsc" in lines
+    assert res.stderr == ""
+
+
+def test_bare_msk_in_process_matches_subprocess(run_msk):
+    code, out, err = run_msk()
+    assert code == 0 and err == ""
+    assert out == _msk().stdout
+
+
+@pytest.mark.parametrize("args", [["--help"], ["-h"]])
+def test_help_still_lists_every_command(args):
+    res = _msk(*args)
+    assert res.returncode == 0
+    for cmd in PIPELINE + ["robot"]:
+        assert cmd in res.stdout
+    assert "--version" in res.stdout
+
+
+def test_unknown_command_is_a_usage_error():
+    res = _msk("no-such-command")
+    assert res.returncode == 2
+    assert "No such command" in res.stderr
