@@ -7,6 +7,8 @@ interface and channel.
 
 from __future__ import annotations
 
+import queue
+import threading
 from pathlib import Path
 
 import can
@@ -46,7 +48,10 @@ def open_bus(interface: str, channel: str | None, bitrate: int = DEFAULT_BITRATE
 
 class BusRecorder:
     """Every frame the host sends or receives, written to a python-can log file (``.blf`` or ``.asc``)
-    with robot-time timestamps (offset by the wall-clock time the recording started)."""
+    with robot-time timestamps (offset by the wall-clock time the recording started).
+
+    The file is written by a thread of its own, so that the log's compression never delays a control
+    period; :meth:`close` writes every frame recorded before it and closes the file."""
 
     SUFFIXES = (".blf", ".asc")
 
@@ -62,18 +67,30 @@ class BusRecorder:
         self.t_wall0 = float(t_wall0)
         self.frames = 0
         self._open = True
+        self._queue: queue.SimpleQueue[can.Message | None] = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._write_loop, name="msk-can-log", daemon=True)
+        self._thread.start()
+
+    def _write_loop(self) -> None:
+        while True:
+            frame = self._queue.get()
+            if frame is None:
+                return
+            self._writer.on_message_received(frame)
 
     def record(self, frame: can.Message, t: float, rx: bool) -> None:
         if not self._open:
             return
         frame.timestamp = self.t_wall0 + t
         frame.is_rx = rx
-        self._writer.on_message_received(frame)
+        self._queue.put(frame)
         self.frames += 1
 
     def close(self) -> None:
         if self._open:
             self._open = False
+            self._queue.put(None)
+            self._thread.join()
             self._writer.stop()
 
 
