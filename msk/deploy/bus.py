@@ -7,6 +7,7 @@ interface and channel.
 
 from __future__ import annotations
 
+import logging
 import queue
 import threading
 from pathlib import Path
@@ -40,10 +41,15 @@ def open_bus(interface: str, channel: str | None, bitrate: int = DEFAULT_BITRATE
         kwargs["receive_own_messages"] = False
     else:
         kwargs["bitrate"] = int(bitrate)
+    log = logging.getLogger("can")
+    level = log.level
+    log.setLevel(logging.ERROR)  # the interfaces' own notes about missing vendor libraries: the error says it
     try:
         return can.Bus(interface=interface, channel=channel, **kwargs)
-    except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as e:
-        raise BusError(f"cannot open the CAN bus {interface}/{channel}: {e}") from e
+    except Exception as e:  # python-can's interfaces raise anything from CanError to NameError
+        raise BusError(f"cannot open the CAN bus {interface}/{channel}: {type(e).__name__}: {e}") from e
+    finally:
+        log.setLevel(level)
 
 
 class BusRecorder:
