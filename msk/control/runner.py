@@ -346,6 +346,13 @@ def prepare_run(cfg: RunConfig) -> dict[str, Any]:
     output = Path(cfg.output) if cfg.output else Path(f"msk-run-{robot.name}-{cfg.controller}.parquet")
     if output.is_dir():
         raise InputError(f"-o {output}: is a directory")
+    observer = None
+    use_obs = cfg.observer if cfg.observer is not None else params.observer is not None
+    if use_obs:
+        from msk.control.observer import HighGainObserver
+
+        observer = HighGainObserver.from_params(robot.skeleton, params.require("observer"), params.host_period)
+    # the backend last: once it exists (a bus may be open) nothing here raises before the run owns it
     backend: Backend
     if cfg.target == "sim":
         from msk.sim.backend import SimBackend
@@ -368,12 +375,6 @@ def prepare_run(cfg: RunConfig) -> dict[str, Any]:
         if em is not None:
             plant_meta.update({**popts.to_dict(), "friction": em.plant.friction.name,
                                "force_sensor": em.plant.force_sensor})
-    observer = None
-    use_obs = cfg.observer if cfg.observer is not None else params.observer is not None
-    if use_obs:
-        from msk.control.observer import HighGainObserver
-
-        observer = HighGainObserver.from_params(robot.skeleton, params.require("observer"), params.host_period)
     meta = {"msk.plant": plant_meta, "msk.kinematics": kin_source, "msk.gains": gains_source,
             "msk.control": str(params.path) if params.path else "", "msk.overrides": list(cfg.overrides),
             "msk.observer": observer is not None, "msk.injections": list(cfg.injections),
@@ -385,6 +386,9 @@ def prepare_run(cfg: RunConfig) -> dict[str, Any]:
 def execute_run(cfg: RunConfig, progress: Callable[[float, float], None] | None = None) -> RunResult:
     """Prepare and run (the library side of ``msk run``)."""
     parts = prepare_run(cfg)
-    return run_controller(parts["robot"], parts["controller"], parts["backend"], parts["trajectory"],
-                          parts["output"], cfg.target, parts["observer"], Guard(max_error=cfg.max_error),
-                          parts["metadata"], progress)
+    try:
+        return run_controller(parts["robot"], parts["controller"], parts["backend"], parts["trajectory"],
+                              parts["output"], cfg.target, parts["observer"], Guard(max_error=cfg.max_error),
+                              parts["metadata"], progress)
+    finally:
+        parts["backend"].shutdown()  # already done when the run started; safe twice
