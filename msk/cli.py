@@ -51,7 +51,7 @@ The whole pipeline:
   msk report dsc.parquet -o report/
 
 Every command has --help with an example; msk --version prints the version.
-Docs: README.md, docs/pipeline.md, docs/robot-description.md, docs/controllers.md.
+Docs: README.md, docs/pipeline.md, docs/robot-description.md, docs/controllers.md, docs/can.md.
 """
 
 
