@@ -138,15 +138,14 @@ class EmulatedEcus:
         f = self.fsm[i]
         v = d.values
         if d.name == "MuscleInit":
-            was = f.state
             idx, part, count = int(v["Index"]), int(v["Part"]), int(v["Count"])
             if part in (pr.PART_FIRST, pr.PART_FIRST_LAST):
                 self._params[i] = np.nan
             f.init_msg(pr.PART_NAMES[part], t, idx, count)
-            if f.state is EcuState.INITIALIZE or (was is EcuState.INITIALIZE and f.state is EcuState.OFF):
-                if idx < pr.INIT_COUNT:
-                    self._params[i, idx] = float(v["Value"])
-            if f.state is EcuState.OFF and was is not EcuState.OFF:
+            completed = part in (pr.PART_LAST, pr.PART_FIRST_LAST) and f.state is EcuState.OFF
+            if (f.state is EcuState.INITIALIZE or completed) and idx < pr.INIT_COUNT:
+                self._params[i, idx] = float(v["Value"])
+            if completed:
                 self._load(i, t)
                 self._status(i, pr.ACK_INIT)
         elif d.name in ("MuscleOn", "MuscleOff"):
