@@ -1,6 +1,7 @@
 """The one small interface that controllers and ``msk collect`` are written against.
 
-Both the built-in simulator (:class:`msk.sim.backend.SimBackend`) and a CAN bus driver implement it, so a
+Both the built-in simulator (:class:`msk.sim.backend.SimBackend`) and the CAN bus driver
+(:class:`msk.deploy.host.CanBackend`) implement it, so a
 controller never knows which one it talks to:
 
     with make_backend(...) as be:
