@@ -2,11 +2,14 @@
 
     python benchmarks/bench_fit.py                     # 60 000 synthetic Anthrob samples (20 min at 50 Hz)
     python benchmarks/bench_fit.py --session s.parquet # a recorded session (e.g. from msk collect)
+    python benchmarks/bench_fit.py --model robots/anthrob/model --session s.parquet
+                                                       # only the call times of a fitted model (no fit)
 
 Prints the fit wall and CPU time with torch threads = 2 (target: <= 180 s for 60 000 samples of 11
 muscles on 2 cores), the per-call time of ``jacobian(alpha)`` and ``lengths(alpha)`` (target: <= 50 us),
 and the accuracy against the exact path model (validation RMSE, Jacobian MAE on covered poses).
-Asserts nothing about time.
+Call times are the minimum over --repeats runs of --calls calls each (the machine is shared) and their
+median.  Asserts nothing about time.
 """
 
 from __future__ import annotations
@@ -29,7 +32,14 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=1200.0, help="synthetic session length [s]")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--calls", type=int, default=5000)
+    ap.add_argument("--repeats", type=int, default=7, help="timing runs (min and median reported)")
+    ap.add_argument("--model", type=Path, default=None,
+                    help="time the calls of this fitted model directory only (poses from --session, else "
+                         "random poses of the robot's workspace); no fit")
     a = ap.parse_args()
+    if a.model is not None:
+        time_model(a)
+        return
 
     from fit_synth import exact_paths, write_synthetic_session
 
@@ -71,16 +81,47 @@ def main() -> None:
     print("  per muscle: " + ", ".join(f"{n} {v * 1e3:.3f}" for n, v in zip(robot.muscle_names, e.mae,
                                                                                   strict=True)))
 
-    mm = res.model
-    poses = d.alpha[np.linspace(0, d.n - 1, 100).astype(int)]
+    time_calls(res.model, d.alpha[np.linspace(0, d.n - 1, 100).astype(int)], a.calls, a.repeats)
+
+
+def time_calls(mm, poses: np.ndarray, calls: int, repeats: int) -> None:  # type: ignore[no-untyped-def]
+    """Per-call time of jacobian(alpha), lengths(alpha) and lengths_and_jacobian(alpha) over ``poses``."""
     for p in poses[:10]:
         mm.jacobian(p)
-    for name, fn in (("jacobian", mm.jacobian), ("lengths", mm.lengths)):
-        t0 = time.perf_counter()
-        for k in range(a.calls):
-            fn(poses[k % len(poses)])
-        us = (time.perf_counter() - t0) / a.calls * 1e6
-        print(f"{name}(alpha): {us:.1f} us per call (target <= 50 us)")
+    for name, fn in (("jacobian", mm.jacobian), ("lengths", mm.lengths),
+                     ("lengths_and_jacobian", mm.lengths_and_jacobian)):
+        runs = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            for k in range(calls):
+                fn(poses[k % len(poses)])
+            runs.append((time.perf_counter() - t0) / calls * 1e6)
+        print(f"{name}(alpha): {min(runs):.1f} us per call (min of {repeats} x {calls} calls; median "
+              f"{float(np.median(runs)):.1f} us; target <= 50 us)")
+
+
+def time_model(a: argparse.Namespace) -> None:
+    import warnings
+
+    from fit_synth import random_poses
+
+    from msk import load_robot
+    from msk.collect.session import read_session
+    from msk.fit import load_muscle_model
+
+    mm = load_muscle_model(a.model)
+    robot = load_robot(mm.robot_name)
+    if a.session is not None:
+        alpha = np.asarray(read_session(a.session, robot).alpha)
+        poses = alpha[np.linspace(0, len(alpha) - 1, 100).astype(int)]
+        src = f"100 poses of {a.session}"
+    else:
+        poses = random_poses(robot, 100, np.random.default_rng(0), shrink=0.8)
+        src = "100 random poses"
+    print(f"{mm.describe()} ({a.model}); {src}")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        time_calls(mm, poses, a.calls, a.repeats)
 
 
 if __name__ == "__main__":

@@ -11,8 +11,8 @@ import pytest
 
 from msk.control import low_level as ll
 from msk.deploy import protocol as pr
-from msk.deploy.emulator import EmulatedEcus
 from msk.deploy.ecu_state import EcuState
+from msk.deploy.emulator import EmulatedEcus
 
 _channels = itertools.count()
 

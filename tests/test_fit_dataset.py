@@ -83,3 +83,34 @@ def test_too_few_samples_in_band_names_the_file(anthrob, session):
         build_dataset([s], anthrob, force_band=1e-9)
     with pytest.raises(InputError):
         build_dataset([s], anthrob, val_fraction=0.0)
+
+
+def test_sensor_delays_are_latency_plus_half_a_sample_period(anthrob):
+    from msk.fit.dataset import sensor_delays
+
+    d = sensor_delays(anthrob)
+    sh, el = anthrob.sensors.joints["shoulder"], anthrob.sensors.joints["elbow"]
+    assert d["shoulder"] == pytest.approx(sh.latency + 0.5 / sh.rate)
+    assert d["elbow"] == pytest.approx(el.latency + 0.5 / el.rate)
+
+
+def test_shift_poses_moves_along_the_recording(anthrob):
+    from msk.fit.dataset import shift_poses
+    from msk.model import quaternion as quat
+
+    t = np.concatenate([np.arange(100) * 0.02, np.arange(50) * 0.02])          # two stretches (t restarts)
+    w = 0.7                                                                     # rad/s about a fixed axis
+    axis = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    q = np.array([quat.to_pinocchio(quat.from_axis_angle(axis, w * x)) for x in t])
+    q[1::3] *= -1.0                                                             # either sign of a quaternion
+    alpha = np.column_stack([q, 0.2 + 0.5 * t])
+    out = shift_poses(t, alpha, anthrob, {"shoulder": 0.012, "elbow": 0.004})
+    inner = np.r_[1:99, 101:149]
+    assert np.allclose(out[inner, 4], 0.2 + 0.5 * (t[inner] + 0.004))
+    want = np.array([quat.to_pinocchio(quat.from_axis_angle(axis, w * (x + 0.012))) for x in t[inner]])
+    got = out[inner, :4]
+    assert np.allclose(np.abs(np.einsum("ij,ij->i", got, want)), 1.0, atol=1e-6)
+    ends = [99, 149]                                                            # a stretch's end keeps its pose
+    assert np.allclose(out[ends, 4], alpha[ends, 4])
+    assert np.allclose(np.abs(np.einsum("ij,ij->i", out[ends, :4], alpha[ends, :4])), 1.0)
+    assert np.array_equal(shift_poses(t, alpha, anthrob, {}), alpha)

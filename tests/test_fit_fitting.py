@@ -98,6 +98,7 @@ def test_acceptance_20_minute_session(robot_name, anthrob, hopper2, tmp_path):
     res = fit_muscle_model([read_session(p, robot)], robot, FitSettings())
     assert max(f.rmse for f in res.muscles) <= 0.3e-3
     assert _jac_errors(res, robot).mean <= 0.3e-3
+    assert res.pose_delays == {}
 
 
 WRAPS = {
@@ -125,6 +126,52 @@ def test_acceptance_wrapping_ball_hinge_robot(tmp_robot, tmp_path):
     write_synthetic_session(p, robot, duration=1200.0, seed=3)
     res = fit_muscle_model([read_session(p, robot)], robot, FitSettings())
     e = _jac_errors(res, robot)
-    print({f.name: round(f.rmse * 1e3, 3) for f in res.muscles}, (e.mae * 1e3).round(3))
+    print({f.name: round(f.rmse * 1e3, 3) for f in res.muscles}, (e.mae * 1e3).round(3), res.pose_delays)
+    assert res.pose_delays == {}                  # the synthetic poses are not late: nothing compensated
     assert max(f.rmse for f in res.muscles) <= 0.3e-3
     assert e.mean <= 0.3e-3
+
+
+@pytest.fixture(scope="module")
+def synthetic_data(anthrob, tmp_path_factory):
+    from msk.fit.dataset import build_dataset
+
+    p = tmp_path_factory.mktemp("delay") / "s.parquet"
+    write_synthetic_session(p, anthrob, duration=300.0, seed=5)
+    return build_dataset([read_session(p, anthrob)], anthrob)
+
+
+def test_pose_delay_is_estimated_from_the_samples(anthrob, synthetic_data):
+    """Poses read 12 ms late (as a motion-capture shoulder): the estimate finds it; without a delay it
+    finds none, and ``auto`` compensates only what the samples confirm."""
+    from dataclasses import replace
+
+    from msk.fit.dataset import shift_poses
+    from msk.fit.fitting import _pose_delays, estimate_pose_delays
+
+    d = synthetic_data
+    est0 = estimate_pose_delays(d, anthrob, ["shoulder", "elbow"])
+    assert abs(est0["shoulder"]) < 0.003 and abs(est0["elbow"]) < 0.003
+    assert _pose_delays(d, anthrob, "auto") == {}
+    late = replace(d, alpha=shift_poses(d.t, d.alpha, anthrob, {"shoulder": -0.012}))
+    est = estimate_pose_delays(late, anthrob, ["shoulder", "elbow"])
+    assert est["shoulder"] == pytest.approx(0.012, abs=0.004) and abs(est["elbow"]) < 0.003
+    assert set(_pose_delays(late, anthrob, "auto")) == {"shoulder"}
+    assert _pose_delays(late, anthrob, "none") == {}
+    assert set(_pose_delays(d, anthrob, "sensors")) == {"shoulder", "elbow"}
+
+
+def test_pose_delay_compensation_lowers_the_error_of_late_poses(anthrob, synthetic_data):
+    from dataclasses import replace
+
+    from msk.fit.dataset import shift_poses
+    from msk.fit.fitting import _shift_sessions
+
+    d = synthetic_data
+    late = replace(d, alpha=shift_poses(d.t, d.alpha, anthrob, {"shoulder": -0.012}))
+    back = _shift_sessions(late, anthrob, {"shoulder": 0.012})
+    inner = np.ones(d.n, bool)
+    inner[-2:] = inner[:2] = False
+    err_late = np.sqrt(np.mean((late.alpha[inner, :4] - d.alpha[inner, :4]) ** 2))
+    err_back = np.sqrt(np.mean((back[inner, :4] - d.alpha[inner, :4]) ** 2))
+    assert err_back < 0.3 * err_late          # what is left: interpolation smooths the readings' noise

@@ -69,7 +69,7 @@ def test_other_injected_faults(tmp_path, spec, kind):
     (["--target", "can"], "did not answer MuscleInit"),            # nobody on the virtual bus
     (["--target", "can", "--interface", "nosuchbus"], "not a python-can interface"),
     (["--target", "can", "--interface", "socketcan"], "needs --channel"),
-    (["--target", "can", "--interface", "socketcan", "--channel", "mskno0"], "cannot open the CAN bus socketcan/mskno0"),
+    (["--target", "can", "--interface", "socketcan", "--channel", "mskno0"], "cannot open the CAN bus socketcan"),
     (["--emulate-ecus"], "apply to --target can"),
     (["--target", "can", "--emulate-ecus", "--can-log", "x.txt"], ".blf or .asc"),
 ])

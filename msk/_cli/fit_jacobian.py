@@ -30,6 +30,10 @@ def command(
     spring: str = typer.Option("model", "--spring",
                                help="model: l = l0 - R_S theta + g^-1(f) (Eq. 4.48); none: l0 - R_S theta (4.60)."),
     block: float = typer.Option(10.0, "--block", help="Length of the train/validation blocks [s]."),
+    pose_delay: str = typer.Option("auto", "--pose-delay",
+                                   help="Compensate the age of the joint readings: auto (robot.toml's sensor "
+                                        "latency + half sample period, where the samples confirm it), sensors "
+                                        "(always), none."),
     max_rmse: float = typer.Option(0.5, "--max-rmse", help="Validation RMSE above this is a poor fit [mm]."),
     threads: int = typer.Option(2, "--threads", help="torch threads for training."),
     plots: bool = typer.Option(True, "--plots/--no-plots", help="Write PNG plots into the model directory."),
@@ -55,7 +59,7 @@ def command(
         raise InputError(f"-o {output}: exists and is not a directory")
     settings = FitSettings(force_band=force_band, val_fraction=val_fraction, seed=seed, block=block,
                            spring=spring, max_degree=max_degree, base_degree=base_degree, grouping=grouping,
-                           ensemble=ensemble,
+                           ensemble=ensemble, pose_delay=pose_delay,
                            poor_rmse=max_rmse * 1e-3,
                            mlp=MLPSettings(hidden=hidden, layers=layers, activation=activation, epochs=epochs,
                                            seed=seed, threads=threads))

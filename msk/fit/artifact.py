@@ -174,6 +174,7 @@ def write_artifact(result: FitResult, directory: str | Path, plots: bool = True)
         "sessions": [{"path": str(p), "rows": int((result.data.session == k).sum()),
                       "setpoint": float(result.data.setpoints[k])} for k, p in enumerate(result.data.paths)],
         "session_offsets": result.session_offsets.tolist(),
+        "pose_delays": dict(result.pose_delays),
         "warnings": list(result.warnings),
         "poor": result.poor,
         "timings": result.timings,
@@ -207,6 +208,10 @@ def summary_markdown(result: FitResult, plot_files: list[str]) -> str:
     s = r.settings
     lines += ["", f"Force band +-{s.force_band:g} N, validation fraction {s.val_fraction:g} (blocks of "
               f"{s.block:g} s, {s.guard:g} s guard), spring expansion: {s.spring}, seed {s.seed}.", ""]
+    if r.pose_delays:
+        lines[-1:-1] = ["Pose readings taken as older than the length samples by "
+                        + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in r.pose_delays.items())
+                        + f" (sensor latency + half sample period; pose delay mode: {s.pose_delay}).", ""]
     if r.poor:
         lines += [f"**POOR FIT: {', '.join(r.poor)}** -- see the warnings below.", ""]
     lines += ["## Validation errors (Table 4.2)", "",

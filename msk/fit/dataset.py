@@ -88,6 +88,53 @@ def measured_lengths(session: Session, robot: Robot, spring: str = "model") -> A
     return out
 
 
+def sensor_delays(robot: Robot) -> dict[str, float]:
+    """Mean age [s] of each joint's reading as the host records it: ``latency + 1 / (2 rate)`` of the
+    joint's sensor in robot.toml ``[sensors]`` (a sample taken at ``rate`` and delivered ``latency`` later,
+    read at a random phase: its age is uniform in ``[latency, latency + 1/rate)``).  Joints without a
+    declared sensor are left out."""
+    out = {}
+    for j in robot.skeleton.joints:
+        sd = robot.sensors.joints.get(j.name)
+        if sd is not None and sd.rate > 0:
+            out[j.name] = float(sd.latency + 0.5 / sd.rate)
+    return out
+
+
+def shift_poses(t: Array, alpha: Array, robot: Robot, delays: dict[str, float]) -> Array:
+    """The configurations ``delays[joint]`` seconds later along the recording (N, nq): the pose each sample
+    was taken at, when the joint readings are that much older than the spindle and force readings.
+
+    Interpolates linearly between neighbouring samples of each stretch of the recording (a jump back in
+    time or a gap of more than 0.5 s starts a new stretch; the last samples of a stretch keep its end
+    pose); quaternions keep the sign of their predecessor before interpolating and are renormalised.
+    """
+    out = np.array(alpha, dtype=float, copy=True)
+    n = len(t)
+    if n < 2 or not any(d != 0.0 for d in delays.values()):
+        return out
+    dt = np.diff(t)
+    starts = np.concatenate([[0], np.flatnonzero((dt <= 0) | (dt > 0.5)) + 1, [n]])
+    for j in robot.skeleton.joints:
+        d = delays.get(j.name, 0.0)
+        if d == 0.0:
+            continue
+        cols = slice(j.idx_q, j.idx_q + j.nq)
+        for a, b in zip(starts[:-1], starts[1:], strict=True):
+            if b - a < 2:
+                continue
+            ts, x = t[a:b], out[a:b, cols].copy()
+            if j.is_spherical:
+                flip = np.sign(np.einsum("ij,ij->i", x[1:], x[:-1]))
+                flip[flip == 0] = 1.0
+                x[1:] *= np.cumprod(flip)[:, None]
+            y = np.column_stack([np.interp(ts + d, ts, x[:, c]) for c in range(x.shape[1])])
+            if j.is_spherical:
+                y /= np.linalg.norm(y, axis=1, keepdims=True)
+            out[a:b, cols] = y
+    return out
+
+
 def session_setpoint(session: Session) -> float:
     """The force setpoint of a session [N]: its ``msk.force_setpoint`` metadata, else the median force."""
     sp = session.force_setpoint

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -28,15 +28,18 @@ from numpy.typing import NDArray
 from msk.collect.session import Session
 from msk.errors import InputError
 from msk.fit.controllability import ControllabilityResult, tendon_controllability
-from msk.fit.dataset import FitData, build_dataset
+from msk.fit.dataset import FitData, build_dataset, sensor_delays, shift_poses
 from msk.fit.metrics import LengthMetrics, length_metrics
 from msk.fit.mlp import MLPSettings
-from msk.fit.model import DomainGrid, FeatureMap, JointLayout, MLPStack, MuscleModel
+from msk.fit.model import DomainGrid, FeatureMap, JointLayout, MLPStack, MuscleModel, tensor_basis
 from msk.fit.polynomial import fit_polynomial, fit_polynomial_by_validation, scale_to_unit
 from msk.model.robot import Robot
 
 Array = NDArray[np.float64]
 GROUPINGS = ("muscle", "group")
+POSE_DELAYS = ("auto", "sensors", "none")
+#: ``pose_delay="auto"`` considers declared sensor delays of at least this [s].
+MIN_POSE_DELAY = 2e-3
 #: A progress callback: (fraction done in [0, 1], what is being done).
 Progress = Callable[[float, str], None]
 
@@ -46,10 +49,14 @@ class FitSettings:
     """Everything that decides a fit (stored in the artifact's metadata).
 
     Data: ``force_band`` [N] around the session's setpoint, ``val_fraction``, ``seed``, split ``block`` and
-    ``guard`` [s], ``spring`` (``model``: add g^-1(f), ``none``: Eq. 4.60), ``min_samples`` per muscle.
+    ``guard`` [s], ``spring`` (``model``: add g^-1(f), ``none``: Eq. 4.60), ``min_samples`` per muscle,
+    ``pose_delay``: compensate the age of the joint readings (``sensors``: robot.toml's sensor latency and
+    half sample period, :func:`~msk.fit.dataset.sensor_delays`; ``auto``: those of at least 2 ms for the
+    joints whose samples confirm them, :func:`estimate_pose_delays`; ``none``).
     Models: ``max_degree`` of the 1-D polynomials, ``base_degree`` of the polynomial base of the MLP
     muscles, ``grouping`` (``muscle`` or ``group``), ``ensemble`` networks averaged per muscle (or group),
-    ``mlp`` (:class:`~msk.fit.mlp.MLPSettings`).
+    ``ensemble_multi_joint`` more of them for a muscle spanning several joints (its input has more
+    dimensions and its networks disagree more), ``mlp`` (:class:`~msk.fit.mlp.MLPSettings`).
     Checks: a validation RMSE above ``poor_rmse`` [m] or an R^2 below ``poor_r2`` is a poor fit;
     ``controllability_poses`` covered poses are checked for tendon controllability.
     """
@@ -60,11 +67,13 @@ class FitSettings:
     block: float = 10.0
     guard: float = 1.0
     spring: str = "model"
+    pose_delay: str = "auto"
     min_samples: int = 200
     max_degree: int = 12
     base_degree: int = 3
     grouping: str = "muscle"
     ensemble: int = 2
+    ensemble_multi_joint: int = 1
     mlp: MLPSettings = field(default_factory=MLPSettings)
     poor_rmse: float = 0.5e-3
     poor_r2: float = 0.99
@@ -73,6 +82,8 @@ class FitSettings:
     def validate(self) -> None:
         if self.grouping not in GROUPINGS:
             raise InputError(f"unknown grouping {self.grouping!r}; valid: {', '.join(GROUPINGS)}")
+        if self.pose_delay not in POSE_DELAYS:
+            raise InputError(f"unknown pose delay mode {self.pose_delay!r}; valid: {', '.join(POSE_DELAYS)}")
         if self.max_degree < 1 or self.base_degree < 1:
             raise InputError("polynomial degrees must be at least 1")
         self.mlp.validate()
@@ -115,6 +126,7 @@ class FitResult:
     warnings: list[str]
     timings: dict[str, float]
     session_offsets: Array          # (n_sessions, m) [m]: measured length = model + offset of the session
+    pose_delays: dict[str, float] = field(default_factory=dict)   # [s] compensated per joint
 
     @property
     def poor(self) -> list[str]:
@@ -179,6 +191,84 @@ def _domain_grids(fmap: FeatureMap, C: Array, groups: dict[tuple[str, ...], list
     return grids
 
 
+def _shift_sessions(data: FitData, robot: Robot, delays: dict[str, float]) -> Array:
+    out = data.alpha.copy()
+    for k in range(data.n_sessions):
+        rows = np.flatnonzero(data.session == k)
+        out[rows] = shift_poses(data.t[rows], data.alpha[rows], robot, delays)
+    return out
+
+
+def _pose_delays(data: FitData, robot: Robot, mode: str) -> dict[str, float]:
+    """The pose delays to compensate: robot.toml's sensor delays (``sensors``), none (``none``), or
+    (``auto``) those the samples confirm (see :func:`estimate_pose_delays`)."""
+    if mode == "none":
+        return {}
+    declared = {k: v for k, v in sensor_delays(robot).items() if v > 0.0}
+    if mode == "sensors":
+        return declared
+    # below 2 ms a delay is negligible (0.05 mm at 1 rad/s and a 25 mm/rad lever arm) and below what
+    # the samples resolve
+    declared = {k: v for k, v in declared.items() if v >= MIN_POSE_DELAY}
+    if not declared:
+        return {}
+    est = estimate_pose_delays(data, robot, list(declared))
+    return {k: v for k, v in declared.items() if est.get(k, 0.0) > 0.5 * v}
+
+
+def estimate_pose_delays(data: FitData, robot: Robot, joints: list[str]) -> dict[str, float]:
+    """Least-squares estimate of how much older than the length samples the readings of ``joints`` are [s].
+
+    A pose reading ``tau`` old makes the measured length ``l(q(t)) ~ l(q_meas) + tau dl/dt``: the residual
+    of a quick polynomial fit of every muscle (degree 3 in the chart of the joints it spans, on the training
+    samples) is regressed on each joint's share of ``dl/dt`` (the polynomial's gradient times the chart
+    velocities, finite differences along the recording), pooled over the muscles.
+    """
+    from msk.model import quaternion as quat
+
+    layout = joint_layout(robot)
+    sk = robot.skeleton
+    refs = [mean_quaternion(quat.to_thesis(data.alpha[:, j.idx_q:j.idx_q + 4])
+                            / np.linalg.norm(data.alpha[:, j.idx_q:j.idx_q + 4], axis=1, keepdims=True))
+            for j in layout if j.is_spherical]
+    fmap = FeatureMap(layout, sk.nq, sk.nv, np.array(refs).reshape(-1, 4))
+    C = fmap.chart(data.alpha)
+    lo, hi = C.min(axis=0), C.max(axis=0)
+    center, scale = scale_to_unit(C, lo - 0.02 * (hi - lo), hi + 0.02 * (hi - lo))
+    Z = (C - center) / scale
+    Zdot = np.zeros_like(Z)
+    for k in range(data.n_sessions):
+        rows = np.flatnonzero(data.session == k)
+        if len(rows) > 2:
+            Zdot[rows] = np.gradient(Z[rows], data.t[rows], axis=0)
+    ok = np.all(np.isfinite(Zdot), axis=1)
+    cols = {j.name: np.arange(j.idx_c, j.idx_c + j.n_c) for j in layout}
+    X_parts, r_parts = [], []
+    for i, mu in enumerate(robot.muscles):
+        vars_ = np.concatenate([cols[jn] for jn in mu.joints])
+        tr = data.train[:, i] & ok & (np.arange(data.n) % 3 == 0)         # every third sample is plenty
+        if tr.sum() < 50:
+            continue
+        pf = fit_polynomial(Z[:, vars_], data.length[:, i], tr, data.session, data.n_sessions, 3)
+        _, dB = tensor_basis(Z[tr][:, vars_], pf.exponents, derivative=True)
+        assert dB is not None
+        grad = np.einsum("ntj,t->nj", dB, pf.coef)                    # dp/dz (n, n_vars)
+        X = np.zeros((int(tr.sum()), len(joints)))
+        for k, jn in enumerate(joints):
+            sel = np.flatnonzero(np.isin(vars_, cols[jn]))
+            if sel.size:
+                X[:, k] = (grad[:, sel] * Zdot[tr][:, vars_[sel]]).sum(axis=1)
+        X_parts.append(X)
+        r_parts.append(data.length[tr, i] - pf.predict(Z[tr][:, vars_], data.session[tr]))
+    if not X_parts:
+        return {}
+    X, r = np.vstack(X_parts), np.concatenate(r_parts)
+    used = np.flatnonzero(np.abs(X).sum(axis=0) > 0)
+    tau = np.zeros(len(joints))
+    tau[used] = np.linalg.lstsq(X[:, used], r, rcond=None)[0]
+    return {jn: float(v) for jn, v in zip(joints, tau, strict=True)}
+
+
 # ---- the fit -----------------------------------------------------------------------------------------
 def fit_muscle_model(sessions: list[Session], robot: Robot, settings: FitSettings | None = None,
                      progress: Progress | None = None) -> FitResult:
@@ -197,6 +287,11 @@ def fit_muscle_model(sessions: list[Session], robot: Robot, settings: FitSetting
     data = build_dataset(sessions, robot, settings.force_band, settings.val_fraction, settings.seed,
                          settings.block, settings.guard, settings.spring, settings.min_samples)
     warn: list[str] = []
+    t0 = time.perf_counter()
+    delays = _pose_delays(data, robot, settings.pose_delay)
+    if delays:
+        data = replace(data, alpha=_shift_sessions(data, robot, delays))
+    timings["pose_delay"] = time.perf_counter() - t0
     layout = joint_layout(robot)
     sk = robot.skeleton
     any_train = data.train.any(axis=1)
@@ -268,11 +363,16 @@ def fit_muscle_model(sessions: list[Session], robot: Robot, settings: FitSetting
         from msk.fit.mlp import train_mlp_stack
 
         ens = max(1, int(settings.ensemble))
+        extra = max(0, int(settings.ensemble_multi_joint))
+
+        def members_of(i: int) -> int:          # ensemble size of a muscle: more for several joints
+            return ens + (extra if len(robot.muscles[i].joints) > 1 else 0)
         if settings.grouping == "muscle":
-            nets = [[i] for i in mlp_muscles for _ in range(ens)]
+            nets = [[i] for i in mlp_muscles for _ in range(members_of(i))]
         else:
-            nets = [[i for i in members if kinds[i] == "mlp"] for members in groups.values() for _ in range(ens)]
-            nets = [n for n in nets if n]
+            nets = [net for members in groups.values()
+                    for net in [[i for i in members if kinds[i] == "mlp"]] if net
+                    for _ in range(members_of(net[0]))]
         E_in, _ = fmap.inputs(F)
         G, o = len(nets), max(len(n) for n in nets)
         N = data.n
@@ -292,9 +392,10 @@ def fit_muscle_model(sessions: list[Session], robot: Robot, settings: FitSetting
                 tscale[g, k] = max(float(r.std()), 0.25e-3)
         res = train_mlp_stack(E_in, targets, tr, va, fmask, settings.mlp, tscale,
                               progress=lambda f: report(0.1 + 0.75 * f, "training MLPs"))
-        # an ensemble's members each add 1/ens of their output
-        res.weights[-1] /= ens
-        res.biases[-1] /= ens
+        # an ensemble's members each add 1/(its size) of their output
+        size = np.array([members_of(net[0]) for net in nets], dtype=float)
+        res.weights[-1] /= size[:, None, None]
+        res.biases[-1] /= size[:, None]
         rows = np.array([net + [net[0]] * (o - len(net)) for net in nets], dtype=np.int64)
         if settings.grouping == "muscle":
             stacks = [MLPStack(res.weights, res.biases, rows, settings.mlp.activation)]
@@ -350,7 +451,9 @@ def fit_muscle_model(sessions: list[Session], robot: Robot, settings: FitSetting
             detail = f"degree {degrees[i]}"
         else:
             mset = settings.mlp
-            ens = f" x{settings.ensemble}" if settings.ensemble > 1 else ""
+            k_ens = max(1, settings.ensemble) + (max(0, settings.ensemble_multi_joint)
+                                                 if len(mu.joints) > 1 else 0)
+            ens = f" x{k_ens}" if k_ens > 1 else ""
             detail = f"{mset.layers}x{mset.hidden} {mset.activation}{ens} + poly{degrees[i]}"
         poor = bool(lm.rmse > settings.poor_rmse or lm.r2 < settings.poor_r2)
         fits.append(MuscleFit(mu.name, kinds[i], list(mu.joints), int(mt.sum()), int(mv.sum()), lm.rmse,
@@ -375,4 +478,4 @@ def fit_muscle_model(sessions: list[Session], robot: Robot, settings: FitSetting
     report(1.0, "done")
     model.metadata = {"settings": settings.to_dict()}
     return FitResult(model=model, muscles=fits, settings=settings, controllability=ctrl, data=data,
-                     warnings=warn, timings=timings, session_offsets=offsets)
+                     warnings=warn, timings=timings, session_offsets=offsets, pose_delays=delays)

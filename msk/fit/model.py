@@ -2,8 +2,9 @@
 
 ``MuscleModel`` is what ``msk fit-jacobian`` writes and ``load_muscle_model(DIR)`` returns (design.md,
 "Fitted muscle model").  It never imports torch: the MLP weights were exported to numpy arrays and the
-Jacobian is the exact derivative of the fitted functions (analytic back-propagation through the MLP,
-analytic derivative of the polynomials), not a finite difference.
+Jacobian is the exact derivative of the fitted functions (analytic differentiation of the MLPs --
+back-propagation in the batch path, forward mode along the velocity directions in the single-pose path
+of the control loop -- and of the polynomials), not a finite difference.
 
 Inputs (features).  For every joint of the skeleton, in skeleton order:
 
@@ -115,6 +116,42 @@ def tensor_basis(z: Array, exponents: NDArray[np.int64], degree: int | None = No
         others = np.delete(V, j, axis=-1).prod(axis=-1) if nv > 1 else 1.0
         dB[..., j] = dV[..., j] * others
     return B, dB
+
+
+def monomial_form(exponents: NDArray[np.int64], coef: Array, inv_scale: Array
+                  ) -> tuple[list[tuple[int, ...]], Array, Array]:
+    """The tensor Legendre polynomials ``coef @ B(z)`` (:func:`tensor_basis`) in monomials of z.
+
+    Returns the monomial exponents (the downward closure of ``exponents``, ordered by total degree), the
+    coefficients C (m, n_mono) with ``coef @ B(z) = C @ z^monos`` and the chart gradients D (n_vars, m,
+    n_mono): ``d/dc_j (coef @ B) = D[j] @ z^monos`` for the chart variables ``c = centre + z / inv_scale``.
+    """
+    n_vars = exponents.shape[1]
+    d = int(exponents.max(initial=0))
+    T = legendre_to_monomial(d)
+    closure: set[tuple[int, ...]] = {(0,) * n_vars}
+    todo = [tuple(int(x) for x in e) for e in exponents]
+    while todo:
+        f = todo.pop()
+        if f not in closure:
+            closure.add(f)
+            todo += [f[:j] + (f[j] - 1,) + f[j + 1:] for j in range(n_vars) if f[j] > 0]
+    monos = sorted(closure, key=lambda e: (sum(e), tuple(-x for x in e)))
+    index = {e: i for i, e in enumerate(monos)}
+    C = np.zeros((coef.shape[0], len(monos)))
+    for t, row in enumerate(exponents.tolist()):
+        # prod_j P_{e_j}(z_j) = prod_j sum_k T[k, e_j] z_j^k
+        terms: list[tuple[tuple[int, ...], float]] = [((), 1.0)]
+        for ej in row:
+            terms = [(kk + (k,), w * T[k, ej]) for kk, w in terms for k in range(ej + 1) if T[k, ej] != 0.0]
+        for kk, w in terms:
+            C[:, index[kk]] += coef[:, t] * w
+    D = np.zeros((n_vars, coef.shape[0], len(monos)))
+    for i, e in enumerate(monos):
+        for j in range(n_vars):
+            if e[j] > 0:
+                D[j, :, index[e[:j] + (e[j] - 1,) + e[j + 1:]]] += C[:, i] * e[j] * inv_scale[j]
+    return monos, C, D
 
 
 # ---- the model -------------------------------------------------------------------------------------
@@ -461,7 +498,7 @@ class MuscleModel:
         The fast single-pose path of the control loop; it warns once (:class:`OutOfDomainWarning`) when
         ``alpha`` lies outside the padded bounding box of the samples.
         """
-        return self._single(alpha, True)[1]
+        return self._single(alpha, True, lengths=False)[1]
 
     def lengths_and_jacobian(self, alpha: ArrayLike) -> tuple[Array, Array]:
         """``(lengths(alpha), jacobian(alpha))`` from one evaluation."""
@@ -522,34 +559,60 @@ class MuscleModel:
 
     # ---- the single-pose path (few numpy calls; the control loop's) ---------------------------------
     def _prepare_single(self) -> None:
-        """Precompute the flattened structures of :meth:`_single` (same maths as :meth:`_evaluate`).
+        """Precompute the fused structures of :meth:`_single` (same maths as :meth:`_evaluate`).
 
-        The velocity-space map M (n_inputs x nv), L = dl/dinputs . M, is gathered from the input vector
-        itself: for a spherical joint, d(w,x,y,z)/dv = 1/2 U(x)^T and dR/dv_k = R S(e_k) (the moving-frame
-        derivative of R(x)), whose entries are +-1/2 the quaternion's or +-R's entries; for a revolute
-        joint d(q, cos q, sin q)/dq = (1, -sin q, cos q).
+        :meth:`_single` differentiates in forward mode, directly in velocity space: every work array has
+        ``1 + nv`` rows, the value and its derivatives along the ``nv`` velocity directions, so one pass
+        gives the lengths and the Jacobian (with few inputs and many networks this needs fewer and larger
+        numpy calls than back-propagating every network output).
+
+        * Inputs.  The network inputs are kept in an internal order, the chart variables first (then the
+          other inputs, then a constant 1 for the biases and a 0).  Their velocity derivatives are linear
+          in the inputs themselves: for a spherical joint d(w,x,y,z)/dv = 1/2 U(x)^T and dR/dv_k = R S(e_k)
+          (the moving-frame derivative of R(x)), whose entries are +-1/2 the quaternion's or +-R's entries;
+          for a revolute joint d(q, cos q, sin q)/dq = (1, -sin q, cos q).  So the ``nv`` derivative rows
+          are one constant matrix times the input row.
+        * Polynomials.  The tensor Legendre basis is re-expanded at load time into monomials of the
+          normalised chart variables z (the downward closure of the exponent table), and the chart
+          derivatives are linear in the same monomials: one matrix product of the monomial vector gives
+          every muscle's polynomial and its gradient (the normalisation ``1 / scale`` folded in).  The
+          monomials come from a table of powers and one gather and product.
+        * Networks.  Per stack: the first layer (input order permuted, bias folded in as a row) is one
+          matrix product of all ``1 + nv`` rows for all G networks; hidden layers one batched product
+          over the networks on views of preallocated buffers (no allocation per call); the activation and
+          its chain rule a few in-place ufuncs on the value row and the derivative rows.
+        * Output.  The output layers, the sum of the ensemble members into their muscles and the
+          polynomial chart gradients times d chart / d v are one product ``L = right^T left^T`` with
+          ``left`` = [last hidden layers | d chart / d v] and ``right`` = [block output weights (G H_last,
+          m); polynomial gradients]; output biases and offsets are folded into the polynomials' constant.
+
+        The buffers are per model: one model must not be evaluated from several threads at once.
         """
-        d = self._deg
-        nc, n_in = self.n_chart, self.fmap.n_inputs
-        # [P | dP/dchart] = Zp @ [T | D / s_j] per chart variable j: D[k, n] = (k+1) T[k+1, n]
-        D = np.zeros_like(self._T)
-        D[:-1] = self._T[1:] * np.arange(1, d + 1)[:, None]
-        self._s_TD = np.stack([np.hstack([self._T, D * self._inv_scale[j]]) for j in range(nc)])
-        w = 2 * (d + 1)
-        base = (np.arange(nc) * w)[None, :]
-        self._s_fidx = np.hstack([base + self.poly_exponents, base + (d + 1) + self.poly_exponents])
-        self._s_ar = np.arange(d + 1, dtype=float)
-        self._s_center = self.poly_center.tolist()
-        self._s_iscale = self._inv_scale.tolist()
-        self._s_joints = [(j.kind, j.idx_q, self.fmap.idx_e[j.name]) for j in self.joints]
+        nc, n_in, nv, m = self.n_chart, self.fmap.n_inputs, self.nv, self.m
+        K = 1 + nv
+        # -- internal input order: chart variables, other inputs, 1, 0 (perm: internal -> original index;
+        #    original index n_in is the constant 1, n_in + 1 the constant 0)
+        chart_in: list[int] = []
+        other_in: list[int] = []
+        for j in self.joints:
+            e0 = self.fmap.idx_e[j.name]
+            if j.is_spherical:
+                chart_in += [e0 + 1, e0 + 2, e0 + 3]
+                other_in += [e0] + list(range(e0 + 4, e0 + 13))
+            elif j.kind == "revolute":
+                chart_in.append(e0)
+                other_in += [e0 + 1, e0 + 2]
+            else:
+                chart_in.append(e0)
+        perm = np.array(chart_in + other_in + [n_in, n_in + 1], dtype=np.int64)
+        pos = np.empty_like(perm)
+        pos[perm] = np.arange(perm.size)
         self._s_sph_ref = [self.fmap.G[j.idx_q:j.idx_q + 4, j.idx_f:j.idx_f + 4].copy()
                            for j in self.joints if j.is_spherical]
-        # input vector with two constants at the end: 1 (bias) and 0 (for M's zero entries)
-        self._s_E = np.zeros(n_in + 2)
-        self._s_E[n_in] = 1.0
+        # velocity derivatives of the inputs (original order): d input_i / d v_k = Msgn[i, k] * E[Midx[i, k]]
         one, zero = n_in, n_in + 1
-        Midx = np.full((n_in, self.nv), zero, dtype=np.int64)
-        Msgn = np.zeros((n_in, self.nv))
+        Midx = np.full((n_in, nv), zero, dtype=np.int64)
+        Msgn = np.zeros((n_in, nv))
         for j in self.joints:
             e0, v0 = self.fmap.idx_e[j.name], j.idx_v
             if j.is_spherical:
@@ -574,15 +637,32 @@ class MuscleModel:
                 Midx[e0 + 2, v0], Msgn[e0 + 2, v0] = e0 + 1, 1.0
             else:
                 Midx[e0, v0], Msgn[e0, v0] = one, 1.0
-        self._s_Midx, self._s_Msgn = Midx, Msgn
-        # chart variables are inputs too (quaternion vector parts, angles): the polynomial gradient's place
-        cin = []
-        for j in self.joints:
-            e0 = self.fmap.idx_e[j.name]
-            cin += [e0 + 1, e0 + 2, e0 + 3] if j.is_spherical else [e0]
-        S = np.zeros((nc, n_in))
-        S[np.arange(nc), cin] = 1.0
-        self._s_S = S
+        # the same as one matrix (nv (n_in+2), n_in+2) acting on the internal input row
+        ne = n_in + 2
+        Ptan = np.zeros((nv, ne, ne))
+        for p in range(n_in):
+            i = perm[p]
+            for k in range(nv):
+                if Msgn[i, k] != 0.0:
+                    Ptan[k, p, pos[Midx[i, k]]] += Msgn[i, k]
+        self._s_Ptan = Ptan.reshape(nv * ne, ne)
+        # work rows: [inputs; d inputs / d v_k], the constants 1 and 0 at the end of the value row
+        self._s_Eaug = np.zeros((K, ne))
+        self._s_Eaug[0, n_in] = 1.0
+        self._s_Etan = self._s_Eaug[1:].reshape(-1)                                 # a view
+        self._s_McT = self._s_Eaug[1:, :nc]                                         # d chart / d v, (nv, nc)
+        # -- polynomials in monomials of z = (chart - centre) / scale
+        monos, Cm, Cgrad = monomial_form(self.poly_exponents, self.poly_coef, self._inv_scale)
+        midx = {e: i for i, e in enumerate(monos)}
+        nmono = len(monos)
+        Cst = np.concatenate([Cgrad, np.zeros((1, m, nmono))])       # rows: d/dchart_0 .. , then the value
+        dmax = max(max(e) for e in monos)
+        self._s_powbuf = np.ones((nc, dmax + 1))                                # z_j^0 .. z_j^dmax
+        self._s_pidx = np.array([[j * (dmax + 1) + e[j] for e in monos] for j in range(nc)],
+                                dtype=np.int64).reshape(nc, nmono)
+        self._s_center = self.poly_center.tolist()
+        self._s_iscale = self._inv_scale.tolist()
+        # -- the domain box, in the normalised chart variables z (one comparison per variable)
         lo = np.full(nc, -np.inf)
         hi = np.full(nc, np.inf)
         if self.domains:
@@ -592,94 +672,168 @@ class MuscleModel:
                 hi[g.vars] = np.maximum(hi[g.vars], g.lower + g.shape * g.cell)
             lo = np.where(np.isfinite(lo), lo, -np.inf)
             hi = np.where(np.isfinite(hi), hi, np.inf)
-        self._s_lo, self._s_hi = lo.tolist(), hi.tolist()
-        # the same box in the normalised chart variables Z = (v - centre) * inv_scale, so the single-pose
-        # path checks it with one vectorised comparison
-        zc, zs = np.asarray(self._s_center), np.asarray(self._s_iscale)
+        zc, zs = self.poly_center, self._inv_scale
         za, zb = (lo - zc) * zs, (hi - zc) * zs
         self._z_lo, self._z_hi = np.minimum(za, zb).tolist(), np.maximum(za, zb).tolist()
+        # -- the output product L = right^T left[1:]^T: ``left`` (1 + nv, W) = [last layers of the stacks |
+        #    d chart / d v], ``right`` (W + 1, m) = [block output weights; polynomial chart gradients;
+        #    polynomial values (offsets and output biases folded in)]
         const = self.offset.copy()
-        self._s_mlp = []
         for st, agg in zip(self.mlps, self._aggs, strict=True):
-            W0 = np.vstack([st._W0, st._b0[None, :], np.zeros((1, st._W0.shape[1]))])   # bias folded in
             const += st._bout.reshape(-1) @ agg
-            self._s_mlp.append((st, W0, st._hidden, st._hiddenT, st._Wout, st._WoutT,
-                                np.ascontiguousarray(st._W0g), np.ascontiguousarray(agg.T), agg))
-        self._s_const = const
+        Cm[:, midx[(0,) * nc]] += const
+        Cst[nc] = Cm
+        self._s_Cst = Cst.reshape((nc + 1) * m, nmono)
+        self._s_Cm = np.ascontiguousarray(Cm)
+        offs = [0]
+        for st in self.mlps:
+            offs.append(offs[-1] + st._G * st.hidden_sizes[-1])
+        gh = offs[-1]
+        left = np.zeros((K, gh + nc))
+        right = np.zeros((gh + nc + 1, m))
+        self._s_left_chart = left[1:, gh:]
+        self._s_leftT, self._s_rightT = left[1:].T, right[:gh + nc].T
+        self._s_left0, self._s_right0 = left[0, :gh], right[:gh]
+        self._s_PG = right[gh:].reshape(-1)                                       # a view
+        self._s_P0 = right[gh + nc]
+        # -- the networks
+        self._s_nets = []
+        for s, (st, off) in enumerate(zip(self.mlps, offs[:-1], strict=True)):
+            G = st._G
+            sizes = st.hidden_sizes
+            tanh = st.activation == "tanh"
+            W0 = np.zeros((ne, G * sizes[0]))
+            W0[pos[np.arange(n_in)]] = st._W0
+            W0[pos[one]] = st._b0
+            # layer outputs: the last one a block of ``left``, the others own buffers.  The activation of
+            # the last stack, if tanh, also runs over the chart columns of ``left``: their value row is 0
+            # (tanh(0) = 0, derivative 1), so they pass unchanged and the rows stay contiguous
+            end = gh + nc if (tanh and s == len(self.mlps) - 1) else off + G * sizes[-1]
+            outs = [np.zeros((K, G * hs)) for hs in sizes[:-1]] + [left[:, off:off + G * sizes[-1]]]
+            acts = [outs[i] for i in range(len(sizes) - 1)] + [left[:, off:end]]
 
-    def _single(self, alpha: ArrayLike, jacobian: bool) -> tuple[Array, Array]:
+            def act_views(buf: Array, xo: Array) -> tuple[Array, Array, Array, Array, Array]:
+                """Activation views: value row, derivative rows, a derivative buffer; the layer output
+                (value row only, all rows)."""
+                return buf[0], buf[1:], np.empty(buf.shape[1]), xo[:1], xo
+            layers = []
+            for i, (Wh, bh) in enumerate(st._hidden):
+                xi, xo = outs[i], outs[i + 1]
+                gi, go = sizes[i], sizes[i + 1]
+                vK = (xi.reshape(K, G, gi).transpose(1, 0, 2), xo.reshape(K, G, go).transpose(1, 0, 2))
+                v1 = (xi[:1].reshape(1, G, gi).transpose(1, 0, 2), xo[:1].reshape(1, G, go).transpose(1, 0, 2))
+                bias = np.zeros(acts[i + 1].shape[1])
+                bias[:G * go] = bh.reshape(-1)
+                layers.append((Wh, bias, v1, vK) + act_views(acts[i + 1], xo))
+            self._s_nets.append((tanh, st, W0, act_views(acts[0], outs[0]), layers))
+            right[off:off + G * sizes[-1]] = self._block_output(st, m)
+        sph = iter(self._s_sph_ref)
+        joints = [(0, j.idx_q, tuple(next(sph).ravel().tolist())) if j.is_spherical
+                  else (1 if j.kind == "revolute" else 2, j.idx_q, ()) for j in self.joints]
+        self._s_plan = (joints, self._s_center, self._s_iscale, self._z_lo, self._z_hi, self._s_Eaug, n_in,
+                        self._s_Ptan, self._s_Etan, self._s_powbuf, self._s_pidx, self._s_nets, self._s_Cm,
+                        self._s_P0, self._s_Cst, self._s_PG, self._s_left_chart, self._s_McT, self._s_rightT,
+                        self._s_leftT, self._s_left0, self._s_right0)
+
+    @staticmethod
+    def _block_output(st: MLPStack, m: int) -> Array:
+        """(G H_last, m): the output layer and the sum of the networks' outputs into their muscles."""
+        hl = st.hidden_sizes[-1]
+        Wblk = np.zeros((st._G * hl, m))
+        for g in range(st._G):
+            for o in range(st.n_outputs):
+                Wblk[g * hl:(g + 1) * hl, st.rows[g, o]] += st._Wout[g, :, o]
+        return Wblk
+
+    def _single(self, alpha: ArrayLike, jacobian: bool, lengths: bool = True) -> tuple[Array, Array]:
         a = np.asarray(alpha, dtype=float)
         if a.shape != (self.nq,):
             raise InputError(f"configuration alpha must have nq = {self.nq} entries for {self.robot_name}, "
                              f"got shape {a.shape}")
+        (joints, center, iscale, z_lo, z_hi, Eaug, n_in, Ptan, Etan, pw, pidx, nets, Cm, P0, Cst, PG,
+         left_chart, McT, rightT, leftT, left0, right0) = self._s_plan
+        # inputs, internal order: chart variables, then the other inputs
+        al = a.tolist()
         chart: list[float] = []
-        E = self._s_E
-        k = 0
-        for kind, iq, e0 in self._s_joints:
-            if kind == "spherical":
-                w, x1, y1, z1 = (a[iq:iq + 4] @ self._s_sph_ref[k]).tolist()
-                k += 1
+        other: list[float] = []
+        for kind, iq, g in joints:
+            if kind == 0:                                                       # spherical: x = Qref~ o Q
+                qx, qy, qz, qw = al[iq:iq + 4]
+                g00, g01, g02, g03, g10, g11, g12, g13, g20, g21, g22, g23, g30, g31, g32, g33 = g
+                w = qx * g00 + qy * g10 + qz * g20 + qw * g30
+                x1 = qx * g01 + qy * g11 + qz * g21 + qw * g31
+                y1 = qx * g02 + qy * g12 + qz * g22 + qw * g32
+                z1 = qx * g03 + qy * g13 + qz * g23 + qw * g33
                 n = math.sqrt(w * w + x1 * x1 + y1 * y1 + z1 * z1)
                 if w < 0.0:
                     n = -n
                 w, x1, y1, z1 = w / n, x1 / n, y1 / n, z1 / n
                 chart += (x1, y1, z1)
-                E[e0:e0 + 13] = (w, x1, y1, z1,
-                                 1 - 2 * (y1 * y1 + z1 * z1), 2 * (x1 * y1 - w * z1), 2 * (x1 * z1 + w * y1),
-                                 2 * (x1 * y1 + w * z1), 1 - 2 * (x1 * x1 + z1 * z1), 2 * (y1 * z1 - w * x1),
-                                 2 * (x1 * z1 - w * y1), 2 * (y1 * z1 + w * x1), 1 - 2 * (x1 * x1 + y1 * y1))
+                other += (w,
+                          1 - 2 * (y1 * y1 + z1 * z1), 2 * (x1 * y1 - w * z1), 2 * (x1 * z1 + w * y1),
+                          2 * (x1 * y1 + w * z1), 1 - 2 * (x1 * x1 + z1 * z1), 2 * (y1 * z1 - w * x1),
+                          2 * (x1 * z1 - w * y1), 2 * (y1 * z1 + w * x1), 1 - 2 * (x1 * x1 + y1 * y1))
             else:
-                q = float(a[iq])
+                q = al[iq]
                 chart.append(q)
-                if kind == "revolute":
-                    E[e0:e0 + 3] = (q, math.cos(q), math.sin(q))
-                else:
-                    E[e0] = q
-        # polynomial part: [P | dP] of every chart variable from its powers, then the tensor terms
-        zl = [(v - c) * s for v, c, s in zip(chart, self._s_center, self._s_iscale, strict=True)]
+                if kind == 1:                                                   # revolute
+                    other += (math.cos(q), math.sin(q))
+        zl = [(v - c) * sc for v, c, sc in zip(chart, center, iscale, strict=True)]
         if not self._warned and self.domains:
-            for z, lo, hi in zip(zl, self._z_lo, self._z_hi, strict=True):
+            for z, lo, hi in zip(zl, z_lo, z_hi, strict=True):
                 if z < lo or z > hi:
                     self._check_domain(np.array([chart]), force=True)
                     break
-        Z = np.array(zl)
-        PD = np.matmul((Z[:, None] ** self._s_ar)[:, None, :], self._s_TD)      # (nc, 1, 2(d+1))
-        X = PD.ravel()[self._s_fidx]                                          # (nt, 2 nc)
-        nc = self.n_chart
-        V = X[:, :nc]
-        lengths = self.poly_coef @ V.prod(axis=1) + self._s_const
-        gE: Array | None = None
-        n_in = E.shape[0] - 2
-        for st, W0, hidden, hiddenT, Wout, WoutT, W0g, aggT, agg in self._s_mlp:
-            if st.activation != "tanh":                                       # other activations: general path
-                out, g = st.evaluate(E[None, :n_in], jacobian)
-                lengths = lengths + (out.reshape(-1) - st._bout.reshape(-1)) @ agg
+        Eaug[0, :n_in] = chart + other
+        if jacobian:
+            np.dot(Ptan, Eaug[0], out=Etan)                                     # d inputs / d v
+        # monomials of z: a table of powers (cumulative products), one gather and one product
+        pw[:, 1:] = np.array(zl)[:, None]
+        np.multiply.accumulate(pw, axis=1, out=pw)
+        mono = np.multiply.reduce(pw.ravel()[pidx], axis=0)
+        # networks, forward mode: rows = value, d/dv_1 .. d/dv_nv
+        for tanh, st, W0, (h, T, d, o1, oK), layers in nets:
+            if jacobian:
+                np.matmul(Eaug, W0, out=oK)
+            else:
+                np.matmul(Eaug[:1], W0, out=o1)
+            if tanh:
+                np.tanh(h, out=h)
                 if jacobian:
-                    ge = aggT @ g.reshape(-1, n_in)
-                    gE = ge if gE is None else gE + ge
-                continue
-            h = np.tanh(E @ W0).reshape(st._G, 1, st._H)
-            if not jacobian:
-                for W, b in hidden:
-                    h = np.tanh(np.matmul(h, W) + b)
-                lengths = lengths + np.matmul(h, Wout).reshape(-1) @ agg
-                continue
-            ds = [1.0 - h * h]
-            for W, b in hidden:
-                h = np.tanh(np.matmul(h, W) + b)
-                ds.append(1.0 - h * h)
-            lengths = lengths + np.matmul(h, Wout).reshape(-1) @ agg
-            g = WoutT * ds[-1]                                                # (G, o, H)
-            for i in range(len(hidden) - 1, -1, -1):
-                g = np.matmul(g, hiddenT[i]) * ds[i]
-            ge = aggT @ np.matmul(g, W0g).reshape(-1, n_in)                  # (m, n_in)
-            gE = ge if gE is None else gE + ge
+                    np.square(h, out=d)
+                    np.subtract(1.0, d, out=d)
+                    np.multiply(T, d, out=T)
+            else:
+                self._s_act(st, h, T, jacobian)
+            for W, b, v1, vK, h, T, d, _, _ in layers:
+                xin, xout = vK if jacobian else v1
+                np.matmul(xin, W, out=xout)
+                np.add(h, b, out=h)
+                if tanh:
+                    np.tanh(h, out=h)
+                    if jacobian:
+                        np.square(h, out=d)
+                        np.subtract(1.0, d, out=d)
+                        np.multiply(T, d, out=T)
+                else:
+                    self._s_act(st, h, T, jacobian)
         if not jacobian:
-            return lengths, np.empty(0)
-        dB = X[:, nc:] * V[:, self._others].prod(axis=2) if nc > 1 else X[:, nc:]
-        gp = (self.poly_coef @ dB) @ self._s_S                               # chart vars are inputs
-        gE = gp if gE is None else gE + gp
-        return lengths, gE @ (E[self._s_Midx] * self._s_Msgn)
+            np.dot(Cm, mono, out=P0)
+            return np.dot(left0, right0) + P0, np.empty(0)
+        np.dot(Cst, mono, out=PG)                                               # polynomial rows
+        np.copyto(left_chart, McT)                                              # d chart / d v
+        L = np.dot(rightT, leftT)                                               # (m, nv)
+        if not lengths:
+            return np.empty(0), L
+        return np.dot(left0, right0) + P0, L
+
+    @staticmethod
+    def _s_act(st: MLPStack, h: Array, T: Array, jacobian: bool) -> None:
+        """A non-tanh activation in place on the value row h, its chain rule on the derivative rows T."""
+        hv, dv = st._act(h)
+        if jacobian:
+            T *= dv
+        h[...] = hv
 
     def _check_domain(self, C: Array, force: bool = False) -> None:
         for d in self.domains:
