@@ -21,6 +21,7 @@ from msk.collect.workspace import Workspace
 from msk.control import low_level as ll
 from msk.control.backend import Backend, Measurement
 from msk.errors import FaultError, InputError
+from msk.interrupt import DeferredInterrupt
 
 
 @dataclass
@@ -105,17 +106,18 @@ def record_session(backend: Backend, path: str | Path, duration: float, rate: fl
     ``gains`` (m x G) default to :func:`collect_gains` (the state-space force control of msk tune-force);
     ``driver(t, measurement)`` runs before every high-level period (the simulated hand).
     """
-    try:
-        return _record(backend, path, duration, rate, force, source, alpha0, gains, driver, force_band, progress,
-                       metadata)
-    finally:
-        backend.shutdown()
+    with DeferredInterrupt() as ctrl_c:  # Ctrl-C ends the loop between two periods, never mid-write
+        try:
+            return _record(backend, path, duration, rate, force, source, alpha0, gains, driver, force_band,
+                           progress, metadata, ctrl_c)
+        finally:
+            backend.shutdown()
 
 
 def _record(backend: Backend, path: str | Path, duration: float, rate: float, force: float, source: str,
             alpha0: np.ndarray | None, gains: np.ndarray | None, driver: Callable[[float, Measurement], None] | None,
             force_band: float, progress: Callable[[CollectSummary], None] | None,
-            metadata: dict[str, Any] | None) -> CollectSummary:
+            metadata: dict[str, Any] | None, ctrl_c: DeferredInterrupt) -> CollectSummary:
     robot = backend.robot
     if not duration > 0:
         raise InputError(f"--duration must be positive, got {duration}")
@@ -147,6 +149,7 @@ def _record(backend: Backend, path: str | Path, duration: float, rate: float, fo
         backend.command(np.full(len(robot.muscles), force))
         t_start = meas.t
         for k in range(n_periods):
+            ctrl_c.check()
             if driver is not None:
                 driver(meas.t, meas)
             meas = backend.step()

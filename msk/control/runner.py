@@ -30,6 +30,7 @@ from msk.collect.writer import ParquetLog
 from msk.control.backend import Backend, Measurement
 from msk.control.controller import Controller, HostState
 from msk.errors import FaultError, InputError
+from msk.interrupt import DeferredInterrupt
 from msk.model.robot import Robot
 from msk.report.metrics import latency_stats
 from msk.report.runlog import SCHEMA, joints_metadata, run_columns
@@ -141,6 +142,9 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
     gc.collect()
     gc.freeze()
     gc.disable()
+    # Ctrl-C ends the loop between two periods (never inside a log write or a bus exchange), and the
+    # shutdown below runs to its end
+    ctrl_c = DeferredInterrupt().__enter__()
     try:
         meas = backend.start(alpha0, forces=f0)
         backend.configure(controller.low_level_mode, controller.ecu_gains())
@@ -149,6 +153,7 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
         alpha, v = estimator.estimate(meas, ref.a)
         controller.reset(HostState(meas.t, alpha, v, meas.theta, meas.theta_dot, meas.force))
         for k in range(n):
+            ctrl_c.check()
             tic = time.perf_counter()
             ref = gen.at(k)
             alpha, v = estimator.estimate(meas, ref.a)
@@ -226,6 +231,7 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
                                      json.dumps(ctl_summary)})
         finally:
             log.close()
+            ctrl_c.__exit__()
     from msk.report.metrics import run_metrics
     from msk.report.runlog import read_run_log
 
