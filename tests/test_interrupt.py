@@ -1,0 +1,42 @@
+"""Ctrl-C deferred to a loop's safe point."""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+
+import pytest
+
+from msk.interrupt import DeferredInterrupt
+
+
+def test_ctrl_c_is_raised_at_check_not_where_it_lands():
+    before = signal.getsignal(signal.SIGINT)
+    with DeferredInterrupt() as ctrl_c:
+        ctrl_c.check()                          # nothing pressed yet
+        os.kill(os.getpid(), signal.SIGINT)     # lands "inside a write": nothing happens there
+        assert ctrl_c.requested
+        with pytest.raises(KeyboardInterrupt):
+            ctrl_c.check()
+    assert signal.getsignal(signal.SIGINT) is before
+
+
+def test_a_second_ctrl_c_raises_at_once():
+    with DeferredInterrupt():
+        os.kill(os.getpid(), signal.SIGINT)
+        with pytest.raises(KeyboardInterrupt):  # the handler runs as soon as os.kill returns
+            os.kill(os.getpid(), signal.SIGINT)
+
+
+def test_outside_the_main_thread_it_does_nothing():
+    result = {}
+
+    def work():
+        with DeferredInterrupt() as ctrl_c:
+            result["installed"] = ctrl_c._installed
+
+    t = threading.Thread(target=work)
+    t.start()
+    t.join()
+    assert result == {"installed": False}
