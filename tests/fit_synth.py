@@ -226,16 +226,17 @@ def write_synthetic_session(path: str | Path, robot: Robot, duration: float = 12
 
 
 # ---- a random fitted-model stand-in ---------------------------------------------------------------------
-def random_model(robot, rng, hidden=8, layers=2, activation="tanh", domain_alphas=None) :  # type: ignore[no-untyped-def]
-    """A model with random polynomial and MLP parts that respects every muscle's joints."""
-    from msk.fit.fitting import _domain_grids, joint_layout
-    from msk.fit.model import FeatureMap, MLPStack, MuscleModel, total_degree_exponents
+def random_polynomial_base(robot, rng, layout, degree, decay=False):  # type: ignore[no-untyped-def]
+    """A random chart (reference quaternions), the total-degree monomials of ``degree`` and random
+    coefficients, every muscle's restricted to the joints it spans (``decay``: damped by 1 + degree);
+    returns (fmap, exponents, coef, input mask (m x n_inputs), span (m x nv))."""
+    from msk.fit.model import FeatureMap, total_degree_exponents
+
     sk = robot.skeleton
-    layout = joint_layout(robot)
     refs = [quat.normalize(np.array([1.0, *rng.normal(scale=0.2, size=3)])) for j in layout if j.is_spherical]
     fmap = FeatureMap(layout, sk.nq, sk.nv, np.array(refs).reshape(-1, 4))
     m = len(robot.muscles)
-    E = total_degree_exponents(fmap.n_chart, 3)
+    E = total_degree_exponents(fmap.n_chart, degree)
     coef = np.zeros((m, len(E)))
     fmask = np.zeros((m, fmap.n_inputs), bool)
     span = np.zeros((m, sk.nv), bool)
@@ -247,7 +248,19 @@ def random_model(robot, rng, hidden=8, layers=2, activation="tanh", domain_alpha
             fmask[i, fmap.input_columns(jn)] = True
             span[i, j.idx_v:j.idx_v + j.n_v] = True
         ok = np.all((E == 0) | cvars[None, :], axis=1)
-        coef[i, ok] = rng.normal(scale=0.01, size=ok.sum())
+        c = rng.normal(scale=0.01, size=ok.sum())
+        coef[i, ok] = c / (1.0 + E[ok].sum(axis=1)) if decay else c
+    return fmap, E, coef, fmask, span
+
+
+def random_model(robot, rng, hidden=8, layers=2, activation="tanh", domain_alphas=None) :  # type: ignore[no-untyped-def]
+    """A model with random polynomial and MLP parts that respects every muscle's joints."""
+    from msk.fit.fitting import _domain_grids, joint_layout
+    from msk.fit.model import MLPStack, MuscleModel
+    sk = robot.skeleton
+    layout = joint_layout(robot)
+    fmap, E, coef, fmask, span = random_polynomial_base(robot, rng, layout, 3)
+    m = len(robot.muscles)
     W = [rng.normal(size=(fmap.n_inputs, m, hidden)) * fmask.T[:, :, None]]
     b = [rng.normal(size=(m, hidden))]
     for _ in range(layers - 1):

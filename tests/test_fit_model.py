@@ -9,7 +9,7 @@ import warnings
 
 import numpy as np
 import pytest
-from fit_synth import random_model, random_poses
+from fit_synth import random_model, random_polynomial_base, random_poses
 
 from msk.errors import InputError
 from msk.fit.model import OutOfDomainWarning
@@ -124,26 +124,12 @@ def _structured_model(robot, rng, stacks, degree=3):
     muscle), ensemble copies, hidden sizes, activation).
     """
     from msk.fit.fitting import joint_layout
-    from msk.fit.model import FeatureMap, MLPStack, MuscleModel, total_degree_exponents
+    from msk.fit.model import MLPStack, MuscleModel
 
     sk = robot.skeleton
     layout = joint_layout(robot)
-    refs = [quat.normalize(np.array([1.0, *rng.normal(scale=0.2, size=3)])) for j in layout if j.is_spherical]
-    fmap = FeatureMap(layout, sk.nq, sk.nv, np.array(refs).reshape(-1, 4))
+    fmap, E, coef, fmask, span = random_polynomial_base(robot, rng, layout, degree, decay=True)
     m = len(robot.muscles)
-    E = total_degree_exponents(fmap.n_chart, degree)
-    coef = np.zeros((m, len(E)))
-    fmask = np.zeros((m, fmap.n_inputs), bool)
-    span = np.zeros((m, sk.nv), bool)
-    for i, mu in enumerate(robot.muscles):
-        cvars = np.zeros(fmap.n_chart, bool)
-        for jn in mu.joints:
-            j = fmap.joint(jn)
-            cvars[j.idx_c:j.idx_c + j.n_c] = True
-            fmask[i, fmap.input_columns(jn)] = True
-            span[i, j.idx_v:j.idx_v + j.n_v] = True
-        ok = np.all((E == 0) | cvars[None, :], axis=1)
-        coef[i, ok] = rng.normal(scale=0.01, size=ok.sum()) / (1.0 + E[ok].sum(axis=1))
     mlps = []
     for groups, copies, sizes, activation in stacks:
         o = max(len(g) for g in groups)
