@@ -797,26 +797,12 @@ class MuscleModel:
                 np.matmul(Eaug, W0, out=oK)
             else:
                 np.matmul(Eaug[:1], W0, out=o1)
-            if tanh:
-                np.tanh(h, out=h)
-                if jacobian:
-                    np.square(h, out=d)
-                    np.subtract(1.0, d, out=d)
-                    np.multiply(T, d, out=T)
-            else:
-                self._s_act(st, h, T, jacobian)
+            self._activate(tanh, st, h, T, d, jacobian)
             for W, b, v1, vK, h, T, d, _, _ in layers:
                 xin, xout = vK if jacobian else v1
                 np.matmul(xin, W, out=xout)
                 np.add(h, b, out=h)
-                if tanh:
-                    np.tanh(h, out=h)
-                    if jacobian:
-                        np.square(h, out=d)
-                        np.subtract(1.0, d, out=d)
-                        np.multiply(T, d, out=T)
-                else:
-                    self._s_act(st, h, T, jacobian)
+                self._activate(tanh, st, h, T, d, jacobian)
         if not jacobian:
             np.dot(Cm, mono, out=P0)
             return np.dot(left0, right0) + P0, np.empty(0)
@@ -826,6 +812,19 @@ class MuscleModel:
         if not lengths:
             return np.empty(0), L
         return np.dot(left0, right0) + P0, L
+
+    @staticmethod
+    def _activate(tanh: bool, st: MLPStack, h: Array, T: Array, d: Array, jacobian: bool) -> None:
+        """In place: h <- act(h) and, with ``jacobian``, the tangents T <- T * act'(pre-activation)
+        (tanh' = 1 - tanh^2, from the activated h)."""
+        if tanh:
+            np.tanh(h, out=h)
+            if jacobian:
+                np.square(h, out=d)
+                np.subtract(1.0, d, out=d)
+                np.multiply(T, d, out=T)
+        else:
+            MuscleModel._s_act(st, h, T, jacobian)
 
     @staticmethod
     def _s_act(st: MLPStack, h: Array, T: Array, jacobian: bool) -> None:
