@@ -175,7 +175,7 @@ class EmulatedEcus:
         mode = int(p[0])
         self.plant.configure_ecu(i, mode, p[1:])
         self.plant.setpoint[i] = 0.0
-        self._ctype[i] = pr.control_type(mode, p[1:]) if mode in pr.CONTROL_TYPES or mode == ll.MODE_DSC else 0
+        self._ctype[i] = pr.control_type(mode, p[1:])
 
     # ---- time -------------------------------------------------------------------------------------------
     def _inject(self, t1: float) -> None:

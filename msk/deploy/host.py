@@ -135,7 +135,6 @@ class CanBackend(Backend):
         self.force = np.full(m, np.nan)
         self.current = np.full(m, np.nan)
         self.voltage = np.full(m, np.nan)
-        self.state_code = np.zeros(m, dtype=np.int64)
         self._last_seen = np.full(m, -1, dtype=np.int64)
         self.alpha = sk.neutral()
         self.v = np.full(sk.nv, np.nan)
@@ -171,7 +170,7 @@ class CanBackend(Backend):
 
     def _drain(self, timeout: float = 0.0) -> None:
         """Handle every frame that has arrived (waiting up to ``timeout`` [s] for the first)."""
-        frame = self.bus.recv(timeout=timeout) if timeout > 0 else self.bus.recv(timeout=0.0)
+        frame = self.bus.recv(timeout=timeout)
         while frame is not None:
             if self.recorder is not None:
                 self.recorder.record(frame, self._t, rx=True)
@@ -191,13 +190,11 @@ class CanBackend(Backend):
             self.theta_dot[i] = v["ThetaDot"]
             f = float(v["Force"])
             self.force[i] = np.nan if f >= pr.FORCE_INVALID - 1e-9 else f
-            self.state_code[i] = int(v["State"])
             self._last_seen[i] = self._period
         elif d.name == "MuscleStatus":
             i = self._index.get(d.address)
             if i is None:
                 return
-            self.state_code[i] = int(v["State"])
             self.current[i] = v["Current"]
             self.voltage[i] = v["Voltage"]
             ack = int(v["Ack"])
@@ -224,7 +221,7 @@ class CanBackend(Backend):
             else:
                 self.v[j.idx_v:j.idx_v + 3] = [v["Wx"], v["Wy"], v["Wz"]] if valid else np.nan
 
-    def _await(self, ack: int, indices: list[int], what: str) -> list[int]:
+    def _await(self, ack: int, indices: list[int]) -> list[int]:
         """Wait up to ``reply_timeout`` for the MuscleStatus replies ``ack`` of ``indices``; the missing."""
         self.link.exchange()
         deadline = time.perf_counter() + self.reply_timeout
@@ -254,18 +251,18 @@ class CanBackend(Backend):
         for i in idx:
             for frame in self.proto.init_frames(self.addresses[i], int(mode[i]), gains[i]):
                 self._send(frame)
-        missing = self._await(pr.ACK_INIT, idx, "MuscleInit")
+        missing = self._await(pr.ACK_INIT, idx)
         if missing:
             self._bring_up_failed(missing, "MuscleInit")
         self._acks[pr.ACK_ON].clear()
         for i in idx:
             self._send(self.proto.encode("MuscleOn", self.addresses[i], {"Confirm": pr.CONFIRM}))
-        missing = self._await(pr.ACK_ON, idx, "MuscleOn")
+        missing = self._await(pr.ACK_ON, idx)
         if missing:
             self._bring_up_failed(missing, "MuscleOn")
         self._last_seen[:] = self._period
         for i in idx:
-            self._ctype[i] = pr.control_type(int(mode[i]), gains[i]) if int(mode[i]) != ll.MODE_OFF else 0
+            self._ctype[i] = pr.control_type(int(mode[i]), gains[i])
 
     def _bring_up_failed(self, missing: list[int], what: str) -> None:
         self._switch_off_all()
@@ -279,7 +276,7 @@ class CanBackend(Backend):
         self._acks[pr.ACK_OFF].clear()
         for a in self.addresses:
             self._send(self.proto.encode("MuscleOff", a, {"Confirm": pr.CONFIRM}))
-        missing = self._await(pr.ACK_OFF, list(range(self.m)), "MuscleOff")
+        missing = self._await(pr.ACK_OFF, list(range(self.m)))
         self.off_acknowledged = [self.robot.muscles[i].name for i in range(self.m) if i not in missing]
         return missing
 

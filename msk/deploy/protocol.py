@@ -50,7 +50,10 @@ def muscle_address(node: int, channel: int) -> int:
 
 
 def control_type(mode: int, gains: np.ndarray) -> int:
-    """MuscleCommand.ControlType for a muscle running ``mode`` with ``gains`` (G,)."""
+    """MuscleCommand.ControlType for a muscle running ``mode`` with ``gains`` (G,); 0 for MODE_OFF, which
+    takes no commands."""
+    if mode == ll.MODE_OFF:
+        return 0
     if mode == ll.MODE_DSC:
         return DSC_LOCAL if gains[G_LOCAL] != 0.0 else DSC_FFW
     if mode not in CONTROL_TYPES:

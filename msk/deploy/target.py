@@ -48,7 +48,7 @@ def can_backend(robot: Robot, opts: CanOptions, plant: PlantOptions | None = Non
     plant = plant or PlantOptions()
     if opts.realtime and not opts.emulate_ecus:
         raise InputError("--realtime applies to --emulate-ecus (on a robot the bus always runs in real time)")
-    robot_addresses(robot)  # every node must be addressable before anything is opened
+    addresses = robot_addresses(robot)  # every node must be addressable before anything is opened
     bus = open_bus(opts.interface, opts.channel, opts.bitrate)
     opened = [bus]
     try:
@@ -62,7 +62,7 @@ def can_backend(robot: Robot, opts: CanOptions, plant: PlantOptions | None = Non
             gbus = open_bus(opts.interface, opts.channel, opts.bitrate)
             opened.append(gbus)
             proto = Protocol()
-            known = [(m.frame_id | a, m.length) for m in proto.db.messages for a in (robot_addresses(robot) or [0])]
+            known = [(m.frame_id | a, m.length) for m in proto.db.messages for a in addresses]
             garbage = GarbageSource(gbus, np.random.default_rng([seed, 4]), known)
         return CanBackend(robot, bus, link, host_period, plant.ecu_period, injections, opts.can_log,
                           opts.reply_timeout, garbage)
