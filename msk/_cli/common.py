@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -57,10 +58,16 @@ def show_progress(json_mode: bool) -> bool:
     return (not json_mode) and err.is_terminal
 
 
+#: The task fields a column template names, e.g. ``{task.fields[rows]}``.
+_FIELD = re.compile(r"\{task\.fields\[(\w+)\]")
+
+
 @contextmanager
 def progress_bar(enabled: bool, description: str, total: float, unit_fields: str = "") -> Iterator[Any]:
     """A rich progress bar on stderr, or a no-op object when ``enabled`` is False.
 
+    ``unit_fields`` is a rich column template such as ``"{task.fields[rows]} rows"``; every field it names
+    starts as an empty string, so the bar can be drawn before the first ``update`` sets it.
     Yields an object with ``update(completed=..., **fields)``.
     """
     if not enabled:
@@ -76,7 +83,8 @@ def progress_bar(enabled: bool, description: str, total: float, unit_fields: str
     if unit_fields:
         columns.append(TextColumn(unit_fields))
     with Progress(*columns, console=err, transient=False) as prog:
-        task = prog.add_task(description, total=total)
+        initial = {name: "" for name in _FIELD.findall(unit_fields)}
+        task = prog.add_task(description, total=total, **initial)
 
         class _Bar:
             def update(self, completed: float | None = None, **fields: Any) -> None:
