@@ -44,10 +44,10 @@ def main() -> None:
     from fit_synth import exact_paths, write_synthetic_session
 
     from msk import load_robot
-    from msk.collect.session import read_session
     from msk.fit.fitting import FitSettings, fit_muscle_model
     from msk.fit.metrics import jacobian_errors
     from msk.fit.mlp import MLPSettings
+    from msk.io.session import read_session
 
     robot = load_robot(a.robot)
     with tempfile.TemporaryDirectory() as tmp:
@@ -106,8 +106,8 @@ def time_model(a: argparse.Namespace) -> None:
     from fit_synth import random_poses
 
     from msk import load_robot
-    from msk.collect.session import read_session
     from msk.fit import load_muscle_model
+    from msk.io.session import read_session
 
     mm = load_muscle_model(a.model)
     robot = load_robot(mm.robot_name)

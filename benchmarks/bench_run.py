@@ -16,8 +16,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+from msk.app.run import RunConfig, prepare_run  # noqa: E402
 from msk.control.controller import HostState  # noqa: E402
-from msk.control.runner import RunConfig, prepare_run  # noqa: E402
 
 
 def main() -> None:

@@ -19,7 +19,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from msk import load_robot  # noqa: E402
-from msk.control import low_level as ll  # noqa: E402
+from msk.control.gains import default_ecu_gains  # noqa: E402
+from msk.ecu import low_level as ll  # noqa: E402
 
 
 def plant_only(robot, seconds: float) -> float:
@@ -27,7 +28,7 @@ def plant_only(robot, seconds: float) -> float:
 
     be = SimBackend(robot, seed=0)
     be.start(forces=2.0)
-    be.configure(ll.MODE_FORCE_SS, ll.ecu_gains(robot))
+    be.configure(ll.MODE_FORCE_SS, default_ecu_gains(robot))
     be.command(np.full(len(robot.muscles), 2.0))
     for _ in range(20):  # warm-up (numba compile cache load)
         be.step()
@@ -41,8 +42,8 @@ def plant_only(robot, seconds: float) -> float:
 
 
 def collect(robot, seconds: float) -> float:
-    from msk.collect.recorder import record_session
-    from msk.collect.workspace import Workspace
+    from msk.app.collect import record_session
+    from msk.model.workspace import Workspace
     from msk.sim.backend import SimBackend
     from msk.sim.hand import WorkspaceHand
 

@@ -25,9 +25,9 @@ def main() -> None:
     a = ap.parse_args()
 
     from msk import load_robot
-    from msk.collect.session import read_session
     from msk.fit import load_muscle_model
     from msk.fit.metrics import jacobian_errors
+    from msk.io.session import read_session
     from msk.model.path import MusclePaths
 
     robot = load_robot(a.robot)

@@ -11,7 +11,7 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from msk.control.runner import RunConfig, execute_run
+from msk.app.run import RunConfig, execute_run
 
 # controller, friction, force sensor, thesis (mean dv, mean dq) for the 1st and 2nd run
 ROWS = [

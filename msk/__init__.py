@@ -11,7 +11,7 @@ from pathlib import Path as _Path
 if "NUMBA_CACHE_DIR" not in _os.environ and not _os.access(_Path(__file__).parent, _os.W_OK):
     _os.environ["NUMBA_CACHE_DIR"] = str(_Path.home() / ".cache" / "msk" / "numba")
 
-from msk.errors import MskError  # noqa: E402
+from msk.core.errors import MskError  # noqa: E402
 from msk.model.robot import load_robot  # noqa: E402
 
 __version__ = "0.1.0"

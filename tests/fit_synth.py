@@ -181,7 +181,7 @@ def write_synthetic_session(path: str | Path, robot: Robot, duration: float = 12
                             joint_noise: bool = True, paths=None,
                             l0: float = 0.35) -> dict:  # type: ignore[no-untyped-def]
     """Write a session/1 file; returns the ground truth (t, alpha_true, lengths, force) as a dict."""
-    from msk.collect.session import SessionWriter
+    from msk.io.session import SessionWriter
 
     rng = np.random.default_rng(seed)
     alpha = trajectory(robot, duration, rate, rng)

@@ -12,7 +12,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from msk import load_robot
-from msk.collect.session import read_session
+from msk.io.session import read_session
 
 MSK = [sys.executable, "-m", "msk.cli"]
 

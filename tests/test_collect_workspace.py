@@ -3,8 +3,8 @@
 import numpy as np
 
 from msk import load_robot
-from msk.collect.workspace import Workspace, swing_twist
 from msk.model import quaternion as quat
+from msk.model.workspace import Workspace, swing_twist
 
 
 def test_swing_twist_recovers_its_parts():

@@ -5,10 +5,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from msk.control import low_level as ll
+from msk.app.run import RunConfig, execute_run
 from msk.control.controller import REGISTRY, ControlContext, HostState, make_controller
-from msk.control.runner import RunConfig, execute_run
-from msk.errors import InputError
+from msk.control.gains import default_ecu_gains
+from msk.core.errors import InputError
+from msk.ecu import low_level as ll
 
 SHORT = str(Path(__file__).parent / "data" / "sphere5_short.toml")
 
@@ -44,8 +45,8 @@ def test_unknown_controller_lists_the_valid_ones():
 def _lyapunov_run(tmp_path):
     """DSC regulating sphere5 back to rest from a tilted start with perfect models: no friction, ideal
     sensors, the exact path model, host period = ECU period (the quasi-continuous control of Section 6.2.2)."""
-    from msk.control.params import load_control_params
     from msk.control.trajectory import load_trajectory
+    from msk.io.control_toml import load_control_params
     from msk.model import load_robot
     from msk.model import quaternion as quat
     from msk.model.path import MusclePaths
@@ -67,7 +68,7 @@ def _lyapunov_run(tmp_path):
     ref = traj.generator(1e-3).at(0)          # the rest pose, held: regulation
     ref = type(ref)(ref.k, ref.t, ref.rep, traj.start, np.zeros(3), np.zeros(3), traj.start)
     V, bound = [], []
-    from msk.control.dsc_ecu import X_S1, X_S2
+    from msk.ecu.dsc_ecu import X_S1, X_S2
 
     for _ in range(1500):
         st = HostState(meas.t, sk.normalize(meas.alpha), meas.v, meas.theta, meas.theta_dot, meas.force)
@@ -118,7 +119,7 @@ def test_ecu_gain_layout_is_complete():
     from msk.model import load_robot
 
     robot = load_robot("anthrob")
-    g = ll.ecu_gains(robot)
+    g = default_ecu_gains(robot)
     assert g.shape == (11, ll.G)
     assert np.all(g[:, ll.G_VLIM] == 12.0)
     np.testing.assert_allclose(g[:, ll.G_FMAX], [50, 50, 50, 50, 50, 90, 90, 80, 170, 80, 50])

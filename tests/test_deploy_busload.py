@@ -6,9 +6,9 @@ import json
 
 import pytest
 
+from msk.core.errors import InputError
 from msk.deploy.busload import WARN_LOAD, bus_load, eq31
 from msk.deploy.protocol import frame_bits
-from msk.errors import InputError
 
 
 def test_eq31_for_50_muscles_is_680_kbit():

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from msk.deploy.ecu_state import ERROR_HARDWARE, ERROR_HEARTBEAT, ERROR_PROTOCOL, EcuState, EcuStateMachine
+from msk.ecu.state import ERROR_HARDWARE, ERROR_HEARTBEAT, ERROR_PROTOCOL, EcuState, EcuStateMachine
 
 S = EcuState
 
@@ -44,7 +44,7 @@ MESSAGES = {
     "heartbeat": lambda f: f.heartbeat(0.1),
 }
 
-# the table of msk/deploy/ecu_state.py (and docs/can.md): state after each message in each state
+# the table of msk/ecu/state.py (and docs/can.md): state after each message in each state
 EXPECTED = {
     S.UNINITIALIZED: {"init-first": S.INITIALIZE, "init-middle": S.ERROR, "init-last": S.ERROR, "on": S.ERROR,
                       "off": S.UNINITIALIZED, "command": S.ERROR, "heartbeat": S.UNINITIALIZED},

@@ -9,10 +9,11 @@ import can
 import numpy as np
 import pytest
 
-from msk.control import low_level as ll
+from msk.control.gains import default_ecu_gains
 from msk.deploy import protocol as pr
-from msk.deploy.ecu_state import EcuState
 from msk.deploy.emulator import EmulatedEcus
+from msk.ecu import low_level as ll
+from msk.ecu.state import EcuState
 
 _channels = itertools.count()
 
@@ -38,7 +39,7 @@ def _replies(host, proto):
 
 def _bring_up(em, host, proto, i=0, mode=ll.MODE_FORCE_SS, gains=None):
     a = em.addresses[i]
-    gains = ll.ecu_gains(em.robot)[i] if gains is None else gains
+    gains = default_ecu_gains(em.robot)[i] if gains is None else gains
     host.send(proto.encode("HeartBeat", 0, {"Counter": 0}))
     for f in proto.init_frames(a, mode, gains):
         host.send(f)
@@ -57,7 +58,7 @@ def test_place_sends_the_joint_samples_and_nothing_else(rig):
 
 def test_init_on_command_executes_the_loaded_law(rig):
     em, host, proto = rig
-    gains = ll.ecu_gains(em.robot)[0]
+    gains = default_ecu_gains(em.robot)[0]
     init, on = _bring_up(em, host, proto, gains=gains)
     assert len(init) == 1 and init[0].values["Ack"] == pr.ACK_INIT and init[0].values["State"] == 2
     assert init[0].values["InitCount"] == pr.INIT_COUNT

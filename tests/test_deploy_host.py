@@ -11,12 +11,12 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from msk.control.faults import Injection
-from msk.control.runner import Guard, RunConfig, prepare_run, run_controller
+from msk.app.run import Guard, RunConfig, prepare_run, run_controller
+from msk.backend.faults import Injection
+from msk.core.errors import FaultError, InputError
 from msk.deploy.bus import BusError
-from msk.deploy.ecu_state import HEARTBEAT_TIMEOUT, EcuState
 from msk.deploy.target import CanOptions, can_backend
-from msk.errors import FaultError, InputError
+from msk.ecu.state import HEARTBEAT_TIMEOUT, EcuState
 
 SHORT = str(Path(__file__).parent / "data" / "sphere5_short.toml")
 _channels = itertools.count()
@@ -177,9 +177,10 @@ def test_bring_up_with_one_dead_ecu(sphere5):
 def test_a_non_finite_command_is_not_sent(sphere5):
     with can_backend(sphere5, CanOptions(channel=_channel(), emulate_ecus=True)) as be:
         be.start()
-        from msk.control.low_level import MODE_FORCE_SS, ecu_gains
+        from msk.control.gains import default_ecu_gains
+        from msk.ecu.layout import MODE_FORCE_SS
 
-        be.configure(MODE_FORCE_SS, ecu_gains(sphere5))
+        be.configure(MODE_FORCE_SS, default_ecu_gains(sphere5))
         be.command(np.full(5, 3.0))
         be.step()
         n = be.link.emulator.commands

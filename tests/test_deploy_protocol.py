@@ -7,10 +7,10 @@ import cantools
 import numpy as np
 import pytest
 
-from msk.control import low_level as ll
-from msk.control.dsc_ecu import G_LOCAL, S_FFW, S_LB, S_RATE, S_SEQ
 from msk.deploy import protocol as pr
 from msk.deploy.dbc import robot_dbc
+from msk.ecu import low_level as ll
+from msk.ecu.dsc_ecu import G_LOCAL, S_FFW, S_LB, S_RATE, S_SEQ
 
 
 @pytest.fixture(scope="module")

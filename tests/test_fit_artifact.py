@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from fit_synth import random_model, random_poses
 
-from msk.errors import DataFileError
+from msk.core.errors import DataFileError
 from msk.fit import load_muscle_model
-from msk.fit.artifact import SCHEMA, save_model
+from msk.fit.model_file import SCHEMA, save_model
 
 
 @pytest.fixture

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from fit_synth import write_synthetic_session
 
-from msk.collect.session import read_session
-from msk.errors import DataFileError, InputError
+from msk.core.errors import DataFileError, InputError
 from msk.fit.dataset import blocked_split, build_dataset, measured_lengths
+from msk.io.session import read_session
 
 
 @pytest.fixture(scope="module")

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from fit_synth import exact_paths, write_synthetic_session
 
-from msk.collect.session import read_session
 from msk.fit.fitting import FitSettings, fit_muscle_model
 from msk.fit.metrics import jacobian_errors
 from msk.fit.mlp import MLPSettings
+from msk.io.session import read_session
 
 FAST = FitSettings(ensemble=1, mlp=MLPSettings(hidden=16, epochs=25, batch=1024, threads=1))
 

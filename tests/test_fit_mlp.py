@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from msk.errors import InputError
+from msk.core.errors import InputError
 from msk.fit.mlp import MLPSettings, train_mlp_stack
 from msk.fit.model import MLPStack
 

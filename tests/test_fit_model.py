@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from fit_synth import random_model, random_polynomial_base, random_poses
 
-from msk.errors import InputError
+from msk.core.errors import InputError
 from msk.fit.model import OutOfDomainWarning
 from msk.model import quaternion as quat
 
@@ -104,7 +104,7 @@ def test_in_domain_and_warning_once(anthrob):
 
 
 def test_loading_and_evaluating_does_not_import_torch(anthrob, tmp_path):
-    from msk.fit.artifact import save_model
+    from msk.fit.model_file import save_model
 
     mm = random_model(anthrob, np.random.default_rng(10))
     save_model(mm, tmp_path / "m")

@@ -13,7 +13,7 @@ import scipy.signal
 from msk import load_robot
 from msk.control import force_design as fd
 from msk.control import step_response as sr
-from msk.errors import DesignError
+from msk.core.errors import DesignError
 from msk.model.spring import Spring
 
 T = 1e-3

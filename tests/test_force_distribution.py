@@ -15,7 +15,7 @@ from msk.control.force_distribution import (
     build_force_problem,
     solve_force_distribution,
 )
-from msk.errors import FaultError, InputError
+from msk.core.errors import FaultError, InputError
 
 M, NV = 11, 4  # the Anthrob: 11 muscles, 4 DoF
 

@@ -8,7 +8,7 @@ import threading
 
 import pytest
 
-from msk.interrupt import DeferredInterrupt
+from msk.core.interrupt import DeferredInterrupt
 
 
 def test_ctrl_c_is_raised_at_check_not_where_it_lands():

@@ -8,8 +8,8 @@ import pytest
 
 from msk import load_robot
 from msk.control.observer import HighGainObserver
-from msk.control.params import load_control_params
-from msk.errors import FaultError, InputError
+from msk.core.errors import FaultError, InputError
+from msk.io.control_toml import load_control_params
 from msk.model import quaternion as quat
 
 DT = 5e-3          # host period [s]

@@ -1,4 +1,4 @@
-"""Contracts of msk.control.params: typed, expanded control.toml; overrides; errors naming file and field."""
+"""Contracts of msk.io.control_toml: typed, expanded control.toml; overrides; errors naming file and field."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from msk.control.params import load_control_params, parse_overrides, resolve_override_key
-from msk.errors import DataFileError, InputError, MskError
+from msk.core.errors import DataFileError, InputError, MskError
+from msk.io.control_toml import load_control_params, parse_overrides, resolve_override_key
 
 
 def write(tmp_path: Path, text: str, name: str = "control.toml") -> Path:

@@ -16,7 +16,7 @@ import pytest
 from numba import njit
 from scipy.optimize import minimize
 
-from msk.errors import InputError
+from msk.core.errors import InputError
 from msk.model import quaternion as quat
 from msk.model.path import INSIDE, STRAIGHT, WRAPPED, MusclePaths, check_paths
 from msk.model.robot import Anchor, load_robot

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from msk import load_robot
-from msk.control.params import load_control_params
 from msk.control.rbf import (
     RbfBank,
     RbfLayout,
@@ -14,7 +13,8 @@ from msk.control.rbf import (
     log_spaced_centres,
     widths_from_spacing,
 )
-from msk.errors import FaultError, InputError
+from msk.core.errors import FaultError, InputError
+from msk.io.control_toml import load_control_params
 from msk.model.friction import JointFriction
 
 DT = 5e-3  # host period [s]

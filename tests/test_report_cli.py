@@ -20,9 +20,9 @@ from typer.testing import CliRunner
 
 from msk import load_robot
 from msk.cli import app
-from msk.collect.session import SessionWriter
+from msk.io.runlog import read_run_log
+from msk.io.session import SessionWriter
 from msk.report.metrics import METRIC_KEYS, run_metrics
-from msk.report.runlog import read_run_log
 
 
 @pytest.fixture(scope="module")

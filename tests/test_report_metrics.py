@@ -1,7 +1,7 @@
 """msk.report.metrics against hand-computed figures of small synthetic run/1 logs.
 
 ``make_run_log`` writes a run/1 log of a shipped robot with ParquetLog and the column helpers of
-msk.report.runlog, with a *known* error: the measured quaternion is the reference rotated by a constant
+msk.io.runlog, with a *known* error: the measured quaternion is the reference rotated by a constant
 angle ``delta`` per repetition, the velocity error is a constant vector, forces miss their references by
 a constant offset.  The other report tests import it from here.
 """
@@ -16,8 +16,9 @@ import pandas as pd
 import pytest
 
 from msk import load_robot
-from msk.collect.writer import ParquetLog
-from msk.errors import DataFileError, InputError
+from msk.core.errors import DataFileError, InputError
+from msk.io.parquet import ParquetLog
+from msk.io.runlog import joints_metadata, read_run_log, run_columns
 from msk.model import quaternion as qa
 from msk.report.metrics import (
     METRIC_KEYS,
@@ -31,7 +32,6 @@ from msk.report.metrics import (
     summarize_run,
     timing,
 )
-from msk.report.runlog import joints_metadata, read_run_log, run_columns
 
 AXIS = np.array([math.cos(math.pi / 6), math.sin(math.pi / 6), 0.0])  # the sphere5 step axis (Fig. 6.3)
 

@@ -17,7 +17,7 @@ import pytest
 from conftest import random_alpha
 from scipy.spatial.transform import Rotation
 
-from msk.errors import RobotDescriptionError
+from msk.core.errors import RobotDescriptionError
 from msk.model.rlmdl import load_rlmdl
 from msk.model.skeleton import Skeleton
 

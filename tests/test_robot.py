@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from msk import load_robot
-from msk.errors import InputError, RobotDescriptionError
+from msk.core.errors import InputError, RobotDescriptionError
 
 ANTHROB_FORCE_MAX = [50, 50, 50, 50, 50, 90, 90, 80, 170, 80, 50]  # Table B.8 footnote, Table B.2 order
 

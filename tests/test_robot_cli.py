@@ -116,7 +116,7 @@ def test_clirunner_sees_the_library_error(tmp_robot):
     """typer's CliRunner bypasses main(): the MskError itself reaches it (what --debug shows)."""
     from typer.testing import CliRunner
 
-    from msk.errors import RobotDescriptionError
+    from msk.core.errors import RobotDescriptionError
 
     result = CliRunner().invoke(app, ["robot", "check", str(tmp_robot(BROKEN_STIFFNESS))])
     assert isinstance(result.exception, RobotDescriptionError)

@@ -5,7 +5,8 @@ import pinocchio as pin
 import pytest
 
 from msk import load_robot
-from msk.control import low_level as ll
+from msk.control.gains import default_ecu_gains
+from msk.ecu import low_level as ll
 from msk.sim.dynamics import body_inertias, mass_matrix_and_bias
 from msk.sim.plant import Plant, PlantOptions
 from msk.sim.tree import tree_from_skeleton
@@ -40,7 +41,7 @@ def test_compiled_and_pinocchio_paths_give_the_same_run():
         a = robot.skeleton.neutral()
         a[-1] = 0.6
         p.reset(a, forces=3.0)
-        p.configure_ecus(ll.MODE_FORCE_SS, ll.ecu_gains(robot))
+        p.configure_ecus(ll.MODE_FORCE_SS, default_ecu_gains(robot))
         p.setpoint[:, 0] = np.linspace(2.0, 12.0, 11)
         p.enabled[:] = True
         rec = p.run_ticks(1000)

@@ -7,8 +7,9 @@ import pytest
 from scipy.optimize import nnls
 
 from msk import load_robot
-from msk.control import low_level as ll
-from msk.errors import FaultError
+from msk.control.gains import default_ecu_gains
+from msk.core.errors import FaultError
+from msk.ecu import low_level as ll
 from msk.model.actuator import holding_voltage
 from msk.model.path import MusclePaths
 from msk.sim.plant import Plant, PlantOptions
@@ -104,9 +105,8 @@ def test_holds_a_pose_against_gravity_with_inverse_statics(anthrob):
     assert res < 1e-6
     np.testing.assert_allclose(-L.T @ f, tau_g, atol=1e-6)
     p.reset(a, forces=f)
-    from msk.control.low_level import ecu_gains
 
-    p.configure_ecus(ll.MODE_POSITION, ecu_gains(anthrob))
+    p.configure_ecus(ll.MODE_POSITION, default_ecu_gains(anthrob))
     p.setpoint[:, 0] = p.state.theta
     p.enabled[:] = True
     dev = []
@@ -122,7 +122,7 @@ def test_same_seed_same_result(anthrob):
     def run(seed):
         be = SimBackend(anthrob, seed=seed)
         be.start(forces=2.0)
-        be.configure(ll.MODE_FORCE_SS, ll.ecu_gains(anthrob))
+        be.configure(ll.MODE_FORCE_SS, default_ecu_gains(anthrob))
         be.command(np.full(11, 2.0))
         out = [np.concatenate([m.alpha, m.force, m.theta]) for m in (be.step() for _ in range(40))]
         be.shutdown()

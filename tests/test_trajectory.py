@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from msk.control.params import load_control_params
 from msk.control.trajectory import available_trajectories, default_trajectory, load_trajectory
-from msk.errors import DataFileError, InputError
+from msk.core.errors import DataFileError, InputError
+from msk.io.control_toml import load_control_params
 from msk.model import quaternion as quat
 
 DT = 5e-3

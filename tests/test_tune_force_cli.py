@@ -14,7 +14,7 @@ import pytest
 
 from msk.cli import app
 from msk.control.gains import default_gains, load_gains
-from msk.errors import DataFileError
+from msk.core.errors import DataFileError
 from msk.model.robot import load_robot, shipped_robots_dir
 
 

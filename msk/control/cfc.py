@@ -7,8 +7,8 @@ from typing import Any
 
 import numpy as np
 
-from msk.control import low_level as ll
 from msk.control.controller import Command, ControlContext, Controller, HostState
+from msk.ecu import low_level as ll
 
 
 class ComputedForceControl(Controller):

@@ -8,9 +8,9 @@ from typing import Any
 
 import numpy as np
 
-from msk.control import low_level as ll
 from msk.control.cfc import ComputedForceControl
 from msk.control.controller import Command, HostState
+from msk.ecu import low_level as ll
 
 
 class ComputedMotorPosition(ComputedForceControl):

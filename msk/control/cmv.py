@@ -7,9 +7,9 @@ from typing import Any
 
 import numpy as np
 
-from msk.control import low_level as ll
 from msk.control.controller import Command, ControlContext, Controller, HostState
-from msk.errors import InputError
+from msk.core.errors import InputError
+from msk.ecu import low_level as ll
 
 
 class ComputedMotorVelocity(Controller):

@@ -1,7 +1,7 @@
 """The one shape of every high-level controller, and the registry that finds them by name.
 
 A controller has two parts (thesis Section 3.5, 6.1.4): the low-level law every muscle's ECU runs at 1 kHz
-(``low_level_mode`` + :meth:`ecu_gains`, see :mod:`msk.control.low_level`) and the high-level step the host
+(``low_level_mode`` + :meth:`ecu_gains`, see :mod:`msk.ecu.low_level`) and the high-level step the host
 runs every 5 ms (:meth:`step`), which turns the host's state estimate and the reference into per-muscle
 setpoints.  Adding a controller is adding a file with a subclass and a line in :data:`REGISTRY`.
 """
@@ -15,10 +15,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from msk.control import low_level as ll
 from msk.control.force_distribution import ForceDistributor
-from msk.control.params import ControlParams
-from msk.errors import InputError
+from msk.core.errors import InputError
+from msk.ecu import low_level as ll
+from msk.io.control_toml import ControlParams
 from msk.model.robot import Robot
 
 
@@ -90,7 +90,12 @@ class Controller(ABC):
 
     def ecu_gains(self) -> np.ndarray:
         """The (m x G) parameters of the low-level law (default: the force/position laws of tune-force)."""
-        return ll.ecu_gains(self.robot, self.ctx.gains)
+        from msk.control.gains import default_ecu_gains
+        from msk.ecu.gainset import ecu_gains
+
+        if self.ctx.gains is None:
+            return default_ecu_gains(self.robot)
+        return ecu_gains(self.robot, self.ctx.gains)
 
     def reset(self, state: HostState) -> None:  # noqa: B027 - optional hook, most controllers keep no state
         """Called once before the first step."""

@@ -1,5 +1,5 @@
 """Dynamic surface control (thesis Section 6.2): phi_1 on the host, the filters and phi_2, phi_3 on the
-ECUs (:mod:`msk.control.dsc_ecu`), the feed-forward of Eq. 6.44 sent from the host."""
+ECUs (:mod:`msk.ecu.dsc_ecu`), the feed-forward of Eq. 6.44 sent from the host."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ from typing import Any
 
 import numpy as np
 
-from msk.control import low_level as ll
 from msk.control.controller import Command, ControlContext, Controller, HostState
-from msk.control.dsc_ecu import S_FFW, S_LB, S_RATE, S_SEQ, dsc_gains
+from msk.ecu import low_level as ll
+from msk.ecu.dsc_ecu import S_FFW, S_LB, S_RATE, S_SEQ, dsc_gains
 
 
 class DynamicSurfaceControl(Controller):

@@ -32,7 +32,7 @@ import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from msk.control import step_response as sr
-from msk.errors import DesignError
+from msk.core.errors import DesignError
 from msk.model.actuator import Actuator, holding_voltage, muscle_state_space
 from msk.model.robot import Muscle
 from msk.model.spring import Spring

@@ -39,8 +39,8 @@ import qpsolvers
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import lsq_linear
 
-from msk._arrays import frozen as _ro
-from msk.errors import FaultError, InputError
+from msk.core.arrays import frozen as _ro
+from msk.core.errors import FaultError, InputError
 
 if TYPE_CHECKING:
     from msk.model.robot import Robot

@@ -29,8 +29,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from msk._arrays import readonly as _ro
-from msk.errors import DataFileError, InputError, RobotDescriptionError
+from msk.core.arrays import readonly as _ro
+from msk.core.errors import DataFileError, InputError, RobotDescriptionError
+from msk.ecu.gainset import GainSet, MuscleGains, ecu_gains
 from msk.model.robot import Muscle, Robot, load_robot
 
 Array = NDArray[np.float64]
@@ -154,102 +155,6 @@ def force_control_settings(robot: Robot,
     return out
 
 
-# ------------------------------------------------------------------------------------------------ gains
-@dataclass(frozen=True)
-class MuscleGains:
-    """One muscle's ECU gains (laws in the module docstring).
-
-    ``k`` (3,) = (k_i [V/A], k_w [V s/rad], k_f [V/N]) and ``V`` [V/N]: discrete state feedback;
-    ``pd_kp`` [V/N], ``pd_kd`` [V s/N], ``pd_ff`` [V/N]: PD force baseline with the Eq. 5.5 feed-forward;
-    ``position_kp`` [V/rad], ``position_kd`` [V s/rad], ``position_ff`` [V/N]: actuator position PD;
-    ``voltage_limit`` [V]; the design: ``zeta``, ``omega`` [rad/s], ``pole3`` [rad/s], ``poles`` [rad/s],
-    ``poles_discrete``, ``operating_force`` [N], ``stiffness`` [N/m].
-    """
-
-    name: str
-    k: Array
-    V: float
-    pd_kp: float
-    pd_kd: float
-    pd_ff: float
-    position_kp: float
-    position_kd: float
-    position_ff: float
-    voltage_limit: float
-    zeta: float
-    omega: float
-    pole3: float
-    poles: NDArray[np.complex128]
-    poles_discrete: NDArray[np.complex128]
-    operating_force: float
-    stiffness: float
-
-
-@dataclass(frozen=True)
-class GainSet:
-    """The ECU gains of every muscle of a robot, in robot.toml order, for ECU period ``period`` [s].
-
-    Per-muscle entries are in :attr:`muscles`; the array properties stack them (rows in robot.toml order,
-    read-only) for vectorised or compiled use: ``k`` (m, 3), ``V``, ``pd_kp``, ``pd_kd``, ``pd_ff``,
-    ``position_kp``, ``position_kd``, ``position_ff``, ``voltage_limit`` (m,).
-    ``source`` says where the gains come from (a file path, or the robot's control.toml defaults).
-    """
-
-    robot: str
-    period: float
-    muscles: tuple[MuscleGains, ...]
-    source: str = ""
-
-    @property
-    def names(self) -> list[str]:
-        return [g.name for g in self.muscles]
-
-    def muscle(self, name: str) -> MuscleGains:
-        for g in self.muscles:
-            if g.name == name:
-                return g
-        raise InputError(f"no gains for muscle {name!r}; the gain set has {', '.join(self.names)}")
-
-    def _stack(self, attr: str) -> Array:
-        return _ro([getattr(g, attr) for g in self.muscles])
-
-    @property
-    def k(self) -> Array:
-        return _ro(np.array([g.k for g in self.muscles]).reshape(len(self.muscles), 3))
-
-    @property
-    def V(self) -> Array:
-        return self._stack("V")
-
-    @property
-    def pd_kp(self) -> Array:
-        return self._stack("pd_kp")
-
-    @property
-    def pd_kd(self) -> Array:
-        return self._stack("pd_kd")
-
-    @property
-    def pd_ff(self) -> Array:
-        return self._stack("pd_ff")
-
-    @property
-    def position_kp(self) -> Array:
-        return self._stack("position_kp")
-
-    @property
-    def position_kd(self) -> Array:
-        return self._stack("position_kd")
-
-    @property
-    def position_ff(self) -> Array:
-        return self._stack("position_ff")
-
-    @property
-    def voltage_limit(self) -> Array:
-        return self._stack("voltage_limit")
-
-
 def muscle_gains(design: Any, muscle: Muscle) -> MuscleGains:
     """The :class:`MuscleGains` of a solved :class:`~msk.control.force_design.ForceDesign`."""
     sf = design.state_feedback
@@ -273,7 +178,7 @@ def design_robot(robot: Robot | str | Path, muscles: list[str] | None = None, *,
     instead of the robot's control.toml.  ``steps`` simulates the step responses of Fig. 5.3 (and checks the
     saturation warning); without it only what the gains need is simulated.  Returns the list of
     :class:`~msk.control.force_design.ForceDesign`.  Raises :class:`InputError` for an unknown muscle and
-    :class:`~msk.errors.DesignError` for an infeasible design.
+    :class:`~msk.core.errors.DesignError` for an infeasible design.
     """
     from msk.control.force_design import PoleSpec, build_force_design, solve_force_design
 
@@ -318,6 +223,11 @@ def default_gains(robot: Robot | str | Path, control: str | Path | None = None) 
     r = robot if isinstance(robot, Robot) else load_robot(robot)
     src = control if control is not None else r.file("control.toml")
     return gain_set(r, design_robot(r, steps=False, control=control), source=f"defaults of {src}")
+
+
+def default_ecu_gains(robot: Robot, control: str | Path | None = None) -> NDArray[np.float64]:
+    """The (m x G) ECU gain array of :func:`default_gains` (:func:`msk.ecu.gainset.ecu_gains`)."""
+    return ecu_gains(robot, default_gains(robot, control))
 
 
 # ------------------------------------------------------------------------------------------------- TOML

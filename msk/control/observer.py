@@ -39,11 +39,11 @@ from typing import TYPE_CHECKING, TypeVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from msk._arrays import frozen as _ro
-from msk.errors import FaultError, InputError
+from msk.core.arrays import frozen as _ro
+from msk.core.errors import FaultError, InputError
 
 if TYPE_CHECKING:
-    from msk.control.params import ObserverParams
+    from msk.io.control_toml import ObserverParams
     from msk.model.skeleton import Skeleton
 
 Array = NDArray[np.float64]
@@ -113,7 +113,7 @@ class HighGainObserver:
 
     @classmethod
     def from_params(cls, skeleton: Skeleton, params: ObserverParams, dt: float) -> HighGainObserver:
-        """The observer of control.toml ``[observer]`` (:attr:`msk.control.params.ControlParams.observer`)."""
+        """The observer of control.toml ``[observer]`` (:attr:`msk.io.control_toml.ControlParams.observer`)."""
         return cls(skeleton, params.h1, params.h2, dt, params.joints, params.mode, dict(params.latency))
 
     @property

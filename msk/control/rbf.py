@@ -24,10 +24,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from msk.errors import FaultError, InputError
+from msk.core.errors import FaultError, InputError
 
 if TYPE_CHECKING:
-    from msk.control.params import AdaptiveFrictionParams
+    from msk.io.control_toml import AdaptiveFrictionParams
 
 Array = NDArray[np.float64]
 
@@ -154,7 +154,7 @@ class RbfBank:
     @classmethod
     def from_params(cls, p: AdaptiveFrictionParams, layout: RbfLayout | None = None) -> RbfBank:
         """The bank of one friction compensator of control.toml
-        (:class:`~msk.control.params.ControlParams` ``joint_friction`` or ``muscle_friction``): its centres,
+        (:class:`~msk.io.control_toml.ControlParams` ``joint_friction`` or ``muscle_friction``): its centres,
         spacing, input range, Gamma, sigma and bounds."""
         if layout is None:
             layout = RbfLayout.log(p.centres) if p.spacing == "log" else RbfLayout.linear(p.centres)

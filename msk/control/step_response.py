@@ -18,7 +18,7 @@ ECU laws (the same formulas the simulator's emulated ECUs use; ``f_ref`` [N], vo
   ``R_A R_S / (c_M c_FF r_G)`` [V/N];
 * (the actuator position PD of Section 5.1.1 is designed by :mod:`msk.control.force_design`, not stepped).
 
-The simulator's emulated ECUs run the laws of :mod:`msk.control.low_level` with the same gains.
+The simulator's emulated ECUs run the laws of :mod:`msk.ecu.low_level` with the same gains.
 
 Figures of a step (:class:`StepFigures`): rise time 10-90 % [s], overshoot [%], settling time into a
 +-2 % band [s], steady-state error ``f_ref - f`` at the end of the window [N], peak applied ``|v_A|`` [V],

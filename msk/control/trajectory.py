@@ -47,12 +47,12 @@ from typing import TYPE_CHECKING, Any, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
-from msk._arrays import frozen as _ro
-from msk.errors import DataFileError, InputError
+from msk.core.arrays import frozen as _ro
+from msk.core.errors import DataFileError, InputError
 from msk.model import quaternion as quat
 
 if TYPE_CHECKING:
-    from msk.control.params import ControlParams
+    from msk.io.control_toml import ControlParams
     from msk.model.robot import Robot
     from msk.model.skeleton import Skeleton
 
@@ -289,8 +289,8 @@ def load_trajectory(source: str | Path, robot: Robot, params: ControlParams | No
 
     ``source`` is a path or a bare name in the robot's ``trajectories/`` directory (``default`` is the
     robot's default).  ``P``/``D`` come from the file if it gives them, else from ``params.trajectory``
-    (``params`` defaults to the robot's control.toml).  Problems raise :class:`~msk.errors.InputError`
-    (file not found) or :class:`~msk.errors.DataFileError` naming the file and the field.
+    (``params`` defaults to the robot's control.toml).  Problems raise :class:`~msk.core.errors.InputError`
+    (file not found) or :class:`~msk.core.errors.DataFileError` naming the file and the field.
     """
     path = resolve_trajectory_path(source, robot)
     try:
@@ -321,7 +321,7 @@ class _Reader:
 
 
 def _parse(raw: dict[str, Any], path: Path, robot: Robot, params: ControlParams | None) -> Trajectory:
-    from msk.control.params import load_control_params, per_dof_array
+    from msk.io.control_toml import load_control_params, per_dof_array
 
     r = _Reader(path)
     skel = robot.skeleton

@@ -15,7 +15,7 @@ from pathlib import Path
 import can
 import numpy as np
 
-from msk.errors import InputError
+from msk.core.errors import InputError
 
 #: Classic CAN at 1 Mbit/s (Section 3.5).
 DEFAULT_BITRATE = 1_000_000

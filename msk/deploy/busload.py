@@ -13,9 +13,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from msk.core.errors import InputError
 from msk.deploy.emulator import STATUS_EVERY
 from msk.deploy.protocol import Protocol, frame_bits
-from msk.errors import InputError
 from msk.model.robot import Robot
 
 #: Eq. 3.1: per muscle and period 4 bit control type + one 16-bit command + three 16-bit sensor values.

@@ -1,7 +1,7 @@
 """Emulated ECUs on a python-can bus, with the simulator's plant behind them.
 
-Each muscle has the Fig. B.1 state machine (:mod:`msk.deploy.ecu_state`) and runs the same low-level laws
-as the simulator's ECUs (:mod:`msk.control.low_level`, inside :class:`msk.sim.plant.Plant`); a joint-sensor
+Each muscle has the Fig. B.1 state machine (:mod:`msk.ecu.state`) and runs the same low-level laws
+as the simulator's ECUs (:mod:`msk.ecu.low_level`, inside :class:`msk.sim.plant.Plant`); a joint-sensor
 node sends the joint sensors' samples.  Everything the host knows comes over the bus, decoded from the
 frames of :mod:`msk.deploy.protocol`:
 
@@ -26,10 +26,10 @@ import time
 import can
 import numpy as np
 
-from msk.control import low_level as ll
-from msk.control.faults import Injection, validate_injection
+from msk.backend.faults import Injection, validate_injection
 from msk.deploy import protocol as pr
-from msk.deploy.ecu_state import STATE_CODES, EcuState
+from msk.ecu import low_level as ll
+from msk.ecu.state import STATE_CODES, EcuState
 from msk.model.robot import Robot
 from msk.sim.plant import PlantOptions
 from msk.sim.rig import SimRig

@@ -1,4 +1,4 @@
-"""The host-side CAN driver: the :class:`~msk.control.backend.Backend` that controllers and ``msk collect``
+"""The host-side CAN driver: the :class:`~msk.backend.backend.Backend` that controllers and ``msk collect``
 talk to when ``--target can``.
 
 Lifetime (a context manager; :meth:`shutdown` is safe twice and leaves the motors off):
@@ -14,7 +14,7 @@ Lifetime (a context manager; :meth:`shutdown` is safe twice and leaves the motor
 4. faults: a muscle whose MuscleSensor misses 3 periods in a row (kind ``ecu-silent``, or ``heartbeat-loss``
    when the host's own heartbeat had stopped), a non-finite sensor value (``sensor-nan``; it never reaches a
    command) and a non-finite command end the job: MuscleOff to all, wait for the acknowledgements, then
-   :class:`~msk.errors.FaultError` (exit 1);
+   :class:`~msk.core.errors.FaultError` (exit 1);
 5. :meth:`shutdown` (end, fault or Ctrl-C): MuscleOff to every muscle, wait for the acknowledgements, close
    the CAN log and the bus.
 
@@ -30,13 +30,13 @@ from typing import Any
 import can
 import numpy as np
 
-from msk.control import low_level as ll
-from msk.control.backend import Backend, Measurement
-from msk.control.faults import Injection, validate_injection
+from msk.backend.backend import Backend, Measurement
+from msk.backend.faults import Injection, validate_injection
+from msk.core.errors import FaultError, InputError
 from msk.deploy import protocol as pr
 from msk.deploy.bus import BusError, BusRecorder, GarbageSource
-from msk.deploy.ecu_state import HEARTBEAT_TIMEOUT
-from msk.errors import FaultError, InputError
+from msk.ecu import low_level as ll
+from msk.ecu.state import HEARTBEAT_TIMEOUT
 from msk.model.robot import Robot
 
 #: A muscle whose sensor frames miss this many periods in a row is a fault.

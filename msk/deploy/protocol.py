@@ -1,5 +1,5 @@
 """msk's CAN protocol (docs/can.md): the DBC database ``msk.dbc`` read by cantools, identifiers, and the
-mapping between frames and the arrays of :mod:`msk.control.low_level` (modes, gains, setpoints).
+mapping between frames and the arrays of :mod:`msk.ecu.low_level` (modes, gains, setpoints).
 
 Classic CAN, 11-bit identifiers, 8-byte frames, 1 Mbit/s.  Identifier = ``(function << 7) | address``: the
 DBC lists each message at address 0; a muscle's address is ``2 node + channel`` (robot.toml ``ecu``), a
@@ -22,9 +22,9 @@ import can
 import cantools
 import numpy as np
 
-from msk.control import low_level as ll
-from msk.control.dsc_ecu import G_LOCAL, S_FFW, S_LB, S_RATE, S_SEQ
-from msk.errors import InputError
+from msk.core.errors import InputError
+from msk.ecu import low_level as ll
+from msk.ecu.dsc_ecu import G_LOCAL, S_FFW, S_LB, S_RATE, S_SEQ
 from msk.model.robot import Robot
 
 #: MuscleOn / MuscleOff must carry this byte (a stray one-byte frame does not switch a motor).

@@ -14,12 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
-from msk.control.faults import Injection
+from msk.backend.faults import Injection
+from msk.core.errors import InputError
 from msk.deploy.bus import DEFAULT_BITRATE, GarbageSource, open_bus
 from msk.deploy.emulator import EmulatedEcus
 from msk.deploy.host import CanBackend, EmulatorLink, Link
 from msk.deploy.protocol import Protocol, robot_addresses
-from msk.errors import InputError
 from msk.model.robot import Robot
 from msk.sim.plant import PlantOptions
 

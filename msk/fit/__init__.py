@@ -7,6 +7,7 @@
 Fitting (needs torch): :func:`msk.fit.fitting.fit_muscle_model`; the artifact: :mod:`msk.fit.artifact`.
 """
 
-from msk.fit.model import MuscleModel, OutOfDomainWarning, load_muscle_model
+from msk.fit.model import MuscleModel, OutOfDomainWarning
+from msk.fit.model_file import load_muscle_model
 
 __all__ = ["MuscleModel", "OutOfDomainWarning", "load_muscle_model"]

@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from msk.collect.session import Session, read_session
-from msk.errors import DataFileError, InputError
+from msk.core.errors import DataFileError, InputError
+from msk.io.session import Session, read_session
 from msk.model.robot import Robot
 
 Array = NDArray[np.float64]

@@ -25,14 +25,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from msk.collect.session import Session
-from msk.errors import InputError
+from msk.core.errors import InputError
 from msk.fit.controllability import ControllabilityResult, tendon_controllability
 from msk.fit.dataset import FitData, build_dataset, sensor_delays, shift_poses
 from msk.fit.metrics import LengthMetrics, length_metrics
 from msk.fit.mlp import MLPSettings
 from msk.fit.model import DomainGrid, FeatureMap, JointLayout, MLPStack, MuscleModel, tensor_basis
 from msk.fit.polynomial import fit_polynomial, fit_polynomial_by_validation, scale_to_unit
+from msk.io.session import Session
 from msk.model.robot import Robot
 
 Array = NDArray[np.float64]
@@ -274,8 +274,8 @@ def fit_muscle_model(sessions: list[Session], robot: Robot, settings: FitSetting
                      progress: Progress | None = None) -> FitResult:
     """Fit lengths l(alpha) and the muscle Jacobian of ``robot`` from sampling ``sessions`` (Section 4.3).
 
-    ``sessions`` as returned by :func:`msk.collect.session.read_session`; ``progress(fraction, text)`` is
-    called as the fit advances.  Raises :class:`~msk.errors.DataFileError` for data that cannot be fitted
+    ``sessions`` as returned by :func:`msk.io.session.read_session`; ``progress(fraction, text)`` is
+    called as the fit advances.  Raises :class:`~msk.core.errors.DataFileError` for data that cannot be fitted
     (too few samples in the force band).  A poor fit is not an error: see :attr:`FitResult.poor`.
     """
     settings = settings or FitSettings()

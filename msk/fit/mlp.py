@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from msk.errors import InputError
+from msk.core.errors import InputError
 from msk.fit.model import ACTIVATIONS
 
 Array = NDArray[np.float64]

@@ -37,13 +37,12 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from msk.errors import InputError
+from msk.core.errors import InputError
 
 Array = NDArray[np.float64]
 
@@ -894,12 +893,3 @@ class MuscleModel:
         L *= self._span_f
         return lengths, L
 
-
-def load_muscle_model(directory: str | Path) -> MuscleModel:
-    """Load a fitted muscle model directory written by ``msk fit-jacobian`` (numpy only, no torch).
-
-    Raises :class:`~msk.errors.DataFileError` naming the directory and what is wrong with it.
-    """
-    from msk.fit.artifact import read_model
-
-    return read_model(directory)

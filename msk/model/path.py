@@ -25,7 +25,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
-from msk.errors import InputError
+from msk.core.errors import InputError
 from msk.model.robot import Muscle, Robot
 from msk.model.wrapping import (
     INSIDE,

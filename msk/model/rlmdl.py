@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from msk.errors import RobotDescriptionError
+from msk.core.errors import RobotDescriptionError
 
 _FRAME_TAGS = ("world", "frame", "body")
 _JOINT_TAGS = ("revolute", "prismatic", "spherical")

@@ -3,7 +3,7 @@
 ``load_robot("anthrob")`` resolves a name under the installed ``robots/``;
 ``load_robot("path/to/robot.toml")`` (or a directory holding one) loads any
 description that follows design.md.  Every problem is reported as a
-:class:`~msk.errors.RobotDescriptionError` naming the file, the field and what
+:class:`~msk.core.errors.RobotDescriptionError` naming the file, the field and what
 is wrong.
 """
 
@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from msk.errors import RobotDescriptionError
+from msk.core.errors import RobotDescriptionError
 from msk.model.actuator import Actuator
 from msk.model.friction import FrictionPreset, JointFriction, MuscleFriction
 from msk.model.skeleton import Skeleton, load_skeleton_model
@@ -187,7 +187,7 @@ class Robot:
     def friction_preset(self, name: str | None = None) -> FrictionPreset:
         key = name or self.default_friction
         if key not in self.friction:
-            from msk.errors import InputError
+            from msk.core.errors import InputError
 
             raise InputError(f"robot {self.name} has no friction preset {key!r}; "
                              f"choose one of {', '.join(self.friction) or '(none)'}")
@@ -220,7 +220,7 @@ def resolve_robot_path(robot: str | Path) -> Path:
     cand = shipped_robots_dir() / str(robot) / "robot.toml"
     if cand.is_file():
         return cand
-    from msk.errors import InputError
+    from msk.core.errors import InputError
 
     raise InputError(f"unknown robot {str(robot)!r}: not a shipped robot "
                      f"({', '.join(shipped_robot_names())}) "

@@ -15,7 +15,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
-from msk.errors import RobotDescriptionError
+from msk.core.errors import RobotDescriptionError
 from msk.model import quaternion as quat
 
 Array = NDArray[np.float64]

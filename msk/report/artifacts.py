@@ -2,7 +2,7 @@
 
 Each positional argument is classified by its content, not its name (:func:`classify`):
 
-* a Parquet file of schema ``run/1``                      -> a run (:func:`msk.report.runlog.read_run_log`);
+* a Parquet file of schema ``run/1``                      -> a run (:func:`msk.io.runlog.read_run_log`);
 * a Parquet session (``session/1``) or another schema      -> refused (:class:`DataFileError`, exit 2);
 * a directory with ``metadata.json`` of schema ``muscle-model/1`` (``msk fit-jacobian -o DIR``), or that
   ``metadata.json`` itself                                 -> a fitted muscle model (Table 4.2 and its plots);
@@ -21,9 +21,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from msk.errors import DataFileError
+from msk.core.errors import DataFileError
+from msk.io.runlog import RunLog, read_run_log
 from msk.report.metrics import infer_joints, rank_key, summarize_run
-from msk.report.runlog import RunLog, read_run_log
 
 MODEL_SCHEMA = "muscle-model/1"
 #: The step-response figures of ``msk tune-force`` (rise time 10-90 % [s], overshoot [fraction], settling

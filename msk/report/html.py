@@ -12,7 +12,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from msk.errors import DataFileError
+from msk.core.errors import DataFileError
 
 if TYPE_CHECKING:
     from msk.report.artifacts import Report

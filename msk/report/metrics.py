@@ -33,12 +33,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from msk.errors import DataFileError, InputError
+from msk.core.errors import DataFileError, InputError
 
 if TYPE_CHECKING:
     import pandas as pd
 
-    from msk.report.runlog import RunLog
+    from msk.io.runlog import RunLog
 
 Array = NDArray[np.float64]
 
@@ -231,7 +231,7 @@ def run_metrics(frame: pd.DataFrame, joints: list[dict[str, Any]]) -> list[dict[
     ``rep`` (int), ``dq_mean``, ``dq_max`` [rad] (norm of Eq. 5.23 over all joints), ``dv_mean``, ``dv_max``
     [rad/s] (norm of ``v_ref - v``), ``angle_mean``, ``angle_max`` [rad] (geodesic angle; the largest of
     the spherical joints' angles per row; ``None`` without a spherical joint).  Values are Python floats
-    or ``None`` (no finite row).  Raises :class:`msk.errors.InputError` naming missing columns.
+    or ``None`` (no finite row).  Raises :class:`msk.core.errors.InputError` naming missing columns.
     """
     s = error_series(frame, joints)
     return [_figures(r, s.dq[m], s.dv[m], None if s.angle is None else s.angle[m])

@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from msk.errors import DataFileError
+from msk.core.errors import DataFileError
 from msk.report.metrics import (
     error_series,
     geodesic_angles,

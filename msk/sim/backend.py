@@ -1,4 +1,4 @@
-"""The simulator behind the :class:`~msk.control.backend.Backend` interface: the host calls the
+"""The simulator behind the :class:`~msk.backend.backend.Backend` interface: the host calls the
 :class:`~msk.sim.rig.SimRig` (plant, emulated ECUs with the state machine of Fig. B.1, joint sensors)
 directly, without a bus; fault injection for drills and tests.
 
@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from msk.control.backend import Backend, Measurement
-from msk.control.faults import Injection, validate_injection
-from msk.errors import FaultError
+from msk.backend.backend import Backend, Measurement
+from msk.backend.faults import Injection, validate_injection
+from msk.core.errors import FaultError
 from msk.model.robot import Robot
 from msk.sim.plant import PlantOptions
 from msk.sim.rig import SimRig

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from msk.collect.workspace import Workspace
 from msk.model import quaternion as quat
 from msk.model.robot import Robot
+from msk.model.workspace import Workspace
 
 
 def _log_rotation(q_wxyz: np.ndarray) -> np.ndarray:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from msk.control.low_level import M_CURRENT, M_FORCE, M_THETA, M_THETA_DOT, ecu_law
+from msk.ecu.low_level import M_CURRENT, M_FORCE, M_THETA, M_THETA_DOT, ecu_law
 from msk.model.actuator_dynamics import actuator_step
 from msk.model.spring import spring_force
 from msk.model.wrapping import jacobian_row_into

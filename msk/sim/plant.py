@@ -34,7 +34,7 @@ eps = 1e-5 rad/s) make the equations stiff.  Each substep of length h (the ECU p
    voltage and spindle load (msk.model.actuator_dynamics), which is L-stable for the 60 us mode.
 
 The ECU law runs once per ECU period before the substeps and holds its voltage (zero-order hold).  A
-non-finite or diverging state raises :class:`~msk.errors.FaultError` (kind ``diverged``) before anything
+non-finite or diverging state raises :class:`~msk.core.errors.FaultError` (kind ``diverged``) before anything
 non-finite reaches an output.
 """
 
@@ -45,8 +45,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from msk.control import low_level as ll
-from msk.errors import FaultError, InputError
+from msk.core.errors import FaultError, InputError
+from msk.ecu import low_level as ll
 from msk.model.robot import Robot
 from msk.model.wrapping import KIND_CODES
 from msk.sim import kernels as kn

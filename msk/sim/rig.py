@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from msk.deploy.ecu_state import EcuStateMachine
-from msk.errors import InputError
+from msk.core.errors import InputError
+from msk.ecu.state import EcuStateMachine
 from msk.model.robot import Robot
 from msk.sim.plant import Plant, PlantOptions, TickRecord
 from msk.sim.sensors import JointReading, JointSensors

@@ -23,8 +23,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from msk.control import low_level as ll
-from msk.errors import InputError
+from msk.core.errors import InputError
+from msk.ecu import low_level as ll
 from msk.model.robot import Robot
 
 
@@ -78,7 +78,7 @@ class Backend(ABC):
         return meas
 
     def configure(self, mode: int | np.ndarray, gains: np.ndarray) -> None:
-        """Load the low-level law ``mode`` (msk.control.low_level MODE_*) with per-muscle ``gains`` (m x G)."""
+        """Load the low-level law ``mode`` (msk.ecu.low_level MODE_*) with per-muscle ``gains`` (m x G)."""
         self._check_open()
         g = np.asarray(gains, dtype=float)
         if g.shape != (self.m, ll.G):

@@ -110,7 +110,7 @@ CAN_LOG = typer.Option(None, "--can-log", help="--target can: python-can log of 
 def can_options(target: str, interface: str, channel: str | None, bitrate: int, emulate: bool, realtime: bool,
                 can_log: Any) -> Any:
     """The CanOptions of the command line (None for --target sim, where CAN options are refused)."""
-    from msk.errors import InputError
+    from msk.core.errors import InputError
 
     if target not in ("sim", "can"):
         raise InputError(f"--target must be sim or can, got {target!r}")

@@ -25,9 +25,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from msk.collect.session import q_columns
-from msk.collect.writer import read_metadata
-from msk.errors import DataFileError
+from msk.core.errors import DataFileError
+from msk.io.parquet import read_metadata
+from msk.io.session import q_columns
 from msk.model.robot import Robot
 
 SCHEMA = "run/1"

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from msk._cli.common import (
+from msk.cli.common import (
     BITRATE,
     CAN_LOG,
     CHANNEL,
@@ -70,7 +70,7 @@ def command(
     Example: msk run -c dsc --target can --interface virtual --emulate-ecus -o can.parquet   (CAN log can.blf)
     Example: msk run -c dsc --target can --interface socketcan --channel can0 -o robot.parquet
     """
-    from msk.control.runner import RunConfig, execute_run
+    from msk.app.run import RunConfig, execute_run
 
     cfg = RunConfig(controller=controller, robot=robot, target=target, jacobian=jacobian,
                     gains=str(gains) if gains else None, control=str(control) if control else None,

@@ -16,12 +16,12 @@ from typing import Any
 
 import numpy as np
 
-from msk.collect.session import SessionWriter
-from msk.collect.workspace import Workspace
-from msk.control import low_level as ll
-from msk.control.backend import Backend, Measurement
-from msk.errors import FaultError, InputError
-from msk.interrupt import DeferredInterrupt
+from msk.backend.backend import Backend, Measurement
+from msk.core.errors import FaultError, InputError
+from msk.core.interrupt import DeferredInterrupt
+from msk.ecu import low_level as ll
+from msk.io.session import SessionWriter
+from msk.model.workspace import Workspace
 
 
 @dataclass
@@ -83,16 +83,17 @@ def collect_gains(robot) -> np.ndarray:  # type: ignore[no-untyped-def]
     """ECU gains for sampling: the robot's force-control design (msk tune-force) with the faster omega of
     ``[collect] force_omega`` (default 100 rad/s: sampling holds small forces far from the voltage limit);
     if that design is not feasible for a muscle, the robot's own default design."""
-    from msk.control.gains import design_robot, gain_set
-    from msk.errors import DesignError
+    from msk.control.gains import default_ecu_gains, design_robot, gain_set
+    from msk.core.errors import DesignError
+    from msk.ecu.gainset import ecu_gains
 
     omega = collect_settings(robot).get("force_omega", DEFAULT_COLLECT_OMEGA)
     try:
         # only the state feedback is used while sampling: a fixed PD gain skips the PD baseline's tuning
         designs = design_robot(robot, omega=omega, steps=False, pd_kp=0.0)
     except DesignError:
-        return ll.ecu_gains(robot)
-    return ll.ecu_gains(robot, gain_set(robot, designs, source="collect force control"))
+        return default_ecu_gains(robot)
+    return ecu_gains(robot, gain_set(robot, designs, source="collect force control"))
 
 
 def record_session(backend: Backend, path: str | Path, duration: float, rate: float, force: float,

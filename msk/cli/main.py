@@ -1,6 +1,6 @@
 """The ``msk`` command line (typer).  Thin: each command parses, calls the library, prints.
 
-Library code raises :class:`msk.errors.MskError`; :func:`main` turns it into one line on stderr and its
+Library code raises :class:`msk.core.errors.MskError`; :func:`main` turns it into one line on stderr and its
 exit code (2 bad input, 1 job failed).  ``--debug`` shows the traceback instead.
 """
 
@@ -10,13 +10,13 @@ import sys
 
 import typer
 
-from msk._cli import collect as _collect
-from msk._cli import deploy as _deploy
-from msk._cli import fit_jacobian as _fit
-from msk._cli import report as _report
-from msk._cli import robot as _robot
-from msk._cli import run as _run
-from msk._cli import tune_force as _tune
+from msk.cli import collect as _collect
+from msk.cli import deploy as _deploy
+from msk.cli import fit_jacobian as _fit
+from msk.cli import report as _report
+from msk.cli import robot as _robot
+from msk.cli import run as _run
+from msk.cli import tune_force as _tune
 
 _HELP = """msk: a toolchain for musculoskeletal robots, from identification to deployment.
 
@@ -104,7 +104,7 @@ app.add_typer(_deploy.app, name="deploy")
 
 def main(invoke) -> int:  # type: ignore[no-untyped-def]
     """Run the CLI, mapping msk errors to one message and an exit code."""
-    from msk.errors import MskError
+    from msk.core.errors import MskError
 
     debug = "--debug" in sys.argv[1:]
     if debug:  # accept --debug anywhere on the line: move it in front of the subcommand
@@ -114,7 +114,7 @@ def main(invoke) -> int:  # type: ignore[no-untyped-def]
     except MskError as e:
         if debug:
             raise
-        from msk._cli.common import err, escape
+        from msk.cli.common import err, escape
 
         err.print(f"[bold red]error:[/bold red] {escape(e.message)}", markup=True, highlight=False, soft_wrap=True)
         sys.exit(e.exit_code)

@@ -1,6 +1,6 @@
 """Typed control parameters: a robot's ``control.toml`` (Tables B.4, B.6, B.8) as a :class:`ControlParams`.
 
-    from msk.control.params import load_control_params
+    from msk.io.control_toml import load_control_params
     params = load_control_params(robot)                  # robots/NAME/control.toml
     params = params.with_overrides(Kd=10, **{"cfc.P": 500})
     params.backstepping.Kd                               # (nv,) [1/s], expanded from the scalar I_n * 15
@@ -29,8 +29,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from msk._arrays import readonly as _ro
-from msk.errors import DataFileError, InputError
+from msk.core.arrays import readonly as _ro
+from msk.core.errors import DataFileError, InputError
 
 if TYPE_CHECKING:
     from msk.model.robot import Robot
@@ -182,7 +182,7 @@ class ControlParams:
 
     def require(self, section: str) -> Any:
         """The section ``section`` (``trajectory``, ``cfc``, ``backstepping``, ``dsc``, ``joint_friction``,
-        ``muscle_friction``, ``observer``); an :class:`~msk.errors.InputError` naming the file if absent."""
+        ``muscle_friction``, ``observer``); an :class:`~msk.core.errors.InputError` naming the file if absent."""
         if section not in _SECTION_TOML:
             raise InputError(f"unknown control-parameter section {section!r}; "
                              f"valid: {', '.join(_SECTION_TOML)}")
@@ -200,7 +200,7 @@ class ControlParams:
         ``"periods.host"``, also written with ``_`` for ``.``) or the unambiguous gain names ``Kd``,
         ``Lambda1``, ``Lambda2``, ``Lambda3``, ``mu1``, ``mu2``, ``h1``, ``h2``.  Values are numbers,
         lists, or strings as typed on a command line (``"10"``, ``"[1, 2, 3]"``, ``"1,2,3"``).
-        An unknown or ambiguous key, or a bad value, raises :class:`~msk.errors.InputError`.
+        An unknown or ambiguous key, or a bad value, raises :class:`~msk.core.errors.InputError`.
         """
         if self._ctx is None:
             raise InputError("these ControlParams were not loaded from a file; build them with "
@@ -273,7 +273,7 @@ def override_keys() -> list[str]:
 
 def resolve_override_key(key: str) -> tuple[str, str]:
     """``"Kd"`` -> ``("backstepping", "Kd")``, ``"cfc.P"``/``"cfc_P"`` -> ``("cfc", "P")``;
-    :class:`~msk.errors.InputError` listing the valid keys otherwise."""
+    :class:`~msk.core.errors.InputError` listing the valid keys otherwise."""
     if key in _SHORT_KEYS:
         return _SHORT_KEYS[key]
     norm = key.replace("adaptive.", "").replace("adaptive_", "")
@@ -325,7 +325,7 @@ def load_control_params(robot: Robot, path: str | Path | None = None,
     ``path`` defaults to ``control.toml`` next to the robot's robot.toml (a missing default file gives
     parameters with every section ``None``).  Each of ``overlays`` is a further TOML file deep-merged on
     top, table by table (a later ``bound`` replaces an earlier ``bound_fraction`` and vice versa), so a
-    small gains file can change a few values.  Errors are :class:`~msk.errors.DataFileError` naming the
+    small gains file can change a few values.  Errors are :class:`~msk.core.errors.DataFileError` naming the
     file and the field.
     """
     ctx = _Context.of(robot)

@@ -32,7 +32,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from msk.control.low_level import G_USER, M_FORCE, M_THETA_DOT, S_REF, X_INIT
+from msk.ecu import layout as ll
+from msk.ecu.layout import G_USER, M_FORCE, M_THETA_DOT, S_REF, X_INIT
 
 # gains (slots after G_USER)
 G_MU1, G_MU2, G_LAMBDA2, G_LAMBDA3, G_K0, G_KB, G_RS, G_G2, G_AV, G_AF, G_LOCAL, G_TF, G_EXTRAP, G_DERIV = (
@@ -111,8 +112,6 @@ def dsc_gains(robot, lambda2, lambda3, mu1, mu2, local_rate: bool = True, force_
               extrapolate: bool = False, derivatives: bool = False):  # type: ignore[no-untyped-def]
     """The (m x G) ECU gains of the DSC/backstepping law for ``robot``: ``lambda2``, ``lambda3`` [1/s] and
     ``mu1``, ``mu2`` [s] per muscle (mu = 0: backstepping), the motor constants of Eq. 6.36 from robot.toml."""
-    from msk.control import low_level as ll
-
     m = len(robot.muscles)
     g = np.zeros((m, ll.G))
     for i, mu in enumerate(robot.muscles):

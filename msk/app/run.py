@@ -25,15 +25,15 @@ from typing import Any
 
 import numpy as np
 
-from msk.collect.session import alpha_to_columns
-from msk.collect.writer import ParquetLog
-from msk.control.backend import Backend, Measurement
+from msk.backend.backend import Backend, Measurement
 from msk.control.controller import Controller, HostState
-from msk.errors import FaultError, InputError
-from msk.interrupt import DeferredInterrupt
+from msk.core.errors import FaultError, InputError
+from msk.core.interrupt import DeferredInterrupt
+from msk.io.parquet import ParquetLog
+from msk.io.runlog import SCHEMA, joints_metadata, run_columns
+from msk.io.session import alpha_to_columns
 from msk.model.robot import Robot
 from msk.report.metrics import latency_stats
-from msk.report.runlog import SCHEMA, joints_metadata, run_columns
 
 
 @dataclass
@@ -232,8 +232,8 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
         finally:
             log.close()
             ctrl_c.__exit__()
+    from msk.io.runlog import read_run_log
     from msk.report.metrics import run_metrics
-    from msk.report.runlog import read_run_log
 
     frame = read_run_log(log_path).frame
     metrics = run_metrics(frame, joints_metadata(robot)) if len(frame) else []
@@ -321,8 +321,8 @@ def resolve_gains(robot: Robot, spec: str | None) -> tuple[Any, str]:
 def prepare_run(cfg: RunConfig) -> dict[str, Any]:
     """Build robot, parameters, kinematics, controller, backend, trajectory and observer from a config."""
     from msk.control.controller import ControlContext, controller_class
-    from msk.control.params import load_control_params, parse_overrides
     from msk.control.trajectory import default_trajectory, load_trajectory
+    from msk.io.control_toml import load_control_params, parse_overrides
     from msk.model.robot import load_robot
 
     cls = controller_class(cfg.controller)
@@ -343,7 +343,7 @@ def prepare_run(cfg: RunConfig) -> dict[str, Any]:
     controller = cls(ctx)
     if cfg.target not in ("sim", "can"):
         raise InputError(f"--target must be sim or can, got {cfg.target!r}")
-    from msk.control.faults import Injection
+    from msk.backend.faults import Injection
     from msk.sim.plant import PlantOptions
 
     popts = PlantOptions(friction=cfg.friction, force_sensor=cfg.force_sensor, muscle_model=cfg.muscle_model,

@@ -8,7 +8,7 @@ from typing import Any
 
 import typer
 
-from msk._cli.common import err, out, print_json, progress_bar, show_progress, warn
+from msk.cli.common import err, out, print_json, progress_bar, show_progress, warn
 
 
 def _fmt(x: float, spec: str = ".3g") -> str:
@@ -113,7 +113,7 @@ def command(
     if muscle:
         bad = [m for m in muscle if m not in r.muscle_names]
         if bad:
-            from msk.errors import InputError
+            from msk.core.errors import InputError
 
             raise InputError(f"unknown muscle {bad[0]!r} for robot {r.name}; valid: "
                              f"{', '.join(r.muscle_names)}")

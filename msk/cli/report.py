@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from msk._cli.common import out, print_json, progress_bar, show_progress
+from msk.cli.common import out, print_json, progress_bar, show_progress
 
 _INPUTS = typer.Argument(
     ..., metavar="RUN", show_default=False,
@@ -64,8 +64,8 @@ def _wide_console():  # type: ignore[no-untyped-def]
 
 
 def _write_outputs(report, out_dir: Path, json_mode: bool) -> None:  # type: ignore[no-untyped-def]
-    from msk._cli.common import _clean
-    from msk.errors import DataFileError
+    from msk.cli.common import _clean
+    from msk.core.errors import DataFileError
     from msk.report.html import write_html
     from msk.report.plots import write_plots
 

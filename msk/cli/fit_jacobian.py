@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from msk._cli.common import err, escape, out, print_json, progress_bar, show_progress, warn
+from msk.cli.common import err, escape, out, print_json, progress_bar, show_progress, warn
 
 
 def command(
@@ -48,7 +48,7 @@ def command(
     Writes DIR/metadata.json, DIR/model.npz, DIR/summary.md and plots; load it with
     msk.fit.load_muscle_model(DIR).
     """
-    from msk.errors import FaultError, InputError
+    from msk.core.errors import FaultError, InputError
     from msk.fit.dataset import load_sessions
     from msk.fit.fitting import FitSettings, fit_muscle_model
     from msk.fit.mlp import MLPSettings

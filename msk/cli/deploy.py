@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from msk._cli.common import out, print_json, warn
+from msk.cli.common import out, print_json, warn
 
 app = typer.Typer(help="CAN deployment: bus load, the protocol database.", no_args_is_help=True,
                   rich_markup_mode=None)
@@ -74,8 +74,8 @@ def dbc(
     \b
     Example: msk deploy dbc --robot anthrob -o anthrob.dbc
     """
+    from msk.core.errors import InputError
     from msk.deploy.dbc import robot_dbc
-    from msk.errors import InputError
     from msk.model.robot import load_robot
 
     text = robot_dbc(load_robot(robot) if robot else None)

@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from msk.collect.writer import ParquetLog, read_metadata
-from msk.errors import DataFileError
+from msk.core.errors import DataFileError
+from msk.io.parquet import ParquetLog, read_metadata
 from msk.model.robot import Robot
 
 SCHEMA = "session/1"

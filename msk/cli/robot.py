@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from msk._cli.common import escape, out, print_json
+from msk.cli.common import escape, out, print_json
 
 app = typer.Typer(help="Inspect robot descriptions (robot.toml).", no_args_is_help=True, rich_markup_mode=None)
 
@@ -47,7 +47,7 @@ def check(robot: str = ROBOT_ARG) -> None:
     \b
     Example: msk robot check robots/anthrob/robot.toml
     """
-    from msk._cli.common import warn
+    from msk.cli.common import warn
     from msk.model.path import check_paths
     from msk.model.robot import load_robot
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from msk.errors import InputError
+from msk.core.errors import InputError
 from msk.model.robot import Robot
 
 INJECTION_KINDS = ("heartbeat-loss", "ecu-silent", "sensor-nan", "bus-garbage")

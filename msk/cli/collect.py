@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from msk._cli.common import (
+from msk.cli.common import (
     BITRATE,
     CAN_LOG,
     CHANNEL,
@@ -55,11 +55,11 @@ def command(
     """
     import numpy as np
 
-    from msk.collect.recorder import DEFAULT_HAND_SPEED, collect_settings, record_session
-    from msk.collect.workspace import Workspace
-    from msk.control.low_level import ecu_gains
-    from msk.errors import InputError
+    from msk.app.collect import DEFAULT_HAND_SPEED, collect_settings, record_session
+    from msk.core.errors import InputError
+    from msk.ecu.gainset import ecu_gains
     from msk.model.robot import load_robot
+    from msk.model.workspace import Workspace
 
     r = load_robot(robot)
     copts = can_options(target, interface, channel, bitrate, emulate_ecus, realtime, can_log)

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from msk.errors import DataFileError
+from msk.core.errors import DataFileError
 
 
 class ParquetLog:

@@ -1,0 +1,5 @@
+"""``python -m msk.cli``: the msk command line."""
+
+from msk.cli.main import app
+
+app()
