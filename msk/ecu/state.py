@@ -7,7 +7,7 @@ at the ECU rate) and ``error`` (motor off, fail-silent: it stops replying) on a 
 failure or when no HeartBeatMsg arrived for more than 200 ms.  From ``error`` only a new MuscleInitMsg
 (first) leads back to ``initialize``.
 
-Every message in every state (the table docs/can.md prints and tests/test_deploy_ecu_state.py checks):
+Every message in every state (the table docs/can.md prints and tests/ecu/test_state.py checks):
 
 ==================  =============  ===========================  ==========  ===========  =====
 message             uninitialized  initialize                   off         on           error

@@ -3,7 +3,7 @@ Eq. A.53) and the joint-space inertia H(alpha) by unit-acceleration passes of it
 
 Used by the simulator's compiled 1 kHz loop (``PlantOptions.dynamics = "compiled"``, the default), so that a
 whole host period runs in one compiled call; the Python loop calling Pinocchio's ABA is kept as
-``dynamics = "pinocchio"``.  Both give the same forward dynamics: ``tests/test_sim_dynamics.py`` checks H,
+``dynamics = "pinocchio"``.  Both give the same forward dynamics: ``tests/sim/test_dynamics.py`` checks H,
 C v + tau_G and the accelerations against Pinocchio (RNEA, CRBA, ABA) to 1e-10 on every shipped robot.
 
 Conventions as :mod:`msk.sim.tree` and Pinocchio: body quantities in each joint's moving frame, spatial

@@ -1,4 +1,4 @@
-<!-- hopper2: a test robot that msk does not ship (tests/test_robot.py).
+<!-- hopper2: a test robot that msk does not ship (tests/model/test_robot.py).
      A hanging leg: a ball-jointed hip and a hinged knee, gravity down -z.  Lengths [m], masses [kg]. -->
 <mujoco model="hopper2">
   <compiler angle="radian"/>

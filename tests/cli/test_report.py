@@ -15,7 +15,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from test_report_metrics import make_run_log  # the synthetic run/1 logs of the metrics tests
+from run_synth import make_run_log  # the synthetic run/1 logs of the metrics tests
 from typer.testing import CliRunner
 
 from msk import load_robot

@@ -9,7 +9,7 @@ import pyarrow.parquet as pq
 import pytest
 
 MSK = [sys.executable, "-m", "msk.cli"]
-SHORT = str(Path(__file__).parent / "data" / "sphere5_short.toml")
+SHORT = str(Path(__file__).parents[1] / "data" / "sphere5_short.toml")
 
 
 def _run(*args, timeout=600):

@@ -104,7 +104,7 @@ def test_unshipped_mjcf_robot_session_lengths_match_an_independent_model(tmp_pat
     (Pinocchio frame placements, Eq. 4.59) up to each muscle's constant l0, to well under a millimetre."""
     import pinocchio as pin
 
-    robot_dir = Path(__file__).parent / "data" / "hopper2"
+    robot_dir = Path(__file__).parents[1] / "data" / "hopper2"
     out = tmp_path / "h.parquet"
     res = subprocess.run(MSK + ["collect", "--robot", str(robot_dir / "robot.toml"), "--duration", "8",
                                 "--seed", "2", "-o", str(out), "--json"], capture_output=True, text=True,

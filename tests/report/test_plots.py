@@ -8,7 +8,7 @@ import re
 
 import numpy as np
 import pytest
-from test_report_metrics import make_run_log  # the synthetic run/1 logs of the metrics tests
+from run_synth import make_run_log  # the synthetic run/1 logs of the metrics tests
 
 from msk.report.artifacts import build_report
 from msk.report.html import render_html, write_html

@@ -18,7 +18,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MSK = [sys.executable, "-m", "msk.cli"]
 EXAMPLE = ROOT / "docs" / "examples" / "arm2" / "robot.toml"
 

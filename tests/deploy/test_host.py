@@ -18,7 +18,7 @@ from msk.deploy.bus import BusError
 from msk.deploy.target import CanOptions, can_backend
 from msk.ecu.state import HEARTBEAT_TIMEOUT, EcuState
 
-SHORT = str(Path(__file__).parent / "data" / "sphere5_short.toml")
+SHORT = str(Path(__file__).parents[1] / "data" / "sphere5_short.toml")
 _channels = itertools.count()
 
 

@@ -11,7 +11,7 @@ from msk.control.gains import default_ecu_gains
 from msk.core.errors import InputError
 from msk.ecu import low_level as ll
 
-SHORT = str(Path(__file__).parent / "data" / "sphere5_short.toml")
+SHORT = str(Path(__file__).parents[1] / "data" / "sphere5_short.toml")
 
 # mean ||dq|| bound per controller on the short step (measured figures in the comments)
 BOUNDS = {

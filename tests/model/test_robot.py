@@ -215,7 +215,7 @@ URDF = """<?xml version="1.0"?>
 
 def test_urdf_skeleton_loads_with_its_limits(tmp_path):
     """A URDF skeleton through Pinocchio's parser: joint kind, axis and limits as the file gives them."""
-    robot_toml = (Path(__file__).parent / "data" / "hopper2" / "robot.toml").read_text()
+    robot_toml = (Path(__file__).parents[1] / "data" / "hopper2" / "robot.toml").read_text()
     head, _, _ = robot_toml.partition("[joints.hip]")
     head = head.replace('skeleton = "hopper2.xml"', 'skeleton = "elbow1.urdf"')
     muscles = """
