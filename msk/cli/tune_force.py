@@ -89,8 +89,9 @@ def command(
     discretisation, the state-feedback gain k (Ackermann) for the poles of
     Eq. 5.9 (--zeta, --omega) and --pole3, the pre-filter V, the PD force
     and actuator-position baselines, and the 5 -> 10 N and 5 -> 80 N steps
-    on the non-linear muscle: state feedback against a PD with the same
-    peak voltage. Defaults: the robot's control.toml [force_control].
+    (clipped to 90 % of each muscle's force_max) on the non-linear muscle:
+    state feedback against a PD with the same peak voltage. Defaults: the
+    robot's control.toml [force_control].
 
     \b
     Examples:

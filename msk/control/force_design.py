@@ -43,6 +43,19 @@ CArray = NDArray[np.complex128]
 #: The steps of Fig. 5.3 [N]: (initial force, final force).
 SMALL_STEP = (5.0, 10.0)
 LARGE_STEP = (5.0, 80.0)
+#: The large step ends at most this share of the muscle's force_max (a 60 N muscle is tested 5 -> 54 N).
+LARGE_STEP_SHARE = 0.9
+
+
+def design_steps(muscle: Muscle) -> dict[str, tuple[float, float]]:
+    """The force steps [N] a design is tested with, scaled to the muscle's range: Fig. 5.3's 5 -> 10 N and
+    5 -> 80 N, each clipped to ``[force_min, LARGE_STEP_SHARE * force_max]``.  A muscle too weak for the
+    5 N start starts at ``force_min`` (at least 10 % of ``force_max``) instead."""
+    top = LARGE_STEP_SHARE * float(muscle.force_max)
+    f0 = max(float(muscle.force_min), min(SMALL_STEP[0], 0.1 * float(muscle.force_max)))
+    large = (f0, min(LARGE_STEP[1], top))
+    small = (f0, min(f0 + (SMALL_STEP[1] - SMALL_STEP[0]), f0 + 0.5 * (large[1] - f0)))
+    return {"small": small, "large": large}
 #: A design whose large step spends more than this fraction of its rise at the voltage limit is warned about.
 SATURATION_WARNING_FRACTION = 0.5
 
@@ -431,9 +444,10 @@ def _step_duration(poles: PoleSpec) -> float:
 
 
 def tune_pd_to_peak(muscle: Muscle, target_peak: float, kd_ratio: float, period: float, duration: float,
-                    step: tuple[float, float] = LARGE_STEP, substeps: int = 10,
+                    step: tuple[float, float] | None = None, substeps: int = 10,
                     iterations: int = 40) -> PDForceGains:
-    """The PD baseline with the same peak commanded voltage [V] as a given design on ``step``.
+    """The PD baseline with the same peak commanded voltage [V] as a given design on ``step`` (default: the
+    muscle's large test step, :func:`design_steps`).
 
     ``kd = kd_ratio * kp`` ([s], a derivative time); ``kp`` is found by bisection on the peak commanded
     (unclamped) voltage of the simulated step, which grows monotonically with ``kp``.  Matching the commanded
@@ -442,7 +456,7 @@ def tune_pd_to_peak(muscle: Muscle, target_peak: float, kd_ratio: float, period:
     simulated; ``kp`` is converged to a relative 1e-7.
     """
     ff = feedforward_gain(muscle.actuator, muscle.spindle_radius)
-    f0, f1 = step
+    f0, f1 = design_steps(muscle)["large"] if step is None else step
     window = min(duration, 0.5)
 
     def peak(kp: float) -> float:
@@ -543,10 +557,11 @@ def solve_force_design(problem: ForceDesignProblem) -> ForceDesign:
     """Solve a :class:`ForceDesignProblem`: the state feedback, the baselines and the steps of Fig. 5.3.
 
     The PD baseline's kp is tuned (:func:`tune_pd_to_peak`) to the state-feedback design's peak commanded
-    voltage on the 5 -> 80 N step, so the two are compared at the same peak voltage.
+    voltage on the large test step (:func:`design_steps`), so the two are compared at the same peak voltage.
     """
     pr = problem
     m = pr.muscle
+    tests = design_steps(m)
     sf = design_state_feedback(pr.model, pr.period, pr.poles)
     position = position_pd_gains(m, pr.period, pr.position_zeta, pr.position_omega,
                                  allow_overdamped=True)
@@ -556,7 +571,7 @@ def solve_force_design(problem: ForceDesignProblem) -> ForceDesign:
     duration = _step_duration(pr.poles)
     sf_gains = (*sf.k, sf.V)
     if pr.steps or pr.pd_kp is None:
-        steps["large"] = sr.simulate_force_step(m, sr.STATE_FEEDBACK, sf_gains, *LARGE_STEP, period=pr.period,
+        steps["large"] = sr.simulate_force_step(m, sr.STATE_FEEDBACK, sf_gains, *tests["large"], period=pr.period,
                                                 duration=duration, substeps=pr.substeps)
     if pr.pd_kp is None:
         pd = tune_pd_to_peak(m, steps["large"].figures.peak_command, pr.pd_kd_ratio, pr.period, duration,
@@ -564,9 +579,9 @@ def solve_force_design(problem: ForceDesignProblem) -> ForceDesign:
     else:
         pd = pd_force_gains(m, pr.pd_kp, pr.pd_kd_ratio * pr.pd_kp)
     if pr.steps:
-        steps["small"] = sr.simulate_force_step(m, sr.STATE_FEEDBACK, sf_gains, *SMALL_STEP, period=pr.period,
+        steps["small"] = sr.simulate_force_step(m, sr.STATE_FEEDBACK, sf_gains, *tests["small"], period=pr.period,
                                                 duration=duration, substeps=pr.substeps)
-        for key, (f0, f1) in (("small", SMALL_STEP), ("large", LARGE_STEP)):
+        for key, (f0, f1) in tests.items():
             pd_steps[key] = sr.simulate_force_step(m, sr.PD_FORCE, (pd.kp, pd.kd, pd.ff), f0, f1,
                                                    period=pr.period, duration=duration, substeps=pr.substeps)
         w = saturation_warning(pr, steps["large"], duration)
@@ -583,7 +598,7 @@ def solve_force_design(problem: ForceDesignProblem) -> ForceDesign:
 
 
 def saturation_warning(problem: ForceDesignProblem, large: sr.StepResponse, duration: float) -> str | None:
-    """A message if the 5 -> 80 N step spends most of its rise at the voltage limit, or ``None``.
+    """A message if the large test step spends most of its rise at the voltage limit, or ``None``.
 
     It names the pole whose slowing (by 30 %) reduces that time most and suggests a value for it, found by
     bisection on that pole alone, at which the step is at the limit for at most half of its rise.
@@ -606,14 +621,15 @@ def saturation_warning(problem: ForceDesignProblem, large: sr.StepResponse, dura
             sf = design_state_feedback(pr.model, pr.period, trial)
         except DesignError:
             return math.inf
-        r = sr.simulate_force_step(m, sr.STATE_FEEDBACK, (*sf.k, sf.V), *LARGE_STEP, period=pr.period,
+        r = sr.simulate_force_step(m, sr.STATE_FEEDBACK, (*sf.k, sf.V), *design_steps(m)["large"], period=pr.period,
                                    duration=max(duration, _step_duration(trial)), substeps=pr.substeps)
         f = r.figures.saturated_fraction
         return f if math.isfinite(f) else math.inf
 
     best = min(("--omega", "--pole3"), key=lambda knob: saturated(knob, 0.7))
     now = p.omega if best == "--omega" else p.pole3
-    msg = (f"muscle {m.name}: the {LARGE_STEP[0]:g} -> {LARGE_STEP[1]:g} N step holds the voltage at its "
+    f0, f1 = design_steps(m)["large"]
+    msg = (f"muscle {m.name}: the {f0:g} -> {f1:g} N step holds the voltage at its "
            f"{large.voltage_limit:g} V limit for {frac:.0%} of its rise; slow down {best} "
            f"(now {now:g} rad/s)")
     lo, hi = 0.1, 1.0  # scale factors: saturated(lo) should be acceptable, saturated(hi) is not
@@ -625,4 +641,13 @@ def saturation_warning(problem: ForceDesignProblem, large: sr.StepResponse, dura
             hi = mid
         else:
             lo = mid
-    return msg + f", e.g. {best} {float(f'{lo * now:.2g}'):g}"
+    return msg + f", e.g. {best} {_suggestion(lo * now, now)}"
+
+
+def _suggestion(value: float, now: float) -> str:
+    """``value`` with the fewest significant digits (2 to 6) that still differ from ``now`` when printed."""
+    for digits in range(2, 7):
+        text = f"{float(f'{value:.{digits}g}'):g}"
+        if text != f"{now:g}":
+            return text
+    return f"{value:.6g}"

@@ -225,3 +225,30 @@ def test_default_design_is_robust_to_model_errors(m1, default_design):
                                              m1.spindle_radius, m1.spring.stiffness * k_scale, c_f)
                 ad, bd = fd.discretize_zoh(a, b, T)
                 assert np.max(np.abs(np.linalg.eigvals(ad - np.outer(bd, k)))) < 1.0
+
+
+def test_test_steps_are_scaled_to_each_muscles_range(m1):
+    sixty = dataclasses.replace(m1, force_min=2.0, force_max=60.0)
+    assert fd.design_steps(sixty) == {"small": (5.0, 10.0), "large": (5.0, 54.0)}
+    strong = dataclasses.replace(m1, force_min=2.0, force_max=200.0)
+    assert fd.design_steps(strong) == {"small": (5.0, 10.0), "large": (5.0, 80.0)}
+    weak = dataclasses.replace(m1, force_min=0.5, force_max=8.0)  # 5 N would be most of its range
+    steps = fd.design_steps(weak)
+    assert steps["large"] == (0.8, pytest.approx(7.2))
+    assert 0.8 < steps["small"][1] < steps["large"][1]
+
+
+def test_a_60_n_muscle_is_never_asked_for_80_n(m1):
+    sixty = dataclasses.replace(m1, force_min=2.0, force_max=60.0)
+    problem = fd.build_force_design(sixty, 1e-3, fd.PoleSpec(1.0, 12.0, -3000.0))
+    design = fd.solve_force_design(problem)
+    assert design.steps["large"].f1 == 54.0
+    assert design.pd_steps["large"].f1 == 54.0
+    assert max(design.steps["large"].force) < 60.0
+
+
+@pytest.mark.parametrize("value, now, text", [(11.97, 12.0, "11.97"), (8.4, 12.0, "8.4"), (11.6, 12.0, "11.6"),
+                                              (-2104.0, -3000.0, "-2100")])
+def test_a_suggested_pole_is_never_printed_as_the_current_one(value, now, text):
+    assert fd._suggestion(value, now) == text
+    assert fd._suggestion(value, now) != f"{now:g}"
