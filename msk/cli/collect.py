@@ -39,7 +39,9 @@ def command(
     seed: int = typer.Option(0, "--seed", help="Seed of the simulator's noise and the hand's path."),
     output: Path = typer.Option(..., "-o", "--output", help="Session file to write (Parquet, session/1)."),
     gains: Path | None = typer.Option(None, "--gains", help="gains.toml from msk tune-force (default: the robot's)."),
-    friction: str | None = typer.Option(None, "--friction", help="Friction preset of robot.toml (sim)."),
+    friction: str | None = typer.Option(None, "--friction", help="Friction preset (sim): a [friction.NAME] table "
+                                                                 "of robot.toml (the shipped robots: low, high) "
+                                                                 "or none. Default: robot.toml [friction] default."),
     speed: float | None = typer.Option(None, "--speed",
                                        help="Peak joint speed of the simulated hand [rad/s] (sim; default: "
                                             "control.toml [collect] hand_speed, else 0.8)."),

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import sys
 
+import click
 import typer
 
 from msk.cli import collect as _collect
@@ -73,9 +74,43 @@ def _print_version(value: bool) -> None:
         raise typer.Exit(0)
 
 
+#: What --help shows for an option's value, by the type typer displays (``<float>`` -> ``FLOAT``).
+_METAVARS = {"str": "TEXT", "float": "FLOAT", "int": "INTEGER", "path": "PATH", "file": "PATH",
+             "directory": "DIR"}
+
+
+def _metavars(command: click.Command) -> None:
+    """Plain metavars on every option of ``command`` and its subcommands: ``TEXT``, ``FLOAT``, ``PATH``, and
+    ``TEXT...`` for a repeatable option, instead of typer's raw type names (``<list[str]>``)."""
+    ctx = click.Context(command)
+    for param in command.params:
+        # typer's options are not click.Option instances (typer carries its own click): duck-typed
+        if getattr(param, "param_type_name", "") == "argument":  # the name says it: SESSIONS, ROBOT
+            param.metavar = param.metavar or param.name.upper()
+            param.display_type_rich = lambda ctx: None
+            continue
+        if param.metavar is not None:
+            continue
+        if getattr(param, "param_type_name", "") != "option" or param.is_flag:
+            continue
+        shown = param.display_type(ctx) if hasattr(param, "display_type") else param.type.name
+        kind = shown.strip("<>").removeprefix("list[").removesuffix("]")
+        if "|" in kind:  # a choice: typer shows the choices themselves
+            continue
+        name = _METAVARS.get(kind.lower(), kind.upper())
+        param.metavar = f"{name}..." if param.multiple else name
+    for sub in getattr(command, "commands", {}).values():
+        _metavars(sub)
+
+
 class _App(typer.Typer):
     def __call__(self, *args, **kwargs):  # type: ignore[no-untyped-def]
-        return main(lambda: super(_App, self).__call__(*args, **kwargs))
+        def invoke():  # type: ignore[no-untyped-def]
+            command = typer.main.get_command(self)
+            _metavars(command)
+            return command(*args, **kwargs)
+
+        return main(invoke)
 
 
 app = _App(help=_HELP, add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None,

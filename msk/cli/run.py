@@ -44,10 +44,13 @@ def command(
                                                                 "(e.g. robots/anthrob/control_shoulder.toml)."),
     trajectory: str | None = typer.Option(None, "--trajectory", "-t",
                                           help="Trajectory TOML file or a name under the robot's trajectories/."),
-    friction: str | None = typer.Option(None, "--friction", help="Friction preset of robot.toml (low, high, none)."),
+    friction: str | None = typer.Option(None, "--friction", help="Friction preset: a [friction.NAME] table of "
+                                                                 "robot.toml (the shipped robots: low, high) or "
+                                                                 "none. Default: robot.toml [friction] default."),
     force_sensor: str | None = typer.Option(None, "--force-sensor", help="driving-end or load-end (Fig. 7.1)."),
     muscle_model: str = typer.Option("full", "--muscle-model", help="full (Eq. 4.33) or reduced (Eq. 4.35)."),
-    repeat: int | None = typer.Option(None, "--repeat", help="Repetitions of the trajectory."),
+    repeat: int | None = typer.Option(None, "--repeat", help="Repetitions of the trajectory. Default: the "
+                                                             "trajectory's own repetitions."),
     seed: int = typer.Option(0, "--seed", help="Seed of the simulator's noise."),
     output: Path | None = typer.Option(None, "-o", "--output", help="Run log to write (Parquet, run/1). Default: "
                                                                     "msk-run-ROBOT-CONTROLLER.parquet."),

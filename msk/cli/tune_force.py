@@ -64,10 +64,14 @@ def command(
         None, "--muscle", "-m", help="Design only this muscle (repeatable). Default: all."),
     period: float | None = typer.Option(
         None, "--period", help="ECU period [s]. Default: control.toml [periods] ecu, else 0.001."),
-    zeta: float | None = typer.Option(None, "--zeta", help="Damping ratio of the pole pair (Eq. 5.9)."),
-    omega: float | None = typer.Option(None, "--omega", help="Natural frequency of the pole pair [rad/s]."),
+    zeta: float | None = typer.Option(None, "--zeta", help="Damping ratio of the pole pair (Eq. 5.9). Default: "
+                                                           "control.toml [force_control] zeta, else 1.0."),
+    omega: float | None = typer.Option(None, "--omega", help="Natural frequency of the pole pair [rad/s]. "
+                                                             "Default: control.toml [force_control] omega "
+                                                             "(per actuator or muscle), else 12."),
     pole3: float | None = typer.Option(
-        None, "--pole3", help="The real third pole [rad/s], negative, left of the pair (e.g. -3000)."),
+        None, "--pole3", help="The real third pole [rad/s], negative, left of the pair. Default: control.toml "
+                              "[force_control] pole3, else -3000."),
     operating_force: float | None = typer.Option(
         None, "--operating-force",
         help="Force [N] where a progressive spring is linearised (Eq. 4.34). Default: control.toml, "

@@ -65,3 +65,24 @@ def test_unknown_command_is_a_usage_error():
     res = _msk("no-such-command")
     assert res.returncode == 2
     assert "No such command" in res.stderr
+
+
+@pytest.mark.parametrize("args", [["tune-force"], ["collect"], ["fit-jacobian"], ["run"], ["report"],
+                                  ["robot", "show"], ["robot", "check"], ["deploy", "bus-load"], ["deploy", "dbc"]])
+def test_help_shows_plain_metavars_not_raw_type_names(run_msk, args):
+    code, out, _ = run_msk(*args, "--help", columns="120")
+    assert code == 0
+    for raw in ("<str>", "<float>", "<int>", "<path>", "<list[", "<Path>"):
+        assert raw not in out, f"msk {' '.join(args)} --help shows {raw}:\n{out}"
+
+
+def test_help_says_what_an_option_without_a_fixed_default_falls_back_to(run_msk):
+    _, out, _ = run_msk("tune-force", "--help", columns="200")
+    text = " ".join(out.split())
+    for opt, fallback in (("--zeta", "else 1.0"), ("--omega", "else 12"), ("--pole3", "else -3000")):
+        paragraph = text.split(f" {opt} FLOAT ", 1)[1].split(" --", 1)[0]
+        assert fallback in paragraph, paragraph
+    _, out, _ = run_msk("run", "--help", columns="200")
+    text = " ".join(out.split())
+    assert "trajectory's own repetitions" in text
+    assert "low, high" in text and "[friction.NAME]" in text
