@@ -79,21 +79,67 @@ DEFAULT_COLLECT_OMEGA = 100.0
 DEFAULT_HAND_SPEED = 0.8
 
 
-def collect_gains(robot) -> np.ndarray:  # type: ignore[no-untyped-def]
-    """ECU gains for sampling: the robot's force-control design (msk tune-force) with the faster omega of
-    ``[collect] force_omega`` (default 100 rad/s: sampling holds small forces far from the voltage limit);
-    if that design is not feasible for a muscle, the robot's own default design."""
-    from msk.control.gains import default_ecu_gains, design_robot, gain_set
+#: A session with fewer samples than this share inside the force band is refused: too few for a fit.
+MIN_IN_BAND = 0.05
+
+
+def collect_gains(robot, gain_set=None) -> tuple[np.ndarray, list[str]]:  # type: ignore[no-untyped-def]
+    """ECU gains for sampling, and the notes to print about them.
+
+    The state-space force control of Section 5.1.2 with the fast omega of ``[collect] force_omega`` (default
+    100 rad/s: sampling holds small forces far from the voltage limit, and a slow loop lets the force leave
+    the band whenever the limb moves).  Without ``gain_set`` the design settings come from the robot's
+    control.toml; with one (a gains.toml of msk tune-force) its per-muscle zeta, pole3, operating force and
+    ECU period are kept and only omega is raised to the sampling loop's -- tune-force's omega (about 12 rad/s)
+    would hold almost no sample in the force band.  If that design is not feasible for a muscle, the
+    muscle's own design (the robot's defaults, or the gain set's gains) is used and a note says so.
+    """
+    from msk.control.gains import default_ecu_gains, design_robot, muscle_gains
+    from msk.control.gains import gain_set as make_gain_set
     from msk.core.errors import DesignError
-    from msk.ecu.gainset import ecu_gains
+    from msk.ecu.gainset import GainSet, ecu_gains
 
     omega = collect_settings(robot).get("force_omega", DEFAULT_COLLECT_OMEGA)
-    try:
-        # only the state feedback is used while sampling: a fixed PD gain skips the PD baseline's tuning
-        designs = design_robot(robot, omega=omega, steps=False, pd_kp=0.0)
-    except DesignError:
-        return default_ecu_gains(robot)
-    return ecu_gains(robot, gain_set(robot, designs, source="collect force control"))
+    notes: list[str] = []
+    if gain_set is None:
+        try:
+            # only the state feedback is used while sampling: a fixed PD gain skips the PD baseline's tuning
+            designs = design_robot(robot, omega=omega, steps=False, pd_kp=0.0)
+        except DesignError:
+            return default_ecu_gains(robot), [f"the sampling force loop (omega {omega:g} rad/s) is not feasible; "
+                                              "sampling with the robot's default force control"]
+        return ecu_gains(robot, make_gain_set(robot, designs, source="collect force control")), notes
+    chosen = []
+    kept: list[str] = []
+    for g in gain_set.muscles:
+        try:
+            (d,) = design_robot(robot, [g.name], period=gain_set.period, zeta=g.zeta, omega=omega, pole3=g.pole3,
+                                operating_force=g.operating_force, steps=False, pd_kp=0.0)
+            chosen.append(muscle_gains(d, robot.muscle(g.name)))
+        except DesignError:
+            kept.append(g.name)
+            chosen.append(g)
+    slow = sorted({f"{g.omega:g}" for g in gain_set.muscles if g.omega < omega})
+    if slow:
+        notes.append(f"sampling uses the fast force loop of [collect] force_omega = {omega:g} rad/s with the "
+                     f"zeta, pole3 and operating force of {gain_set.source or 'the gains file'}; its own omega "
+                     f"({', '.join(slow)} rad/s) would hold too few samples in the force band")
+    if kept:
+        notes.append(f"muscle(s) {', '.join(kept)}: the sampling force loop is not feasible; their gains-file "
+                     "design is used")
+    return ecu_gains(robot, GainSet(robot=robot.name, period=gain_set.period, muscles=tuple(chosen),
+                                    source="collect force control")), notes
+
+
+def in_band_problem(summary: CollectSummary) -> str | None:
+    """Why a recorded session is too poor to fit (one line), or None: fewer than :data:`MIN_IN_BAND` of its
+    samples hold every force inside the band (msk fit-jacobian keeps only those)."""
+    if summary.rows == 0 or summary.in_band >= MIN_IN_BAND:
+        return None
+    return (f"only {100 * summary.in_band:.1f}% of the samples hold every force within +-{summary.force_band:g} N "
+            f"of {summary.force_setpoint:g} N (msk fit-jacobian needs at least {100 * MIN_IN_BAND:.0f}%): the force "
+            "loop is too slow for the limb's motion; lower the hand speed (--speed or [collect] hand_speed), "
+            "raise [collect] force_omega, or widen --force-band")
 
 
 def record_session(backend: Backend, path: str | Path, duration: float, rate: float, force: float,
@@ -135,7 +181,7 @@ def _record(backend: Backend, path: str | Path, duration: float, rate: float, fo
     if force < 0:
         raise InputError(f"--force must not be negative, got {force}")
     ws = Workspace(robot)
-    g = collect_gains(robot) if gains is None else gains
+    g = collect_gains(robot)[0] if gains is None else gains
     n_periods = int(round(duration * host_rate))
     summary = CollectSummary(str(path), 0, 0.0, 0, ws.n_cells, 0.0, 0.0, 0.0, force, force_band, rate)
     visited: set[int] = set()

@@ -57,9 +57,9 @@ def command(
     """
     import numpy as np
 
-    from msk.app.collect import DEFAULT_HAND_SPEED, collect_settings, record_session
+    from msk.app.collect import DEFAULT_HAND_SPEED, collect_gains, collect_settings, in_band_problem, record_session
+    from msk.cli.common import warn
     from msk.core.errors import InputError
-    from msk.ecu.gainset import ecu_gains
     from msk.model.robot import load_robot
     from msk.model.workspace import Workspace
 
@@ -67,11 +67,12 @@ def command(
     copts = can_options(target, interface, channel, bitrate, emulate_ecus, realtime, can_log)
     if output.exists() and output.is_dir():
         raise InputError(f"-o {output}: is a directory")
-    g = None
-    if gains is not None:
-        from msk.control.gains import load_gains
+    from msk.control.gains import load_gains
 
-        g = ecu_gains(r, load_gains(gains, r))
+    g, notes = collect_gains(r, None if gains is None else load_gains(gains, r))
+    for note in notes:
+        if not json_out:
+            warn(note)
     from msk.sim.hand import WorkspaceHand
     from msk.sim.plant import PlantOptions
 
@@ -124,7 +125,8 @@ def command(
         summary = record_session(backend, output, duration, rate, force, target, gains=g, driver=drive,
                                  force_band=force_band, progress=on_progress, metadata=meta)
     d = summary.to_dict()
-    d.update(robot=r.name, target=target, seed=seed, can_log=getattr(backend, "can_log", None))
+    d.update(robot=r.name, target=target, seed=seed, can_log=getattr(backend, "can_log", None), notes=notes,
+             too_poor=in_band_problem(summary))
     if json_out:
         print_json(d)
     else:
@@ -141,3 +143,7 @@ def command(
     if summary.exit_reason == "interrupted":
         err.print(f"interrupted: kept {summary.rows} samples in {output}")
         raise typer.Exit(130)
+    problem = in_band_problem(summary)
+    if problem is not None:
+        err.print(f"[bold red]session too poor to fit:[/bold red] {escape(problem)} (kept in {escape(str(output))})")
+        raise typer.Exit(1)

@@ -138,3 +138,56 @@ def test_unshipped_mjcf_robot_session_lengths_match_an_independent_model(tmp_pat
     assert np.ptp(indep, axis=0).min() > 0.005  # the limb really moved
     assert band.mean() > 0.5
     assert np.nanmax(np.abs(diff)) < 1e-4
+
+
+def test_collect_with_a_gains_file_keeps_the_fast_sampling_loop(tmp_path, run_msk):
+    """--gains from tune-force (omega ~14 rad/s) must not replace the sampling loop ([collect] force_omega):
+    the share of samples in the force band stays the same, and a note says which loop is used."""
+    import json
+
+    code, _, _ = run_msk("tune-force", "--robot", "sphere5", "-o", str(tmp_path / "g.toml"))
+    assert code == 0
+    shares = []
+    for extra in ([], ["--gains", str(tmp_path / "g.toml")]):
+        out = tmp_path / f"s{len(extra)}.parquet"
+        code, text, _ = run_msk("collect", "--robot", "sphere5", "--duration", "10", "--seed", "2", "-o", str(out),
+                                "--json", *extra)
+        assert code == 0
+        d = json.loads(text)
+        shares.append(d["in_band"])
+        if extra:
+            assert any("force_omega = 100 rad/s" in n for n in d["notes"]), d["notes"]
+    assert shares[1] >= shares[0] > 0.2
+
+
+def test_collect_gains_keep_the_gains_files_zeta_and_pole3_at_the_sampling_omega(sphere5):
+    from msk.app.collect import collect_gains
+    from msk.control.gains import default_gains, design_robot
+    from msk.ecu.gainset import ecu_gains
+
+    gs = default_gains(sphere5)
+    got, notes = collect_gains(sphere5, gs)
+    g0 = gs.muscles[0]
+    (d,) = design_robot(sphere5, [g0.name], zeta=g0.zeta, omega=100.0, pole3=g0.pole3, steps=False, pd_kp=0.0,
+                        operating_force=g0.operating_force)
+    assert np.allclose(got[0, :4], [*d.state_feedback.k, d.state_feedback.V])
+    assert not np.allclose(got[0, :4], ecu_gains(sphere5, gs)[0, :4])  # not tune-force's slow loop
+    assert notes
+
+
+def test_a_session_too_poor_to_fit_is_refused_with_the_reason(tmp_path, run_msk):
+    out = tmp_path / "s.parquet"
+    code, _, err = run_msk("collect", "--robot", "sphere5", "--duration", "5", "--force-band", "0.001", "-o", str(out))
+    assert code == 1
+    assert "too poor to fit" in err and "--force-band" in err and "force_omega" in err
+    assert out.exists()  # the data are kept: it is the user's hardware time
+
+
+def test_in_band_problem_threshold():
+    from msk.app.collect import MIN_IN_BAND, CollectSummary, in_band_problem
+
+    def summary(share):
+        return CollectSummary("s", 100, 0.1, 1, 10, 1.0, 1.0, share, 2.0, 1.0, 50.0)
+
+    assert in_band_problem(summary(MIN_IN_BAND)) is None
+    assert "0.0%" in in_band_problem(summary(0.0))
