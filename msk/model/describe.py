@@ -35,7 +35,7 @@ def describe_robot(robot: Robot) -> dict[str, Any]:
     return {"name": robot.name, "path": str(robot.path), "skeleton": str(sk.source), "nq": sk.nq, "nv": sk.nv,
             "joints": joints, "muscles": muscles, "bodies": bodies, "total_mass": sk.total_mass(),
             "friction_presets": sorted(robot.friction), "default_friction": robot.default_friction,
-            "notes": robot.notes}
+            "rest": rest_dynamics(robot), "notes": robot.notes}
 
 
 def robot_tables(robot: Robot) -> list[Any]:
@@ -73,3 +73,26 @@ def robot_tables(robot: Robot) -> list[Any]:
     for b in d["bodies"]:
         bt.add_row(b["joint"], f"{b['mass']:.3f}", "(" + ", ".join(f"{c:.4f}" for c in b["com"]) + ")")
     return [jt, mt, bt]
+
+
+def rest_dynamics(robot: Robot) -> dict[str, Any]:
+    """The mass matrix H [kg m^2 (rotational DoF)] and the gravity torque tau_G [Nm] (Eq. 4.16) at the
+    neutral pose, with the DoF labels (joint name, and the axis index for a spherical joint)."""
+    sk = robot.skeleton
+    a = sk.neutral()
+    labels = [j.name if j.nv == 1 else f"{j.name}[{k}]" for j in sk.joints for k in range(j.nv)]
+    return {"dofs": labels, "H": sk.mass_matrix(a).tolist(), "tau_G": sk.gravity(a).tolist()}
+
+
+def rest_dynamics_lines(robot: Robot) -> list[str]:
+    """:func:`rest_dynamics` as text lines (``msk robot show``)."""
+    d = rest_dynamics(robot)
+    w = max(len(x) for x in d["dofs"])
+    lines = [f"{robot.name}: mass matrix H at the neutral pose [kg m^2], rows/columns "
+             + ", ".join(d["dofs"])]
+    for lab, row in zip(d["dofs"], d["H"], strict=True):
+        lines.append(f"  {lab:<{w}}  " + "  ".join(f"{x:+.4e}" for x in row))
+    lines.append(f"{robot.name}: gravity torque tau_G at the neutral pose [Nm]")
+    for lab, t in zip(d["dofs"], d["tau_G"], strict=True):
+        lines.append(f"  {lab:<{w}}  {t:+.4e}")
+    return lines

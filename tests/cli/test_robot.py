@@ -11,6 +11,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from msk.cli import app
@@ -143,3 +144,68 @@ def test_subprocess_check_and_json(tmp_robot):
     assert p.returncode == 0, p.stderr
     d = json.loads(p.stdout)  # stdout holds only the JSON document
     assert [m["joints"] for m in d["muscles"]][3] == ["hip", "knee"]
+
+
+_HOPPER2_TRAJECTORY = """name = "hopper2-swing"
+duration = 8.0
+repetitions = 1
+
+[start]
+hip = { axis = [0.0, 0.0, 1.0], angle = 0.0 }
+knee = -0.3
+
+[[poses]]
+t = 0.0
+hip = { axis = [0.0, 1.0, 0.0], angle = 0.3 }
+knee = -0.8
+
+[[poses]]
+t = 4.0
+hip = { axis = [0.0, 0.0, 1.0], angle = 0.0 }
+knee = -0.3
+"""
+
+
+def test_init_control_refuses_robot_toml_and_existing_files(run_msk, tmp_robot):
+    path = tmp_robot()
+    code, _, err = run_msk("robot", "init-control", str(path), "-o", str(path), "--poses", "5")
+    assert code == 2 and "robot.toml" in err
+    existing = path.parent / "control.toml"
+    existing.write_text("# mine\n")
+    code, _, err = run_msk("robot", "init-control", str(path), "-o", str(existing), "--poses", "5")
+    assert code == 2 and "--overwrite" in err
+    assert existing.read_text() == "# mine\n"
+    code, out, _ = run_msk("robot", "init-control", str(path), "-o", str(existing), "--poses", "5", "--overwrite")
+    assert code == 0 and "Kd = " in out and "Lambda1" in out
+    assert "[backstepping]" in existing.read_text()
+
+
+def test_show_prints_h_and_gravity_at_rest(run_msk):
+    code, out, _ = run_msk("robot", "show", "anthrob")
+    assert code == 0
+    assert "mass matrix H at the neutral pose [kg m^2]" in out
+    assert "gravity torque tau_G at the neutral pose [Nm]" in out
+
+
+@pytest.mark.slow
+def test_init_control_on_hopper2_runs_dsc(run_msk, tmp_robot, tmp_path):
+    import pandas as pd
+
+    from msk.io.control_toml import load_control_params
+    from msk.model.robot import load_robot
+
+    path = tmp_robot()
+    (path.parent / "trajectories").mkdir()
+    (path.parent / "trajectories" / "default.toml").write_text(_HOPPER2_TRAJECTORY)
+    control = tmp_path / "c.toml"
+    code, _, err = run_msk("robot", "init-control", str(path), "-o", str(control))
+    assert code == 0, err
+    params = load_control_params(load_robot(path), control)
+    assert params.backstepping is not None and params.dsc is not None
+    log = tmp_path / "run.parquet"
+    code, _, err = run_msk("run", "-c", "dsc", "-r", str(path), "--jacobian", "geometric", "--control",
+                           str(control), "--repeat", "1", "-o", str(log))
+    assert code == 0, err
+    d = pd.read_parquet(log)
+    dq = np.linalg.norm(d[[c for c in d.columns if c.startswith("dq.")]].to_numpy(), axis=1)
+    assert len(d) > 1000 and dq.mean() < 0.05
