@@ -32,7 +32,9 @@ def command(
     emulate_ecus: bool = EMULATE,
     realtime: bool = REALTIME,
     can_log: Path | None = CAN_LOG,
-    duration: float = typer.Option(60.0, "--duration", help="Session length [s of robot time]."),
+    duration: float = typer.Option(300.0, "--duration", help="Session length [s of robot time]. The default is "
+                                                             "enough for a usable Anthrob model (about 22 % "
+                                                             "workspace coverage); 1200 s gives the shipped one."),
     rate: float = typer.Option(50.0, "--rate", help="Sample rate [Hz]; must divide the 200 Hz host rate."),
     force: float = typer.Option(2.0, "--force", help="Force setpoint every muscle is held at [N]."),
     force_band: float = typer.Option(1.0, "--force-band", help="Band around the setpoint counted as 'in band' [N]."),
