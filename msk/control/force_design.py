@@ -68,7 +68,7 @@ def _frozen(a: ArrayLike, dtype: type = float) -> NDArray:
 
 # --------------------------------------------------------------------------------------- continuous model
 @dataclass(frozen=True)
-class MuscleModel:
+class MuscleStateSpace:
     """The linear muscle model of Eq. 4.33 / 5.6: ``x_dot = A x + b v_A + g l_dot``, output ``f = c . x``.
 
     States ``x = (i_A [A], theta_dot [rad/s], f [N])``; ``stiffness`` is the spring's local K [N/m] at
@@ -89,7 +89,7 @@ class MuscleModel:
 
 
 def build_muscle_model(muscle: Muscle, operating_force: float | None = None,
-                       c_f: float | None = None) -> MuscleModel:
+                       c_f: float | None = None) -> MuscleStateSpace:
     """The muscle's model of Eq. 4.33 at ``operating_force`` [N] (default: the middle of its force range).
 
     A progressive spring is linearised there, K = dg/d(dx) = K0 + b f (Eq. 4.34, 6.27); a linear spring has
@@ -101,7 +101,7 @@ def build_muscle_model(muscle: Muscle, operating_force: float | None = None,
                           f"got {f_op}")
     k = float(muscle.spring.stiffness_at_force(f_op))
     a, b, g = muscle_state_space(muscle.actuator, muscle.spindle_radius, k, c_f)
-    return MuscleModel(name=muscle.name, A=_frozen(a), b=_frozen(b), c=_frozen([0.0, 0.0, 1.0]), g=_frozen(g),
+    return MuscleStateSpace(name=muscle.name, A=_frozen(a), b=_frozen(b), c=_frozen([0.0, 0.0, 1.0]), g=_frozen(g),
                        stiffness=k, operating_force=f_op,
                        c_f=muscle.actuator.gear_efficiency if c_f is None else float(c_f),
                        actuator=muscle.actuator, spindle_radius=muscle.spindle_radius, spring=muscle.spring)
@@ -327,7 +327,7 @@ class StateFeedbackDesign:
         return float(np.asarray(c) @ np.linalg.solve(np.eye(n) - self.closed_loop, self.bd) * self.V)
 
 
-def design_state_feedback(model: MuscleModel, period: float, poles: PoleSpec) -> StateFeedbackDesign:
+def design_state_feedback(model: MuscleStateSpace, period: float, poles: PoleSpec) -> StateFeedbackDesign:
     """Discrete pole placement for one muscle (Section 5.1.2): ZOH model (Eq. 5.10-5.12), poles of Eq. 5.9
     mapped by Eq. 5.13, Ackermann's formula, pre-filter V (Eq. 5.15-5.16).  Raises :class:`DesignError` for
     unstable poles, a non-positive period or an uncontrollable model."""
@@ -490,7 +490,7 @@ class ForceDesignProblem:
     """Everything one muscle's design needs (see :func:`build_force_design`); inspect before solving."""
 
     muscle: Muscle
-    model: MuscleModel
+    model: MuscleStateSpace
     period: float
     poles: PoleSpec
     pd_kd_ratio: float
@@ -511,7 +511,7 @@ class ForceDesign:
     """
 
     name: str
-    model: MuscleModel
+    model: MuscleStateSpace
     state_feedback: StateFeedbackDesign
     pd: PDForceGains
     position: PositionGains
