@@ -20,9 +20,11 @@ from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial.transform import Slerp
 
 from msk.core.errors import DataFileError, InputError
 from msk.io.session import Session, read_session
+from msk.model import quaternion as quat
 from msk.model.robot import Robot
 
 Array = NDArray[np.float64]
@@ -105,9 +107,11 @@ def shift_poses(t: Array, alpha: Array, robot: Robot, delays: dict[str, float]) 
     """The configurations ``delays[joint]`` seconds later along the recording (N, nq): the pose each sample
     was taken at, when the joint readings are that much older than the spindle and force readings.
 
-    Interpolates linearly between neighbouring samples of each stretch of the recording (a jump back in
-    time or a gap of more than 0.5 s starts a new stretch; the last samples of a stretch keep its end
-    pose); quaternions keep the sign of their predecessor before interpolating and are renormalised.
+    Interpolates between neighbouring samples of each stretch of the recording (a jump back in time or a
+    gap of more than 0.5 s starts a new stretch; the last samples of a stretch keep its end pose): linearly
+    for a revolute or prismatic joint, along the shortest great arc for a spherical joint (scipy's
+    ``Slerp``; the quaternions keep the sign of the stretch's first sample, as the recording's would if
+    they were continuous).
     """
     out = np.array(alpha, dtype=float, copy=True)
     n = len(t)
@@ -124,14 +128,18 @@ def shift_poses(t: Array, alpha: Array, robot: Robot, delays: dict[str, float]) 
             if b - a < 2:
                 continue
             ts, x = t[a:b], out[a:b, cols].copy()
+            at = np.clip(ts + d, ts[0], ts[-1])
             if j.is_spherical:
-                flip = np.sign(np.einsum("ij,ij->i", x[1:], x[:-1]))
+                # Pinocchio order (x, y, z, w) in alpha; the thesis order at the quaternion module's boundary
+                q = quat.to_thesis(x)
+                flip = np.sign(np.einsum("ij,ij->i", q[1:], q[:-1]))
                 flip[flip == 0] = 1.0
-                x[1:] *= np.cumprod(flip)[:, None]
-            y = np.column_stack([np.interp(ts + d, ts, x[:, c]) for c in range(x.shape[1])])
-            if j.is_spherical:
-                y /= np.linalg.norm(y, axis=1, keepdims=True)
-            out[a:b, cols] = y
+                q[1:] *= np.cumprod(flip)[:, None]
+                y = quat.to_thesis(Slerp(ts, quat.rotations(q))(at).as_quat())
+                y *= np.where(np.einsum("ij,ij->i", y, q) < 0.0, -1.0, 1.0)[:, None]
+                out[a:b, cols] = quat.to_pinocchio(y)
+            else:
+                out[a:b, cols] = np.column_stack([np.interp(at, ts, x[:, c]) for c in range(x.shape[1])])
     return out
 
 

@@ -33,6 +33,7 @@ from msk.fit.mlp import MLPSettings
 from msk.fit.model import DomainGrid, FeatureMap, JointLayout, MLPStack, MuscleModel, tensor_basis
 from msk.fit.polynomial import fit_polynomial, fit_polynomial_by_validation, scale_to_unit
 from msk.io.session import Session
+from msk.model import quaternion as quat
 from msk.model.robot import Robot
 
 Array = NDArray[np.float64]
@@ -142,11 +143,12 @@ class FitResult:
 
 # ---- helpers -----------------------------------------------------------------------------------------
 def mean_quaternion(q: Array) -> Array:
-    """Sign-invariant mean orientation (principal eigenvector of sum q q^T), thesis order, w >= 0."""
-    M = q.T @ q
-    w, V = np.linalg.eigh(M)
-    r = V[:, -1]
-    return r if r[0] >= 0 else -r
+    """Sign-invariant mean orientation of quaternions (N, 4), thesis order, w >= 0.
+
+    scipy's ``Rotation.mean``: the principal eigenvector of ``sum q q^T`` (Markley's chordal L2 mean);
+    scipy normalises the quaternions first.
+    """
+    return quat.from_rotations(quat.rotations(q).mean())
 
 
 def joint_layout(robot: Robot) -> list[JointLayout]:
@@ -224,12 +226,9 @@ def estimate_pose_delays(data: FitData, robot: Robot, joints: list[str]) -> dict
     samples) is regressed on each joint's share of ``dl/dt`` (the polynomial's gradient times the chart
     velocities, finite differences along the recording), pooled over the muscles.
     """
-    from msk.model import quaternion as quat
-
     layout = joint_layout(robot)
     sk = robot.skeleton
-    refs = [mean_quaternion(quat.to_thesis(data.alpha[:, j.idx_q:j.idx_q + 4])
-                            / np.linalg.norm(data.alpha[:, j.idx_q:j.idx_q + 4], axis=1, keepdims=True))
+    refs = [mean_quaternion(quat.to_thesis(data.alpha[:, j.idx_q:j.idx_q + 4]))
             for j in layout if j.is_spherical]
     fmap = FeatureMap(layout, sk.nq, sk.nv, np.array(refs).reshape(-1, 4))
     C = fmap.chart(data.alpha)
@@ -295,14 +294,8 @@ def fit_muscle_model(sessions: list[Session], robot: Robot, settings: FitSetting
     layout = joint_layout(robot)
     sk = robot.skeleton
     any_train = data.train.any(axis=1)
-    from msk.model import quaternion as quat
-
-    refs = []
-    for j in layout:
-        if j.is_spherical:
-            q = quat.to_thesis(data.alpha[any_train, j.idx_q:j.idx_q + 4])
-            q = q / np.linalg.norm(q, axis=1, keepdims=True)
-            refs.append(mean_quaternion(q))
+    refs = [mean_quaternion(quat.to_thesis(data.alpha[any_train, j.idx_q:j.idx_q + 4]))
+            for j in layout if j.is_spherical]
     fmap = FeatureMap(layout, sk.nq, sk.nv, np.array(refs).reshape(-1, 4))
     F = fmap.features(data.alpha)
     C = F[:, fmap.chart_from_f]

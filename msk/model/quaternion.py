@@ -18,6 +18,10 @@ vector ``alpha``, the session and run logs' ``q.<joint>.x/.y/.z/.w`` columns'
   spherical-joint tangent vector both do.
 * Unique representatives lie on the hemisphere ``eta >= 0`` (Section 5.2),
   :func:`hemisphere`.
+* Batch operations (log map, angles, means, interpolation) use
+  :class:`scipy.spatial.transform.Rotation`, whose quaternion order is scalar-last ``(x, y, z, w)``
+  like Pinocchio's.  :func:`rotations` and :func:`from_rotations` are the only crossings between the
+  thesis order and scipy's: callers convert there, explicitly, and nowhere else.
 
 A note on Eq. 5.19: with Hamilton products, the thesis' literal
 ``eta eps_ref - eta_ref eps - S(eps_ref) eps`` is the vector part of
@@ -35,6 +39,7 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
 
 Array = NDArray[np.float64]
 
@@ -49,6 +54,16 @@ def to_pinocchio(q_wxyz: ArrayLike) -> Array:
     """Thesis order (eta, eps1, eps2, eps3) -> Pinocchio order (x, y, z, w)."""
     q = np.asarray(q_wxyz, dtype=float)
     return np.concatenate([q[..., 1:4], q[..., 0:1]], axis=-1)
+
+
+def rotations(q_wxyz: ArrayLike) -> Rotation:
+    """scipy ``Rotation`` of quaternions (..., 4) in thesis order (normalised by scipy; none may be zero)."""
+    return Rotation.from_quat(to_pinocchio(q_wxyz))
+
+
+def from_rotations(r: Rotation) -> Array:
+    """Thesis-order quaternions (eta, eps) of a scipy ``Rotation``, on the hemisphere eta >= 0 (Section 5.2)."""
+    return hemisphere(to_thesis(r.as_quat()))
 
 
 def skew(x: ArrayLike) -> Array:

@@ -34,6 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from msk.core.errors import DataFileError, InputError
+from msk.model import quaternion as quat
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -56,36 +57,39 @@ LATENCY_PERCENTILES = (50.0, 99.0)
 
 # --------------------------------------------------------------------------------------------- quaternions
 
+def _valid(a: Array) -> NDArray[np.bool_]:
+    """Rows (...,) of a quaternion array (..., 4) that are finite and not zero (a NaN reading is neither)."""
+    return np.all(np.isfinite(a), axis=-1) & np.any(a != 0.0, axis=-1)
+
+
 def geodesic_angles(q: Array, q_ref: Array) -> Array:
     """Angle [rad] of the rotation between unit quaternions ``q`` and ``q_ref``, in ``[0, pi]``.
 
     ``q``, ``q_ref``: (..., 4) arrays in the thesis order ``(eta, eps1, eps2, eps3)`` = (w, x, y, z), the
-    order of the log's ``.w .x .y .z`` columns.  Computes ``2 atan2(|eps|, |eta|)`` of ``Q~ o Q_ref``
-    (Eq. A.18, A.20), which is symmetric in its arguments, blind to the sign of either quaternion
-    (both cover the same rotation) and to a common scale (no normalisation needed).
+    order of the log's ``.w .x .y .z`` columns.  The magnitude ``2 atan2(|eps|, |eta|)`` of ``Q~ o Q_ref``
+    (Eq. A.18, A.20), computed by scipy's ``Rotation``: symmetric in its arguments, blind to the sign of
+    either quaternion (both cover the same rotation) and to a common scale.  NaN where a row is not finite.
     """
-    a = np.asarray(q, dtype=float)
-    b = np.asarray(q_ref, dtype=float)
-    w1, v1 = a[..., 0], a[..., 1:4]
-    w2, v2 = b[..., 0], b[..., 1:4]
-    d_w = w1 * w2 + np.sum(v1 * v2, axis=-1)
-    d_v = w1[..., None] * v2 - w2[..., None] * v1 - np.cross(v1, v2)
-    return 2.0 * np.arctan2(np.linalg.norm(d_v, axis=-1), np.abs(d_w))
+    a, b = np.broadcast_arrays(np.asarray(q, dtype=float), np.asarray(q_ref, dtype=float))
+    ok = _valid(a) & _valid(b)
+    out = np.full(ok.shape, np.nan)
+    if ok.any():
+        out[ok] = (quat.rotations(a[ok]).inv() * quat.rotations(b[ok])).magnitude()
+    return out
 
 
 def rotation_vectors(q: Array) -> Array:
     """Rotation vectors ``angle * axis`` [rad] of unit quaternions (..., 4) in thesis order (log map).
 
-    The representative on the hemisphere ``eta >= 0`` is used (Section 5.2), so the angle is in [0, pi].
+    scipy's ``Rotation.as_rotvec``: the representative on the hemisphere ``eta >= 0`` (Section 5.2), so
+    the angle is in [0, pi].  NaN where a row is not finite.
     """
     a = np.asarray(q, dtype=float)
-    sign = np.where(a[..., 0:1] < 0.0, -1.0, 1.0)
-    a = a * sign
-    n = np.linalg.norm(a[..., 1:4], axis=-1)
-    angle = 2.0 * np.arctan2(n, a[..., 0])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        scale = np.where(n > 1e-12, angle / np.where(n > 1e-12, n, 1.0), 2.0)
-    return a[..., 1:4] * scale[..., None]
+    ok = _valid(a)
+    out = np.full(a.shape[:-1] + (3,), np.nan)
+    if ok.any():
+        out[ok] = quat.rotations(a[ok]).as_rotvec()
+    return out
 
 
 # ------------------------------------------------------------------------------------------------ columns

@@ -10,18 +10,11 @@ coverage cell has been visited least, so the whole workspace is swept "as a pers
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Slerp
 
 from msk.model import quaternion as quat
 from msk.model.robot import Robot
 from msk.model.workspace import Workspace
-
-
-def _log_rotation(q_wxyz: np.ndarray) -> np.ndarray:
-    q = quat.hemisphere(q_wxyz)
-    s = np.linalg.norm(q[1:])
-    if s < 1e-15:
-        return np.zeros(3)
-    return q[1:] / s * 2.0 * np.arctan2(s, q[0])
 
 
 class WorkspaceHand:
@@ -44,6 +37,7 @@ class WorkspaceHand:
         self._t0 = 0.0
         self._T = 0.0
         self._omega: list[np.ndarray] = []
+        self._slerp: list[Slerp | None] = []
 
     def note_visit(self, alpha: np.ndarray) -> None:
         c = self.ws.cell(alpha)
@@ -61,14 +55,18 @@ class WorkspaceHand:
         self._b = self._next_waypoint()
         dist = 0.0
         self._omega = []
+        self._slerp = []
         for j in sk.joints:
             if j.is_spherical:
-                qa = quat.to_thesis(self._a[j.idx_q:j.idx_q + 4])
-                qb = quat.to_thesis(self._b[j.idx_q:j.idx_q + 4])
-                w = _log_rotation(quat.product(quat.conjugate(qa), qb))
+                # the shortest rotation from a to b, as a moving-frame rotation vector (log of Qa~ o Qb)
+                r = quat.rotations(np.stack([quat.to_thesis(self._a[j.idx_q:j.idx_q + 4]),
+                                             quat.to_thesis(self._b[j.idx_q:j.idx_q + 4])]))
+                w = (r[0].inv() * r[1]).as_rotvec()
                 self._omega.append(w)
+                self._slerp.append(Slerp([0.0, 1.0], r))
                 dist = max(dist, float(np.linalg.norm(w)))
             else:
+                self._slerp.append(None)
                 d = self._b[j.idx_q] - self._a[j.idx_q]
                 self._omega.append(np.array([d]))
                 dist = max(dist, abs(float(d)))
@@ -86,12 +84,10 @@ class WorkspaceHand:
         sk = self.robot.skeleton
         alpha = self._a.copy()
         v = np.zeros(sk.nv)
-        for j, w in zip(sk.joints, self._omega, strict=True):
-            if j.is_spherical:
-                qa = quat.to_thesis(self._a[j.idx_q:j.idx_q + 4])
-                ang = float(np.linalg.norm(w))
-                dq = quat.from_axis_angle(w, s * ang) if ang > 1e-15 else np.array([1.0, 0, 0, 0])
-                alpha[j.idx_q:j.idx_q + 4] = quat.to_pinocchio(quat.product(qa, dq))
+        for j, w, slerp in zip(sk.joints, self._omega, self._slerp, strict=True):
+            if slerp is not None:
+                # Qa o exp(s w): scipy's Slerp keeps Qa's sign (w >= 0 of the relative rotation)
+                alpha[j.idx_q:j.idx_q + 4] = quat.to_pinocchio(quat.to_thesis(slerp(s).as_quat()))
                 v[j.idx_v:j.idx_v + 3] = sd * w
             else:
                 alpha[j.idx_q] = self._a[j.idx_q] + s * w[0]

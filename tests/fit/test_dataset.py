@@ -109,8 +109,32 @@ def test_shift_poses_moves_along_the_recording(anthrob):
     assert np.allclose(out[inner, 4], 0.2 + 0.5 * (t[inner] + 0.004))
     want = np.array([quat.to_pinocchio(quat.from_axis_angle(axis, w * (x + 0.012))) for x in t[inner]])
     got = out[inner, :4]
-    assert np.allclose(np.abs(np.einsum("ij,ij->i", got, want)), 1.0, atol=1e-6)
+    # slerp follows a constant-rate rotation exactly; the sign is continuous with the stretch's first sample
+    assert np.allclose(np.abs(np.einsum("ij,ij->i", got, want)), 1.0, atol=1e-12)
+    assert np.all(np.einsum("ij,ij->i", got[1:], got[:-1])[np.diff(inner) == 1] > 0.0)
     ends = [99, 149]                                                            # a stretch's end keeps its pose
     assert np.allclose(out[ends, 4], alpha[ends, 4])
     assert np.allclose(np.abs(np.einsum("ij,ij->i", out[ends, :4], alpha[ends, :4])), 1.0)
     assert np.array_equal(shift_poses(t, alpha, anthrob, {}), alpha)
+
+
+def test_shift_poses_slerps_between_neighbouring_samples(anthrob):
+    """Between two random orientations the shifted pose is the explicit slerp formula
+    (sin((1-u) W) a + sin(u W) b) / sin W, cos W = a.b >= 0, to 1e-12."""
+    from msk.fit.dataset import shift_poses
+    from msk.model import quaternion as quat
+
+    rng = np.random.default_rng(8)
+    t = np.arange(60) * 0.02
+    q = quat.normalize(rng.standard_normal((60, 4)))                            # thesis order
+    alpha = np.column_stack([quat.to_pinocchio(q), rng.standard_normal(60)])
+    out = shift_poses(t, alpha, anthrob, {"shoulder": 0.007})
+    u = 0.007 / 0.02
+    for i in range(59):
+        a, b = q[i], q[i + 1] * (1.0 if q[i] @ q[i + 1] >= 0.0 else -1.0)
+        W = np.arccos(np.clip(a @ b, -1.0, 1.0))
+        want = (np.sin((1 - u) * W) * a + np.sin(u * W) * b) / np.sin(W)
+        got = quat.to_thesis(out[i, :4])
+        assert abs(abs(got @ want) - 1.0) < 1e-12
+        assert np.allclose(min(np.abs(got - want).max(), np.abs(got + want).max()), 0.0, atol=1e-12)
+    assert np.array_equal(out[:, 4], alpha[:, 4])                               # elbow not shifted

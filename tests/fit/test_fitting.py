@@ -175,3 +175,22 @@ def test_pose_delay_compensation_lowers_the_error_of_late_poses(anthrob, synthet
     err_late = np.sqrt(np.mean((late.alpha[inner, :4] - d.alpha[inner, :4]) ** 2))
     err_back = np.sqrt(np.mean((back[inner, :4] - d.alpha[inner, :4]) ** 2))
     assert err_back < 0.3 * err_late          # what is left: interpolation smooths the readings' noise
+
+
+def test_mean_quaternion_is_the_chordal_mean():
+    """Two quaternions: the normalised sum of the sign-aligned pair (the exact chordal mean), to 1e-12;
+    many: the principal eigenvector of sum q q^T (checked by its eigen-equation), on w >= 0."""
+    from msk.fit.fitting import mean_quaternion
+    from msk.model import quaternion as quat
+
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        a, b = quat.normalize(rng.standard_normal((2, 4)))
+        b = b if a @ b >= 0 else -b
+        want = quat.hemisphere((a + b) / np.linalg.norm(a + b))
+        assert np.allclose(mean_quaternion(np.stack([a, -b])), want, atol=1e-12)
+    q = quat.normalize(rng.standard_normal((300, 4)) * [3.0, 1.0, 0.5, 0.2])
+    r = mean_quaternion(q)
+    M = q.T @ q
+    lam = np.linalg.eigvalsh(M)[-1]
+    assert r[0] >= 0 and np.allclose(M @ r, lam * r, atol=1e-12 * lam)

@@ -240,3 +240,15 @@ def test_geodesic_angle():
         r = quat.rotation_matrix(q0).T @ quat.rotation_matrix(q1)
         expected = np.arccos(np.clip((np.trace(r) - 1) / 2, -1, 1))
         assert quat.geodesic_angle(q0, q1) == pytest.approx(expected, abs=1e-7)
+
+
+def test_scipy_crossing_keeps_the_order_explicit():
+    """rotations/from_rotations: thesis (w, x, y, z) in, scipy's scalar-last order inside, hemisphere out."""
+    rng = np.random.default_rng(31)
+    q = quat.hemisphere(quat.normalize(rng.standard_normal((40, 4))))
+    r = quat.rotations(q)
+    assert np.allclose(r.as_quat(), quat.to_pinocchio(q), atol=1e-15)
+    assert np.allclose(quat.from_rotations(r), q, atol=1e-14)
+    assert np.allclose(quat.from_rotations(quat.rotations(-q)), q, atol=1e-14)
+    for k in range(5):  # the same rotation matrix as Eq. A.23 (written out in rotation_matrix)
+        assert np.allclose(r[k].as_matrix(), quat.rotation_matrix(q[k]), atol=1e-14)

@@ -215,3 +215,21 @@ def test_summary_keys(tmp_path):
     assert {"log", "controller", "robot", "metrics", "joints", "muscles", "qp_fallback", "timing"} <= set(s)
     assert s["controller"] == "cfc" and s["robot"] == "sphere5" and s["rows"] == 400
     assert s["duration"] == pytest.approx(399 * 0.005)
+
+
+def test_batch_angles_and_rotation_vectors_match_explicit_formulas():
+    """scipy-based batch figures against formulas written out here: 2 arccos|a.b| for unit quaternions and
+    the log map 2 atan2(|eps|, eta) eps / |eps| on the eta >= 0 hemisphere; NaN rows stay NaN."""
+    rng = np.random.default_rng(12)
+    a = qa.normalize(rng.standard_normal((500, 4)))
+    b = qa.normalize(rng.standard_normal((500, 4)))
+    dots = np.abs(np.einsum("ij,ij->i", a, b))
+    keep = dots < 0.99                                                         # arccos is well conditioned
+    assert np.allclose(geodesic_angles(a, b)[keep], 2.0 * np.arccos(dots[keep]), atol=1e-12, rtol=0)
+    h = np.where(a[:, :1] < 0, -a, a)
+    n = np.linalg.norm(h[:, 1:], axis=1)
+    want = h[:, 1:] * (2.0 * np.arctan2(n, h[:, 0]) / n)[:, None]
+    assert np.allclose(rotation_vectors(a), want, atol=1e-12, rtol=0)
+    a[3, 0] = np.nan
+    assert np.isnan(geodesic_angles(a, b)[3]) and np.isnan(rotation_vectors(a)[3]).all()
+    assert np.isfinite(geodesic_angles(a, b)[[2, 4]]).all()
