@@ -230,7 +230,8 @@ def random_polynomial_base(robot, rng, layout, degree, decay=False):  # type: ig
     """A random chart (reference quaternions), the total-degree monomials of ``degree`` and random
     coefficients, every muscle's restricted to the joints it spans (``decay``: damped by 1 + degree);
     returns (fmap, exponents, coef, input mask (m x n_inputs), span (m x nv))."""
-    from msk.fit.model import FeatureMap, total_degree_exponents
+    from msk.fit.basis import total_degree_exponents
+    from msk.fit.features import FeatureMap
 
     sk = robot.skeleton
     refs = [quat.normalize(np.array([1.0, *rng.normal(scale=0.2, size=3)])) for j in layout if j.is_spherical]
@@ -256,7 +257,8 @@ def random_polynomial_base(robot, rng, layout, degree, decay=False):  # type: ig
 def random_model(robot, rng, hidden=8, layers=2, activation="tanh", domain_alphas=None) :  # type: ignore[no-untyped-def]
     """A model with random polynomial and MLP parts that respects every muscle's joints."""
     from msk.fit.fitting import _domain_grids, joint_layout
-    from msk.fit.model import MLPStack, MuscleModel
+    from msk.fit.mlp_stack import MLPStack
+    from msk.fit.model import MuscleModel
     sk = robot.skeleton
     layout = joint_layout(robot)
     fmap, E, coef, fmask, span = random_polynomial_base(robot, rng, layout, 3)

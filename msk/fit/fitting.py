@@ -26,11 +26,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from msk.core.errors import InputError
+from msk.fit.basis import tensor_basis
 from msk.fit.controllability import ControllabilityResult, tendon_controllability
 from msk.fit.dataset import FitData, build_dataset, sensor_delays, shift_poses
+from msk.fit.domain import DomainGrid
+from msk.fit.features import FeatureMap, JointLayout
 from msk.fit.metrics import LengthMetrics, length_metrics
 from msk.fit.mlp import MLPSettings
-from msk.fit.model import DomainGrid, FeatureMap, JointLayout, MLPStack, MuscleModel, tensor_basis
+from msk.fit.mlp_stack import MLPStack
+from msk.fit.model import MuscleModel
 from msk.fit.polynomial import fit_polynomial, fit_polynomial_by_validation, scale_to_unit
 from msk.io.session import Session
 from msk.model import quaternion as quat

@@ -1,6 +1,6 @@
 """Training of the muscle-length MLPs with torch (Section 2.3.2, Eq. 2.17-2.29; Section 4.3.3).
 
-Only fitting needs torch: the trained weights are exported to numpy (:class:`msk.fit.model.MLPStack`,
+Only fitting needs torch: the trained weights are exported to numpy (:class:`msk.fit.mlp_stack.MLPStack`,
 input normalisation and output scaling folded into the first and last layers), and the model evaluates
 and differentiates them without torch.
 
@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from msk.core.errors import InputError
-from msk.fit.model import ACTIVATIONS
+from msk.fit.mlp_stack import ACTIVATIONS
 
 Array = NDArray[np.float64]
 
@@ -58,7 +58,7 @@ class MLPSettings:
 
 @dataclass
 class MLPTrainResult:
-    """Exported weights (see :class:`msk.fit.model.MLPStack`) and the training record.
+    """Exported weights (see :class:`msk.fit.mlp_stack.MLPStack`) and the training record.
 
     ``val_rmse`` (G, o) [target units] at the kept epoch ``best_epoch`` (G,); ``epochs_run``; ``seconds``.
     """

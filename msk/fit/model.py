@@ -1,7 +1,7 @@
 """The fitted muscle model, evaluated with numpy only: lengths l(alpha) and the muscle Jacobian L(alpha).
 
-``MuscleModel`` is what ``msk fit-jacobian`` writes and ``load_muscle_model(DIR)`` returns (design.md,
-"Fitted muscle model").  It never imports torch: the MLP weights were exported to numpy arrays and the
+``MuscleModel`` is what ``msk fit-jacobian`` writes and ``load_muscle_model(DIR)`` returns
+(docs/contracts.md, "Fitted muscle model").  It never imports torch: the MLP weights were exported to numpy arrays and the
 Jacobian is the exact derivative of the fitted functions (analytic differentiation of the MLPs --
 back-propagation in the batch path, forward mode along the velocity directions in the single-pose path
 of the control loop -- and of the polynomials), not a finite difference.
@@ -30,6 +30,11 @@ Jacobian (Eq. 4.56-4.58).  ``L = dl/dfeatures . dfeatures/dv``: a revolute angle
 spherical joint ``dx/dt = 1/2 U(x)^T omega'`` (Eq. A.43 applied to ``x = Qref~ o Q``, omega' the
 moving-frame angular velocity, Pinocchio's tangent), the product ``L_alpha(alpha) A(alpha)`` of Eq. 4.58
 written in the relative chart.  The hemisphere sign cancels: ``U(-x)^T = -U(x)^T``.
+
+The pieces, one per module: the Legendre basis and its monomials :mod:`msk.fit.basis`, the inputs
+:mod:`msk.fit.features` (:class:`~msk.fit.features.FeatureMap`), the networks :mod:`msk.fit.mlp_stack`,
+the sampled domain :mod:`msk.fit.domain`; this module combines them and holds the two evaluators (the
+batch path :meth:`MuscleModel._evaluate` and the single-pose path :meth:`MuscleModel._single`).
 """
 
 from __future__ import annotations
@@ -37,409 +42,88 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from msk.core.errors import InputError
+from msk.fit.basis import legendre_to_monomial, monomial_form
+from msk.fit.domain import DomainGrid
+from msk.fit.features import FeatureMap, JointLayout, levi_civita
+from msk.fit.mlp_stack import MLPStack
 
 Array = NDArray[np.float64]
-
-#: Activation functions the evaluator knows (name -> (f, f' from (pre-activation, activation))).
-ACTIVATIONS = ("tanh", "silu", "softplus")
-
 
 class OutOfDomainWarning(UserWarning):
     """A muscle model was evaluated far outside the region its samples covered (extrapolation)."""
 
 
-# ---- polynomial basis (shared with the fitting code) ------------------------------------------------
-def legendre_to_monomial(degree: int) -> Array:
-    """(degree+1, degree+1) matrix T with P_n(z) = sum_k T[k, n] z^k (Legendre polynomials, Eq. 4.61 basis)."""
-    T = np.zeros((degree + 1, degree + 1))
-    T[0, 0] = 1.0
-    if degree >= 1:
-        T[1, 1] = 1.0
-    for n in range(1, degree):
-        # (n+1) P_{n+1} = (2n+1) z P_n - n P_{n-1}
-        T[1:, n + 1] += (2 * n + 1) * T[:-1, n]
-        T[:, n + 1] -= n * T[:, n - 1]
-        T[:, n + 1] /= n + 1
-    return T
+class _Activation(NamedTuple):
+    """Views of one layer's work rows for the in-place activation of :meth:`MuscleModel._single`."""
+
+    h: Array        # the value row (pre-activation in, activation out)
+    T: Array        # the derivative rows d/dv_1 .. d/dv_nv
+    d: Array        # a buffer for act'(value row)
+    out1: Array     # the layer output, value row only (as a matrix product's ``out``)
+    outK: Array     # the layer output, all rows
 
 
-def legendre_values(z: Array, degree: int) -> tuple[Array, Array]:
-    """Legendre polynomials P_0..P_degree and their derivatives at ``z`` (..., ) -> (..., degree+1) each."""
-    z = np.asarray(z, dtype=float)
-    P = np.empty(z.shape + (degree + 1,))
-    dP = np.empty_like(P)
-    P[..., 0] = 1.0
-    dP[..., 0] = 0.0
-    if degree >= 1:
-        P[..., 1] = z
-        dP[..., 1] = 1.0
-    for n in range(1, degree):
-        P[..., n + 1] = ((2 * n + 1) * z * P[..., n] - n * P[..., n - 1]) / (n + 1)
-        dP[..., n + 1] = dP[..., n - 1] + (2 * n + 1) * P[..., n]
-    return P, dP
+class _Layer(NamedTuple):
+    """A hidden layer of a stack in the single-pose path: weights (G, H_i, H_i+1), bias, batched views."""
+
+    W: Array
+    bias: Array
+    v1: tuple[Array, Array]      # (input, output) value row, (G, 1, H) views
+    vK: tuple[Array, Array]      # (input, output) all rows, (G, K, H) views
+    act: _Activation
 
 
-def total_degree_exponents(n_vars: int, degree: int) -> NDArray[np.int64]:
-    """All exponent tuples (n_terms, n_vars) with total degree <= ``degree``, ordered by total degree."""
-    out: list[tuple[int, ...]] = [()]
-    for _ in range(n_vars):
-        out = [e + (k,) for e in out for k in range(degree + 1) if sum(e) + k <= degree]
-    arr = np.array(sorted(out, key=lambda e: (sum(e), tuple(-x for x in e))), dtype=np.int64)
-    return arr.reshape(len(out), n_vars)
+class _Net(NamedTuple):
+    """One MLP stack in the single-pose path: the first layer (internal input order, bias as a row)."""
+
+    tanh: bool
+    stack: MLPStack
+    W0: Array
+    act: _Activation
+    layers: list[_Layer]
 
 
-def tensor_basis(z: Array, exponents: NDArray[np.int64], degree: int | None = None,
-                 derivative: bool = False) -> tuple[Array, Array | None]:
-    """Tensor Legendre basis B[..., t] = prod_j P_{E[t,j]}(z[..., j]) and optionally dB/dz [..., t, j].
+@dataclass(slots=True)
+class _SinglePosePlan:
+    """Everything :meth:`MuscleModel._single` reads, built once by :meth:`MuscleModel._prepare_single`.
 
-    ``z`` (..., n_vars) in [-1, 1] (scaled chart coordinates), ``exponents`` (n_terms, n_vars).
-    """
-    z = np.asarray(z, dtype=float)
-    d = int(exponents.max(initial=0)) if degree is None else degree
-    P, dP = legendre_values(z, d)                                   # (..., n_vars, d+1)
-    nv = z.shape[-1]
-    cols = np.arange(nv)
-    V = P[..., cols, exponents]                                     # (..., n_terms, n_vars)
-    B = V.prod(axis=-1)
-    if not derivative:
-        return B, None
-    dV = dP[..., cols, exponents]
-    dB = np.empty(V.shape)
-    for j in range(nv):
-        others = np.delete(V, j, axis=-1).prod(axis=-1) if nv > 1 else 1.0
-        dB[..., j] = dV[..., j] * others
-    return B, dB
-
-
-def monomial_form(exponents: NDArray[np.int64], coef: Array, inv_scale: Array
-                  ) -> tuple[list[tuple[int, ...]], Array, Array]:
-    """The tensor Legendre polynomials ``coef @ B(z)`` (:func:`tensor_basis`) in monomials of z.
-
-    Returns the monomial exponents (the downward closure of ``exponents``, ordered by total degree), the
-    coefficients C (m, n_mono) with ``coef @ B(z) = C @ z^monos`` and the chart gradients D (n_vars, m,
-    n_mono): ``d/dc_j (coef @ B) = D[j] @ z^monos`` for the chart variables ``c = centre + z / inv_scale``.
-    """
-    n_vars = exponents.shape[1]
-    d = int(exponents.max(initial=0))
-    T = legendre_to_monomial(d)
-    closure: set[tuple[int, ...]] = {(0,) * n_vars}
-    todo = [tuple(int(x) for x in e) for e in exponents]
-    while todo:
-        f = todo.pop()
-        if f not in closure:
-            closure.add(f)
-            todo += [f[:j] + (f[j] - 1,) + f[j + 1:] for j in range(n_vars) if f[j] > 0]
-    monos = sorted(closure, key=lambda e: (sum(e), tuple(-x for x in e)))
-    index = {e: i for i, e in enumerate(monos)}
-    C = np.zeros((coef.shape[0], len(monos)))
-    for t, row in enumerate(exponents.tolist()):
-        # prod_j P_{e_j}(z_j) = prod_j sum_k T[k, e_j] z_j^k
-        terms: list[tuple[tuple[int, ...], float]] = [((), 1.0)]
-        for ej in row:
-            terms = [(kk + (k,), w * T[k, ej]) for kk, w in terms for k in range(ej + 1) if T[k, ej] != 0.0]
-        for kk, w in terms:
-            C[:, index[kk]] += coef[:, t] * w
-    D = np.zeros((n_vars, coef.shape[0], len(monos)))
-    for i, e in enumerate(monos):
-        for j in range(n_vars):
-            if e[j] > 0:
-                D[j, :, index[e[:j] + (e[j] - 1,) + e[j + 1:]]] += C[:, i] * e[j] * inv_scale[j]
-    return monos, C, D
-
-
-# ---- the model -------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class JointLayout:
-    """Where a joint sits in ``alpha`` (idx_q), ``v`` (idx_v), the features (idx_f) and the chart (idx_c)."""
-
-    name: str
-    kind: str        # "spherical", "revolute", "prismatic"
-    idx_q: int
-    idx_v: int
-    idx_f: int
-    idx_c: int
-
-    @property
-    def is_spherical(self) -> bool:
-        return self.kind == "spherical"
-
-    @property
-    def n_f(self) -> int:
-        return 4 if self.is_spherical else 1
-
-    @property
-    def n_c(self) -> int:
-        return 3 if self.is_spherical else 1
-
-    @property
-    def n_v(self) -> int:
-        return 3 if self.is_spherical else 1
-
-
-def _rotation_quadratic_forms() -> tuple[Array, Array]:
-    """R(x)_k = c_k + x^T Q_k x for a unit quaternion x = (w, x, y, z) (Eq. A.23, row-major k)."""
-    c = np.zeros(9)
-    Q = np.zeros((9, 4, 4))
-
-    def sym(k: int, a: int, b: int, v: float) -> None:
-        Q[k, a, b] += v / 2.0
-        Q[k, b, a] += v / 2.0
-
-    W, X, Y, Z = 0, 1, 2, 3
-    c[0] = c[4] = c[8] = 1.0
-    Q[0, Y, Y] = Q[0, Z, Z] = -2.0
-    sym(1, X, Y, 2.0), sym(1, W, Z, -2.0)
-    sym(2, X, Z, 2.0), sym(2, W, Y, 2.0)
-    sym(3, X, Y, 2.0), sym(3, W, Z, 2.0)
-    Q[4, X, X] = Q[4, Z, Z] = -2.0
-    sym(5, Y, Z, 2.0), sym(5, W, X, -2.0)
-    sym(6, X, Z, 2.0), sym(6, W, Y, -2.0)
-    sym(7, Y, Z, 2.0), sym(7, W, X, 2.0)
-    Q[8, X, X] = Q[8, Y, Y] = -2.0
-    return c, Q
-
-
-_R_CONST, _R_QUAD = _rotation_quadratic_forms()
-
-
-def _levi_civita(i: int, j: int, k: int) -> int:
-    return int((i - j) * (j - k) * (k - i) / 2)
-
-
-class FeatureMap:
-    """alpha (N, nq) -> model features (N, n_features) and chart coordinates (N, n_chart).
-
-    ``joints`` the layout, ``ref_quats`` (n_spherical, 4) the reference orientations Qref (thesis order),
-    one per spherical joint in skeleton order.  See the module docstring.
+    The arrays are preallocated work buffers and views into them (no allocation per call); their
+    meaning is described in :meth:`MuscleModel._prepare_single`.
     """
 
-    def __init__(self, joints: list[JointLayout], nq: int, nv: int, ref_quats: Array) -> None:
-        from msk.model import quaternion as quat
-
-        self.joints = list(joints)
-        self.nq, self.nv = int(nq), int(nv)
-        self.ref_quats = np.asarray(ref_quats, dtype=float).reshape(-1, 4)
-        self.n_features = sum(j.n_f for j in self.joints)
-        self.n_chart = sum(j.n_c for j in self.joints)
-        sph = [j for j in self.joints if j.is_spherical]
-        if len(sph) != len(self.ref_quats):
-            raise InputError(f"{len(sph)} spherical joints but {len(self.ref_quats)} reference quaternions")
-        G = np.zeros((self.nq, self.n_features))
-        perm = np.zeros((4, 4))          # thesis (w,x,y,z) = perm @ pinocchio (x,y,z,w)
-        perm[0, 3] = perm[1, 0] = perm[2, 1] = perm[3, 2] = 1.0
-        for s, j in enumerate(sph):
-            rel = quat.left_matrix(quat.conjugate(self.ref_quats[s])) @ perm   # x = Qref~ o Q
-            G[j.idx_q:j.idx_q + 4, j.idx_f:j.idx_f + 4] = rel.T
-        for j in self.joints:
-            if not j.is_spherical:
-                G[j.idx_q, j.idx_f] = 1.0
-        self.G = G
-        self.sph_f = [j.idx_f for j in sph]
-        self.sph_v = [j.idx_v for j in sph]
-        self.chart_from_f = np.array([j.idx_f + (1 + k if j.is_spherical else 0)
-                                      for j in self.joints for k in range(j.n_c)], dtype=np.int64)
-        self.dof_f = np.array([j.idx_f for j in self.joints if not j.is_spherical], dtype=np.int64)
-        self.dof_v = np.array([j.idx_v for j in self.joints if not j.is_spherical], dtype=np.int64)
-        # network inputs: per spherical joint (w, x, y, z) and the 9 entries of R(x); per revolute joint
-        # (q, cos q, sin q); per prismatic joint q.  idx_e[j] = first input of joint j.
-        self.idx_e: dict[str, int] = {}
-        k = 0
-        for j in self.joints:
-            self.idx_e[j.name] = k
-            k += self.n_inputs_of(j)
-        self.n_inputs = k
-        self._rev = [j for j in self.joints if j.kind == "revolute"]
-
-    @staticmethod
-    def n_inputs_of(j: JointLayout) -> int:
-        return 13 if j.is_spherical else (3 if j.kind == "revolute" else 1)
-
-    def input_columns(self, name: str) -> NDArray[np.int64]:
-        j = self.joint(name)
-        return np.arange(self.idx_e[name], self.idx_e[name] + self.n_inputs_of(j))
-
-    def inputs(self, F: Array, derivative: bool = False) -> tuple[Array, list[Array] | None]:
-        """Network inputs (N, n_inputs) from features F, and per joint d inputs / d features.
-
-        A spherical joint's inputs are its quaternion and the rotation matrix R(x) (Eq. A.23; positions of
-        points on the child body are linear in R, so muscle paths are simple functions of it); a revolute
-        joint's its angle, cos and sin.  The derivative list holds one (N, n_in_j, n_f_j) block per joint.
-        """
-        N = F.shape[0]
-        E = np.empty((N, self.n_inputs))
-        blocks: list[Array] = []
-        for j in self.joints:
-            e0, f0 = self.idx_e[j.name], j.idx_f
-            if j.is_spherical:
-                x = F[:, f0:f0 + 4]
-                E[:, e0:e0 + 4] = x
-                E[:, e0 + 4:e0 + 13] = _R_CONST + np.einsum("ni,kij,nj->nk", x, _R_QUAD, x)
-                if derivative:
-                    d = np.empty((N, 13, 4))
-                    d[:, :4] = np.eye(4)
-                    d[:, 4:] = 2.0 * np.einsum("kij,nj->nki", _R_QUAD, x)
-                    blocks.append(d)
-            elif j.kind == "revolute":
-                q = F[:, f0]
-                c, sn = np.cos(q), np.sin(q)
-                E[:, e0] = q
-                E[:, e0 + 1] = c
-                E[:, e0 + 2] = sn
-                if derivative:
-                    blocks.append(np.stack([np.ones(N), -sn, c], axis=1)[:, :, None])
-            else:
-                E[:, e0] = F[:, f0]
-                if derivative:
-                    blocks.append(np.ones((N, 1, 1)))
-        return E, (blocks if derivative else None)
-
-    def input_grad_to_features(self, gE: Array, blocks: list[Array]) -> Array:
-        """Chain rule: d out / d inputs (N, k, n_inputs) -> d out / d features (N, k, n_features)."""
-        N, k = gE.shape[0], gE.shape[1]
-        gF = np.zeros((N, k, self.n_features))
-        for j, d in zip(self.joints, blocks, strict=True):
-            e0 = self.idx_e[j.name]
-            n_in = d.shape[1]
-            gF[:, :, j.idx_f:j.idx_f + j.n_f] = np.matmul(gE[:, :, e0:e0 + n_in], d)
-        return gF
-
-    def joint(self, name: str) -> JointLayout:
-        for j in self.joints:
-            if j.name == name:
-                return j
-        raise KeyError(name)
-
-    def features(self, A: Array) -> Array:
-        F = A @ self.G
-        for f0 in self.sph_f:
-            q = F[:, f0:f0 + 4]
-            n = np.sqrt(np.einsum("ij,ij->i", q, q))
-            q *= (np.where(q[:, 0] < 0.0, -1.0, 1.0) / n)[:, None]
-        return F
-
-    def chart(self, A: Array) -> Array:
-        return self.features(A)[:, self.chart_from_f]
-
-
-@dataclass
-class MLPStack:
-    """G multilayer perceptrons of identical shape evaluated together (batched matrix products).
-
-    ``weights[0]`` (n_inputs, G, H1) acts on the network inputs (:meth:`FeatureMap.inputs`; input
-    normalisation folded in; rows of inputs a network does not use are zero), ``weights[i]``
-    (G, H_i, H_{i+1}), the last (G, H_last, o) maps to the ``o`` outputs of each network (output scaling
-    folded in); ``biases`` match.  ``rows`` (G, o): the muscle each output adds to (several networks may add
-    to one muscle: an ensemble, its 1/E folded into the last layer).  ``activation`` in :data:`ACTIVATIONS`.
-    """
-
-    weights: list[Array]
-    biases: list[Array]
-    rows: NDArray[np.int64]
-    activation: str = "tanh"
-
-    def __post_init__(self) -> None:
-        if self.activation not in ACTIVATIONS:
-            raise InputError(f"unknown activation {self.activation!r}; valid: {', '.join(ACTIVATIONS)}")
-        W0 = self.weights[0]
-        self._nf, self._G, self._H = W0.shape
-        self._W0 = np.ascontiguousarray(W0.reshape(self._nf, self._G * self._H))
-        self._b0 = np.ascontiguousarray(self.biases[0].reshape(self._G * self._H))
-        # (G, 1, H) biases for the batched layers
-        self._hidden = [(np.ascontiguousarray(w), np.ascontiguousarray(b.reshape(self._G, 1, -1)))
-                        for w, b in zip(self.weights[1:-1], self.biases[1:-1], strict=True)]
-        self._Wout = np.ascontiguousarray(self.weights[-1])                # (G, H, o)
-        self._bout = np.ascontiguousarray(self.biases[-1].reshape(self._G, 1, -1))
-        self._WoutT = np.ascontiguousarray(np.swapaxes(self._Wout, 1, 2))  # (G, o, H)
-        self._hiddenT = [np.ascontiguousarray(np.swapaxes(w, 1, 2)) for w, _ in self._hidden]
-        self._W0g = np.ascontiguousarray(np.transpose(W0, (1, 2, 0)))     # (G, H, n_features)
-
-    @property
-    def n_outputs(self) -> int:
-        return int(self._Wout.shape[2])
-
-    @property
-    def hidden_sizes(self) -> list[int]:
-        return [int(self._H)] + [int(w.shape[2]) for w, _ in self._hidden]
-
-    def _act(self, a: Array) -> tuple[Array, Array]:
-        """Activation and its derivative."""
-        if self.activation == "tanh":
-            h = np.tanh(a)
-            return h, 1.0 - h * h
-        s = 1.0 / (1.0 + np.exp(-a))
-        if self.activation == "silu":
-            return a * s, s * (1.0 + a * (1.0 - s))
-        return np.logaddexp(0.0, a), s
-
-    def aggregation(self, m: int) -> Array:
-        """(G*o, m) matrix summing the outputs into the muscles they belong to."""
-        agg = np.zeros((self.rows.size, m))
-        agg[np.arange(self.rows.size), self.rows.reshape(-1)] = 1.0
-        return agg
-
-    def evaluate(self, F: Array, jacobian: bool) -> tuple[Array, Array | None]:
-        """Outputs (G, N, o) and, if asked, d outputs / d inputs (G, o, N, n_inputs). ``F`` (N, n_inputs)."""
-        N = F.shape[0]
-        a = F @ self._W0 + self._b0                                  # (N, G*H)
-        h, d = self._act(a)
-        h = h.reshape(N, self._G, self._H).transpose(1, 0, 2)        # (G, N, H)
-        derivs = [d.reshape(N, self._G, self._H).transpose(1, 0, 2)]
-        for W, b in self._hidden:
-            h, d = self._act(np.matmul(h, W) + b)
-            derivs.append(d)
-        out = np.matmul(h, self._Wout) + self._bout                  # (G, N, o)
-        if not jacobian:
-            return out, None
-        # back-propagate each output: g (G, o, N, H)
-        g = self._WoutT[:, :, None, :] * derivs[-1][:, None, :, :]
-        for k in range(len(self._hidden) - 1, -1, -1):
-            g = np.matmul(g, self._hiddenT[k][:, None, :, :]) * derivs[k][:, None, :, :]
-        grad = np.matmul(g, self._W0g[:, None, :, :])                # (G, o, N, n_f)
-        return out, grad
-
-
-@dataclass
-class DomainGrid:
-    """Coverage of the samples in one group's chart coordinates: occupied cells of a regular grid.
-
-    ``vars`` chart indices, ``lower`` and ``cell`` the grid origin and cell size, ``shape`` cells per
-    dimension (padded by 2 cells on every side), ``inside`` the keys of cells within one cell of an
-    occupied one, ``near`` those within two cells (outside ``near`` counts as far outside).
-    """
-
-    name: str
-    vars: NDArray[np.int64]
-    lower: Array
-    cell: Array
-    shape: NDArray[np.int64]
-    inside: NDArray[np.int64]
-    near: NDArray[np.int64]
-
-    def __post_init__(self) -> None:
-        self._strides = np.concatenate([np.cumprod(self.shape[::-1])[::-1][1:], [1]]).astype(np.int64)
-        self._inside = set(self.inside.tolist())
-        self._near = set(self.near.tolist())
-
-    def keys(self, C: Array) -> NDArray[np.int64]:
-        """Cell keys of chart points (N, n_chart); -1 outside the padded grid."""
-        idx = np.floor((C[:, self.vars] - self.lower) / self.cell).astype(np.int64)
-        ok = np.all((idx >= 0) & (idx < self.shape), axis=1)
-        return np.where(ok, idx @ self._strides, -1)
-
-    def contains(self, C: Array, near: bool = False) -> NDArray[np.bool_]:
-        s = self._near if near else self._inside
-        return np.array([k in s for k in self.keys(C).tolist()], dtype=bool)
+    joints: list[tuple[int, int, tuple[float, ...]]]   # (kind: 0 spherical 1 revolute 2 prismatic, idx_q, Qref~ G)
+    center: list[float]          # polynomial chart centre
+    iscale: list[float]          # 1 / polynomial chart scale
+    z_lo: list[float]            # the domain box in z (warning test)
+    z_hi: list[float]
+    Eaug: Array                  # (1 + nv, n_in + 2) inputs and their velocity derivatives, internal order
+    n_in: int
+    Ptan: Array                  # (nv (n_in + 2), n_in + 2) d inputs / d v as a matrix on the input row
+    Etan: Array                  # view of Eaug[1:] flattened
+    powbuf: Array                # (n_chart, dmax + 1) powers of z
+    pidx: NDArray[np.int64]      # (n_chart, n_mono) gather indices of the monomials
+    nets: list[_Net]
+    Cm: Array                    # (m, n_mono) polynomial values (offsets, output biases folded in)
+    P0: Array                    # (m,) polynomial values (a view of the output product's right matrix)
+    Cst: Array                   # ((n_chart + 1) m, n_mono) polynomial chart gradients and values
+    PG: Array                    # view receiving Cst @ monomials
+    left_chart: Array            # the d chart / d v block of ``left``
+    McT: Array                   # d chart / d v (a view of Eaug)
+    rightT: Array                # right[:W]^T (m, W)
+    leftT: Array                 # left[1:]^T (W, nv)
+    left0: Array                 # value row of the last hidden layers
+    right0: Array                # block output weights
 
 
 @dataclass
 class MuscleModel:
-    """Fitted muscle lengths and muscle Jacobian of a robot (design.md; Eq. 4.44, 4.56-4.58, 4.61-4.62).
+    """Fitted muscle lengths and muscle Jacobian of a robot (docs/contracts.md; Eq. 4.44, 4.56-4.58, 4.61-4.62).
 
     Build it with :func:`msk.fit.fitting.fit_muscle_model` or load it with :func:`load_muscle_model`.
     ``lengths(alpha)`` (m,) [m] up to each muscle's constant offset, ``jacobian(alpha)`` (m, nv) [m/rad]
@@ -606,7 +290,7 @@ class MuscleModel:
         perm = np.array(chart_in + other_in + [n_in, n_in + 1], dtype=np.int64)
         pos = np.empty_like(perm)
         pos[perm] = np.arange(perm.size)
-        self._s_sph_ref = [self.fmap.G[j.idx_q:j.idx_q + 4, j.idx_f:j.idx_f + 4].copy()
+        s_sph_ref = [self.fmap.G[j.idx_q:j.idx_q + 4, j.idx_f:j.idx_f + 4].copy()
                            for j in self.joints if j.is_spherical]
         # velocity derivatives of the inputs (original order): d input_i / d v_k = Msgn[i, k] * E[Midx[i, k]]
         one, zero = n_in, n_in + 1
@@ -627,7 +311,7 @@ class MuscleModel:
                         for b in range(3):
                             # (R S(e_k))[a, b] = sum_c R[a, c] S(e_k)[c, b];  S(e_k)[c, b] = eps_{c k b}
                             for c in range(3):
-                                eps = _levi_civita(c, k, b)
+                                eps = levi_civita(c, k, b)
                                 if eps != 0:
                                     Midx[R[a][b], v0 + k], Msgn[R[a][b], v0 + k] = R[a][c], float(eps)
             elif j.kind == "revolute":
@@ -644,23 +328,23 @@ class MuscleModel:
             for k in range(nv):
                 if Msgn[i, k] != 0.0:
                     Ptan[k, p, pos[Midx[i, k]]] += Msgn[i, k]
-        self._s_Ptan = Ptan.reshape(nv * ne, ne)
+        s_Ptan = Ptan.reshape(nv * ne, ne)
         # work rows: [inputs; d inputs / d v_k], the constants 1 and 0 at the end of the value row
-        self._s_Eaug = np.zeros((K, ne))
-        self._s_Eaug[0, n_in] = 1.0
-        self._s_Etan = self._s_Eaug[1:].reshape(-1)                                 # a view
-        self._s_McT = self._s_Eaug[1:, :nc]                                         # d chart / d v, (nv, nc)
+        s_Eaug = np.zeros((K, ne))
+        s_Eaug[0, n_in] = 1.0
+        s_Etan = s_Eaug[1:].reshape(-1)                                 # a view
+        s_McT = s_Eaug[1:, :nc]                                         # d chart / d v, (nv, nc)
         # -- polynomials in monomials of z = (chart - centre) / scale
         monos, Cm, Cgrad = monomial_form(self.poly_exponents, self.poly_coef, self._inv_scale)
         midx = {e: i for i, e in enumerate(monos)}
         nmono = len(monos)
         Cst = np.concatenate([Cgrad, np.zeros((1, m, nmono))])       # rows: d/dchart_0 .. , then the value
         dmax = max(max(e) for e in monos)
-        self._s_powbuf = np.ones((nc, dmax + 1))                                # z_j^0 .. z_j^dmax
-        self._s_pidx = np.array([[j * (dmax + 1) + e[j] for e in monos] for j in range(nc)],
+        s_powbuf = np.ones((nc, dmax + 1))                                # z_j^0 .. z_j^dmax
+        s_pidx = np.array([[j * (dmax + 1) + e[j] for e in monos] for j in range(nc)],
                                 dtype=np.int64).reshape(nc, nmono)
-        self._s_center = self.poly_center.tolist()
-        self._s_iscale = self._inv_scale.tolist()
+        s_center = self.poly_center.tolist()
+        s_iscale = self._inv_scale.tolist()
         # -- the domain box, in the normalised chart variables z (one comparison per variable)
         lo = np.full(nc, -np.inf)
         hi = np.full(nc, np.inf)
@@ -673,7 +357,7 @@ class MuscleModel:
             hi = np.where(np.isfinite(hi), hi, np.inf)
         zc, zs = self.poly_center, self._inv_scale
         za, zb = (lo - zc) * zs, (hi - zc) * zs
-        self._z_lo, self._z_hi = np.minimum(za, zb).tolist(), np.maximum(za, zb).tolist()
+        z_lo, z_hi = np.minimum(za, zb).tolist(), np.maximum(za, zb).tolist()
         # -- the output product L = right^T left[1:]^T: ``left`` (1 + nv, W) = [last layers of the stacks |
         #    d chart / d v], ``right`` (W + 1, m) = [block output weights; polynomial chart gradients;
         #    polynomial values (offsets and output biases folded in)]
@@ -682,21 +366,21 @@ class MuscleModel:
             const += st._bout.reshape(-1) @ agg
         Cm[:, midx[(0,) * nc]] += const
         Cst[nc] = Cm
-        self._s_Cst = Cst.reshape((nc + 1) * m, nmono)
-        self._s_Cm = np.ascontiguousarray(Cm)
+        s_Cst = Cst.reshape((nc + 1) * m, nmono)
+        s_Cm = np.ascontiguousarray(Cm)
         offs = [0]
         for st in self.mlps:
             offs.append(offs[-1] + st._G * st.hidden_sizes[-1])
         gh = offs[-1]
         left = np.zeros((K, gh + nc))
         right = np.zeros((gh + nc + 1, m))
-        self._s_left_chart = left[1:, gh:]
-        self._s_leftT, self._s_rightT = left[1:].T, right[:gh + nc].T
-        self._s_left0, self._s_right0 = left[0, :gh], right[:gh]
-        self._s_PG = right[gh:].reshape(-1)                                       # a view
-        self._s_P0 = right[gh + nc]
+        s_left_chart = left[1:, gh:]
+        s_leftT, s_rightT = left[1:].T, right[:gh + nc].T
+        s_left0, s_right0 = left[0, :gh], right[:gh]
+        s_PG = right[gh:].reshape(-1)                                       # a view
+        s_P0 = right[gh + nc]
         # -- the networks
-        self._s_nets = []
+        s_nets = []
         for s, (st, off) in enumerate(zip(self.mlps, offs[:-1], strict=True)):
             G = st._G
             sizes = st.hidden_sizes
@@ -711,10 +395,8 @@ class MuscleModel:
             outs = [np.zeros((K, G * hs)) for hs in sizes[:-1]] + [left[:, off:off + G * sizes[-1]]]
             acts = [outs[i] for i in range(len(sizes) - 1)] + [left[:, off:end]]
 
-            def act_views(buf: Array, xo: Array) -> tuple[Array, Array, Array, Array, Array]:
-                """Activation views: value row, derivative rows, a derivative buffer; the layer output
-                (value row only, all rows)."""
-                return buf[0], buf[1:], np.empty(buf.shape[1]), xo[:1], xo
+            def act_views(buf: Array, xo: Array) -> _Activation:
+                return _Activation(buf[0], buf[1:], np.empty(buf.shape[1]), xo[:1], xo)
             layers = []
             for i, (Wh, bh) in enumerate(st._hidden):
                 xi, xo = outs[i], outs[i + 1]
@@ -723,16 +405,17 @@ class MuscleModel:
                 v1 = (xi[:1].reshape(1, G, gi).transpose(1, 0, 2), xo[:1].reshape(1, G, go).transpose(1, 0, 2))
                 bias = np.zeros(acts[i + 1].shape[1])
                 bias[:G * go] = bh.reshape(-1)
-                layers.append((Wh, bias, v1, vK) + act_views(acts[i + 1], xo))
-            self._s_nets.append((tanh, st, W0, act_views(acts[0], outs[0]), layers))
+                layers.append(_Layer(Wh, bias, v1, vK, act_views(acts[i + 1], xo)))
+            s_nets.append(_Net(tanh, st, W0, act_views(acts[0], outs[0]), layers))
             right[off:off + G * sizes[-1]] = self._block_output(st, m)
-        sph = iter(self._s_sph_ref)
+        sph = iter(s_sph_ref)
         joints = [(0, j.idx_q, tuple(next(sph).ravel().tolist())) if j.is_spherical
                   else (1 if j.kind == "revolute" else 2, j.idx_q, ()) for j in self.joints]
-        self._s_plan = (joints, self._s_center, self._s_iscale, self._z_lo, self._z_hi, self._s_Eaug, n_in,
-                        self._s_Ptan, self._s_Etan, self._s_powbuf, self._s_pidx, self._s_nets, self._s_Cm,
-                        self._s_P0, self._s_Cst, self._s_PG, self._s_left_chart, self._s_McT, self._s_rightT,
-                        self._s_leftT, self._s_left0, self._s_right0)
+        self._plan = _SinglePosePlan(
+            joints=joints, center=s_center, iscale=s_iscale, z_lo=z_lo, z_hi=z_hi, Eaug=s_Eaug, n_in=n_in,
+            Ptan=s_Ptan, Etan=s_Etan, powbuf=s_powbuf, pidx=s_pidx, nets=s_nets, Cm=s_Cm, P0=s_P0, Cst=s_Cst,
+            PG=s_PG, left_chart=s_left_chart, McT=s_McT, rightT=s_rightT, leftT=s_leftT, left0=s_left0,
+            right0=s_right0)
 
     @staticmethod
     def _block_output(st: MLPStack, m: int) -> Array:
@@ -749,8 +432,9 @@ class MuscleModel:
         if a.shape != (self.nq,):
             raise InputError(f"configuration alpha must have nq = {self.nq} entries for {self.robot_name}, "
                              f"got shape {a.shape}")
-        (joints, center, iscale, z_lo, z_hi, Eaug, n_in, Ptan, Etan, pw, pidx, nets, Cm, P0, Cst, PG,
-         left_chart, McT, rightT, leftT, left0, right0) = self._s_plan
+        p = self._plan
+        joints, center, iscale, z_lo, z_hi = p.joints, p.center, p.iscale, p.z_lo, p.z_hi
+        Eaug, n_in, Ptan, Etan, pw, pidx, nets = p.Eaug, p.n_in, p.Ptan, p.Etan, p.powbuf, p.pidx, p.nets
         # inputs, internal order: chart variables, then the other inputs
         al = a.tolist()
         chart: list[float] = []
@@ -797,20 +481,20 @@ class MuscleModel:
             else:
                 np.matmul(Eaug[:1], W0, out=o1)
             self._activate(tanh, st, h, T, d, jacobian)
-            for W, b, v1, vK, h, T, d, _, _ in layers:
+            for W, b, v1, vK, (h, T, d, _, _) in layers:
                 xin, xout = vK if jacobian else v1
                 np.matmul(xin, W, out=xout)
                 np.add(h, b, out=h)
                 self._activate(tanh, st, h, T, d, jacobian)
         if not jacobian:
-            np.dot(Cm, mono, out=P0)
-            return np.dot(left0, right0) + P0, np.empty(0)
-        np.dot(Cst, mono, out=PG)                                               # polynomial rows
-        np.copyto(left_chart, McT)                                              # d chart / d v
-        L = np.dot(rightT, leftT)                                               # (m, nv)
+            np.dot(p.Cm, mono, out=p.P0)
+            return np.dot(p.left0, p.right0) + p.P0, np.empty(0)
+        np.dot(p.Cst, mono, out=p.PG)                                               # polynomial rows
+        np.copyto(p.left_chart, p.McT)                                              # d chart / d v
+        L = np.dot(p.rightT, p.leftT)                                               # (m, nv)
         if not lengths:
             return np.empty(0), L
-        return np.dot(left0, right0) + P0, L
+        return np.dot(p.left0, p.right0) + p.P0, L
 
     @staticmethod
     def _activate(tanh: bool, st: MLPStack, h: Array, T: Array, d: Array, jacobian: bool) -> None:

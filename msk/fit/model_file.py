@@ -21,7 +21,10 @@ from typing import Any
 import numpy as np
 
 from msk.core.errors import DataFileError
-from msk.fit.model import DomainGrid, JointLayout, MLPStack, MuscleModel
+from msk.fit.domain import DomainGrid
+from msk.fit.features import JointLayout
+from msk.fit.mlp_stack import MLPStack
+from msk.fit.model import MuscleModel
 
 SCHEMA = "muscle-model/1"
 METADATA = "metadata.json"

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from msk.fit.model import tensor_basis, total_degree_exponents
+from msk.fit.basis import tensor_basis, total_degree_exponents
 
 Array = NDArray[np.float64]
 

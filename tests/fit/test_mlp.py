@@ -7,7 +7,7 @@ import pytest
 
 from msk.core.errors import InputError
 from msk.fit.mlp import MLPSettings, train_mlp_stack
-from msk.fit.model import MLPStack
+from msk.fit.mlp_stack import MLPStack
 
 
 @pytest.fixture(scope="module")

@@ -124,7 +124,8 @@ def _structured_model(robot, rng, stacks, degree=3):
     muscle), ensemble copies, hidden sizes, activation).
     """
     from msk.fit.fitting import joint_layout
-    from msk.fit.model import MLPStack, MuscleModel
+    from msk.fit.mlp_stack import MLPStack
+    from msk.fit.model import MuscleModel
 
     sk = robot.skeleton
     layout = joint_layout(robot)

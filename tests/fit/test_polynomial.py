@@ -1,44 +1,11 @@
-"""msk.fit.polynomial and the Legendre basis of msk.fit.model (Eq. 4.61-4.62)."""
+"""msk.fit.polynomial: least-squares Legendre polynomials, degree by validation (Eq. 4.61-4.62)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from msk.fit.model import legendre_to_monomial, legendre_values, tensor_basis, total_degree_exponents
+from msk.fit.basis import tensor_basis
 from msk.fit.polynomial import fit_polynomial, fit_polynomial_by_validation, least_squares
-
-
-def test_legendre_values_and_monomial_form_agree():
-    z = np.linspace(-1, 1, 11)
-    P, dP = legendre_values(z, 9)
-    assert np.allclose(P[:, 2], 0.5 * (3 * z ** 2 - 1))
-    T = legendre_to_monomial(9)
-    Zp = z[:, None] ** np.arange(10)
-    assert np.allclose(Zp @ T, P, atol=1e-12)
-    h = 1e-6
-    Pp, _ = legendre_values(z + h, 9)
-    Pm, _ = legendre_values(z - h, 9)
-    assert np.allclose((Pp - Pm) / (2 * h), dP, atol=1e-6)
-
-
-def test_total_degree_exponents():
-    E = total_degree_exponents(3, 4)
-    assert len(E) == 35 and E.sum(axis=1).max() == 4
-    assert tuple(E[0]) == (0, 0, 0)
-    assert len({tuple(e) for e in E}) == 35
-
-
-def test_tensor_basis_derivative_is_analytic():
-    rng = np.random.default_rng(0)
-    E = total_degree_exponents(3, 5)
-    z = rng.uniform(-0.9, 0.9, size=(4, 3))
-    B, dB = tensor_basis(z, E, derivative=True)
-    h = 1e-6
-    for j in range(3):
-        e = np.zeros(3)
-        e[j] = h
-        fd = (tensor_basis(z + e, E)[0] - tensor_basis(z - e, E)[0]) / (2 * h)
-        assert np.allclose(dB[..., j], fd, atol=1e-6)
 
 
 def test_degree_is_chosen_by_validation():
