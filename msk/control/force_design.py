@@ -318,9 +318,6 @@ class StateFeedbackDesign:
     V: float
     closed_loop: Array
 
-    def closed_loop_poles(self) -> CArray:
-        return np.asarray(np.linalg.eigvals(self.closed_loop), dtype=complex)
-
     def dc_gain(self, c: ArrayLike = (0.0, 0.0, 1.0)) -> float:
         """Force per newton of reference at steady state of the discrete closed loop (1 by design)."""
         n = self.closed_loop.shape[0]

@@ -32,7 +32,7 @@ import math
 import time
 import warnings
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, TypeVar
+from typing import TYPE_CHECKING
 
 import numpy as np
 import qpsolvers
@@ -47,7 +47,6 @@ if TYPE_CHECKING:
 
 Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
-_A = TypeVar("_A", bound=np.ndarray)
 log = logging.getLogger(__name__)
 
 #: A QP solution counts as meeting the torque constraint if ||-L^T f - tau|| <= TORQUE_TOL (1 + ||tau||).

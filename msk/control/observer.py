@@ -34,7 +34,7 @@ caller says so with ``new_sample``).  Two modes (control.toml ``[observer] mode`
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, TypeVar
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -47,7 +47,6 @@ if TYPE_CHECKING:
     from msk.model.skeleton import Skeleton
 
 Array = NDArray[np.float64]
-_A = TypeVar("_A", bound=np.ndarray)
 MODES = ("predict", "hold")
 
 

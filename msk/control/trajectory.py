@@ -42,7 +42,7 @@ import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -57,7 +57,6 @@ if TYPE_CHECKING:
     from msk.model.skeleton import Skeleton
 
 Array = NDArray[np.float64]
-_A = TypeVar("_A", bound=np.ndarray)
 
 _TOP_KEYS = ("name", "description", "duration", "repetitions", "P", "D", "start", "poses")
 #: How far from unit norm a ``quaternion = [...]`` target may be before it is reported as a typo.

@@ -63,7 +63,3 @@ class FaultError(MskError):
         self.t = t
         self.source = source
         super().__init__(message)
-
-
-class NotBuiltError(InputError):
-    """A command or option that this version of msk does not provide yet."""

@@ -14,7 +14,7 @@ an extended identifier or a remote request is garbage: :meth:`Protocol.decode` c
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from importlib import resources
 from typing import Any
 
@@ -99,7 +99,6 @@ class Counters:
     wrong_length: int = 0
     undecodable: int = 0
     saturated: int = 0
-    by_kind: dict[str, int] = field(default_factory=dict)
 
     @property
     def garbage(self) -> int:

@@ -124,7 +124,6 @@ class FeatureMap:
             self.idx_e[j.name] = k
             k += self.n_inputs_of(j)
         self.n_inputs = k
-        self._rev = [j for j in self.joints if j.kind == "revolute"]
 
     @staticmethod
     def n_inputs_of(j: JointLayout) -> int:

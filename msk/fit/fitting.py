@@ -141,9 +141,6 @@ class FitResult:
     def ok(self) -> bool:
         return not self.poor
 
-    def metrics_table(self) -> list[dict[str, Any]]:
-        return [f.to_dict() for f in self.muscles]
-
 
 # ---- helpers -----------------------------------------------------------------------------------------
 def mean_quaternion(q: Array) -> Array:

@@ -1,8 +1,8 @@
 """The fitted muscle model, evaluated with numpy only: lengths l(alpha) and the muscle Jacobian L(alpha).
 
 ``MuscleModel`` is what ``msk fit-jacobian`` writes and ``load_muscle_model(DIR)`` returns
-(docs/contracts.md, "Fitted muscle model").  It never imports torch: the MLP weights were exported to numpy arrays and the
-Jacobian is the exact derivative of the fitted functions (analytic differentiation of the MLPs --
+(docs/contracts.md, "Fitted muscle model").  It never imports torch: the MLP weights were exported to
+numpy arrays and the Jacobian is the exact derivative of the fitted functions (analytic differentiation of the MLPs --
 back-propagation in the batch path, forward mode along the velocity directions in the single-pose path
 of the control loop -- and of the polynomials), not a finite difference.
 

@@ -42,11 +42,6 @@ class Actuator:
         """J_T = J_M + J_G [kg m^2] (Eq. 4.25)."""
         return self.rotor_inertia + self.gear_inertia
 
-    @property
-    def electrical_time_constant(self) -> float:
-        """T_current = L_A / R_A [s] (Eq. 5.1)."""
-        return self.inductance / self.resistance
-
 
 def efficiency(act: Actuator, current: float | Array, theta_dot: float | Array) -> float | Array:
     """Gearbox efficiency factor c_F of Eq. 4.26: c_FF when the motor drives the load (i_A w > 0), 1/c_FF when
@@ -75,18 +70,6 @@ def muscle_state_space(act: Actuator, spindle_radius: float, stiffness: float,
     b = np.array([1.0 / la, 0.0, 0.0])
     g = np.array([0.0, 0.0, k])
     return a, b, g
-
-
-def reduced_theta_ddot(act: Actuator, spindle_radius: float, theta_dot: float | Array, force: float | Array,
-                       voltage: float | Array, c_f: float | Array | None = None) -> float | Array:
-    """Spindle acceleration of the reduced model without inductance, Eq. 4.35 [rad/s^2].
-
-    theta_ddot = (-mu_v/(r_G c_F J_T) - c_M^2/(R_A J_T)) theta_dot - R_S f/(r_G^2 c_F J_T) + c_M v_A/(R_A J_T r_G)
-    """
-    cf = act.gear_efficiency if c_f is None else c_f
-    jt, rg, cm, ra = act.total_inertia, act.gear_ratio, act.torque_constant, act.resistance
-    return ((-act.viscous_friction / (rg * cf * jt) - cm * cm / (ra * jt)) * theta_dot
-            - spindle_radius * force / (rg * rg * cf * jt) + cm * voltage / (ra * jt * rg))
 
 
 def holding_voltage(act: Actuator, spindle_radius: float, force: float | Array) -> float | Array:

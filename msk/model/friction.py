@@ -57,10 +57,6 @@ class JointFriction:
         d_out = self.viscous - (self.static - self.coulomb) * e * ds * (a / vs) ** (ds - 1.0) / vs
         return np.where(a < self.epsilon, self.static / self.epsilon, d_out)
 
-    @property
-    def is_zero(self) -> bool:
-        return self.viscous == 0.0 and self.static == 0.0 and self.coulomb == 0.0
-
 
 @dataclass(frozen=True)
 class MuscleFriction:
