@@ -1,5 +1,5 @@
 """``msk run``: a controller on a backend, along a trajectory, with state estimation, a safety guard, the
-run/1 log and the run summary of design.md.
+run/1 log and the run summary of docs/contracts.md.
 
 The loop, once per high-level period (5 ms):
 
@@ -46,7 +46,7 @@ class Guard:
 
 @dataclass
 class RunResult:
-    """The run summary of design.md (``to_dict``) plus the controller's own figures."""
+    """The run summary of docs/contracts.md (``to_dict``) plus the controller's own figures."""
 
     controller: str
     robot: str

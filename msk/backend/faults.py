@@ -1,4 +1,4 @@
-"""Fault drills: ``--inject KIND[:ARG]@T`` (design.md), shared by the simulator and the CAN target.
+"""Fault drills: ``--inject KIND[:ARG]@T`` (docs/contracts.md), shared by the simulator and the CAN target.
 
 * ``heartbeat-loss``: the host stops broadcasting its HeartBeatMsg; every ECU must be in Error, motors off,
   within 200 ms (+ one period) of the last heartbeat (Fig. B.1);

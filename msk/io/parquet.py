@@ -1,5 +1,5 @@
 """A streaming Parquet writer: rows are buffered and flushed as row groups, so an interrupted recording keeps
-every row written before the interruption (design.md, session and run files).
+every row written before the interruption (docs/contracts.md, session and run files).
 
 The file is written to its final path directly; each flushed row group is durable once ``flush`` returns,
 and the footer (with the key-value metadata) is written by ``close``.  ``close`` runs from ``__exit__`` and

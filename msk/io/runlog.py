@@ -1,4 +1,4 @@
-"""The ``run/1`` log (msk run -> msk report), design.md "Run log".
+"""The ``run/1`` log (msk run -> msk report), docs/contracts.md "Run log".
 
 One row per high-level control period.  Columns (all float64):
 

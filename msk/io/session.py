@@ -1,4 +1,4 @@
-"""The ``session/1`` file (msk collect -> msk fit-jacobian), design.md "Session file".
+"""The ``session/1`` file (msk collect -> msk fit-jacobian), docs/contracts.md "Session file".
 
 One row per sample, float64 columns ``t``, ``q.<joint>`` (revolute) or ``q.<joint>.w/.x/.y/.z``
 (spherical unit quaternion), ``theta.<muscle>`` [rad], ``force.<muscle>`` [N], optional

@@ -32,7 +32,7 @@ needs the same error expressed in the *moving* frame, the vector part of
 (:func:`error_moving`).  The two differ by the rotation ``R(Q)`` only, so their
 norms — the figures of Tables B.5-B.9 — are identical.  msk's controllers use
 the moving-frame form (it is consistent with ``v``); run logs record the
-literal fixed-frame form of design.md (:func:`error_fixed`).
+literal fixed-frame form of docs/contracts.md (:func:`error_fixed`).
 """
 
 from __future__ import annotations

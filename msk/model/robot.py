@@ -1,8 +1,8 @@
-"""Robot descriptions: loading and validating ``robots/NAME/robot.toml`` (design.md, "Robot description").
+"""Robot descriptions: loading and validating ``robots/NAME/robot.toml`` (docs/contracts.md, "Robot description").
 
 ``load_robot("anthrob")`` resolves a name under the installed ``robots/``;
 ``load_robot("path/to/robot.toml")`` (or a directory holding one) loads any
-description that follows design.md.  Every problem is reported as a
+description that follows docs/contracts.md.  Every problem is reported as a
 :class:`~msk.core.errors.RobotDescriptionError` naming the file, the field and what
 is wrong.
 """
@@ -69,7 +69,7 @@ class Wrap:
 
 @dataclass(frozen=True)
 class Muscle:
-    """One muscle of robot.toml (design.md): its actuator, spindle, spring, force limits, path and ECU
+    """One muscle of robot.toml (docs/contracts.md): its actuator, spindle, spring, force limits, path and ECU
     address."""
 
     name: str
@@ -93,7 +93,7 @@ class Muscle:
 
 @dataclass(frozen=True)
 class JointRange:
-    """The workspace of one joint (design.md "Joint ranges").
+    """The workspace of one joint (docs/contracts.md, "Robot description").
 
     Revolute/prismatic: ``lower``..``upper``.  Spherical: the child frame's ``axis`` tilts at most ``cone``
     [rad] from its rest direction and twists about it within ``twist_lower``..``twist_upper`` [rad].
@@ -140,7 +140,7 @@ class Sensors:
 
 @dataclass
 class Robot:
-    """A loaded, validated robot description (design.md Python API)."""
+    """A loaded, validated robot description (docs/contracts.md, "Robot description", Python API)."""
 
     name: str
     path: Path
@@ -277,7 +277,7 @@ class _Reader:
 
 
 def load_robot(robot: str | Path) -> Robot:
-    """Load and validate a robot description (design.md); ``robot`` is a shipped name or a robot.toml path."""
+    """Load and validate a robot description (docs/contracts.md); ``robot`` is a shipped name or a robot.toml path."""
     path = resolve_robot_path(robot)
     try:
         raw = tomllib.loads(path.read_text())

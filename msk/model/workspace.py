@@ -1,4 +1,4 @@
-"""The workspace a sampling session explores and a fitted model covers (design.md "Joint ranges").
+"""The workspace a sampling session explores and a fitted model covers (docs/contracts.md, "Robot description").
 
 A revolute joint ranges over [lower, upper]; a spherical joint's child frame axis ``a`` may tilt up to
 ``cone`` from its rest direction and twist about it within [twist_lower, twist_upper].  A unit quaternion

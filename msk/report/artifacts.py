@@ -29,7 +29,7 @@ MODEL_SCHEMA = "muscle-model/1"
 #: The step-response figures of ``msk tune-force`` (rise time 10-90 % [s], overshoot [fraction], settling
 #: time 2 % [s], steady-state error [N], peak voltage [V]).
 STEP_FIGURES = ("rise_time", "overshoot", "settling_time", "steady_state_error", "peak_voltage")
-#: Per-muscle columns of a fitted model's metrics (design.md, ``msk fit-jacobian --json``).
+#: Per-muscle columns of a fitted model's metrics (docs/contracts.md, ``msk fit-jacobian --json``).
 MODEL_FIGURES = ("model", "n_train", "n_val", "rmse", "mae", "r2")
 
 RUN, MODEL, TUNE_FORCE = "run", "model", "tune-force"

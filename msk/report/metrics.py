@@ -1,6 +1,6 @@
 """Tracking metrics of a run/1 log: the figures of Tables B.5, B.7 and B.9 and of the run summary.
 
-One function is the contract shared by ``msk run --json`` and ``msk report --json`` (design.md, "Run
+One function is the contract shared by ``msk run --json`` and ``msk report --json`` (docs/contracts.md, "Run
 summary" and "msk report --json"): :func:`run_metrics`.  Both commands call it on the same table, so their
 figures are identical.  The rest breaks the same errors down (per joint, per muscle) and adds the health
 figures of a run (QP fallbacks, step latency, period overruns).
@@ -43,7 +43,7 @@ if TYPE_CHECKING:
 
 Array = NDArray[np.float64]
 
-#: Keys of one :func:`run_metrics` entry, in order (design.md).
+#: Keys of one :func:`run_metrics` entry, in order (docs/contracts.md).
 METRIC_KEYS = ("rep", "dq_mean", "dq_max", "dv_mean", "dv_max", "angle_mean", "angle_max")
 
 #: A muscle counts as *active* when its force reference rises above the run's force floor (the smallest

@@ -1,4 +1,4 @@
-"""``msk robot show|check`` (design.md, CLI conventions): exit codes, one-line errors, --json, --debug.
+"""``msk robot show|check`` (docs/contracts.md, CLI conventions): exit codes, one-line errors, --json, --debug.
 
 Most cases run the real entry point in-process (``run_msk``: ``msk.cli.app()`` -> ``main()``, the path that
 maps MskError to exit 2); two run ``python -m msk.cli`` in a subprocess, as a user's shell would.

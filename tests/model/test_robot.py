@@ -1,4 +1,4 @@
-"""Robot descriptions (design.md, "Robot description"): the shipped robots, a robot msk does not ship, and
+"""Robot descriptions (docs/contracts.md, "Robot description"): the shipped robots, a robot msk does not ship, and
 broken descriptions, each reported as a RobotDescriptionError naming the file and the field."""
 
 from __future__ import annotations
@@ -60,7 +60,7 @@ def test_muscle_lookup(anthrob):
 
 
 def test_a_robot_msk_does_not_ship_loads(tmp_robot):
-    """An MJCF ball + hinge with five muscles (one bi-articular), written from design.md alone."""
+    """An MJCF ball + hinge with five muscles (one bi-articular), written from docs/contracts.md alone."""
     r = load_robot(tmp_robot())
     assert r.name == "hopper2"
     assert [j.name for j in r.joints] == ["hip", "knee"]
