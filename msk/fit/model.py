@@ -94,7 +94,10 @@ class _SinglePosePlan:
     """Everything :meth:`MuscleModel._single` reads, built once by :meth:`MuscleModel._prepare_single`.
 
     The arrays are preallocated work buffers and views into them (no allocation per call); their
-    meaning is described in :meth:`MuscleModel._prepare_single`.
+    meaning is described in :meth:`MuscleModel._prepare_single`.  Reading them as slot attributes instead
+    of unpacking a tuple costs nothing measurable: ``jacobian(alpha)`` of robots/anthrob/model took a
+    minimum of 30.5 us per call with either (old and new evaluator interleaved in one process, 500 x 100
+    session poses, on the 2-core development machine).
     """
 
     joints: list[tuple[int, int, tuple[float, ...]]]   # (kind: 0 spherical 1 revolute 2 prismatic, idx_q, Qref~ G)
