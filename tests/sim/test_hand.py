@@ -1,0 +1,31 @@
+"""msk.sim.hand: the simulated hand's target moves along the shortest great arc between waypoints."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from msk.model import quaternion as quat
+from msk.model.workspace import Workspace
+from msk.sim.hand import WorkspaceHand
+
+
+def test_target_follows_the_explicit_slerp_formula(anthrob):
+    """Within a segment the spherical joint's target is (sin((1-s) W) a + sin(s W) b) / sin W with the
+    minimum-jerk progress s, cos W = |a.b|, to 1e-12; its velocity is s' times the rotation vector."""
+    hand = WorkspaceHand(anthrob, Workspace(anthrob), np.random.default_rng(3))
+    hand.target(0.0)                                       # starts the first segment
+    j = anthrob.skeleton.joints[0]
+    assert j.is_spherical
+    qa = quat.to_thesis(hand._a[j.idx_q:j.idx_q + 4])
+    qb = quat.to_thesis(hand._b[j.idx_q:j.idx_q + 4])
+    b = qb if qa @ qb >= 0 else -qb
+    W = np.arccos(min(1.0, qa @ b))
+    for frac in (0.1, 0.37, 0.5, 0.9):
+        t = frac * hand._T
+        s = 10 * frac ** 3 - 15 * frac ** 4 + 6 * frac ** 5
+        alpha, v = hand.target(t)
+        want = (np.sin((1 - s) * W) * qa + np.sin(s * W) * b) / np.sin(W)
+        got = quat.to_thesis(alpha[j.idx_q:j.idx_q + 4])
+        assert np.allclose(got, want, atol=1e-12)
+        sd = (30 * frac ** 2 - 60 * frac ** 3 + 30 * frac ** 4) / hand._T
+        assert np.allclose(np.linalg.norm(v[j.idx_v:j.idx_v + 3]), sd * 2.0 * W, atol=1e-12)
