@@ -7,8 +7,10 @@ row-group write or a bus exchange, so that an interrupted file holds every row w
             ctrl_c.check()          # raises KeyboardInterrupt here if Ctrl-C was pressed
             ...
 
-A second Ctrl-C raises at once (the way out of a loop that no longer reaches its safe point).  Outside the
-main thread (where Python delivers signals) it does nothing.
+A second Ctrl-C raises at once (the way out of a loop that no longer reaches its safe point).  SIGTERM (a
+service manager's stop, ``kill PID``) is handled the same way, so that it, too, ends the loop at a safe point
+and the shutdown (motors off) runs; :attr:`signal` says which signal it was.  Outside the main thread (where
+Python delivers signals) it does nothing.
 """
 
 from __future__ import annotations
@@ -24,13 +26,15 @@ class DeferredInterrupt:
 
     def __init__(self) -> None:
         self.requested = False
-        self._old: Any = None
+        self.signal: int | None = None
+        self._old: dict[int, Any] = {}
         self._installed = False
 
     def _handler(self, signum: int, frame: FrameType | None) -> None:
         if self.requested:
             raise KeyboardInterrupt
         self.requested = True
+        self.signal = signum
 
     def check(self) -> None:
         """Raise KeyboardInterrupt if Ctrl-C was pressed since the loop began."""
@@ -39,11 +43,14 @@ class DeferredInterrupt:
 
     def __enter__(self) -> DeferredInterrupt:
         if threading.current_thread() is threading.main_thread():
-            self._old = signal.signal(signal.SIGINT, self._handler)
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handler)
             self._installed = True
         return self
 
     def __exit__(self, *exc: object) -> None:
         if self._installed:
-            signal.signal(signal.SIGINT, self._old)
+            for sig, old in self._old.items():
+                signal.signal(sig, old)
+            self._old.clear()
             self._installed = False

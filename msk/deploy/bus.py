@@ -1,8 +1,8 @@
 """Opening a python-can bus with one clear error, recording its traffic, and the bus-garbage drill.
 
 Interfaces and channels are python-can's (``socketcan``/``can0``, ``pcan``/``PCAN_USBBUS1``, ``kvaser``/``0``,
-``virtual``/any name, ...).  A bus that cannot be opened raises :class:`BusError` (exit 2) naming the
-interface and channel.
+``virtual``/any name, ``socketcand``/``can0@HOST:PORT``, ...).  A bus that cannot be opened raises
+:class:`BusError` (exit 2) naming the interface and channel.
 """
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import queue
 import threading
+import time
 from pathlib import Path
 
 import can
@@ -39,6 +40,15 @@ def open_bus(interface: str, channel: str | None, bitrate: int = DEFAULT_BITRATE
     kwargs: dict[str, object] = {}
     if interface == "virtual":
         kwargs["receive_own_messages"] = False
+    elif interface == "socketcand":  # a socketcand daemon (or msk's broker, msk.deploy.broker): CHANNEL@HOST:PORT
+        name, _, where = channel.partition("@")
+        host, _, port = where.rpartition(":")
+        if not name or not host or not port.isdigit():
+            raise BusError(f"--channel {channel!r}: socketcand needs CHANNEL@HOST:PORT (e.g. can0@127.0.0.1:29536)")
+        channel = name
+        kwargs.update(host=host, port=int(port), tcp_tune=True)
+        # python-can's client warns on every TCP read that splits a frame (it then waits for the rest): normal
+        logging.getLogger("can.interfaces.socketcand.socketcand").setLevel(logging.ERROR)
     else:
         kwargs["bitrate"] = int(bitrate)
     log = logging.getLogger("can")
@@ -50,6 +60,41 @@ def open_bus(interface: str, channel: str | None, bitrate: int = DEFAULT_BITRATE
         raise BusError(f"cannot open the CAN bus {interface}/{channel}: {type(e).__name__}: {e}") from e
     finally:
         log.setLevel(level)
+
+
+class BusClock:
+    """The bus's clock read on the host's: frame timestamps (any interface's epoch) against
+    ``time.perf_counter()``.
+
+    Each received frame gives ``perf_counter() - timestamp``: the clocks' offset plus the frame's delay on
+    its way up.  The least of these over the last one to two windows (1 s each, a window closing only once it
+    saw a frame) is the offset (the frames the host read at once; a host that was late reads old frames, whose
+    larger figures are ignored), so :meth:`now` is the bus time now, and a drifting clock is followed within
+    two windows."""
+
+    WINDOW = 1.0
+
+    def __init__(self) -> None:
+        self._cur = np.inf
+        self._prev = np.inf
+        self._t_roll = time.perf_counter() + self.WINDOW
+
+    def observe(self, stamp: float) -> None:
+        now = time.perf_counter()
+        if now > self._t_roll and np.isfinite(self._cur):  # (a window without frames keeps the last figure)
+            self._prev, self._cur = self._cur, np.inf
+            self._t_roll = now + self.WINDOW
+        off = now - stamp
+        if off < self._cur:
+            self._cur = off
+
+    @property
+    def known(self) -> bool:
+        return bool(np.isfinite(min(self._cur, self._prev)))
+
+    def now(self) -> float:
+        """The bus's time now [s] (-inf before the first frame)."""
+        return time.perf_counter() - min(self._cur, self._prev)
 
 
 class BusRecorder:

@@ -34,7 +34,7 @@ from msk.backend.backend import Backend, Measurement
 from msk.backend.faults import Injection, validate_injection
 from msk.core.errors import FaultError, InputError
 from msk.deploy import protocol as pr
-from msk.deploy.bus import BusError, BusRecorder, GarbageSource
+from msk.deploy.bus import BusClock, BusError, BusRecorder, GarbageSource
 from msk.ecu import low_level as ll
 from msk.ecu.state import HEARTBEAT_TIMEOUT
 from msk.model.robot import Robot
@@ -43,6 +43,9 @@ from msk.model.robot import Robot
 MISSED_PERIODS = 3
 #: The bus-garbage drill lasts this long [s] (a few bursts per period).
 GARBAGE_DURATION = 1.0
+#: Every stop: MuscleOff to every muscle, repeated to the ones that have not acknowledged, all within the
+#: ECUs' heartbeat timeout (200 ms); each round waits this long [s] for the acknowledgements.
+OFF_ROUND = 0.05
 
 
 class Link:
@@ -136,6 +139,10 @@ class CanBackend(Backend):
         self.current = np.full(m, np.nan)
         self.voltage = np.full(m, np.nan)
         self._last_seen = np.full(m, -1, dtype=np.int64)
+        self._seen_stamp = np.full(m, -np.inf)  # real time: the bus timestamp of each muscle's last sensor frame
+        self.clock = BusClock()
+        self._latency: list[float] = []  # real time: each period's commands sent, after the period began [s]
+        self._going = False
         self.alpha = sk.neutral()
         self.v = np.full(sk.nv, np.nan)
         self.joint_time = np.full(len(self.joints), -np.inf)
@@ -151,6 +158,10 @@ class CanBackend(Backend):
         self.t_last_heartbeat: float | None = None
         self.fault: dict[str, object] | None = None
         self.off_acknowledged: list[str] = []
+        self.off_unacknowledged: list[str] = []
+        self.off_rearmed: list[str] = []
+        self.t_last_heartbeat_wall: float | None = None
+        self.t_heartbeat_stopped_wall: float | None = None  # heartbeat-loss: time.time() of the last heartbeat
         self.can_log = str(can_log) if can_log else None
         self._wall0 = time.perf_counter()
         self.recorder = BusRecorder(can_log, time.time()) if can_log else None
@@ -172,9 +183,10 @@ class CanBackend(Backend):
         """Handle every frame that has arrived (waiting up to ``timeout`` [s] for the first)."""
         frame = self.bus.recv(timeout=timeout)
         while frame is not None:
+            self.clock.observe(frame.timestamp)
+            self._handle(frame)  # (before the recorder restamps the frame with robot time)
             if self.recorder is not None:
                 self.recorder.record(frame, self._t, rx=True)
-            self._handle(frame)
             frame = self.bus.recv(timeout=0.0)
 
     def _handle(self, frame: can.Message) -> None:
@@ -191,6 +203,7 @@ class CanBackend(Backend):
             f = float(v["Force"])
             self.force[i] = np.nan if f >= pr.FORCE_INVALID - 1e-9 else f
             self._last_seen[i] = self._period
+            self._seen_stamp[i] = frame.timestamp
         elif d.name == "MuscleStatus":
             i = self._index.get(d.address)
             if i is None:
@@ -221,10 +234,11 @@ class CanBackend(Backend):
             else:
                 self.v[j.idx_v:j.idx_v + 3] = [v["Wx"], v["Wy"], v["Wz"]] if valid else np.nan
 
-    def _await(self, ack: int, indices: list[int]) -> list[int]:
-        """Wait up to ``reply_timeout`` for the MuscleStatus replies ``ack`` of ``indices``; the missing."""
+    def _await(self, ack: int, indices: list[int], timeout: float | None = None) -> list[int]:
+        """Wait up to ``timeout`` (``reply_timeout``) for the MuscleStatus replies ``ack`` of ``indices``;
+        the missing."""
         self.link.exchange()
-        deadline = time.perf_counter() + self.reply_timeout
+        deadline = time.perf_counter() + (self.reply_timeout if timeout is None else timeout)
         while True:
             self._drain(timeout=0.0 if not self.link.realtime else 2e-3)
             missing = [i for i in indices if i not in self._acks[ack]]
@@ -238,10 +252,12 @@ class CanBackend(Backend):
         mu = self.robot.muscles[i]
         return f"ECU node {mu.ecu_node} channel {mu.ecu_channel} ({mu.name})"
 
-    def _heartbeat_frame(self) -> None:
+    def _heartbeat_frame(self, record: bool = True) -> None:
         self._send(self.proto.encode("HeartBeat", 0, {"Counter": self._hb_counter % 256}))
         self._hb_counter += 1
-        self.t_last_heartbeat = self._t
+        if record:  # (not the stop's own heartbeats)
+            self.t_last_heartbeat = self._t
+            self.t_last_heartbeat_wall = time.time()
 
     def _load_law(self, mode: np.ndarray, gains: np.ndarray) -> None:
         """MuscleInit first ... last for every muscle, then MuscleOn; every reply checked (bring-up)."""
@@ -261,6 +277,7 @@ class CanBackend(Backend):
         if missing:
             self._bring_up_failed(missing, "MuscleOn")
         self._last_seen[:] = self._period
+        self._seen_stamp[:] = self.clock.now()
         for i in idx:
             self._ctype[i] = pr.control_type(int(mode[i]), gains[i])
 
@@ -272,12 +289,38 @@ class CanBackend(Backend):
                        f"(is it powered, on the bus, and is robot.toml's ecu node right?); motors off")
 
     def _switch_off_all(self) -> list[int]:
-        """MuscleOff to every muscle; returns the muscles that did not acknowledge."""
+        """MuscleOff to every muscle, each acknowledgement counted; returns the muscles that did not
+        acknowledge.
+
+        Within the ECUs' heartbeat timeout (200 ms, a HeartBeat with every round): MuscleOff to all; again
+        to the ones that did not acknowledge; then the ones still silent are re-armed with the motor off
+        (MuscleInit of the "off" law, which brings an ECU out of its fail-silent Error state into Off,
+        Fig. B.1) and sent MuscleOff once more.  Which muscles never acknowledged is kept in
+        :attr:`off_unacknowledged` (and which needed re-arming in :attr:`off_rearmed`)."""
         self._acks[pr.ACK_OFF].clear()
-        for a in self.addresses:
-            self._send(self.proto.encode("MuscleOff", a, {"Confirm": pr.CONFIRM}))
-        missing = self._await(pr.ACK_OFF, list(range(self.m)))
-        self.off_acknowledged = [self.robot.muscles[i].name for i in range(self.m) if i not in missing]
+        missing = list(range(self.m))
+        rearmed: list[int] = []
+        for attempt in range(3):
+            self._heartbeat_frame(record=False)
+            if attempt == 2:  # fail-silent ECUs answer only a new MuscleInit(first): re-arm, motor off
+                rearmed = list(missing)
+                seqs = [self.proto.init_frames(self.addresses[i], ll.MODE_OFF, np.zeros(ll.G)) for i in missing]
+                for seq in seqs:
+                    self._send(seq[0])
+                self._heartbeat_frame(record=False)  # recorded in Initialize: the ECU reaches Off fresh
+                for seq in seqs:
+                    for frame in seq[1:]:
+                        self._send(frame)
+                self._heartbeat_frame(record=False)
+            for i in missing:
+                self._send(self.proto.encode("MuscleOff", self.addresses[i], {"Confirm": pr.CONFIRM}))
+            missing = self._await(pr.ACK_OFF, missing, OFF_ROUND if attempt < 2 else 2 * OFF_ROUND)
+            if not missing:
+                break
+        names = self.robot.muscle_names
+        self.off_acknowledged = [names[i] for i in range(self.m) if i not in missing]
+        self.off_unacknowledged = [names[i] for i in missing]
+        self.off_rearmed = [names[i] for i in rearmed if i not in missing]
         return missing
 
     # ---- Backend implementation -------------------------------------------------------------------------
@@ -294,9 +337,15 @@ class CanBackend(Backend):
                 self._switch_off_all()
                 raise BusError(f"bring-up failed: no joint-sensor frames for {', '.join(names)} within "
                                f"{self.reply_timeout * 1e3:.0f} ms; motors off")
+        self._going = False
+        return self._measurement()
+
+    def _go(self) -> None:
+        """Robot time starts with the first period (real time: the wall clock from now)."""
+        self._going = True
         self.link.go()
         self._wall0 = time.perf_counter()
-        return self._measurement()
+        self._seen_stamp[:] = self.clock.now()  # silence is judged from here on
 
     def _configure(self, mode: np.ndarray, gains: np.ndarray) -> None:
         self._load_law(mode, gains)
@@ -305,10 +354,14 @@ class CanBackend(Backend):
         if not np.all(np.isfinite(setpoint)):
             bad = [self.robot.muscles[i].name for i in np.nonzero(~np.all(np.isfinite(setpoint), axis=1))[0]]
             self._fault("nonfinite-command", "host", f"a non-finite command for {', '.join(bad)} was not sent")
+        if not self._going:
+            self._go()
         self._seq += 1
         for i, a in enumerate(self.addresses):
             if self._ctype[i]:
                 self._send(self.proto.command_frame(a, int(self._ctype[i]), setpoint[i], self._seq))
+        if self.link.realtime:
+            self._latency.append(time.perf_counter() - (self._wall0 + self._t))
 
     def _time(self) -> float:
         return self._t
@@ -318,10 +371,13 @@ class CanBackend(Backend):
             inj = self._pending.pop(0)
             if inj.kind == "heartbeat-loss":
                 self._heartbeat = False
+                self.t_heartbeat_stopped_wall = self.t_last_heartbeat_wall
             elif inj.kind == "bus-garbage" and self._garbage is not None:
                 self._garbage_until = inj.t + GARBAGE_DURATION
 
     def _step(self) -> Measurement:
+        if not self._going:
+            self._go()
         t0 = self._t
         t1 = t0 + self.host_period
         self._apply_injections(t1)
@@ -339,9 +395,14 @@ class CanBackend(Backend):
                 if left <= 0:
                     break
                 self._drain(timeout=min(left, 1e-3))
-        self._drain()
+        self._drain()  # everything queued is read before the ECUs are judged
         self.link.check()
-        missed = np.nonzero(self._period - self._last_seen >= MISSED_PERIODS)[0]
+        if self.link.realtime:
+            # Fig. B.1's rule on the bus's clock: no sensor frame for 3 periods, by the frames' timestamps; a
+            # late host has just read the frames it had not read yet, so its own lateness never looks like silence
+            missed = np.nonzero(self.clock.now() - self._seen_stamp > MISSED_PERIODS * self.host_period)[0]
+        else:
+            missed = np.nonzero(self._period - self._last_seen >= MISSED_PERIODS)[0]
         if missed.size:
             i = int(missed[0])
             if not self._heartbeat:
@@ -393,5 +454,39 @@ class CanBackend(Backend):
         em = self.link.emulator
         if em is not None:
             c["ecu_garbage"] = em.counters.garbage
-        return {"can_log": self.can_log, "frames": self.recorder.frames if self.recorder else None, **c,
-                "off_acknowledged": len(self.off_acknowledged)}
+        out = {"can_log": self.can_log, "frames": self.recorder.frames if self.recorder else None, **c,
+               "off_acknowledged": len(self.off_acknowledged), "off_unacknowledged": list(self.off_unacknowledged),
+               "off_rearmed": list(self.off_rearmed), "deadline": self.deadline()}
+        report = getattr(em, "report", None)
+        if report is not None:
+            out["ecus"] = ecu_figures(report, self.t_heartbeat_stopped_wall)
+        return out
+
+    def deadline(self) -> dict[str, Any] | None:
+        """Real time: the host's deadline figures [s]: each period's commands sent, after the period began
+        (``step_latency`` p50/p99/max), ``overruns`` (commands later than their period's end) and, where the
+        ECUs report it, ``jitter_p99``: the host's period as the bus stamped its HeartBeat frames
+        (|interval - period|, 99th percentile).  None in lockstep."""
+        if not self.link.realtime:
+            return None
+        lat = np.asarray(self._latency)
+        out: dict[str, Any] = {"period": self.host_period, "periods": int(lat.size)}
+        if lat.size:
+            out["step_latency"] = {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)),
+                                   "max": float(lat.max())}
+        out["overruns"] = int(np.sum(lat > self.host_period))
+        report = getattr(self.link.emulator, "report", None)
+        hb = np.asarray(getattr(report, "heartbeat_intervals", []) or [])
+        out["jitter_p99"] = float(np.percentile(np.abs(hb - self.host_period), 99)) if hb.size else None
+        return out
+
+
+def ecu_figures(report: Any, t_last_heartbeat_wall: float | None) -> dict[str, Any]:
+    """The emulated ECUs' own figures at the end (real time): their states, whether any motor still runs,
+    the lag of their robot time behind the wall clock and, after a heartbeat-loss drill, when the last motor
+    went off after the host's last heartbeat [s, wall clock]."""
+    offs = [t for t in report.motor_off_wall if t is not None]
+    return {"states": list(report.states), "motors_on": int(sum(report.motors_enabled)),
+            "lag_max": report.lag_max, "garbage": report.garbage, "commands": report.commands,
+            "motors_off_after_last_heartbeat": (max(offs) - t_last_heartbeat_wall
+                                                if offs and t_last_heartbeat_wall is not None else None)}

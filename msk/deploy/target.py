@@ -3,15 +3,22 @@
     backend = can_backend(robot, CanOptions(interface="virtual", emulate_ecus=True), ...)
 
 opens the host's bus handle, and with ``emulate_ecus`` a second handle for :class:`EmulatedEcus` (the
-simulator's plant behind the ECUs' state machines and laws), lockstep with simulated time unless
-``realtime``; a ``bus-garbage`` drill gets a third handle of its own.
+simulator's plant behind the ECUs' state machines and laws), lockstep with simulated time; a ``bus-garbage``
+drill gets a third handle of its own.
+
+``realtime``: the ECUs run in a process of their own against the wall clock (:mod:`msk.deploy.ecu_process`),
+on a bus that crosses processes: msk's socketcand broker on 127.0.0.1 (:mod:`msk.deploy.broker`), which the
+host and the ECU process reach with python-can's ``socketcand`` interface (``--interface virtual`` cannot
+cross processes, so it stands for this bus here).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
+import can
 import numpy as np
 
 from msk.backend.faults import Injection
@@ -49,6 +56,8 @@ def can_backend(robot: Robot, opts: CanOptions, plant: PlantOptions | None = Non
     if opts.realtime and not opts.emulate_ecus:
         raise InputError("--realtime applies to --emulate-ecus (on a robot the bus always runs in real time)")
     addresses = robot_addresses(robot)  # every node must be addressable before anything is opened
+    if opts.realtime:
+        return _realtime_backend(robot, opts, plant, host_period, seed, injections, addresses)
     bus = open_bus(opts.interface, opts.channel, opts.bitrate)
     opened = [bus]
     try:
@@ -61,12 +70,49 @@ def can_backend(robot: Robot, opts: CanOptions, plant: PlantOptions | None = Non
         if any(i.kind == "bus-garbage" for i in injections):
             gbus = open_bus(opts.interface, opts.channel, opts.bitrate)
             opened.append(gbus)
-            proto = Protocol()
-            known = [(m.frame_id | a, m.length) for m in proto.db.messages for a in addresses]
-            garbage = GarbageSource(gbus, np.random.default_rng([seed, 4]), known)
+            garbage = _garbage(gbus, addresses, seed)
         return CanBackend(robot, bus, link, host_period, plant.ecu_period, injections, opts.can_log,
                           opts.reply_timeout, garbage)
     except BaseException:
         for b in opened:
             b.shutdown()
+        raise
+
+
+def _garbage(bus: can.BusABC, addresses: list[int], seed: int) -> GarbageSource:
+    proto = Protocol()
+    known = [(m.frame_id | a, m.length) for m in proto.db.messages for a in addresses]
+    return GarbageSource(bus, np.random.default_rng([seed, 4]), known)
+
+
+def _realtime_backend(robot: Robot, opts: CanOptions, plant: PlantOptions, host_period: float, seed: int,
+                      injections: list[Injection] | tuple[Injection, ...], addresses: list[int]) -> CanBackend:
+    """The host on msk's broker, the emulated ECUs in a process of their own (see module docstring)."""
+    from msk.deploy.broker import Broker
+    from msk.deploy.ecu_process import EcuProcess, ProcessLink
+
+    if opts.interface not in ("virtual", "socketcand") or opts.channel is not None:
+        raise InputError("--realtime runs the emulated ECUs in a process of their own on msk's bus broker: use "
+                         "--interface virtual (or socketcand) without --channel")
+    broker = Broker()
+    opened: list[Any] = [broker]
+    try:
+        channel = broker.channel()
+        ecus = EcuProcess(robot, channel, plant, seed, host_period, injections)
+        opened.append(ecus)
+        bus = open_bus("socketcand", channel)
+        opened.append(bus)
+        garbage = None
+        if any(i.kind == "bus-garbage" for i in injections):
+            gbus = open_bus("socketcand", channel)
+            opened.append(gbus)
+            garbage = _garbage(gbus, addresses, seed)
+        return CanBackend(robot, bus, ProcessLink(ecus, broker), host_period, plant.ecu_period, injections,
+                          opts.can_log, opts.reply_timeout, garbage)
+    except BaseException:
+        for o in reversed(opened):
+            if isinstance(o, can.BusABC):
+                o.shutdown()
+            else:
+                o.close()
         raise

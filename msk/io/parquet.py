@@ -43,6 +43,9 @@ class ParquetLog:
         except OSError as e:
             raise DataFileError(self.path, f"cannot write: {e}") from e
         self._buf = np.empty((self.rows_per_group, len(self.columns)))
+        # pyarrow imports pandas on its first pa.array() of a numpy array (0.15 s alone, over 1 s next to a busy
+        # thread, holding the GIL): pay it here, not at the first row group inside a real-time loop
+        pa.array(self._buf[:0, 0])
         self._n = 0
         self.rows_written = 0
         self._closed = False
