@@ -13,7 +13,9 @@ power-on set-up of the simulated limb (:meth:`ProcessLink.place`), the moment ro
 the ECUs' own report (:class:`EcuReport`: states, motors, when each motor went off on the wall clock, the
 host's heartbeat period as the bus stamped it).
 
-The ECU and broker processes ask for a higher scheduling priority (:func:`raise_priority`).  No orphans: both children are daemon processes that end when their pipe to the host closes, whichever way
+The ECU and broker processes, and the host while the link is open, ask for a higher scheduling priority
+(:func:`raise_priority`).  No orphans: both children are daemon processes that end when their pipe to the
+host closes, whichever way
 the host ends (return, exception, SIGTERM, SIGKILL); they ignore SIGINT, so that a Ctrl-C in the terminal
 reaches the host only, which then switches the motors off over the bus.  :meth:`ProcessLink.close` stops
 the ECUs (motors off), collects the report and joins both processes.
@@ -26,8 +28,8 @@ import os
 import signal
 import time
 from dataclasses import dataclass, field
-from types import SimpleNamespace
 from multiprocessing.connection import Connection
+from types import SimpleNamespace
 from typing import Any
 
 import can
@@ -164,14 +166,27 @@ class RealtimeEcus(EmulatedEcus):
                          error=repr(self.thread_error) if self.thread_error is not None else None)
 
 
-def raise_priority(niceness: int = ECU_NICENESS) -> None:
-    """Ask for a higher scheduling priority (``nice``) where permitted: the processes that stand for the
-    ECUs and the bus, computers and wires of their own on a robot, should not queue behind the host's
-    neighbours.  Without the permission (not root, no CAP_SYS_NICE) they run at the default priority."""
+def raise_priority(niceness: int = ECU_NICENESS) -> int | None:
+    """Ask for a higher scheduling priority (``nice``) where permitted; returns the niceness before (None:
+    not permitted).  The processes that stand for the ECUs and the bus, computers and wires of their own on
+    a robot, and the real-time host itself should not queue behind the PC's other jobs.  Without the
+    permission (not root, no CAP_SYS_NICE) they run at the default priority."""
     try:
-        os.setpriority(os.PRIO_PROCESS, 0, niceness)
+        old = os.getpriority(os.PRIO_PROCESS, 0)
+        if old > niceness:
+            os.setpriority(os.PRIO_PROCESS, 0, niceness)
+        return old
     except OSError:
-        pass
+        return None
+
+
+def restore_priority(old: int | None) -> None:
+    """Undo :func:`raise_priority` (the host's, when its link closes)."""
+    if old is not None:
+        try:
+            os.setpriority(os.PRIO_PROCESS, 0, old)
+        except OSError:
+            pass
 
 
 def _ecu_main(conn: Connection, channel: str, robot: Robot, plant: PlantOptions, seed: int, host_period: float,
@@ -352,6 +367,7 @@ class ProcessLink(Link):
         self.proc = proc
         self.broker = broker
         self.emulator = RemoteEcus(proc)
+        self._niceness = raise_priority()  # the host runs against the wall clock from now on
 
     def place(self, alpha0: np.ndarray | None, forces: float | np.ndarray) -> None:
         self.proc.send("place", None if alpha0 is None else np.asarray(alpha0), forces)
@@ -368,6 +384,8 @@ class ProcessLink(Link):
             self.proc.close()
         finally:
             self.broker.close()
+            restore_priority(self._niceness)
+            self._niceness = None
 
 
 def heartbeat_jitter(report: EcuReport | None, host_period: float) -> dict[str, float] | None:

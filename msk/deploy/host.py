@@ -320,7 +320,8 @@ class CanBackend(Backend):
         names = self.robot.muscle_names
         self.off_acknowledged = [names[i] for i in range(self.m) if i not in missing]
         self.off_unacknowledged = [names[i] for i in missing]
-        self.off_rearmed = [names[i] for i in rearmed if i not in missing]
+        done = set(self.off_rearmed) | {names[i] for i in rearmed if i not in missing}  # (over every stop)
+        self.off_rearmed = [n for n in names if n in done]
         return missing
 
     # ---- Backend implementation -------------------------------------------------------------------------

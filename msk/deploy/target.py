@@ -91,13 +91,13 @@ def _realtime_backend(robot: Robot, opts: CanOptions, plant: PlantOptions, host_
     from msk.deploy.broker import Broker
     from msk.deploy.ecu_process import EcuProcess, ProcessLink
 
-    if opts.interface not in ("virtual", "socketcand") or opts.channel is not None:
+    if opts.interface not in ("virtual", "socketcand") or (opts.interface == "socketcand" and opts.channel):
         raise InputError("--realtime runs the emulated ECUs in a process of their own on msk's bus broker: use "
-                         "--interface virtual (or socketcand) without --channel")
+                         "--interface virtual (--channel names the broker's bus)")
     broker = Broker()
     opened: list[Any] = [broker]
     try:
-        channel = broker.channel()
+        channel = broker.channel(opts.channel or "msk")
         ecus = EcuProcess(robot, channel, plant, seed, host_period, injections)
         opened.append(ecus)
         bus = open_bus("socketcand", channel)

@@ -73,18 +73,34 @@ def test_dsc_over_the_virtual_bus_tracks_like_the_simulator(tmp_path, sim_run):
     assert be.counters.garbage == 0 and be.link.emulator.commands > 0
 
 
-def test_heartbeat_loss_every_ecu_in_error_within_200ms(tmp_path):
+def test_heartbeat_loss_every_ecu_in_error_within_200ms(tmp_path, monkeypatch):
+    from msk.ecu.state import EcuStateMachine
+
+    errors = []  # (machine, reason, t): the stop re-arms the ECUs afterwards, which clears their error
+    orig = EcuStateMachine._error
+
+    def spy(self, reason, t, *a):
+        if self.state is not EcuState.ERROR:
+            errors.append((id(self), reason, t))
+        return orig(self, reason, t, *a)
+
+    monkeypatch.setattr(EcuStateMachine, "_error", spy)
     res, be = _run(tmp_path, ["heartbeat-loss@0.5"])
     assert res.exit_reason == "fault" and res.fault["kind"] == "heartbeat-loss"
     em = be.link.emulator
     t_last = be.t_last_heartbeat
     assert 0.49 <= t_last < 0.5
-    for f in em.fsm:
-        assert f.state is EcuState.ERROR and "HeartBeat" in f.error_reason
-        assert t_last + HEARTBEAT_TIMEOUT < f.t_error <= t_last + HEARTBEAT_TIMEOUT + be.host_period + 1e-9
+    assert sorted(e[0] for e in errors) == sorted(id(f) for f in em.fsm)  # each ECU once
+    for _, reason, t_error in errors:
+        assert "HeartBeat" in reason
+        assert t_last + HEARTBEAT_TIMEOUT < t_error <= t_last + HEARTBEAT_TIMEOUT + be.host_period + 1e-9
     assert not em.plant.enabled.any()
     # the host notices the silence 3 periods later, and the log keeps every period up to then
-    assert res.fault["t_detected"] == pytest.approx(max(f.t_error for f in em.fsm) + 3 * be.host_period, abs=1e-6)
+    assert res.fault["t_detected"] == pytest.approx(max(e[2] for e in errors) + 3 * be.host_period, abs=1e-6)
+    # the fail-silent ECUs never acknowledged MuscleOff: re-armed with the motor off (Error -> Off), they did
+    assert all(f.state is EcuState.OFF for f in em.fsm)
+    assert len(be.off_acknowledged) == 5 and sorted(be.off_rearmed) == sorted(be.robot.muscle_names)
+    assert be.off_unacknowledged == []
     assert pq.read_metadata(res.log).num_rows == round(res.fault["t_detected"] / be.host_period)
 
 
@@ -97,6 +113,7 @@ def test_ecu_silent_detected_within_3_periods_and_all_switched_off(tmp_path):
         assert f.state is (EcuState.ERROR if mu.ecu_node == 2 else EcuState.OFF)
     assert not em.plant.enabled.any()
     assert sorted(be.off_acknowledged) == sorted(mu.name for mu in be.robot.muscles if mu.ecu_node != 2)
+    assert sorted(be.off_unacknowledged) == sorted(mu.name for mu in be.robot.muscles if mu.ecu_node == 2)
     assert pq.read_metadata(res.log).num_rows >= 60
 
 
@@ -151,7 +168,7 @@ def test_realtime_emulation_runs(tmp_path):
     assert res.exit_reason == "interrupted", res.fault  # no period missed: the emulation kept up
     assert res.wall_time >= 0.9 * res.duration          # paced by the wall clock, not faster
     assert res.metrics[0]["dq_mean"] < 0.01
-    _motors_all_off(be)
+    assert be.link.emulator.motors_all_off() and len(be.off_acknowledged) == 5
 
 
 def test_bring_up_without_ecus_names_the_ecu(sphere5):
