@@ -102,10 +102,13 @@ def _broker_main(conn: Connection) -> None:
     closes (the parent ended) or says stop."""
     import os
 
-    try:  # the bus, wires of its own on a robot: ahead of the host's neighbours where permitted
-        os.setpriority(os.PRIO_PROCESS, 0, -10)
-    except OSError:
-        pass
+    try:  # the bus, wires of its own on a robot: ahead of the PC's other jobs where permitted
+        os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(10))
+    except (OSError, AttributeError):
+        try:
+            os.setpriority(os.PRIO_PROCESS, 0, -10)
+        except OSError:
+            pass
     server = socket.create_server((HOST, 0))
     conn.send(server.getsockname()[1])
     serve(server, conn)

@@ -13,8 +13,8 @@ power-on set-up of the simulated limb (:meth:`ProcessLink.place`), the moment ro
 the ECUs' own report (:class:`EcuReport`: states, motors, when each motor went off on the wall clock, the
 host's heartbeat period as the bus stamped it).
 
-The ECU and broker processes, and the host while the link is open, ask for a higher scheduling priority
-(:func:`raise_priority`).  No orphans: both children are daemon processes that end when their pipe to the
+The ECU and broker processes ask for the real-time scheduling policy, the host for a higher priority while
+the link is open (:func:`raise_priority`).  No orphans: both children are daemon processes that end when their pipe to the
 host closes, whichever way
 the host ends (return, exception, SIGTERM, SIGKILL); they ignore SIGINT, so that a Ctrl-C in the terminal
 reaches the host only, which then switches the motors off over the bus.  :meth:`ProcessLink.close` stops
@@ -52,6 +52,8 @@ WATCHDOG_PERIOD = 1e-3
 _HEARTBEAT_ID = 0x000
 #: The ECU and broker processes' niceness where permitted (see :func:`raise_priority`).
 ECU_NICENESS = -10
+#: The ECU and broker processes' SCHED_RR priority where permitted (see :func:`raise_priority`).
+ECU_RT_PRIORITY = 10
 
 
 @dataclass
@@ -166,11 +168,19 @@ class RealtimeEcus(EmulatedEcus):
                          error=repr(self.thread_error) if self.thread_error is not None else None)
 
 
-def raise_priority(niceness: int = ECU_NICENESS) -> int | None:
-    """Ask for a higher scheduling priority (``nice``) where permitted; returns the niceness before (None:
-    not permitted).  The processes that stand for the ECUs and the bus, computers and wires of their own on
-    a robot, and the real-time host itself should not queue behind the PC's other jobs.  Without the
-    permission (not root, no CAP_SYS_NICE) they run at the default priority."""
+def raise_priority(niceness: int = ECU_NICENESS, realtime_policy: bool = False) -> int | None:
+    """Ask for a higher scheduling priority where permitted; returns the niceness before (None: not
+    permitted).  The processes that stand for the ECUs and the bus, computers and wires of their own on a
+    robot, take the round-robin real-time policy (``SCHED_RR``, priority :data:`ECU_RT_PRIORITY`; they sleep
+    most of each period, and the kernel's real-time throttling bounds them anyway) with ``realtime_policy``;
+    the real-time host takes ``nice`` only.  Without the permission (not root, no CAP_SYS_NICE) they run at
+    the default priority."""
+    if realtime_policy and hasattr(os, "sched_setscheduler"):
+        try:
+            os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(ECU_RT_PRIORITY))
+            return None
+        except OSError:
+            pass
     try:
         old = os.getpriority(os.PRIO_PROCESS, 0)
         if old > niceness:
@@ -193,7 +203,7 @@ def _ecu_main(conn: Connection, channel: str, robot: Robot, plant: PlantOptions,
               injections: list[Injection]) -> None:
     """The ECU process: answer the bus until the host says close or its pipe closes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the host's to handle (it switches us off)
-    raise_priority()
+    raise_priority(realtime_policy=True)
     em: RealtimeEcus | None = None
     try:
         em = RealtimeEcus(robot, open_bus("socketcand", channel), plant, seed, host_period, injections)

@@ -40,3 +40,13 @@ def test_outside_the_main_thread_it_does_nothing():
     t.start()
     t.join()
     assert result == {"installed": False}
+
+
+def test_sigterm_is_deferred_like_ctrl_c():
+    before = signal.getsignal(signal.SIGTERM)
+    with DeferredInterrupt() as stop:
+        os.kill(os.getpid(), signal.SIGTERM)    # a service manager's stop: noted, not fatal here
+        assert stop.requested and stop.signal == signal.SIGTERM
+        with pytest.raises(KeyboardInterrupt):  # the loop ends at its safe point, the shutdown runs
+            stop.check()
+    assert signal.getsignal(signal.SIGTERM) is before
