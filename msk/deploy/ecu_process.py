@@ -13,8 +13,8 @@ power-on set-up of the simulated limb (:meth:`ProcessLink.place`), the moment ro
 the ECUs' own report (:class:`EcuReport`: states, motors, when each motor went off on the wall clock, the
 host's heartbeat period as the bus stamped it).
 
-The ECU and broker processes ask for the real-time scheduling policy, the host for a higher priority while
-the link is open (:func:`raise_priority`).  No orphans: both children are daemon processes that end when their pipe to the
+The ECU and broker processes ask for the real-time scheduling policy, and so does the host (at a lower
+priority) while the link is open (:func:`raise_priority`).  No orphans: both children are daemon processes that end when their pipe to the
 host closes, whichever way
 the host ends (return, exception, SIGTERM, SIGKILL); they ignore SIGINT, so that a Ctrl-C in the terminal
 reaches the host only, which then switches the motors off over the bus.  :meth:`ProcessLink.close` stops
@@ -54,6 +54,8 @@ _HEARTBEAT_ID = 0x000
 ECU_NICENESS = -10
 #: The ECU and broker processes' SCHED_RR priority where permitted (see :func:`raise_priority`).
 ECU_RT_PRIORITY = 10
+#: The real-time host's SCHED_RR priority where permitted (below the ECUs').
+HOST_RT_PRIORITY = 5
 
 
 @dataclass
@@ -168,17 +170,19 @@ class RealtimeEcus(EmulatedEcus):
                          error=repr(self.thread_error) if self.thread_error is not None else None)
 
 
-def raise_priority(niceness: int = ECU_NICENESS, realtime_policy: bool = False) -> int | None:
-    """Ask for a higher scheduling priority where permitted; returns the niceness before (None: not
-    permitted).  The processes that stand for the ECUs and the bus, computers and wires of their own on a
-    robot, take the round-robin real-time policy (``SCHED_RR``, priority :data:`ECU_RT_PRIORITY`; they sleep
-    most of each period, and the kernel's real-time throttling bounds them anyway) with ``realtime_policy``;
-    the real-time host takes ``nice`` only.  Without the permission (not root, no CAP_SYS_NICE) they run at
-    the default priority."""
-    if realtime_policy and hasattr(os, "sched_setscheduler"):
+def raise_priority(niceness: int = ECU_NICENESS, rt_priority: int = 0) -> Any:
+    """Ask for a higher scheduling priority where permitted; returns what to hand :func:`restore_priority`.
+
+    With ``rt_priority`` the round-robin real-time policy (``SCHED_RR``): the processes that stand for the
+    ECUs and the bus (computers and wires of their own on a robot; :data:`ECU_RT_PRIORITY`) and the real-time
+    host (:data:`HOST_RT_PRIORITY`, below them).  All of them sleep most of each period, and the kernel's
+    real-time throttling bounds them anyway.  Else, or where that is refused, ``nice``.  Without the
+    permission (not root, no CAP_SYS_NICE) they run at the default priority."""
+    if rt_priority and hasattr(os, "sched_setscheduler"):
         try:
-            os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(ECU_RT_PRIORITY))
-            return None
+            old_policy = os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
+            os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(rt_priority))
+            return ("policy", old_policy)
         except OSError:
             pass
     try:
@@ -190,20 +194,22 @@ def raise_priority(niceness: int = ECU_NICENESS, realtime_policy: bool = False) 
         return None
 
 
-def restore_priority(old: int | None) -> None:
+def restore_priority(old: Any) -> None:
     """Undo :func:`raise_priority` (the host's, when its link closes)."""
-    if old is not None:
-        try:
+    try:
+        if isinstance(old, tuple):
+            os.sched_setscheduler(0, old[1][0], os.sched_param(old[1][1]))
+        elif old is not None:
             os.setpriority(os.PRIO_PROCESS, 0, old)
-        except OSError:
-            pass
+    except OSError:
+        pass
 
 
 def _ecu_main(conn: Connection, channel: str, robot: Robot, plant: PlantOptions, seed: int, host_period: float,
               injections: list[Injection]) -> None:
     """The ECU process: answer the bus until the host says close or its pipe closes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the host's to handle (it switches us off)
-    raise_priority(realtime_policy=True)
+    raise_priority(rt_priority=ECU_RT_PRIORITY)
     em: RealtimeEcus | None = None
     try:
         em = RealtimeEcus(robot, open_bus("socketcand", channel), plant, seed, host_period, injections)
@@ -377,7 +383,7 @@ class ProcessLink(Link):
         self.proc = proc
         self.broker = broker
         self.emulator = RemoteEcus(proc)
-        self._niceness = raise_priority()  # the host runs against the wall clock from now on
+        self._niceness = raise_priority(rt_priority=HOST_RT_PRIORITY)  # against the wall clock from now on
 
     def place(self, alpha0: np.ndarray | None, forces: float | np.ndarray) -> None:
         self.proc.send("place", None if alpha0 is None else np.asarray(alpha0), forces)
