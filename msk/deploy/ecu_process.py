@@ -14,10 +14,10 @@ the ECUs' own report (:class:`EcuReport`: states, motors, when each motor went o
 host's heartbeat period as the bus stamped it).
 
 The ECU and broker processes ask for the real-time scheduling policy, and so does the host (at a lower
-priority) while the link is open (:func:`raise_priority`).  No orphans: both children are daemon processes that end when their pipe to the
-host closes, whichever way
-the host ends (return, exception, SIGTERM, SIGKILL); they ignore SIGINT, so that a Ctrl-C in the terminal
-reaches the host only, which then switches the motors off over the bus.  :meth:`ProcessLink.close` stops
+priority) while the link is open (:func:`raise_priority`).  No orphans: both children are daemon processes
+that end when their pipe to the host closes, whichever way the host ends (return, exception, SIGTERM,
+SIGKILL); they ignore SIGINT, so that a Ctrl-C in the terminal reaches the host only, which then switches
+the motors off over the bus.  :meth:`ProcessLink.close` stops
 the ECUs (motors off), collects the report and joins both processes.
 """
 

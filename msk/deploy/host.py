@@ -13,9 +13,9 @@ Lifetime (a context manager; :meth:`shutdown` is safe twice and leaves the motor
    what arrived: MuscleSensor, MuscleStatus, the joint frames;
 4. faults: a muscle whose MuscleSensor misses 3 periods in a row (kind ``ecu-silent``, or ``heartbeat-loss``
    when the host's own heartbeat had stopped; lockstep counts the host's periods, real time judges the
-   frames' bus timestamps after reading everything queued, so a late host is not an ECU's silence), a non-finite sensor value (``sensor-nan``; it never reaches a
-   command) and a non-finite command end the job: MuscleOff to all, wait for the acknowledgements, then
-   :class:`~msk.core.errors.FaultError` (exit 1);
+   frames' bus timestamps after reading everything queued, so a late host is not an ECU's silence), a
+   non-finite sensor value (``sensor-nan``; it never reaches a command) and a non-finite command end the
+   job: MuscleOff to all, wait for the acknowledgements, then :class:`~msk.core.errors.FaultError` (exit 1);
 5. :meth:`shutdown` (end, fault, Ctrl-C or SIGTERM): MuscleOff to every muscle, retried and, for a
    fail-silent ECU, re-armed with the motor off within the 200 ms heartbeat timeout
    (:meth:`_switch_off_all`); each acknowledgement counted; close the CAN log and the bus.
