@@ -14,5 +14,6 @@ if "NUMBA_CACHE_DIR" not in _os.environ and not _os.access(_Path(__file__).paren
 from msk.core.errors import MskError  # noqa: E402
 from msk.model.robot import load_robot  # noqa: E402
 
+#: The version of msk, written only here (pyproject.toml reads it: dynamic = ["version"]).
 __version__ = "0.1.0"
 __all__ = ["MskError", "load_robot", "__version__"]

@@ -20,8 +20,13 @@ from msk.backend.backend import Backend, Measurement
 from msk.core.errors import FaultError, InputError
 from msk.core.interrupt import DeferredInterrupt
 from msk.ecu import low_level as ll
+from msk.io.control_toml import DEFAULT_COLLECT_OMEGA, DEFAULT_HAND_SPEED, CollectSettings, load_control_params
 from msk.io.session import SessionWriter
+from msk.model.robot import Robot
 from msk.model.workspace import Workspace
+
+__all__ = ["DEFAULT_COLLECT_OMEGA", "DEFAULT_HAND_SPEED", "MIN_IN_BAND", "CollectSettings", "CollectSummary",
+           "collect_gains", "collect_settings", "in_band_problem", "record_session"]
 
 
 @dataclass
@@ -50,33 +55,11 @@ class CollectSummary:
         return d
 
 
-def collect_settings(robot) -> dict[str, float]:  # type: ignore[no-untyped-def]
-    """The ``[collect]`` table of the robot's control.toml (force_omega [rad/s], hand_speed [rad/s])."""
-    import tomllib
-
-    path = robot.file("control.toml")
-    if not path.is_file():
-        return {}
-    try:
-        tab = tomllib.loads(path.read_text()).get("collect", {})
-    except tomllib.TOMLDecodeError as e:
-        raise InputError(f"{path}: not valid TOML: {e}") from e
-    out: dict[str, float] = {}
-    for key in ("force_omega", "hand_speed"):
-        if key in tab:
-            val = tab[key]
-            if isinstance(val, bool) or not isinstance(val, int | float) or val <= 0:
-                raise InputError(f"{path}: collect.{key}: expected a positive number, got {val!r}")
-            out[key] = float(val)
-    return out
-
-
-#: omega [rad/s] of the force control while sampling when control.toml has no [collect] force_omega
-DEFAULT_COLLECT_OMEGA = 100.0
-#: peak joint speed [rad/s] of the simulated hand when control.toml has no [collect] hand_speed (faster
-#: sweeps cover more of the workspace per minute; the spring term of msk fit-jacobian keeps the samples that
-#: leave the force band usable)
-DEFAULT_HAND_SPEED = 0.8
+def collect_settings(robot: Robot) -> CollectSettings:
+    """The ``[collect]`` settings of the robot's control.toml (force_omega [rad/s], hand_speed [rad/s]; the
+    defaults :data:`DEFAULT_COLLECT_OMEGA`, :data:`DEFAULT_HAND_SPEED` where it sets none), read by
+    :func:`msk.io.control_toml.load_control_params`."""
+    return load_control_params(robot).collect
 
 
 #: A session with fewer samples than this share inside the force band is refused: too few for a fit.
@@ -99,7 +82,7 @@ def collect_gains(robot, gain_set=None) -> tuple[np.ndarray, list[str]]:  # type
     from msk.core.errors import DesignError
     from msk.ecu.gainset import GainSet, ecu_gains
 
-    omega = collect_settings(robot).get("force_omega", DEFAULT_COLLECT_OMEGA)
+    omega = collect_settings(robot).force_omega
     notes: list[str] = []
     if gain_set is None:
         try:

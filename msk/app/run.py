@@ -29,6 +29,7 @@ from msk.backend.backend import Backend, Measurement
 from msk.control.controller import Controller, HostState
 from msk.core.errors import FaultError, InputError
 from msk.core.interrupt import DeferredInterrupt
+from msk.core.jsonsafe import json_safe
 from msk.io.parquet import ParquetLog
 from msk.io.runlog import SCHEMA, joints_metadata, run_columns
 from msk.io.session import alpha_to_columns
@@ -222,7 +223,7 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
         backend.shutdown()
         wall = time.perf_counter() - wall0
         lat = latency_stats(latencies[:k_done]) if k_done else {"p50": 0.0, "p99": 0.0, "max": 0.0, "mean": 0.0}
-        ctl_summary = _jsonable(controller.summary())
+        ctl_summary = json_safe(controller.summary())
         timing = {**lat, "overruns": int(np.sum(latencies[:k_done] > host_period)), "wall_time": wall,
                   "real_time_factor": duration / wall if wall > 0 else None}
         try:
@@ -246,18 +247,6 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
                      getattr(backend, "can_log", None), metrics, extra)
 
 
-def _jsonable(d: dict[str, Any]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        if isinstance(v, np.ndarray):
-            out[k] = v.tolist()
-        elif isinstance(v, np.generic):
-            out[k] = v.item()
-        else:
-            out[k] = v
-    return out
-
-
 @dataclass
 class RunConfig:
     """Everything ``msk run`` needs (see ``msk run --help``)."""
@@ -275,10 +264,10 @@ class RunConfig:
     repeat: int | None = None
     seed: int = 0
     output: str | None = None
-    overrides: list[str] = field(default_factory=list)
+    overrides: list[str] = field(default_factory=list)   # --set NAME=VALUE: control parameters or options
     injections: list[str] = field(default_factory=list)
     observer: bool | None = None        # None: on where control.toml has an [observer] section
-    options: dict[str, Any] = field(default_factory=dict)
+    options: dict[str, Any] = field(default_factory=dict)   # the controller's options (msk.control.options)
     max_error: float = 1.0
     can: Any = None                     # msk.deploy.target.CanOptions for target "can" (None: the defaults)
 
@@ -308,7 +297,8 @@ def resolve_kinematics(robot: Robot, spec: str | None) -> tuple[Any, str]:
 def resolve_gains(robot: Robot, spec: str | None) -> tuple[Any, str]:
     """The low-level force/position gains: a gains.toml, or (None) the robot's shipped ``gains.toml``, else the
     design from its control.toml defaults."""
-    from msk.control.gains import default_gains, load_gains
+    from msk.control.gains import default_gains
+    from msk.io.gains_toml import load_gains
 
     if spec is None:
         shipped = robot.file("gains.toml")
@@ -316,6 +306,37 @@ def resolve_gains(robot: Robot, spec: str | None) -> tuple[Any, str]:
             return load_gains(shipped, robot), str(shipped)
         return default_gains(robot), "control.toml defaults"
     return load_gains(spec, robot), spec
+
+
+def split_settings(controller: str, settings: dict[str, str],
+                   options: dict[str, Any] | None = None) -> tuple[dict[str, str], dict[str, Any]]:
+    """``--set`` assignments -> (control-parameter overrides, the controller's options, on top of ``options``).
+
+    A name the controller declares as an option is an option; any other must be a control parameter
+    (:func:`msk.io.control_toml.resolve_override_key`), else InputError naming it and listing both kinds.
+    """
+    from msk.control.options import controller_spec
+    from msk.io.control_toml import override_keys, resolve_override_key
+    from msk.io.fields import unknown_name
+
+    opt_names = controller_spec(controller).options.names()
+    params: dict[str, str] = {}
+    opts: dict[str, Any] = dict(options or {})
+    for key, val in settings.items():
+        if key in opt_names:
+            opts[key] = val
+            continue
+        try:
+            resolve_override_key(key)
+        except InputError as e:
+            if "ambiguous" in e.message:
+                raise
+            msg = unknown_name(f"--set name for controller {controller}:", repr(key), key,
+                               [*opt_names, *override_keys()])
+            raise InputError(f"{msg.partition(' valid:')[0]} options of {controller}: {', '.join(opt_names)}; "
+                             f"control parameters: {', '.join(override_keys())}") from None
+        params[key] = val
+    return params, opts
 
 
 def prepare_run(cfg: RunConfig) -> dict[str, Any]:
@@ -326,10 +347,11 @@ def prepare_run(cfg: RunConfig) -> dict[str, Any]:
     from msk.model.robot import load_robot
 
     cls = controller_class(cfg.controller)
+    params_set, options = split_settings(cfg.controller, parse_overrides(cfg.overrides), cfg.options)
     robot = load_robot(cfg.robot)
     params = load_control_params(robot, cfg.control)
-    if cfg.overrides:
-        params = params.with_overrides(**parse_overrides(cfg.overrides))
+    if params_set:
+        params = params.with_overrides(**params_set)
     traj = load_trajectory(cfg.trajectory, robot, params) if cfg.trajectory else default_trajectory(robot, params)
     if cfg.repeat is not None:
         if cfg.repeat < 1:
@@ -339,7 +361,7 @@ def prepare_run(cfg: RunConfig) -> dict[str, Any]:
         traj = dataclasses.replace(traj, repetitions=int(cfg.repeat))
     kin, kin_source = resolve_kinematics(robot, cfg.jacobian)
     gains, gains_source = resolve_gains(robot, cfg.gains)
-    ctx = ControlContext(robot, params, kin, gains, dict(cfg.options))
+    ctx = ControlContext(robot, params, kin, gains, options)
     controller = cls(ctx)
     if cfg.target not in ("sim", "can"):
         raise InputError(f"--target must be sim or can, got {cfg.target!r}")

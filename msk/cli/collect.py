@@ -59,7 +59,7 @@ def command(
     """
     import numpy as np
 
-    from msk.app.collect import DEFAULT_HAND_SPEED, collect_gains, collect_settings, in_band_problem, record_session
+    from msk.app.collect import collect_gains, collect_settings, in_band_problem, record_session
     from msk.cli.common import warn
     from msk.core.errors import InputError
     from msk.model.robot import load_robot
@@ -69,7 +69,7 @@ def command(
     copts = can_options(target, interface, channel, bitrate, emulate_ecus, realtime, can_log)
     if output.exists() and output.is_dir():
         raise InputError(f"-o {output}: is a directory")
-    from msk.control.gains import load_gains
+    from msk.io.gains_toml import load_gains
 
     g, notes = collect_gains(r, None if gains is None else load_gains(gains, r))
     for note in notes:
@@ -79,7 +79,7 @@ def command(
     from msk.sim.plant import PlantOptions
 
     if speed is None:
-        speed = collect_settings(r).get("hand_speed", DEFAULT_HAND_SPEED)
+        speed = collect_settings(r).hand_speed
     if not speed > 0:
         raise InputError(f"--speed must be positive, got {speed}")
     if copts is None:

@@ -5,7 +5,6 @@ options.  Text that is not msk's own (messages, paths, notes) goes through :func
 from __future__ import annotations
 
 import json
-import math
 import re
 import sys
 from collections.abc import Iterator
@@ -16,6 +15,8 @@ import typer
 from rich.console import Console
 from rich.markup import escape
 
+from msk.core.jsonsafe import json_safe
+
 __all__ = ["escape", "err", "out", "print_json", "warn", "show_progress", "progress_bar", "can_options"]
 
 #: Human-readable output (tables) goes to stdout; with --json stdout holds only the JSON document.
@@ -24,28 +25,9 @@ out = Console(highlight=False)
 err = Console(stderr=True, highlight=False)
 
 
-def _clean(obj: Any) -> Any:
-    """Make an object JSON-safe: numpy scalars/arrays to Python, NaN/inf to null."""
-    try:
-        import numpy as np
-    except ImportError:  # pragma: no cover
-        np = None  # type: ignore[assignment]
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
-    if np is not None and isinstance(obj, np.ndarray):
-        return _clean(obj.tolist())
-    if np is not None and isinstance(obj, np.generic):
-        return _clean(obj.item())
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
 def print_json(obj: Any) -> None:
     """Write one JSON document to stdout (the only thing on stdout with --json)."""
-    sys.stdout.write(json.dumps(_clean(obj), indent=2) + "\n")
+    sys.stdout.write(json.dumps(json_safe(obj), indent=2) + "\n")
     sys.stdout.flush()
 
 

@@ -57,15 +57,10 @@ Docs: README.md, docs/pipeline.md, docs/robot-description.md, docs/controllers.m
 
 
 def version() -> str:
-    """The installed package's version (package metadata), else the source tree's ``msk.__version__``."""
-    from importlib import metadata
+    """``msk.__version__``: the one place the version is written (the package metadata is built from it)."""
+    from msk import __version__
 
-    try:
-        return metadata.version("msk")
-    except metadata.PackageNotFoundError:  # pragma: no cover - running from a bare source tree
-        from msk import __version__
-
-        return __version__
+    return __version__
 
 
 def _print_version(value: bool) -> None:

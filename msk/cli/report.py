@@ -64,8 +64,8 @@ def _wide_console():  # type: ignore[no-untyped-def]
 
 
 def _write_outputs(report, out_dir: Path, json_mode: bool) -> None:  # type: ignore[no-untyped-def]
-    from msk.cli.common import _clean
     from msk.core.errors import DataFileError
+    from msk.core.jsonsafe import json_safe
     from msk.report.html import write_html
     from msk.report.plots import write_plots
 
@@ -77,7 +77,7 @@ def _write_outputs(report, out_dir: Path, json_mode: bool) -> None:  # type: ign
         bar.update(completed=0.95, description="writing report.html")
         page = write_html(out_dir / "report.html", report, plots)
         try:
-            (out_dir / "report.json").write_text(json.dumps(_clean(report.to_json()), indent=2) + "\n")
+            (out_dir / "report.json").write_text(json.dumps(json_safe(report.to_json()), indent=2) + "\n")
         except OSError as e:
             raise DataFileError(out_dir / "report.json", f"cannot write: {e.strerror or e}") from e
         bar.update(completed=1.0, description="report written")

@@ -21,8 +21,9 @@ from msk.cli.common import (
     progress_bar,
     show_progress,
 )
+from msk.control.options import REGISTRY, options_help
 
-_CONTROLLERS = "cmv, cfc, cmp, backstepping, dsc, dsc-jf, dsc-mf, dsc-adaptive"
+_CONTROLLERS = ", ".join(REGISTRY)
 
 
 def command(
@@ -55,7 +56,9 @@ def command(
     output: Path | None = typer.Option(None, "-o", "--output", help="Run log to write (Parquet, run/1). Default: "
                                                                     "msk-run-ROBOT-CONTROLLER.parquet."),
     overrides: list[str] = typer.Option([], "--set", help="Override a control parameter, e.g. --set Kd=10 "
-                                                           "--set dsc.mu1=0.02 (repeatable)."),
+                                                           "--set dsc.mu1=0.02, or set an option of the "
+                                                           "controller, e.g. --set extrapolate=false "
+                                                           f"(repeatable). Options: {options_help()}."),
     inject: list[str] = typer.Option([], "--inject", help="Inject a fault KIND[:ARG]@T: heartbeat-loss, "
                                                           "ecu-silent:NODE, sensor-nan:MUSCLE, bus-garbage."),
     observer: bool | None = typer.Option(None, "--observer/--no-observer",

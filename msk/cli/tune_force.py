@@ -104,14 +104,9 @@ def command(
 
       msk tune-force --robot sphere5 -m m1 --omega 20 --plot steps.png
     """
-    from msk.control.gains import (
-        design_robot,
-        designs_document,
-        ecu_period,
-        gain_set,
-        write_c_header,
-        write_gains,
-    )
+    from msk.control.gains import design_robot, designs_document, ecu_period, gain_set, step_figures
+    from msk.ecu.c_header import write_c_header
+    from msk.io.gains_toml import write_gains
     from msk.model.robot import load_robot
 
     r = load_robot(robot)
@@ -135,7 +130,7 @@ def command(
             warn(w)
     gs = gain_set(r, designs, source="msk tune-force")
     if output is not None:
-        write_gains(output, gs, r, designs)
+        write_gains(output, gs, r, step_figures(designs))
         err.print(f"wrote {output} ({len(designs)} muscle{'s' if len(designs) != 1 else ''})")
         if len(designs) < len(r.muscles):
             warn(f"{output} holds only {', '.join(names)}: the simulator needs every muscle "

@@ -27,13 +27,18 @@ printed.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from msk.control.controller import ControlContext, HostState
 from msk.control.dsc import DynamicSurfaceControl
+from msk.control.options import JointFrictionOptions, MuscleFrictionOptions
 from msk.control.rbf import RbfBank
+
+
+def _or(value: float | None, default: float) -> float:
+    return float(default if value is None else value)
 
 
 class AdaptiveDsc(DynamicSurfaceControl):
@@ -51,12 +56,13 @@ class AdaptiveDsc(DynamicSurfaceControl):
         if self.joint_friction:
             p = self.params.require("joint_friction")
             self.jf = RbfBank.from_params(p)
-            if not ctx.options.get("printed_gamma_sign", False):
+            if not cast(JointFrictionOptions, self.options).printed_gamma_sign:
                 self.jf.gamma = np.abs(self.jf.gamma)
         self.mf_input = "force"
         if self.muscle_friction:
             p = self.params.require("muscle_friction")
-            self.mf_input = str(ctx.options.get("mf_input", p.input))
+            mf_opts = cast(MuscleFrictionOptions, self.options)
+            self.mf_input = mf_opts.mf_input or p.input
             if self.mf_input == "force":
                 self.mf = RbfBank.from_params(p)
             else:
@@ -66,7 +72,8 @@ class AdaptiveDsc(DynamicSurfaceControl):
 
                 mumax, rate = p.mu_max, p.rate_range
                 self.mf = RbfBank(RbfLayout.log(15), -rate * np.ones(self.m), rate * np.ones(self.m),
-                                  float(ctx.options.get("mf_gamma", p.rate_gamma)), p.sigma, -mumax, mumax)
+                                  _or(mf_opts.mf_gamma, p.rate_gamma), p.sigma, -mumax,
+                                  mumax)
         self._last: dict[str, np.ndarray] = {}
 
     def friction_terms(self, state: HostState, r: np.ndarray, L: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

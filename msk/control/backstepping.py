@@ -12,8 +12,4 @@ class Backstepping(DynamicSurfaceControl):
 
     name = "backstepping"
     description = "backstepping (Section 6.1)"
-    filtered = False
-
-    def __init__(self, ctx):  # type: ignore[no-untyped-def]
-        ctx.options.setdefault("derivatives", True)
-        super().__init__(ctx)
+    filtered = False  # options: msk.control.options.BacksteppingOptions (derivatives estimated by default)

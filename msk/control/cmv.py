@@ -8,7 +8,6 @@ from typing import Any
 import numpy as np
 
 from msk.control.controller import Command, ControlContext, Controller, HostState
-from msk.core.errors import InputError
 from msk.ecu import low_level as ll
 
 
@@ -23,14 +22,8 @@ class ComputedMotorVelocity(Controller):
 
     def __init__(self, ctx: ControlContext) -> None:
         super().__init__(ctx)
-        tab = self.params.extra.get("cmv", {})
-        p = tab.get("P", None) if isinstance(tab, dict) else None
-        if p is None:
-            p = self.params.require("trajectory").P
-        try:
-            self.P = np.broadcast_to(np.asarray(p, dtype=float), (self.nv,)).copy()
-        except (TypeError, ValueError):
-            raise InputError(f"control.toml [cmv] P: expected a number or {self.nv} numbers, got {p!r}") from None
+        gains = self.params.cmv if self.params.cmv is not None else self.params.require("trajectory")
+        self.P = np.array(gains.P, dtype=float)
         self.rs = np.array([mu.spindle_radius for mu in self.robot.muscles])
 
     def step(self, state: HostState, ref: Any) -> Command:

@@ -3,7 +3,8 @@
 A controller has two parts (thesis Section 3.5, 6.1.4): the low-level law every muscle's ECU runs at 1 kHz
 (``low_level_mode`` + :meth:`ecu_gains`, see :mod:`msk.ecu.low_level`) and the high-level step the host
 runs every 5 ms (:meth:`step`), which turns the host's state estimate and the reference into per-muscle
-setpoints.  Adding a controller is adding a file with a subclass and a line in :data:`REGISTRY`.
+setpoints.  Adding a controller is adding a file with a subclass and a line in :data:`REGISTRY`
+(:mod:`msk.control.options`, with the options it declares).
 """
 
 from __future__ import annotations
@@ -11,12 +12,12 @@ from __future__ import annotations
 import importlib
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, Protocol, cast
 
 import numpy as np
 
 from msk.control.force_distribution import ForceDistributor
-from msk.core.errors import InputError
+from msk.control.options import REGISTRY, ControllerOptions, controller_spec
 from msk.ecu import low_level as ll
 from msk.io.control_toml import ControlParams
 from msk.model.robot import Robot
@@ -57,7 +58,9 @@ class Command:
 
 @dataclass
 class ControlContext:
-    """Everything a controller is built from."""
+    """Everything a controller is built from.  ``options``: the controller's options by name (see
+    :mod:`msk.control.options`; values typed or as strings from the command line), checked against the
+    options the controller declares; the controller never changes this mapping."""
 
     robot: Robot
     params: ControlParams
@@ -70,6 +73,7 @@ class Controller(ABC):
     """Base class of the high-level controllers (see module docstring)."""
 
     name: str = ""
+    options: ControllerOptions
     low_level_mode: int = ll.MODE_FORCE_SS
     #: needs the nominal acceleration for the observer (gamma_0 of Eq. 8.2)
     description: str = ""
@@ -85,8 +89,14 @@ class Controller(ABC):
         self.host_period = ctx.params.host_period
         self.f_min = np.array([mu.force_min for mu in ctx.robot.muscles])
         self.f_max = np.array([mu.force_max for mu in ctx.robot.muscles])
-        self.distributor = ForceDistributor(self.f_min, self.f_max, weights=ctx.options.get("weights"))
+        self.options = self.options_type().parse(ctx.options, self.name or type(self).__name__)
+        self.distributor = ForceDistributor(self.f_min, self.f_max, weights=self.options.weights)
         self._k = 0
+
+    @classmethod
+    def options_type(cls) -> type[ControllerOptions]:
+        """The options this controller declares (its :data:`REGISTRY` entry; the common ones if unregistered)."""
+        return REGISTRY[cls.name].options if cls.name in REGISTRY else ControllerOptions
 
     def ecu_gains(self) -> np.ndarray:
         """The (m x G) parameters of the low-level law (default: the force/position laws of tune-force)."""
@@ -110,25 +120,10 @@ class Controller(ABC):
         return {"qp_solves": st.solves, "qp_fallbacks": st.fallbacks}
 
 
-#: controller name -> "module:Class"
-REGISTRY: dict[str, str] = {
-    "cmv": "msk.control.cmv:ComputedMotorVelocity",
-    "cfc": "msk.control.cfc:ComputedForceControl",
-    "cmp": "msk.control.cmp:ComputedMotorPosition",
-    "backstepping": "msk.control.backstepping:Backstepping",
-    "dsc": "msk.control.dsc:DynamicSurfaceControl",
-    "dsc-jf": "msk.control.adaptive:AdaptiveDscJointFriction",
-    "dsc-mf": "msk.control.adaptive:AdaptiveDscMuscleFriction",
-    "dsc-adaptive": "msk.control.adaptive:AdaptiveDsc",
-}
-
-
 def controller_class(name: str) -> type[Controller]:
     """The controller class registered as ``name``; InputError listing the valid names otherwise."""
-    if name not in REGISTRY:
-        raise InputError(f"unknown controller {name!r}; valid: {', '.join(REGISTRY)}")
-    mod, _, cls = REGISTRY[name].partition(":")
-    return getattr(importlib.import_module(mod), cls)  # type: ignore[no-any-return]
+    mod, _, cls = controller_spec(name).target.partition(":")
+    return cast(type[Controller], getattr(importlib.import_module(mod), cls))
 
 
 def make_controller(name: str, ctx: ControlContext) -> Controller:

@@ -3,11 +3,12 @@ ECUs (:mod:`msk.ecu.dsc_ecu`), the feed-forward of Eq. 6.44 sent from the host."
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
 from msk.control.controller import Command, ControlContext, Controller, HostState
+from msk.control.options import DscOptions
 from msk.ecu import low_level as ll
 from msk.ecu.dsc_ecu import S_FFW, S_LB, S_RATE, S_SEQ, dsc_gains
 
@@ -32,12 +33,13 @@ class DynamicSurfaceControl(Controller):
             self.mu1, self.mu2 = np.asarray(d.mu1, dtype=float), np.asarray(d.mu2, dtype=float)
         else:
             self.mu1 = self.mu2 = np.zeros(self.m)
-        self.local_rate = bool(ctx.options.get("ecu_length_rate", True))
+        opts = cast(DscOptions, self.options)
+        self.local_rate = opts.ecu_length_rate
         # phi_1 extrapolated between host updates with its backward-difference rate: without it the filter
         # derivative (phi_1 - s1)/mu_1 kicks at every 5 ms step (measured on sphere5: mean ||dv|| 0.022
         # rad/s held, 0.0013 rad/s extrapolated; ||dq|| unchanged at 0.0005 rad)
-        self.extrapolate = bool(ctx.options.get("extrapolate", True))
-        self.derivatives = bool(ctx.options.get("derivatives", False))
+        self.extrapolate = opts.extrapolate
+        self.derivatives = opts.derivatives
         self.k0 = np.array([mu.spring.stiffness for mu in self.robot.muscles])
         self.kb = np.array([mu.spring.hardening for mu in self.robot.muscles])
         self._phi1_prev: np.ndarray | None = None

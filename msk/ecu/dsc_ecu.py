@@ -109,9 +109,12 @@ def dsc_law(gains, setpoint, meas, state, dt):  # type: ignore[no-untyped-def]
 
 
 def dsc_gains(robot, lambda2, lambda3, mu1, mu2, local_rate: bool = True, force_rate_filter: float = 0.002,
-              extrapolate: bool = False, derivatives: bool = False):  # type: ignore[no-untyped-def]
+              extrapolate: bool = True, derivatives: bool = False):  # type: ignore[no-untyped-def]
     """The (m x G) ECU gains of the DSC/backstepping law for ``robot``: ``lambda2``, ``lambda3`` [1/s] and
-    ``mu1``, ``mu2`` [s] per muscle (mu = 0: backstepping), the motor constants of Eq. 6.36 from robot.toml."""
+    ``mu1``, ``mu2`` [s] per muscle (mu = 0: backstepping), the motor constants of Eq. 6.36 from robot.toml.
+
+    The flags default as the controllers' options do (:class:`msk.control.options.DscOptions`):
+    ``local_rate`` and ``extrapolate`` on, ``derivatives`` off."""
     m = len(robot.muscles)
     g = np.zeros((m, ll.G))
     for i, mu in enumerate(robot.muscles):

@@ -14,6 +14,9 @@ from msk.core.errors import InputError
 from msk.ecu.layout import G_FFW, G_FMAX, G_FMIN, G_K0, G_K2, G_PD_KD, G_PD_KP, G_POS_KD, G_POS_KP, G_V, G_VLIM, G
 from msk.model.robot import Robot
 
+#: Schema of the gains file (:mod:`msk.io.gains_toml`) and of the C header (:mod:`msk.ecu.c_header`).
+SCHEMA = "gains/1"
+
 Array = NDArray[np.float64]
 
 

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from msk.core.errors import DataFileError
+from msk.core.jsonsafe import json_safe
 from msk.fit.domain import DomainGrid
 from msk.fit.features import JointLayout
 from msk.fit.mlp_stack import MLPStack
@@ -30,22 +31,6 @@ SCHEMA = "muscle-model/1"
 METADATA = "metadata.json"
 WEIGHTS = "model.npz"
 SUMMARY = "summary.md"
-
-
-def _json_safe(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_json_safe(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _json_safe(obj.tolist())
-    if isinstance(obj, np.generic):
-        return _json_safe(obj.item())
-    if isinstance(obj, float) and not np.isfinite(obj):
-        return None
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
 
 
 def model_arrays(model: MuscleModel) -> dict[str, np.ndarray]:
@@ -101,7 +86,7 @@ def save_model(model: MuscleModel, directory: str | Path, extra: dict[str, Any] 
                 meta[k] = v
             elif k == "files":
                 meta["files"].update(v)
-        (d / METADATA).write_text(json.dumps(_json_safe(meta), indent=2) + "\n")
+        (d / METADATA).write_text(json.dumps(json_safe(meta), indent=2) + "\n")
     except OSError as e:
         raise DataFileError(d, f"cannot write the model directory: {e}") from e
     return d

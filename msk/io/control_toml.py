@@ -1,4 +1,5 @@
-"""Typed control parameters: a robot's ``control.toml`` (Tables B.4, B.6, B.8) as a :class:`ControlParams`.
+"""The one reader of ``control.toml`` (Tables B.4, B.6, B.8): every section msk knows, typed, as a
+:class:`ControlParams`.  ``msk run``, ``msk collect`` and ``msk tune-force`` all read it here.
 
     from msk.io.control_toml import load_control_params
     params = load_control_params(robot)                  # robots/NAME/control.toml
@@ -9,15 +10,19 @@ Every gain the thesis writes as ``I_n * x`` may be given as the scalar ``x``, as
 as a table keyed by joint name (per-DoF gains; a spherical joint takes a scalar or a list of 3) or by muscle
 name (per-muscle gains).  ``n`` is the robot's ``nv`` for per-DoF gains (P, D, Kd, Lambda1, joint friction,
 observer) and the number of muscles ``m`` for per-muscle gains (Lambda2, Lambda3, mu1, mu2, muscle
-friction).  Sections the loader does not know (``[force_control]`` ...) are kept verbatim in
-:attr:`ControlParams.extra`; unknown keys inside a known section are an error (they are usually typos).
-Every problem is reported with the file and the field.
+friction).
+
+Sections: ``[periods]``, ``[trajectory]``, ``[cfc]``, ``[cmv]``, ``[backstepping]``, ``[dsc]``,
+``[adaptive.joint_friction]``, ``[adaptive.muscle_friction]``, ``[observer]``, ``[force_control]`` (with its
+``[force_control.actuators.NAME]`` and ``[force_control.muscles.NAME]`` tables) and ``[collect]``.  An unknown
+section or key at any level is an :class:`~msk.core.errors.InputError` naming the file, the dotted key, the
+valid names and the closest one (a typo such as ``[backsteping]`` is never silently ignored).  Every value
+is checked (finite, in range) where it is read, and every problem is reported with the file and the field.
 """
 
 from __future__ import annotations
 
 import copy
-import math
 import re
 import tomllib
 from collections.abc import Iterable, Mapping
@@ -31,6 +36,7 @@ from numpy.typing import NDArray
 
 from msk.core.arrays import readonly as _ro
 from msk.core.errors import DataFileError, InputError
+from msk.io.fields import check_number, unknown_name
 
 if TYPE_CHECKING:
     from msk.model.robot import Robot
@@ -47,6 +53,40 @@ DEFAULT_JOINT_CENTRES = 15
 DEFAULT_MUSCLE_CENTRES = 11
 OBSERVER_MODES = ("predict", "hold")
 
+#: Built-in ``[force_control]`` settings (msk tune-force), used for keys that control.toml does not set.
+BUILTIN_FORCE_CONTROL: dict[str, float | None] = {
+    "zeta": 1.0,
+    "omega": 12.0,
+    "pole3": -3000.0,
+    "operating_force": None,
+    "pd_derivative_time": 0.002,
+    "pd_kp": None,
+    "position_zeta": 1.0,
+    "position_omega": 100.0,
+}
+#: What each ``[force_control]`` key means, with its unit.
+FORCE_CONTROL_HELP = {
+    "zeta": "damping ratio of the complex pair [-]",
+    "omega": "natural frequency of the complex pair [rad/s]",
+    "pole3": "s-plane location of the real third pole [rad/s], negative",
+    "operating_force": "linearisation force for a progressive spring [N]",
+    "pd_derivative_time": "PD baseline kd/kp [s]",
+    "pd_kp": "PD baseline kp [V/N] (default: tuned to the state-feedback design's peak voltage)",
+    "position_zeta": "actuator position PD damping ratio [-]",
+    "position_omega": "actuator position PD natural frequency [rad/s]",
+}
+#: The range each ``[force_control]`` key must be in (keyword of :func:`msk.io.fields.check_number`).
+_FORCE_CONTROL_RANGE = {
+    "zeta": "positive", "omega": "positive", "pole3": "negative", "operating_force": "positive",
+    "pd_derivative_time": "nonneg", "pd_kp": "nonneg", "position_zeta": "positive", "position_omega": "positive",
+}
+#: omega [rad/s] of the force control while sampling when control.toml has no [collect] force_omega
+DEFAULT_COLLECT_OMEGA = 100.0
+#: peak joint speed [rad/s] of the simulated hand when control.toml has no [collect] hand_speed (faster
+#: sweeps cover more of the workspace per minute; the spring term of msk fit-jacobian keeps the samples that
+#: leave the force band usable)
+DEFAULT_HAND_SPEED = 0.8
+
 
 # ---------------------------------------------------------------------------------------------------------
 # Result types
@@ -57,6 +97,37 @@ class PDGains:
 
     P: Array
     D: Array
+
+
+@dataclass(frozen=True, eq=False)
+class CmvGains:
+    """Computed motor velocity gain ``P`` (nv,) [1/s] of Eq. 5.27 (``[cmv]``)."""
+
+    P: Array
+
+
+@dataclass(frozen=True)
+class ForceControlSettings:
+    """One muscle's force-controller design settings (``[force_control]``, see :data:`FORCE_CONTROL_HELP`
+    for the units; ``None``: chosen by the design)."""
+
+    zeta: float
+    omega: float
+    pole3: float
+    operating_force: float | None
+    pd_derivative_time: float
+    pd_kp: float | None
+    position_zeta: float
+    position_omega: float
+
+
+@dataclass(frozen=True)
+class CollectSettings:
+    """``[collect]`` of msk collect (Section 4.3.2): ``force_omega`` [rad/s], the omega of the force control
+    while sampling, and ``hand_speed`` [rad/s], the peak joint speed of the simulated hand."""
+
+    force_omega: float = DEFAULT_COLLECT_OMEGA
+    hand_speed: float = DEFAULT_HAND_SPEED
 
 
 @dataclass(frozen=True, eq=False)
@@ -135,6 +206,8 @@ class _Context:
     muscles: tuple[str, ...]
     force_max: tuple[float, ...]
     sensor_latency: Mapping[str, float]
+    actuators: tuple[str, ...] = ()
+    muscle_actuators: tuple[str, ...] = ()  # the actuator of each muscle, robot.toml order
 
     @classmethod
     def of(cls, robot: Robot) -> _Context:
@@ -145,6 +218,8 @@ class _Context:
             muscles=tuple(m.name for m in robot.muscles),
             force_max=tuple(m.force_max for m in robot.muscles),
             sensor_latency=MappingProxyType({k: s.latency for k, s in robot.sensors.joints.items()}),
+            actuators=tuple(robot.actuators),
+            muscle_actuators=tuple(m.actuator.name for m in robot.muscles),
         )
 
 
@@ -152,8 +227,10 @@ class _Context:
 class ControlParams:
     """The control parameters of one robot, validated and expanded (see the module docstring).
 
-    Sections absent from the file are ``None``; :meth:`require` turns that into a clear error for the
-    controller that needs them.  ``host_period``/``ecu_period`` [s].
+    Controller sections absent from the file are ``None``; :meth:`require` turns that into a clear error
+    for the controller that needs them.  ``host_period``/``ecu_period`` [s].  ``force_control`` holds every
+    muscle's design settings (robot.toml order; the built-in defaults where the file has none) and
+    ``collect`` the settings of msk collect (defaults where the file has none).
     """
 
     path: Path | None
@@ -169,7 +246,9 @@ class ControlParams:
     joint_friction: AdaptiveFrictionParams | None
     muscle_friction: AdaptiveFrictionParams | None
     observer: ObserverParams | None
-    extra: Mapping[str, Any] = field(default_factory=dict)
+    cmv: CmvGains | None = None
+    force_control: Mapping[str, ForceControlSettings] = field(default_factory=dict)
+    collect: CollectSettings = field(default_factory=CollectSettings)
     overrides: Mapping[str, Any] = field(default_factory=dict)
     _raw: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
     _ctx: _Context | None = field(default=None, repr=False, compare=False)
@@ -181,8 +260,9 @@ class ControlParams:
         return int(round(self.host_period / self.ecu_period))
 
     def require(self, section: str) -> Any:
-        """The section ``section`` (``trajectory``, ``cfc``, ``backstepping``, ``dsc``, ``joint_friction``,
-        ``muscle_friction``, ``observer``); an :class:`~msk.core.errors.InputError` naming the file if absent."""
+        """The section ``section`` (``trajectory``, ``cfc``, ``cmv``, ``backstepping``, ``dsc``,
+        ``joint_friction``, ``muscle_friction``, ``observer``); an :class:`~msk.core.errors.InputError` naming
+        the file if absent."""
         if section not in _SECTION_TOML:
             raise InputError(f"unknown control-parameter section {section!r}; "
                              f"valid: {', '.join(_SECTION_TOML)}")
@@ -236,6 +316,7 @@ _SECTION_TOML = {
     "periods": "periods",
     "trajectory": "trajectory",
     "cfc": "cfc",
+    "cmv": "cmv",
     "backstepping": "backstepping",
     "dsc": "dsc",
     "joint_friction": "adaptive.joint_friction",
@@ -246,14 +327,19 @@ _SECTION_KEYS = {
     "periods": ("host", "ecu"),
     "trajectory": ("P", "D"),
     "cfc": ("P", "D"),
+    "cmv": ("P",),
     "backstepping": ("Kd", "Lambda1", "Lambda2", "Lambda3"),
     "dsc": ("mu1", "mu2"),
     "adaptive.joint_friction": ("gamma", "sigma", "bound", "input_range", "centres", "spacing"),
     "adaptive.muscle_friction": ("gamma", "sigma", "bound", "bound_fraction", "input_range", "centres",
                                  "spacing", "input", "mu_max", "rate_range", "rate_gamma"),
     "observer": ("h1", "h2", "joints", "mode", "latency"),
+    "collect": ("force_omega", "hand_speed"),
 }
-_KNOWN_TOP = frozenset({"periods", "trajectory", "cfc", "backstepping", "dsc", "adaptive", "observer"})
+#: Every top-level section of control.toml, in the order of docs/contracts.md.
+SECTIONS = ("periods", "trajectory", "cfc", "cmv", "backstepping", "dsc", "adaptive", "observer", "force_control",
+            "collect")
+_ADAPTIVE = ("joint_friction", "muscle_friction")
 _SHORT_KEYS = {
     "Kd": ("backstepping", "Kd"), "Lambda1": ("backstepping", "Lambda1"),
     "Lambda2": ("backstepping", "Lambda2"), "Lambda3": ("backstepping", "Lambda3"),
@@ -282,8 +368,9 @@ def resolve_override_key(key: str) -> tuple[str, str]:
             prefix = sec + sep
             if norm.startswith(prefix) and norm[len(prefix):] in _SECTION_KEYS[toml]:
                 return sec, norm[len(prefix):]
-    if key in ("P", "D"):
-        raise InputError(f"override {key!r} is ambiguous: write trajectory.{key} or cfc.{key}")
+    owners = [sec for sec, toml in _SECTION_TOML.items() if key in _SECTION_KEYS[toml]]
+    if len(owners) > 1:
+        raise InputError(f"override {key!r} is ambiguous: write {' or '.join(f'{o}.{key}' for o in owners)}")
     raise InputError(f"unknown control parameter {key!r}; valid: {', '.join(override_keys())}")
 
 
@@ -392,20 +479,15 @@ class _Fields:
             return InputError(f"control parameters of {self.ctx.robot_name}: {fld}: {problem}")
         return DataFileError(self.path, f"{fld}: {problem}")
 
-    def number(self, val: Any, fld: str, *, positive: bool = False, nonneg: bool = False,
-               nonzero: bool = False) -> float:
-        if isinstance(val, bool) or not isinstance(val, int | float):
-            raise self.fail(fld, f"expected a number, got {type(val).__name__} {val!r}")
-        x = float(val)
-        if not math.isfinite(x):
-            raise self.fail(fld, f"must be finite, got {x}")
-        if positive and x <= 0:
-            raise self.fail(fld, f"must be positive, got {x}")
-        if nonneg and x < 0:
-            raise self.fail(fld, f"must not be negative, got {x}")
-        if nonzero and x == 0:
-            raise self.fail(fld, "must not be zero")
-        return x
+    def unknown(self, kind: str, shown: str, name: str, valid: Iterable[str], **fmt: Any) -> InputError:
+        """An unknown section, key, joint or muscle: the dotted key, the closest valid name, all of them."""
+        msg = unknown_name(kind, shown, name, valid, **fmt)
+        if self.path is None:
+            return InputError(f"control parameters of {self.ctx.robot_name}: {msg}")
+        return DataFileError(self.path, msg)
+
+    def number(self, val: Any, fld: str, **checks: bool) -> float:
+        return check_number(val, fld, self.fail, **checks)
 
     def per_dof(self, val: Any, fld: str, **checks: bool) -> Array:
         """Scalar, list of nv, or table by joint name -> (nv,)."""
@@ -415,7 +497,7 @@ class _Fields:
             names = [j[0] for j in self.ctx.joints]
             for key in val:
                 if key not in names:
-                    raise self.fail(f"{fld}.{key}", f"unknown joint; the robot has {', '.join(names)}")
+                    raise self.unknown("joint", f"{fld}.{key}", key, names)
             for name, iv, nvj, _ in self.ctx.joints:
                 if name not in val:
                     raise self.fail(fld, f"missing joint {name!r} (a table must give every joint: "
@@ -430,7 +512,7 @@ class _Fields:
         if isinstance(val, dict):
             for key in val:
                 if key not in names:
-                    raise self.fail(f"{fld}.{key}", f"unknown muscle; the robot has {', '.join(names)}")
+                    raise self.unknown("muscle", f"{fld}.{key}", key, names)
             missing = [n for n in names if n not in val]
             if missing:
                 raise self.fail(fld, f"missing muscle(s) {', '.join(missing)} "
@@ -464,8 +546,7 @@ class _Fields:
             raise self.fail(toml, f"expected a table, got {type(tab).__name__}")
         unknown = sorted(set(tab) - set(_SECTION_KEYS[toml]))
         if unknown:
-            raise self.fail(f"{toml}.{unknown[0]}", f"unknown field; [{toml}] takes "
-                                                     f"{', '.join(_SECTION_KEYS[toml])}")
+            raise self.unknown("key", f"{toml}.{unknown[0]}", unknown[0], _SECTION_KEYS[toml])
         return tab
 
     def need(self, tab: Mapping[str, Any], toml: str, key: str) -> Any:
@@ -477,14 +558,16 @@ class _Fields:
 def _parse(raw: Mapping[str, Any], path: Path | None, ctx: _Context,
            overridden: Mapping[str, Any], created: frozenset[str] = frozenset()) -> ControlParams:
     r = _Fields(path, ctx, overridden, created)
+    for key in raw:
+        if key not in SECTIONS:
+            kind = "section" if isinstance(raw[key], dict) else "top-level key"
+            raise r.unknown(kind, f"[{key}]" if kind == "section" else key, key, SECTIONS, brackets=True)
     if "adaptive" in raw:
         ad = raw["adaptive"]
         if not isinstance(ad, dict):
             raise r.fail("adaptive", "expected a table")
-        unknown = sorted(set(ad) - {"joint_friction", "muscle_friction"})
-        if unknown:
-            raise r.fail(f"adaptive.{unknown[0]}", "unknown section; [adaptive] takes joint_friction, "
-                                                   "muscle_friction")
+        for key in sorted(set(ad) - set(_ADAPTIVE)):
+            raise r.unknown("section", f"[adaptive.{key}]", key, _ADAPTIVE, prefix="adaptive.", brackets=True)
 
     # periods
     per = r.table(raw, "periods") or {}
@@ -517,14 +600,63 @@ def _parse(raw: Mapping[str, Any], path: Path | None, ctx: _Context,
         dsc = DscParams(mu1=r.per_muscle(r.need(dt, "dsc", "mu1"), "dsc.mu1", positive=True),
                         mu2=r.per_muscle(r.need(dt, "dsc", "mu2"), "dsc.mu2", positive=True))
 
+    cmv = None
+    ct = r.table(raw, "cmv")
+    if ct is not None:
+        cmv = CmvGains(P=r.per_dof(r.need(ct, "cmv", "P"), "cmv.P", positive=True))
+    col = r.table(raw, "collect") or {}
+    collect = CollectSettings(
+        force_omega=r.number(col.get("force_omega", DEFAULT_COLLECT_OMEGA), "collect.force_omega", positive=True),
+        hand_speed=r.number(col.get("hand_speed", DEFAULT_HAND_SPEED), "collect.hand_speed", positive=True))
+
     return ControlParams(
         path=path, robot=ctx.robot_name, nv=ctx.nv, m=len(ctx.muscles), host_period=host, ecu_period=ecu,
         trajectory=pd("trajectory"), cfc=pd("cfc"), backstepping=backstepping, dsc=dsc,
         joint_friction=_joint_friction(r, raw), muscle_friction=_muscle_friction(r, raw),
-        observer=_observer(r, raw),
-        extra=MappingProxyType({k: copy.deepcopy(v) for k, v in raw.items() if k not in _KNOWN_TOP}),
+        observer=_observer(r, raw), cmv=cmv, force_control=_force_control(r, raw), collect=collect,
         overrides=overridden, _raw=MappingProxyType(copy.deepcopy(dict(raw))), _ctx=ctx, _created=created,
     )
+
+
+def _force_control(r: _Fields, raw: Mapping[str, Any]) -> Mapping[str, ForceControlSettings]:
+    """``[force_control]`` per muscle (robot.toml order).  Precedence: ``[force_control.muscles.NAME]`` >
+    ``[force_control.actuators.NAME]`` > ``[force_control]`` > :data:`BUILTIN_FORCE_CONTROL`."""
+    toml = "force_control"
+    fc = raw.get(toml, {})
+    if not isinstance(fc, dict):
+        raise r.fail(toml, "expected a table")
+    base = dict(BUILTIN_FORCE_CONTROL)
+    base.update(_force_values(r, {k: v for k, v in fc.items() if k not in ("actuators", "muscles")}, toml,
+                              (*BUILTIN_FORCE_CONTROL, "actuators", "muscles")))
+    per: dict[str, dict[str, dict[str, float]]] = {}
+    for sub, names in (("actuators", r.ctx.actuators), ("muscles", r.ctx.muscles)):
+        tab = fc.get(sub, {})
+        if not isinstance(tab, dict):
+            raise r.fail(f"{toml}.{sub}", "expected a table of tables, [force_control.{sub}.NAME]")
+        for name in tab:
+            if name not in names:
+                kind = sub[:-1]
+                raise r.unknown(kind, f"{toml}.{sub}.{name}", name, names)
+        per[sub] = {name: _force_values(r, t, f"{toml}.{sub}.{name}", tuple(BUILTIN_FORCE_CONTROL))
+                    for name, t in tab.items()}
+    out: dict[str, ForceControlSettings] = {}
+    for name, act in zip(r.ctx.muscles, r.ctx.muscle_actuators, strict=True):
+        s = dict(base)
+        s.update(per["actuators"].get(act, {}))
+        s.update(per["muscles"].get(name, {}))
+        out[name] = ForceControlSettings(**s)  # type: ignore[arg-type]
+    return MappingProxyType(out)
+
+
+def _force_values(r: _Fields, tab: Any, where: str, valid: tuple[str, ...]) -> dict[str, float]:
+    if not isinstance(tab, dict):
+        raise r.fail(where, "expected a table")
+    out: dict[str, float] = {}
+    for key, val in tab.items():
+        if key not in BUILTIN_FORCE_CONTROL:
+            raise r.unknown("key", f"{where}.{key}", key, valid)
+        out[key] = r.number(val, f"{where}.{key}", **{_FORCE_CONTROL_RANGE[key]: True})
+    return out
 
 
 def _centres_spacing(r: _Fields, tab: Mapping[str, Any], toml: str, n_default: int,
@@ -620,8 +752,7 @@ def _observer(r: _Fields, raw: Mapping[str, Any]) -> ObserverParams | None:
         if isinstance(lat, dict):
             for j, x in lat.items():
                 if j not in joints:
-                    raise r.fail(f"{toml}.latency.{j}",
-                                 f"not an observed joint; observed: {', '.join(joints)}")
+                    raise r.unknown("observed joint", f"{toml}.latency.{j}", j, joints)
                 latency[j] = r.number(x, f"{toml}.latency.{j}", nonneg=True)
         else:
             x = r.number(lat, f"{toml}.latency", nonneg=True)

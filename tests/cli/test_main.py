@@ -7,6 +7,8 @@ from importlib import metadata
 
 import pytest
 
+import msk
+
 MSK = [sys.executable, "-m", "msk.cli"]
 PIPELINE = ["tune-force", "collect", "fit-jacobian", "run", "report"]
 
@@ -15,24 +17,36 @@ def _msk(*args):
     return subprocess.run(MSK + list(args), capture_output=True, text=True, timeout=120)
 
 
-def test_version_prints_the_package_metadata_version():
+def test_version_prints_msk_version():
     res = _msk("--version")
     assert res.returncode == 0, res.stderr
-    assert res.stdout == f"msk {metadata.version('msk')}\n"
+    assert res.stdout == f"msk {msk.__version__}\n"
     assert re.fullmatch(r"msk \d+\.\d+\.\d+\S*\n", res.stdout)
+    # the installed metadata says the same
+    assert metadata.version("msk") == msk.__version__
+
+
+def test_version_is_written_once():
+    """pyproject.toml has no version of its own: it reads msk.__version__ at build time."""
+    import tomllib
+    from pathlib import Path
+
+    project = tomllib.loads((Path(msk.__file__).parent.parent / "pyproject.toml").read_text())
+    assert "version" not in project["project"] and "version" in project["project"]["dynamic"]
+    assert project["tool"]["setuptools"]["dynamic"]["version"] == {"attr": "msk.__version__"}
 
 
 def test_version_is_eager(run_msk):
     # --version wins over a subcommand and over --debug, and runs nothing else
     code, out, _ = run_msk("--debug", "--version")
-    assert code == 0 and out.strip() == f"msk {metadata.version('msk')}"
+    assert code == 0 and out.strip() == f"msk {msk.__version__}"
 
 
 def test_bare_msk_prints_the_pipeline_overview():
     res = _msk()
     assert res.returncode == 0, res.stderr
     out = res.stdout
-    assert out.startswith(f"msk {metadata.version('msk')}")
+    assert out.startswith(f"msk {msk.__version__}")
     # the five commands, in pipeline order, one numbered line each
     lines = [ln.strip() for ln in out.splitlines()]
     steps = [ln for ln in lines if re.match(r"\d\. msk ", ln)]

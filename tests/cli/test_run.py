@@ -66,6 +66,9 @@ def test_other_injected_faults(tmp_path, spec, kind):
     (["--friction", "sticky"], "friction preset"),
     (["--jacobian", "/nonexistent/model"], "/nonexistent/model"),
     (["--set", "Kd=-1"], "Kd"),
+    (["--set", "extrapolat=false"], "did you mean extrapolate?"),
+    (["-c", "cfc", "--set", "extrapolate=false"], "options of cfc: weights"),
+    (["--set", "extrapolate=maybe"], "expected true or false"),
     (["--target", "can"], "did not answer MuscleInit"),            # nobody on the virtual bus
     (["--target", "can", "--interface", "nosuchbus"], "not a python-can interface"),
     (["--target", "can", "--interface", "socketcan"], "needs --channel"),
@@ -91,3 +94,15 @@ def test_run_on_the_virtual_bus_names_its_can_log(tmp_path):
     assert sum(1 for _ in can.LogReader(summary["can_log"])) == summary["can"]["frames"] > 1000
     md = pq.read_metadata(log).metadata
     assert md[b"msk.target"] == b"can" and md[b"msk.can_log"] == summary["can_log"].encode()
+
+
+def test_help_lists_every_controller_and_its_options(run_msk):
+    from msk.control.options import REGISTRY
+
+    code, out, _ = run_msk("run", "--help", columns="2000")
+    assert code == 0
+    text = " ".join(out.split())
+    assert f"Controller: {', '.join(REGISTRY)}." in text
+    for name, spec in REGISTRY.items():
+        assert f"{name}: {', '.join(spec.options.names())}" in text
+    assert "dsc: weights, ecu_length_rate, extrapolate, derivatives" in text

@@ -2,13 +2,23 @@
 
 from __future__ import annotations
 
+import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
+import tomli_w
 
 from msk.core.errors import DataFileError, InputError, MskError
-from msk.io.control_toml import load_control_params, parse_overrides, resolve_override_key
+from msk.io.control_toml import (
+    BUILTIN_FORCE_CONTROL,
+    CollectSettings,
+    ForceControlSettings,
+    load_control_params,
+    parse_overrides,
+    resolve_override_key,
+)
+from msk.model import load_robot
 
 
 def write(tmp_path: Path, text: str, name: str = "control.toml") -> Path:
@@ -66,10 +76,112 @@ Lambda3 = 170.0
     assert p.dsc is None and p.joint_friction is None
 
 
-def test_unknown_sections_pass_through(tmp_path, sphere5):
-    f = write(tmp_path, "[force_control]\npoles = [0.9, 0.8]\n[trajectory]\nP = 1.0\nD = 2.0\n")
-    p = load_control_params(sphere5, f)
-    assert p.extra["force_control"] == {"poles": [0.9, 0.8]}
+def test_every_shipped_control_file_loads():
+    """robots/*/control*.toml and docs/examples/*/control.toml: every section they have is known."""
+    root = Path(__file__).resolve().parents[2]
+    files = sorted(root.glob("robots/*/control*.toml")) + sorted(root.glob("docs/examples/*/control.toml"))
+    assert len(files) >= 4
+    for f in files:
+        robot = load_robot(str(f.parent / "robot.toml"))
+        p = load_control_params(robot, f)
+        assert p.backstepping is not None and len(p.force_control) == len(robot.muscles), f
+
+
+def test_force_control_collect_and_cmv_are_typed(tmp_path, anthrob, sphere5):
+    a = load_control_params(anthrob)
+    fc = a.force_control
+    assert list(fc) == anthrob.muscle_names
+    # precedence: muscles.NAME > actuators.NAME > [force_control] > built-in
+    assert fc["biceps"].omega == 9.0 and fc["brachialis"].omega == 4.5 and fc["anterior_deltoid"].omega == 14.0
+    assert fc["anterior_deltoid"].zeta == 1.1 and fc["anterior_deltoid"].pd_kp is None
+    assert a.collect == CollectSettings(force_omega=100.0, hand_speed=0.8)
+    np.testing.assert_array_equal(a.cmv.P, 5.0)
+    # a file without those sections: the built-in defaults, no [cmv]
+    s = load_control_params(sphere5, _only(sphere5, tmp_path, "backstepping"))
+    assert s.cmv is None and s.collect == CollectSettings()
+    assert s.force_control["m1"] == ForceControlSettings(**BUILTIN_FORCE_CONTROL)
+
+
+def _only(robot, tmp_path, *sections):
+    """A file with only these sections of the robot's control.toml."""
+    raw = tomllib.loads(robot.file("control.toml").read_text())
+    out = tmp_path / "control.toml"
+    out.write_text(tomli_w.dumps({k: raw[k] for k in sections}))
+    return out
+
+
+@pytest.mark.parametrize(("text", "words"), [
+    ("[backsteping]\nKd = 1.0\n", ["unknown section [backsteping]", "did you mean [backstepping]?",
+                                    "valid: [periods]", "[force_control]", "[collect]"]),
+    ("[period]\nhost = 0.005\n", ["unknown section [period]", "did you mean [periods]?"]),
+    ("host = 0.005\n", ["unknown top-level key host", "valid: [periods]"]),
+    ("[adaptive.joint_frictin]\ngamma = 1.0\n", ["[adaptive.joint_frictin]",
+                                                 "did you mean [adaptive.joint_friction]?"]),
+])
+def test_unknown_sections_name_file_match_and_valid(tmp_path, sphere5, text, words):
+    f = write(tmp_path, text)
+    with pytest.raises(InputError) as e:
+        load_control_params(sphere5, f)
+    msg = str(e.value)
+    assert msg.startswith(f"{f}: ")
+    for w in words:
+        assert w in msg, msg
+
+
+#: one unknown key in every section msk reads (and its sub-tables), with the dotted key and the close match
+UNKNOWN_KEYS = [
+    ("[periods]\nhots = 0.005\n", "periods.hots", "host"),
+    ("[trajectory]\nP = 1.0\nD = 1.0\nPP = 1.0\n", "trajectory.PP", "P"),
+    ("[cfc]\nP = 1.0\nD = 1.0\nDd = 1.0\n", "cfc.Dd", "D"),
+    ("[cmv]\nP = 1.0\nPx = 1.0\n", "cmv.Px", "P"),
+    ("[backstepping]\nKd = 1.0\nLamda1 = 1.0\n", "backstepping.Lamda1", "Lambda1"),
+    ("[dsc]\nmu1 = 0.1\nmu2 = 0.1\nmu11 = 0.1\n", "dsc.mu11", "mu1"),
+    ("[adaptive.joint_friction]\ngamma = 1.0\nsigma = 0.1\nbound = [-1.0, 1.0]\nsigmaa = 1.0\n",
+     "adaptive.joint_friction.sigmaa", "sigma"),
+    ("[adaptive.muscle_friction]\ngamma = 1.0\nsigma = 0.1\nbound = [0.0, 1.0]\nmu_maxx = 1.0\n",
+     "adaptive.muscle_friction.mu_maxx", "mu_max"),
+    ("[observer]\nh1 = 1.0\nh2 = 1.0\njoints = ['ball']\nmodes = 'hold'\n", "observer.modes", "mode"),
+    ("[observer]\nh1 = 1.0\nh2 = 1.0\njoints = ['ball']\nlatency = { bal = 0.01 }\n",
+     "observer.latency.bal", "ball"),
+    ("[force_control]\nomga = 12.0\n", "force_control.omga", "omega"),
+    ("[force_control.actuators.re25_gp22hp]\nzetta = 1.0\n", "force_control.actuators.re25_gp22hp.zetta",
+     "zeta"),
+    ("[force_control.actuators.re25_gp22h]\nzeta = 1.0\n", "force_control.actuators.re25_gp22h",
+     "re25_gp22hp"),
+    ("[force_control.muscles.m1]\npole = -100.0\n", "force_control.muscles.m1.pole", "pole3"),
+    ("[force_control.muscles.m11]\nomega = 3.0\n", "force_control.muscles.m11", "m1"),
+    ("[collect]\nhand_sped = 1.0\n", "collect.hand_sped", "hand_speed"),
+    ("[trajectory]\nP = 1.0\nD = { bal = 1.0 }\n", "trajectory.D.bal", "ball"),
+    ("[dsc]\nmu1 = { m1 = 0.1, m2 = 0.1, m3 = 0.1, m4 = 0.1, m55 = 0.1 }\nmu2 = 0.1\n", "dsc.mu1.m55", "m5"),
+]
+
+
+@pytest.mark.parametrize(("text", "key", "match"), UNKNOWN_KEYS)
+def test_an_unknown_key_in_any_section_is_named(tmp_path, sphere5, text, key, match):
+    f = write(tmp_path, text)
+    with pytest.raises(InputError) as e:
+        load_control_params(sphere5, f)
+    msg = str(e.value)
+    assert str(f) in msg and "unknown" in msg and key in msg, msg
+    assert f"did you mean {match}?" in msg and "valid:" in msg, msg
+
+
+@pytest.mark.parametrize(("text", "field"), [
+    ("[force_control]\npole3 = 100.0\n", "force_control.pole3"),
+    ("[force_control]\nomega = nan\n", "force_control.omega"),
+    ("[force_control.muscles.m2]\nzeta = -1.0\n", "force_control.muscles.m2.zeta"),
+    ("[force_control]\nactuators = 3\n", "force_control.actuators"),
+    ("[collect]\nforce_omega = 0.0\n", "collect.force_omega"),
+    ("[collect]\nhand_speed = inf\n", "collect.hand_speed"),
+    ("[collect]\nhand_speed = true\n", "collect.hand_speed"),
+    ("[cmv]\nP = -1.0\n", "cmv.P"),
+    ("[cmv]\nD = 1.0\n", "cmv.D"),
+])
+def test_new_sections_check_values(tmp_path, sphere5, text, field):
+    f = write(tmp_path, text)
+    with pytest.raises(DataFileError) as e:
+        load_control_params(sphere5, f)
+    assert str(f) in str(e.value) and field in str(e.value)
 
 
 @pytest.mark.parametrize(("text", "field"), [
@@ -164,3 +276,40 @@ def test_require_names_the_missing_section(sphere5, tmp_path):
         p.require("cfc")
     with pytest.raises(MskError):
         p.require("nonsense")
+
+
+@pytest.mark.parametrize(("section", "words"), [
+    ("backsteping", ["unknown section [backsteping]", "did you mean [backstepping]?"]),
+    ("period", ["unknown section [period]", "did you mean [periods]?"]),
+])
+def test_msk_run_rejects_a_misspelt_section(run_msk, tmp_path, sphere5, section, words):
+    """Through the CLI: exit 2, one message naming the file and the section, nothing on stdout."""
+    text = sphere5.file("control.toml").read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("[backstepping]", f"[{section}]") if section == "backsteping"
+                   else text.replace("[periods]", f"[{section}]"))
+    code, out, err = run_msk("run", "-c", "dsc", "-r", "sphere5", "--jacobian", "geometric", "--control", str(bad),
+                             "-o", str(tmp_path / "run.parquet"))
+    msg = " ".join(err.split())
+    assert code == 2 and out == "" and err.count("error:") == 1, err
+    assert str(bad) in msg and "valid:" in msg
+    for w in words:
+        assert w in msg, msg
+    assert not (tmp_path / "run.parquet").exists()
+
+
+def test_msk_tune_force_and_collect_read_the_same_file(run_msk, tmp_path, sphere5):
+    """tune-force reads control.toml through the same reader: a typo in [force_control] is exit 2."""
+    import shutil
+
+    robot_dir = tmp_path / "sphere5"
+    shutil.copytree(sphere5.file("robot.toml").parent, robot_dir)
+    ctl = robot_dir / "control.toml"
+    ctl.write_text(ctl.read_text().replace("position_omega = 100.0", "position_omga = 100.0"))
+    code, out, err = run_msk("tune-force", "--robot", str(robot_dir), "-m", "m1", "--json")
+    msg = " ".join(err.split())
+    assert code == 2 and out == "" and "force_control.position_omga" in msg and "did you mean position_omega?" in msg
+    ctl.write_text(ctl.read_text().replace("position_omga", "position_omega").replace("hand_speed", "hand_sped"))
+    code, _, err = run_msk("collect", "--robot", str(robot_dir), "--duration", "0.1", "-o", str(tmp_path / "s.parquet"))
+    msg = " ".join(err.split())
+    assert code == 2 and "collect.hand_sped" in msg and "did you mean hand_speed?" in msg, err
