@@ -7,6 +7,7 @@ import tomllib
 
 import numpy as np
 import pytest
+import tomli_w
 
 from msk.core.errors import DataFileError
 from msk.ecu.gainset import GainSet
@@ -93,11 +94,21 @@ def _gains_of(robot, sphere5) -> GainSet:
 
 
 def test_bad_numbers_name_the_field(tmp_path, anthrob):
-    text = anthrob.file("gains.toml").read_text()
+    doc = tomllib.loads(anthrob.file("gains.toml").read_text())
     bad = tmp_path / "bad.toml"
-    bad.write_text(text.replace("V = 0.05570511265929847", "V = nan", 1))
+
+    def write(change):
+        d = tomllib.loads(anthrob.file("gains.toml").read_text())
+        change(d["muscles"][0])
+        bad.write_text(tomli_w.dumps(d))
+
+    assert doc["muscles"][0]["name"] == "anterior_deltoid"
+    write(lambda m: m.update(V=float("nan")))
     with pytest.raises(DataFileError, match=r"muscles\[0\] \(anterior_deltoid\)\.V: must be finite"):
         load_gains(bad, anthrob)
-    bad.write_text(text.replace("k = [-0.033549587644352195,", "k = [true,", 1))
+    write(lambda m: m["k"].__setitem__(0, True))
     with pytest.raises(DataFileError, match=r"\.k\[0\]: expected a number"):
+        load_gains(bad, anthrob)
+    write(lambda m: m["pd"].pop("kd"))
+    with pytest.raises(DataFileError, match=r"\(anterior_deltoid\)\.pd: missing 'kd'"):
         load_gains(bad, anthrob)
