@@ -105,22 +105,33 @@ def command(
 
 
 def _print_table(result) -> None:  # type: ignore[no-untyped-def]
-    """Table 4.2: per muscle the model, samples, and the validation MAE, MSE, RMSE and R^2."""
+    """Table 4.2: per muscle the model, samples, and the validation MAE, MSE, RMSE [mm] and R^2.
+
+    Fits 80 columns: the numbers are fixed-point millimetres that never wrap, the names and model details
+    wrap instead of being cut."""
     import numpy as np
+    from rich import box
     from rich.markup import escape
     from rich.table import Table
 
+    from msk.fit.artifact import mm, mm2
+
     grouping = result.settings.grouping
     t = Table(title=f"muscle model of {result.model.robot_name}: validation errors (Table 4.2; MLPs "
-                    f"{'per muscle' if grouping == 'muscle' else 'per group of joints'})")
-    for col, just in (("muscle", "left"), ("model", "left"), ("neurons / degree", "left"), ("samples", "right"),
-                      ("error [m]", "right"), ("MSE [m^2]", "right"), ("RMSE [m]", "right"), ("R^2", "right")):
-        t.add_column(escape(col), justify=just)  # type: ignore[arg-type]
+                    f"{'per muscle' if grouping == 'muscle' else 'per group of joints'})",
+              box=box.SIMPLE_HEAD, pad_edge=False, collapse_padding=True, show_edge=False,
+              title_justify="left")
+    t.add_column("muscle", overflow="fold", min_width=min(24, max((len(f.name) for f in result.muscles),
+                                                                  default=6)))
+    t.add_column("model", overflow="fold")
+    for col in ("train/val", "MAE\n[mm]", "MSE\n[mm²]", "RMSE\n[mm]", "R²"):
+        t.add_column(escape(col), justify="right", no_wrap=True)
     for f in result.muscles:
         style = "bold red" if f.poor else None
-        t.add_row(f.name, f.model, escape(f.detail), f"{f.n_train}/{f.n_val}", f"{f.mae:.2e}", f"{f.mse:.2e}",
-                  f"{f.rmse:.2e}", f"{f.r2:.5f}", style=style)
+        what = f"{'poly' if f.model == 'polynomial' else f.model} {f.detail.replace(' + ', '+')}"
+        t.add_row(escape(f.name), escape(what), f"{f.n_train}/{f.n_val}", mm(f.mae),
+                  mm2(f.mse), mm(f.rmse), f"{f.r2:.5f}", style=style)
     ms = result.muscles
-    t.add_row("average", "", "", "", f"{np.mean([f.mae for f in ms]):.2e}", f"{np.mean([f.mse for f in ms]):.2e}",
-              f"{np.mean([f.rmse for f in ms]):.2e}", "", end_section=True)
+    t.add_row("average", "", "", mm(np.mean([f.mae for f in ms])), mm2(np.mean([f.mse for f in ms])),
+              mm(np.mean([f.rmse for f in ms])), "", end_section=True)
     out.print(t)

@@ -225,8 +225,8 @@ def plot_steps(designs: list[Any], path: str | Path, dpi: int = 110) -> Path:
     rows = [d for d in designs if d.steps]
     if not rows:
         raise ValueError("no simulated steps to plot")
-    fig, axes = plt.subplots(2 * len(rows), 2, figsize=(11, 4.6 * len(rows)), squeeze=False,
-                             gridspec_kw={"height_ratios": [2, 1] * len(rows)})
+    fig, axes = plt.subplots(2 * len(rows), 2, figsize=(11, 4.6 * len(rows) + 0.4), squeeze=False,
+                             gridspec_kw={"height_ratios": [2, 1] * len(rows)}, layout="constrained")
     for r, d in enumerate(rows):
         for c, key in enumerate(("small", "large")):
             ss, pd = d.steps[key], d.pd_steps[key]
@@ -250,7 +250,6 @@ def plot_steps(designs: list[Any], path: str | Path, dpi: int = 110) -> Path:
             axv.set_xlabel("time [s]")
             axv.grid(alpha=0.3)
     fig.suptitle("Force steps on the non-linear muscle (length fixed, voltage limit, Eq. 4.26 gearbox)")
-    fig.tight_layout()
     p = Path(path)
     fig.savefig(p, dpi=dpi)
     plt.close(fig)

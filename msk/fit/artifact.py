@@ -58,6 +58,21 @@ def write_artifact(result: FitResult, directory: str | Path, plots: bool = True)
     return json.loads((d / METADATA).read_text())
 
 
+def mm(x: float | None, decimals: int = 3) -> str:
+    """A length given in metres as millimetres with fixed decimals (``0.00015`` -> ``"0.150"``); a dash for
+    ``None`` or a non-finite value."""
+    if x is None or not np.isfinite(x):
+        return "–"
+    return f"{float(x) * 1e3:.{decimals}f}"
+
+
+def mm2(x: float | None, decimals: int = 4) -> str:
+    """A squared length given in m^2 as mm^2 with fixed decimals (``2.25e-08`` -> ``"0.0225"``)."""
+    if x is None or not np.isfinite(x):
+        return "–"
+    return f"{float(x) * 1e6:.{decimals}f}"
+
+
 def summary_markdown(result: FitResult, plot_files: list[str]) -> str:
     """summary.md: what was fitted from what, Table 4.2 per muscle, controllability, warnings."""
     r = result
@@ -77,15 +92,15 @@ def summary_markdown(result: FitResult, plot_files: list[str]) -> str:
     if r.poor:
         lines += [f"**POOR FIT: {', '.join(r.poor)}** -- see the warnings below.", ""]
     lines += ["## Validation errors (Table 4.2)", "",
-              "| muscle | model | samples (train/val) | error [m] | MSE [m^2] | RMSE [m] | R^2 |",
-              "| --- | --- | --- | --- | --- | --- | --- |"]
+              "| muscle | model | samples (train/val) | MAE [mm] | MSE [mm^2] | RMSE [mm] | R^2 |",
+              "| --- | --- | --- | ---: | ---: | ---: | ---: |"]
     for f in r.muscles:
         flag = " **poor**" if f.poor else ""
-        lines.append(f"| {f.name}{flag} | {f.model}: {f.detail} | {f.n_train}/{f.n_val} | {f.mae:.3e} | "
-                     f"{f.mse:.3e} | {f.rmse:.3e} | {f.r2:.6f} |")
+        lines.append(f"| {f.name}{flag} | {f.model}: {f.detail} | {f.n_train}/{f.n_val} | {mm(f.mae)} | "
+                     f"{mm2(f.mse)} | {mm(f.rmse)} | {f.r2:.6f} |")
     if r.muscles:
-        lines.append(f"| average | | | {np.mean([f.mae for f in r.muscles]):.3e} | "
-                     f"{np.mean([f.mse for f in r.muscles]):.3e} | {np.mean([f.rmse for f in r.muscles]):.3e} | |")
+        lines.append(f"| average | | | {mm(np.mean([f.mae for f in r.muscles]))} | "
+                     f"{mm2(np.mean([f.mse for f in r.muscles]))} | {mm(np.mean([f.rmse for f in r.muscles]))} | |")
     c = r.controllability
     lines += ["", "## Tendon controllability (Section 4.4)", ""]
     lines.append(f"Over {c.n_poses} covered poses: {c.share_uncontrollable:.1%} not tendon controllable "

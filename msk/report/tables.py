@@ -119,6 +119,9 @@ def tracking_table(runs: list[AnalysedRun]) -> TableSpec:
     return spec
 
 
+_KIND = {"spherical": "sph", "revolute": "rev"}
+
+
 def joints_table(runs: list[AnalysedRun]) -> TableSpec:
     """The tracking figures per joint (revolute: ‖dq‖ is |q_ref - q|; spherical: with its own angle)."""
     with_angle = any(j.get("angle_mean") is not None for r in runs for j in r.summary["joints"])
@@ -131,12 +134,12 @@ def joints_table(runs: list[AnalysedRun]) -> TableSpec:
         last_rep = None
         for i, j in enumerate(run.summary["joints"]):
             spec.rows.append([run.label if i == 0 else "", str(j["rep"]) if j["rep"] != last_rep else "",
-                              j["joint"], j["kind"]] + [fmt(j[k]) for k in keys])
+                              j["joint"], _KIND.get(j["kind"], j["kind"])] + [fmt(j[k]) for k in keys])
             last_rep = j["rep"]
             values.append([None] * 4 + [j[k] for k in keys])
             groups.append((j["rep"], j["joint"], run.summary["robot"]))
     _mark_best(spec, values, groups, range(4, 4 + len(keys)))
-    spec.caption = ("Per joint: ‖dq‖ and ‖dv‖ of the joint's own components (|q_ref - q| for a revolute "
+    spec.caption = ("Kind: sph a spherical joint, rev a revolute one. Per joint: ‖dq‖ and ‖dv‖ of the joint's own components (|q_ref - q| for a revolute "
                     "joint), "
                     "the geodesic angle for a spherical joint; * marks the best run per repetition "
                     "and joint.")
@@ -169,8 +172,8 @@ def _ms(x: Any) -> str:
 def health_table(runs: list[AnalysedRun]) -> TableSpec:
     """QP fallbacks, step latency and period overruns of each run."""
     spec = TableSpec("Run health: force distribution and timing",
-                     ["run", "exit", "duration\n[s]", "periods", "QP\nfallbacks", "latency p50\n[ms]",
-                      "latency p99\n[ms]", "latency max\n[ms]", "overruns"])
+                     ["run", "exit", "time\n[s]", "periods", "QP\nfallbacks", "step\np50 [ms]",
+                      "step\np99 [ms]", "step\nmax [ms]", "over-\nruns"])
     spec.numeric = [False, False] + [True] * 7
     notes = []
     for run in runs:
@@ -186,37 +189,63 @@ def health_table(runs: list[AnalysedRun]) -> TableSpec:
             notes.append(f"{run.label}: {s['nonfinite_rows']} periods with non-finite errors, left out of "
                          "the "
                          "means and maxima")
-    spec.caption = ("QP fallbacks: periods where the force distribution (Eq. 5.28) fell back to bounded "
+    spec.caption = ("Time: the run's duration. QP fallbacks: periods where the force distribution (Eq. 5.28) fell back to bounded "
                     "least "
-                    "squares. Latency: the high-level control step; overruns: steps longer than the period. "
+                    "squares. Step p50/p99/max: latency of the high-level control step (median, 99th "
+                    "percentile, largest); overruns: steps longer than the period. "
                     "A dash: the log does not record it." + ("".join(" " + n + "." for n in notes)))
     return spec
 
 
+#: Extra per-muscle figures of a fitted model's metrics: header and how the cell is written.
+_MODEL_EXTRA: dict[str, tuple[str, str]] = {"train_rmse": ("train\nRMSE [mm]", "mm")}
+#: Per-muscle figures the model table leaves out: MSE is RMSE², the degree is in the model column.
+_MODEL_SKIP = ("mse", "degree")
+
+
+def _model_cell(x: Any, how: str) -> str:
+    from msk.fit.artifact import mm, mm2
+
+    v = _num(x)
+    if how == "mm":
+        return mm(v)
+    if how == "mm2":
+        return mm2(v)
+    if how == "int":
+        return DASH if v is None or not math.isfinite(v) else str(int(round(v)))
+    return fmt(v, ".4g")
+
+
 def model_table(model: ModelArtifact) -> TableSpec:
-    """A fitted model's per-muscle validation metrics (Table 4.2), with their average."""
+    """A fitted model's per-muscle validation metrics (Table 4.2) in millimetres, with their average."""
     extra: list[str] = []
     for m in model.metrics:
-        extra += [k for k, v in m.items() if k not in ("name", *MODEL_FIGURES) and k not in extra
+        extra += [k for k, v in m.items() if k not in ("name", *MODEL_FIGURES, *_MODEL_SKIP) and k not in extra
                   and isinstance(v, int | float) and not isinstance(v, bool)]
-    units = {"rmse": "[m]", "mae": "[m]", "mse": "[m²]", "r2": ""}
-    heads = ["muscle", "model", "n_train", "n_val", "RMSE\n[m]", "MAE\n[m]", "R²"] + [
-        f"{k}\n{units.get(k, '')}".strip() for k in extra]
-    spec = TableSpec(f"Fitted muscle model {model.path.name} ({model.robot or 'robot unknown'})", heads)
-    spec.numeric = [False, False, True, True, True, True, True] + [True] * len(extra)
+    extra.sort(key=lambda k: (k not in _MODEL_EXTRA, list(_MODEL_EXTRA).index(k) if k in _MODEL_EXTRA else 0))
+    how = {k: _MODEL_EXTRA.get(k, (k.replace("_", " "), "num")) for k in extra}
+    heads = ["muscle", "model", "train/val", "RMSE\n[mm]", "MAE\n[mm]", "R²"] + [how[k][0] for k in extra]
+    robot = f" ({model.robot})" if model.robot else ""
+    spec = TableSpec(f"Muscle model {model.path.name}/{robot}: validation errors (Table 4.2)", heads)
+    spec.numeric = [False, False, True, True, True, True] + [True] * len(extra)
     for m in model.metrics:
-        spec.rows.append([str(m.get("name", "?")), str(m.get("model", DASH)), fmt(m.get("n_train")),
-                          fmt(m.get("n_val")), fmt(_num(m.get("rmse")), ".3e"),
-                          fmt(_num(m.get("mae")), ".3e"),
-                          fmt(_num(m.get("r2")), ".4f")] + [fmt(_num(m.get(k)), ".3e") for k in extra])
+        kind = str(m.get("model", DASH))
+        detail = m.get("detail")
+        kind = ("poly" if kind == "polynomial" else kind) + (f" {detail}".replace(" + ", "+") if detail else "")
+        spec.rows.append([str(m.get("name", "?")), kind, f"{fmt(m.get('n_train'))}/{fmt(m.get('n_val'))}",
+                          _model_cell(m.get("rmse"), "mm"), _model_cell(m.get("mae"), "mm"),
+                          fmt(_num(m.get("r2")), ".5f")] + [_model_cell(m.get(k), how[k][1]) for k in extra])
     if model.metrics:
-        avg = [_avg(model.metrics, k) for k in ("rmse", "mae", "r2", *extra)]
         spec.sections.add(len(spec.rows))
-        spec.rows.append(["average", "", "", "", fmt(avg[0], ".3e"), fmt(avg[1], ".3e"), fmt(avg[2], ".4f")]
-                         + [fmt(a, ".3e") for a in avg[3:]])
-    spec.caption = ("Validation metrics of each muscle-length model as Table 4.2: samples used for training "
-                    "and "
-                    "validation, RMSE and mean absolute error of the length [m], R²."
+        spec.rows.append(["average", "", "", _model_cell(_avg(model.metrics, "rmse"), "mm"),
+                          _model_cell(_avg(model.metrics, "mae"), "mm"),
+                          fmt(_avg(model.metrics, "r2"), ".5f")]
+                         + [_model_cell(_avg(model.metrics, k), how[k][1]) if how[k][1] != "int" else ""
+                            for k in extra])
+    spec.caption = ("Validation errors of each muscle-length model as Table 4.2: samples used for training "
+                    "and validation, RMSE and mean absolute error of the length [mm], R²."
+                    + (" Train RMSE: the error on the training samples (much below the validation RMSE "
+                       "means over-fitting)." if "train_rmse" in extra else "")
                     + "".join(f" Note: {n}." for n in model.notes))
     return spec
 
@@ -301,11 +330,11 @@ def to_rich(spec: TableSpec) -> Table:
 
     table = Table(title=escape(spec.title), caption=escape(spec.caption) if spec.caption else None,
                   caption_justify="left", title_justify="left", box=box.SIMPLE_HEAD, collapse_padding=True,
-                  title_style="bold")
+                  title_style="bold", show_edge=False, pad_edge=False)
     marked_cols = {c for _, c in spec.best}
     for c, head in enumerate(spec.columns):
         table.add_column(escape(head), justify="right" if spec.numeric[c] else "left",
-                         no_wrap=spec.numeric[c])
+                         no_wrap=spec.numeric[c], overflow="ellipsis" if spec.numeric[c] else "fold")
     for r, row in enumerate(spec.rows):
         cells = []
         for c, text in enumerate(row):
