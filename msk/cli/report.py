@@ -12,7 +12,8 @@ from msk.cli.common import out, print_json, progress_bar, show_progress
 _INPUTS = typer.Argument(
     ..., metavar="RUN", show_default=False,
     help="Run logs (run/1 Parquet from msk run), and optionally fitted-model directories (msk fit-jacobian "
-         "-o DIR) and tune-force JSON documents (msk tune-force --json); each is recognised by its content.")
+         "-o DIR), gains files (msk tune-force -o gains.toml; their steps are simulated and plotted) and "
+         "tune-force JSON documents (msk tune-force --json); each is recognised by its content.")
 
 _JSON = typer.Option(False, "--json", help="Print the figures as one JSON document on stdout (nothing else).")
 _OUT = typer.Option(None, "-o", "--output", metavar="DIR",
@@ -30,7 +31,8 @@ def command(
 
     Runs ranked, the best figure of each column marked; per joint, per muscle; QP fallbacks, latency.
 
-    Fitted-model directories and tune-force JSON documents are documented in the same tables and page.
+    Fitted-model directories, gains files and tune-force JSON documents are documented in the same tables
+    and page.
 
     \b
     Examples:
@@ -39,7 +41,7 @@ def command(
 
       msk report dsc.parquet --json
 
-      msk report runs/*.parquet model/ gains.json -o report/
+      msk report runs/*.parquet model/ gains.toml -o report/
     """
     from msk.report.artifacts import build_report
     from msk.report.tables import report_tables, to_rich

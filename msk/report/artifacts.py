@@ -1,4 +1,4 @@
-"""The inputs of ``msk report``: run logs, fitted-model directories and tune-force JSON documents.
+"""The inputs of ``msk report``: run logs, fitted-model directories, gains files and tune-force JSON documents.
 
 Each positional argument is classified by its content, not its name (:func:`classify`):
 
@@ -8,6 +8,8 @@ Each positional argument is classified by its content, not its name (:func:`clas
   ``metadata.json`` itself                                 -> a fitted muscle model (Table 4.2 and its plots);
 * a JSON document ``{"period": T, "muscles": [{"name", "step": {...}, "pd": {...}}, ...]}``
   (``msk tune-force --json``)                              -> a force-controller design (its step figures);
+* a TOML gains file of schema ``gains/1`` (``msk tune-force -o gains.toml``) -> a force-controller design
+  whose step responses are simulated on the robot's non-linear muscles (:func:`gain_steps`);
 * anything else (a text file, an empty file, a missing path) -> refused, naming the file and what it is.
 
 :func:`build_report` loads them all and computes every run's figures (:mod:`msk.report.metrics`);
@@ -32,13 +34,14 @@ STEP_FIGURES = ("rise_time", "overshoot", "settling_time", "steady_state_error",
 #: Per-muscle columns of a fitted model's metrics (docs/contracts.md, ``msk fit-jacobian --json``).
 MODEL_FIGURES = ("model", "n_train", "n_val", "rmse", "mae", "r2")
 
-RUN, MODEL, TUNE_FORCE = "run", "model", "tune-force"
+RUN, MODEL, TUNE_FORCE, GAINS = "run", "model", "tune-force", "gains"
+GAINS_SCHEMA = "gains/1"
 
 
 # -------------------------------------------------------------------------------------- classification
 
 def classify(path: str | Path) -> str:
-    """What an argument of ``msk report`` is: :data:`RUN`, :data:`MODEL` or :data:`TUNE_FORCE`.
+    """What an argument of ``msk report`` is: :data:`RUN`, :data:`MODEL`, :data:`TUNE_FORCE` or :data:`GAINS`.
 
     Raises :class:`DataFileError` naming the file and what it is when it is none of these (a session file
     and a Parquet file of an unknown schema are refused when the run log is read, with their schema).
@@ -74,9 +77,15 @@ def classify(path: str | Path) -> str:
                                "metadata.json")
     if doc is not None:
         raise DataFileError(p, f"a JSON {type(doc).__name__}, not a run log, model or tune-force document")
+    toml_doc = _try_toml(p, head)
+    if isinstance(toml_doc, dict):
+        if toml_doc.get("schema") == GAINS_SCHEMA:
+            return GAINS
+        raise DataFileError(p, f"a TOML file of schema {toml_doc.get('schema')!r}, not a gains file "
+                               f"({GAINS_SCHEMA!r}, written by msk tune-force -o gains.toml)")
     what = "a text file" if _is_text(head) else "a binary file that is not Parquet"
     raise DataFileError(p, f"{what}, not a run log (a run/1 Parquet file written by msk run), a fitted-model "
-                           "directory or a tune-force JSON")
+                           "directory, a gains file (msk tune-force -o gains.toml) or a tune-force JSON")
 
 
 def _is_text(head: bytes) -> bool:
@@ -95,6 +104,17 @@ def _try_json(p: Path, head: bytes) -> Any:
     try:
         return json.loads(p.read_text(encoding="utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError):
+        return None
+
+
+def _try_toml(p: Path, head: bytes) -> Any:
+    if not _is_text(head):
+        return None
+    import tomllib
+
+    try:
+        return tomllib.loads(p.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError):
         return None
 
 
@@ -118,6 +138,7 @@ class ModelArtifact:
     settings: dict[str, Any] = field(default_factory=dict)   # scalar metadata entries (fit settings, ...)
     summary: str | None = None                               # the human-readable summary, if written
     notes: list[str] = field(default_factory=list)           # what was missing or odd
+    meta: dict[str, Any] = field(default_factory=dict)       # metadata.json as read (sessions, warnings, ...)
 
     def to_json(self) -> dict[str, Any]:
         return {"path": str(self.path), "robot": self.robot, "schema": self.schema, "metrics": self.metrics,
@@ -172,18 +193,34 @@ def load_model_dir(path: str | Path) -> ModelArtifact:
         if isinstance(v, dict) and k != "metrics":
             settings.update({f"{k}.{kk}": vv for kk, vv in v.items()
                              if isinstance(vv, str | int | float | bool)})
-    return ModelArtifact(d, str(meta.get("robot", "")), str(schema), metrics, plots, settings, summary, notes)
+    return ModelArtifact(d, str(meta.get("robot", "")), str(schema), metrics, plots, settings, summary, notes,
+                         meta)
 
 
 # ----------------------------------------------------------------------------------------- tune-force
 
 @dataclass
+class GainSteps:
+    """The simulated steps of one set of gains, shaped for :func:`msk.control.step_response.plot_steps`:
+    ``steps``/``pd_steps`` map ``"small"`` and ``"large"`` to the state-feedback and PD responses; ``members``
+    the muscles that share these gains (same actuator, spring and gains), ``name`` the row title."""
+
+    name: str
+    members: list[str]
+    steps: dict[str, Any]
+    pd_steps: dict[str, Any]
+
+
+@dataclass
 class ForceTuning:
-    """A ``msk tune-force --json`` document: the ECU period and per-muscle step-response figures."""
+    """A ``msk tune-force --json`` document or a gains file: the ECU period and per-muscle step figures
+    (and, for a gains file, the simulated steps to plot)."""
 
     path: Path
     period: float | None
     muscles: list[dict[str, Any]]   # {"name", "step": {...}, "pd": {...}, "poles", ...} as written
+    designs: list[GainSteps] = field(default_factory=list)
+    robot: str = ""
 
     def to_json(self) -> dict[str, Any]:
         keep = ("name", "step", "pd", "poles", "poles_discrete", "k", "V")
@@ -207,6 +244,71 @@ def load_tune_force(path: str | Path) -> ForceTuning:
     except (TypeError, ValueError):
         period = None
     return ForceTuning(p, period, muscles)
+
+
+def _load_gains_file(path: Path, robot: Any) -> Any:
+    from msk.control.gains import load_gains
+
+    return load_gains(path, robot)
+
+
+def gain_steps(path: str | Path) -> ForceTuning:
+    """Read a gains file (schema ``gains/1``) and simulate its laws on the robot's non-linear muscles: per
+    muscle the 5 -> 10 N and 5 -> 80 N steps of the state feedback ``v_A = -k . x + V f_ref`` and of the PD
+    baseline (:func:`msk.control.step_response.simulate_force_step`, the steps of ``msk tune-force``).
+
+    The robot is the shipped one the file names; a file for another robot is refused (DataFileError).
+    """
+    import math
+    import tomllib
+
+    from msk.control import force_design as fd
+    from msk.control import step_response as sr
+    from msk.core.errors import MskError
+    from msk.model.robot import load_robot
+
+    p = Path(path)
+    try:
+        name = tomllib.loads(p.read_text(encoding="utf-8")).get("robot")
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
+        raise DataFileError(p, f"cannot read the gains file ({e})") from e
+    if not isinstance(name, str) or not name:
+        raise DataFileError(p, "the gains file names no robot (robot = \"NAME\")")
+    try:
+        robot = load_robot(name)
+    except MskError as e:
+        raise DataFileError(p, f"the gains are for robot {name!r}, which msk cannot load ({e}); the report "
+                               "simulates a gains file only for a shipped robot") from e
+    gs = _load_gains_file(p, robot)
+    rows: list[dict[str, Any]] = []
+    designs: dict[tuple[Any, ...], GainSteps] = {}
+    figures: dict[tuple[Any, ...], dict[str, Any]] = {}
+    steps = (("small", fd.SMALL_STEP), ("large", fd.LARGE_STEP))
+    for g in gs.muscles:
+        m = robot.muscle(g.name)
+        sf = (*g.k, g.V)
+        pd = (g.pd_kp, g.pd_kd, g.pd_ff)
+        key = (repr(m.actuator), repr(m.spring), m.spindle_radius, g.voltage_limit, sf, pd)
+        if key in designs:  # the same plant and gains: the same responses
+            designs[key].members.append(g.name)
+            rows.append(dict(figures[key], name=g.name))
+            continue
+        spec = (fd.PoleSpec(g.zeta, g.omega, g.pole3)
+                if all(math.isfinite(x) for x in (g.zeta, g.omega, g.pole3)) else None)
+        duration = fd._step_duration(spec) if spec is not None else 2.0  # the window of msk tune-force
+        res = {law: {key_: sr.simulate_force_step(m, law_id, gains, f0, f1, period=gs.period, duration=duration,
+                                                  voltage_limit=g.voltage_limit)
+                     for key_, (f0, f1) in steps}
+               for law, law_id, gains in (("sf", sr.STATE_FEEDBACK, sf), ("pd", sr.PD_FORCE, pd))}
+        designs[key] = GainSteps(g.name, [g.name], res["sf"], res["pd"])
+        label = {k: f"{f0:g}->{f1:g} N" for k, (f0, f1) in steps}
+        figures[key] = {"step": {label[k]: res["sf"][k].figures.as_dict() for k, _ in steps},
+                        "pd": {label[k]: res["pd"][k].figures.as_dict() for k, _ in steps}}
+        rows.append(dict(figures[key], name=g.name))
+    for d in designs.values():
+        if len(d.members) > 1:
+            d.name = f"{d.members[0]} (+{len(d.members) - 1} alike)"
+    return ForceTuning(p, gs.period, rows, list(designs.values()), robot.name)
 
 
 def step_figures(step: Any) -> list[tuple[str, dict[str, Any]]]:
@@ -291,7 +393,8 @@ def build_report(paths: list[str | Path]) -> Report:
     kinds = [(Path(p), classify(p)) for p in paths]
     logs = [read_run_log(p) for p, k in kinds if k == RUN]
     models = [load_model_dir(p) for p, k in kinds if k == MODEL]
-    tunings = [load_tune_force(p) for p, k in kinds if k == TUNE_FORCE]
+    tunings = [load_tune_force(p) if k == TUNE_FORCE else gain_steps(p) for p, k in kinds
+               if k in (TUNE_FORCE, GAINS)]
     runs = [AnalysedRun(log, summarize_run(log), label)
             for log, label in zip(logs, run_labels(logs), strict=True)]
     order = sorted(range(len(runs)), key=lambda i: (rank_key(runs[i].summary), i))

@@ -10,12 +10,12 @@ import base64
 import html
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from msk.core.errors import DataFileError
 
 if TYPE_CHECKING:
-    from msk.report.artifacts import Report
+    from msk.report.artifacts import ModelArtifact, Report
     from msk.report.plots import Plot
     from msk.report.tables import TableSpec
 
@@ -38,6 +38,9 @@ figure { margin: 1.4em 0; } figure img { max-width: 100%; border: 1px solid #e4e
 figcaption { color: #3d444d; font-size: 0.9em; max-width: 60em; }
 pre { background: #f6f8fa; padding: 0.8em; overflow-x: auto; font-size: 0.85em; }
 ul.inputs { font-size: 0.92em; } .note { color: #9a6700; }
+.verdict { font-size: 1.08em; background: #eef6ff; border-left: 4px solid #0969da; padding: 0.5em 0.8em; }
+nav.toc { background: #f6f8fa; padding: 0.5em 1em; font-size: 0.9em; display: inline-block; }
+nav.toc ul { margin: 0.2em 0; padding-left: 1.3em; } ul.warnings { color: #9a6700; }
 """
 
 
@@ -80,17 +83,114 @@ def figure_html(path: Path, caption: str, title: str = "") -> str:
             f"<figcaption>{head}{_e(caption)}</figcaption></figure>")
 
 
+def _mean_dq(summary: dict[str, Any]) -> float | None:
+    vals = [m["dq_mean"] for m in summary.get("metrics", []) if m.get("dq_mean") is not None]
+    return sum(vals) / len(vals) if vals else None
+
+
+def _faults(report: Report) -> list[str]:
+    """One phrase per run that did not complete or recorded a fault, per poor fitted model."""
+    out = []
+    for r in report.ranked_runs():
+        reason = r.summary.get("exit_reason")
+        fault = r.log.meta_json("msk.fault", None)
+        if isinstance(fault, dict):
+            fault = fault.get("message") or ", ".join(f"{k} {v}" for k, v in fault.items())
+        if fault or (reason and reason != "completed"):
+            out.append(f"run {r.label} ended {reason or 'without an exit reason'}"
+                       + (f" ({fault})" if fault else ""))
+    for m in report.models:
+        poor = m.meta.get("poor") or []
+        if poor:
+            out.append(f"model {m.path.name}/ fits poorly for {', '.join(map(str, poor))}")
+    return out
+
+
+def verdict(report: Report) -> str:
+    """The one-line verdict at the top of the page: the best run and its mean error, how far the others
+    are behind, and any fault (an unfinished run, a recorded fault, a poor fit)."""
+    from msk.fit.artifact import mm
+
+    parts = []
+    ranked = [r for r in report.ranked_runs() if _mean_dq(r.summary) is not None]
+    if ranked:
+        best = ranked[0]
+        e0 = _mean_dq(best.summary) or 0.0
+        text = f"Best controller: {best.label}, mean ‖dq‖ {e0:.4f} rad"
+        others = []
+        for r in ranked[1:]:
+            e = _mean_dq(r.summary) or 0.0
+            others.append(f"{r.label} {e:.4f} rad" + (f", {e / e0:.1f}× larger" if e0 > 0 else ""))
+        parts.append(text + "".join(f"; {o}" for o in others))
+    for m in report.models:
+        rmse = [float(x["rmse"]) for x in m.metrics if isinstance(x.get("rmse"), int | float)]
+        if rmse:
+            parts.append(f"Fitted model {m.path}: mean validation RMSE {mm(sum(rmse) / len(rmse))} mm over "
+                         f"{len(rmse)} muscles")
+    faults = _faults(report)
+    parts.append("Faults: " + "; ".join(faults) if faults else "No fault")
+    return ". ".join(parts) + "."
+
+
+def _model_html(m: ModelArtifact) -> list[str]:
+    """A fitted model as its summary: the Table 4.2 metrics in mm, what it was fitted from, tendon
+    controllability, warnings and its plots."""
+    from msk.report.tables import model_table
+
+    body = [f'<h3 id="{_anchor("model-" + str(m.path))}">{_e(m.path)}</h3>']
+    body += [f'<p class="note">Note: {_e(n)}.</p>' for n in m.notes]
+    body.append(table_html(model_table(m)))
+    meta = m.meta
+    sessions = [s for s in meta.get("sessions") or [] if isinstance(s, dict)]
+    st = meta.get("settings") if isinstance(meta.get("settings"), dict) else {}
+    if sessions or st:
+        what = (f"Fitted from {len(sessions)} session(s) (" + ", ".join(
+            f"{_e(Path(str(s.get('path', '?'))).name)}: {s.get('rows', '?')} samples at {s.get('setpoint', '?')} N"
+            for s in sessions) + ")") if sessions else "Fitted"
+        if st:
+            what += (f"; force band ±{_e(st.get('force_band', '?'))} N, validation share "
+                     f"{_e(st.get('val_fraction', '?'))} in blocks of {_e(st.get('block', '?'))} s, spring "
+                     f"{_e(st.get('spring', '?'))}, MLPs per {_e(st.get('grouping', '?'))}, seed "
+                     f"{_e(st.get('seed', '?'))}")
+        body.append(f"<p>{what}.</p>")
+    c = meta.get("controllability")
+    if isinstance(c, dict) and c.get("n_poses"):
+        share = float(c.get("share_uncontrollable", 0.0))
+        body.append(f"<p>Tendon controllability (Section 4.4): {100 * (1 - share):.1f} % of {c['n_poses']} "
+                    f"covered poses controllable (rank deficient "
+                    f"{100 * float(c.get('share_rank_deficient', 0.0)):.1f} %, no positive null-space force "
+                    f"{100 * float(c.get('share_no_positive_nullspace', 0.0)):.1f} %).</p>")
+    warnings = [w for w in meta.get("warnings") or [] if isinstance(w, str)]
+    if warnings:
+        body.append('<ul class="warnings">' + "".join(f"<li>{_e(w)}</li>" for w in warnings) + "</ul>")
+    for png in m.plots:
+        caption = (f"{png.name} from the fitted-model directory {m.path.name}, as msk fit-jacobian "
+                   "wrote it (lengths: fitted against measured muscle lengths along the recording; "
+                   "jacobian_JOINT: the Jacobian over sweeps about each joint axis, as Fig. 4.7 and 4.8).")
+        body.append(figure_html(png, caption, png.stem))
+    return body
+
+
+def _anchor(text: str) -> str:
+    import re
+
+    return re.sub(r"[^A-Za-z0-9_-]+", "-", text).strip("-").lower() or "x"
+
+
 def render_html(report: Report, plots: list[Plot]) -> str:
-    """The whole page as a string: inputs, run tables, plots, fitted models (tables, settings, their own
-    plots), force-controller designs."""
+    """The whole page as a string: a one-line verdict, a table of contents, the inputs, run tables, plots
+    (all runs on the same axes first), fitted models (their summaries and plots), force-controller designs
+    (tables and simulated steps)."""
     from msk import __version__
-    from msk.report.tables import model_table, run_tables, tuning_table
+    from msk.report.tables import run_tables, tuning_table
 
     created = datetime.now(UTC).isoformat(timespec="seconds")
-    body = ["<h1>msk report</h1>",
-            f'<p class="meta">Generated {_e(created)} by msk {_e(__version__)}: '
-            f"{len(report.runs)} run(s), {len(report.models)} fitted model(s), "
-            f"{len(report.tunings)} force-controller design(s).</p>"]
+    run_plots = [p for p in plots if p.section != "force"]
+    force_plots = [p for p in plots if p.section == "force"]
+    toc: list[tuple[int, str, str]] = [(0, "inputs", "Inputs")]
+    body: list[str] = []
+
+    body.append('<h2 id="inputs">Inputs</h2>')
     body.append('<ul class="inputs">')
     for r in report.ranked_runs():
         s = r.summary
@@ -106,36 +206,68 @@ def render_html(report: Report, plots: list[Plot]) -> str:
     body.append("</ul>")
 
     if report.runs:
-        body.append("<h2>Trajectory tracking</h2>")
-        body += [table_html(spec) for spec in run_tables(report.ranked_runs())]
-        if plots:
-            body.append("<h2>Plots</h2>")
-            body += [figure_html(p.path, p.caption, p.title) for p in plots]
+        toc.append((0, "tracking", "Trajectory tracking"))
+        body.append('<h2 id="tracking">Trajectory tracking</h2>')
+        for spec in run_tables(report.ranked_runs()):
+            a = _anchor("table-" + spec.title)
+            toc.append((1, a, spec.title))
+            body.append(f'<div id="{a}"></div>' + table_html(spec))
+        if run_plots:
+            toc.append((0, "plots", "Plots"))
+            body.append('<h2 id="plots">Plots</h2>')
+            for i, p in enumerate(run_plots):
+                a = f"plot-{i + 1}-{_anchor(p.title)}"
+                toc.append((1, a, p.title))
+                body.append(f'<div id="{a}"></div>' + figure_html(p.path, p.caption, p.title))
     if report.models:
-        body.append("<h2>Fitted muscle models</h2>")
+        toc.append((0, "models", "Fitted muscle models"))
+        body.append('<h2 id="models">Fitted muscle models</h2>')
         for m in report.models:
-            body.append(f"<h3>{_e(m.path)}</h3>")
-            body += [f'<p class="note">Note: {_e(n)}.</p>' for n in m.notes]
-            body.append(table_html(model_table(m)))
-            if m.settings:
-                body.append("<table><thead><tr><th>setting</th><th>value</th></tr></thead><tbody>"
-                            + "".join(f"<tr><td>{_e(k)}</td><td>{_e(v)}</td></tr>"
-                                      for k, v in m.settings.items())
-                            + "</tbody></table>")
-            if m.summary:
-                body.append(f"<pre>{_e(m.summary)}</pre>")
-            for png in m.plots:
-                caption = (f"{png.name} from the fitted-model directory {m.path.name}, as msk fit-jacobian "
-                           "wrote it (its plots show fitted against measured muscle lengths along the "
-                           "recording and Jacobian sweeps about each joint axis, as Fig. 4.7 and 4.8).")
-                body.append(figure_html(png, caption, png.stem))
+            toc.append((1, _anchor("model-" + str(m.path)), str(m.path)))
+            body += _model_html(m)
     if report.tunings:
-        body.append("<h2>Force controllers</h2>")
+        toc.append((0, "force", "Force controllers"))
+        body.append('<h2 id="force">Force controllers</h2>')
         body += [table_html(tuning_table(t)) for t in report.tunings]
+        for i, p in enumerate(force_plots):
+            a = f"force-plot-{i + 1}"
+            toc.append((1, a, p.title))
+            body.append(f'<div id="{a}"></div>' + figure_html(p.path, p.caption, p.title))
+
+    head = ["<h1>msk report</h1>",
+            f'<p class="verdict" id="verdict">{_e(verdict(report))}</p>',
+            f'<p class="meta">Generated {_e(created)} by msk {_e(__version__)}: '
+            f"{len(report.runs)} run(s), {len(report.models)} fitted model(s), "
+            f"{len(report.tunings)} force-controller design(s).</p>",
+            '<nav class="toc" id="toc"><strong>Contents</strong><ul>'
+            + _toc_html(toc) + "</ul></nav>"]
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
             "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
             f"<title>msk report</title><style>{_CSS}</style></head><body>\n"
-            + "\n".join(body) + "\n</body></html>\n")
+            + "\n".join(head + body) + "\n</body></html>\n")
+
+
+def _toc_html(toc: list[tuple[int, str, str]]) -> str:
+    parts: list[str] = []
+    open_sub = False
+    for level, anchor, title in toc:
+        if level == 0:
+            if open_sub:
+                parts.append("</ul></li>")
+                open_sub = False
+            elif parts:
+                parts.append("</li>")
+            parts.append(f'<li><a href="#{_e(anchor)}">{_e(title)}</a>')
+        else:
+            if not open_sub:
+                parts.append("<ul>")
+                open_sub = True
+            parts.append(f'<li><a href="#{_e(anchor)}">{_e(title)}</a></li>')
+    if open_sub:
+        parts.append("</ul>")
+    if parts:
+        parts.append("</li>")
+    return "".join(parts)
 
 
 def write_html(path: Path, report: Report, plots: list[Plot]) -> Path:

@@ -6,10 +6,13 @@ Per run:
   components and its rotation vector (axis * angle), revolute joint angles (Fig. 6.7 and 8.4-8.8, top);
 * ``errors`` — the velocity error v_ref - v and the Eq. 5.23 error dq over time, each component and its
   norm, and the geodesic angle error of each spherical joint (Fig. 6.7 and 8.4-8.8, lower panels);
-* ``forces`` — measured forces against their references (dashed) for the active and the inactive muscles
-  and the motor voltages (Fig. 6.6).
+* ``forces`` — measured forces against their references (dashed), one panel per joint with the muscles
+  spanning it, and the motor voltages (Fig. 6.6).
 
-Over all runs: ``comparison`` — bars of the mean and max errors per run and repetition (Fig. 7.4, 8.3).
+Over all runs: ``comparison`` — bars of the mean and max errors per run and repetition (Fig. 7.4, 8.3), on
+a log axis when the largest bar is more than ten times the smallest; ``overlay`` — the error norms of every
+run over time on the same axes.  Per gains file (``msk tune-force -o gains.toml``): ``steps`` — its step
+responses simulated on the robot's muscles (Fig. 5.3).
 
 Every function returns a :class:`Plot` (path, title, caption); the caption says what the plot shows and is
 used by the HTML page.  Long logs are drawn through a min/max envelope of at most :data:`MAX_POINTS`
@@ -39,7 +42,7 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-    from msk.report.artifacts import AnalysedRun, Report
+    from msk.report.artifacts import AnalysedRun, ForceTuning, Report
 
 Array = NDArray[np.float64]
 MAX_POINTS = 20000
@@ -55,6 +58,7 @@ class Plot:
     path: Path
     title: str
     caption: str
+    section: str = "runs"     # where the HTML page shows it: "runs" or "force" (force-controller designs)
 
 
 # ------------------------------------------------------------------------------------------------ helpers
@@ -216,8 +220,30 @@ def plot_errors(run: AnalysedRun, path: Path) -> Plot:
                 + f", over time (as Fig. 6.7 and 8.4-8.8). {means}.")
 
 
+def muscle_joints(run: AnalysedRun) -> dict[str, list[str]] | None:
+    """The muscles spanning each joint of the run's robot (robot.toml ``joints`` of each muscle), in joint
+    order; ``None`` when the robot cannot be loaded (then the forces are grouped as active / inactive)."""
+    from msk.core.errors import MskError
+    from msk.model.robot import load_robot
+
+    name = run.summary.get("robot")
+    if not name:
+        return None
+    try:
+        robot = load_robot(name)
+    except (MskError, OSError):
+        return None
+    logged = {m["muscle"] for m in run.summary["muscles"]}
+    groups = {j.name: [m.name for m in robot.muscles if j.name in m.joints and m.name in logged]
+              for j in robot.skeleton.joints}
+    groups = {j: ms for j, ms in groups.items() if ms}
+    covered = {m for ms in groups.values() for m in ms}
+    return groups if groups and covered == logged else None
+
+
 def plot_forces(run: AnalysedRun, path: Path) -> Plot | None:
-    """Forces against references for the active and inactive muscles, and the voltages (Fig. 6.6)."""
+    """Forces against references, one panel per joint with the muscles spanning it (a muscle spanning two
+    joints is in both), and the voltages (Fig. 6.6)."""
     frame = run.log.frame
     muscles = run.summary["muscles"]
     if not muscles:
@@ -226,37 +252,47 @@ def plot_forces(run: AnalysedRun, path: Path) -> Plot | None:
     active = [m["muscle"] for m in muscles if m["active"]]
     inactive = [m["muscle"] for m in muscles if not m["active"]]
     volt = [m["muscle"] for m in muscles if f"voltage.{m['muscle']}" in frame.columns]
-    panels = [p for p in (("active", active), ("inactive", inactive)) if p[1]] + ([("voltage", volt)] if volt
-                                                                                  else [])
-    fig, axes = _figure(len(panels))
+    by_joint = muscle_joints(run)
+    if by_joint is not None:
+        groups = [(f"{j}\nforce [N]", names) for j, names in by_joint.items()]
+    else:
+        groups = [(f"{kind}\nforce [N]", names) for kind, names in (("active", active), ("inactive", inactive))
+                  if names]
+    panels = groups + ([("voltage [V]", volt)] if volt else [])
+    fig, axes = _figure(len(panels), width=10.0)
     colors = dict(zip([m["muscle"] for m in muscles], _colors(len(muscles)), strict=True))
-    ncol = 2 if len(muscles) > 8 else 1
-    for ax, (kind, names) in zip(axes, panels, strict=True):
+    ncol = 2 if max(len(n) for _, n in panels) > 8 else 1
+    for k, (ax, (label, names)) in enumerate(zip(axes, panels, strict=True)):
         for name in names:
-            if kind == "voltage":
+            if k == len(groups):  # the voltage panel
                 _line(ax, t, _col(frame, f"voltage.{name}"), color=colors[name], lw=1.0, label=name)
             else:
-                _line(ax, t, _col(frame, f"force.{name}"), color=colors[name], lw=1.2, label=name)
+                tag = "" if name in active else " (inactive)"
+                _line(ax, t, _col(frame, f"force.{name}"), color=colors[name], lw=1.2, label=name + tag)
                 _line(ax, t, _col(frame, f"force_ref.{name}"), color=colors[name], lw=1.0, ls="--")
         _rep_lines(ax, t, rep)
-        if kind == "voltage":  # same colours as the force panels above
-            _finish(ax, "voltage [V]", legend=not (active or inactive), ncol=ncol)
-        else:
-            _finish(ax, f"{kind}\nforce [N]", ncol=ncol)
+        _finish(ax, label, ncol=ncol)
     axes[-1].set_xlabel("t [s]")
-    fig.suptitle(f"{run.label}: muscle forces, reference dashed")
+    fig.suptitle(f"{run.label}: muscle forces (solid) and their references (dashed)")
     _save(fig, path)
     worst = max((m for m in muscles if m["rmse"] is not None), key=lambda m: m["rmse"], default=None)
+    grouping = ("one panel per joint with the muscles spanning it (a muscle spanning two joints appears in "
+                "both)" if by_joint is not None else "the active muscles above the inactive ones")
     return Plot(path, f"{run.label}: muscle forces",
-                f"Run {run.label}: measured (solid) and commanded (dashed) muscle forces, the active muscles "
-                f"({', '.join(active) or 'none'}) and the inactive ones that hold the force floor "
-                f"({', '.join(inactive) or 'none'})"
+                f"Run {run.label}: measured (solid) and commanded (dashed) muscle forces, {grouping}"
                 + (", and the motor voltage of each muscle in the same colour (bottom)" if volt else "")
-                + " (as Fig. 6.6). A muscle is active when its reference rises more than max(1 N, "
-                  "10 % of the "
-                "largest rise) above the floor."
+                + " (as Fig. 6.6). A muscle is active when its reference rises more than max(1 N, 10 % of "
+                  "the largest rise) above the force floor; the inactive ones ("
+                + (", ".join(inactive) or "none")
+                + ") hold the floor. Dotted vertical lines mark the start of each repetition."
                 + (f" Largest force-tracking RMSE: {worst['muscle']}, {worst['rmse']:.3f} N." if worst
                    else ""))
+
+
+def log_scale_wanted(values: list[float], ratio: float = 10.0) -> bool:
+    """Whether bars of ``values`` need a log axis: all finite ones positive and max/min > ``ratio``."""
+    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], dtype=float)
+    return bool(v.size >= 2 and np.all(v > 0) and v.max() / v.min() > ratio)
 
 
 def plot_comparison(runs: list[AnalysedRun], path: Path) -> Plot:
@@ -273,24 +309,34 @@ def plot_comparison(runs: list[AnalysedRun], path: Path) -> Plot:
     width = 0.8 / max(1, len(reps))
     x = np.arange(len(runs))
     colors = _colors(len(reps))
+    logs: list[str] = []
     for qi, (key, label) in enumerate(quantities):
         for si, stat in enumerate(("mean", "max")):
             ax = axes[qi, si]
+            every: list[float] = []
             for ri, rp in enumerate(reps):
                 vals = []
                 for r in runs:
                     m = next((m for m in r.summary["metrics"] if m["rep"] == rp), None)
                     v = m.get(f"{key}_{stat}") if m else None
                     vals.append(np.nan if v is None else v)
+                every += vals
                 ax.bar(x + (ri - (len(reps) - 1) / 2) * width, vals, width * 0.95, color=colors[ri],
                        label=f"rep {rp}")
+            if log_scale_wanted(every):
+                from matplotlib.ticker import NullFormatter
+
+                ax.set_yscale("log")
+                ax.yaxis.set_minor_formatter(NullFormatter())
+                ax.set_ylabel("log scale", fontsize="small")
+                logs.append(f"{stat} {label}")
             ax.set_xticks(x, [r.label for r in runs], rotation=20 if len(runs) > 3 else 0, ha="right"
                           if len(runs) > 3 else "center", fontsize="small")
             ax.set_title(f"{stat} {label}", fontsize="medium")
             ax.grid(True, axis="y", lw=0.4, alpha=0.5)
     handles, labels = axes[0, 0].get_legend_handles_labels()
     if handles:
-        fig.legend(handles, labels, loc="outside upper right", ncol=min(len(reps), 6), fontsize="small",
+        fig.legend(handles, labels, loc="outside lower center", ncol=min(len(reps), 6), fontsize="small",
                    frameon=False)
     fig.suptitle("Controller comparison: mean and max tracking errors per repetition", x=0.02, ha="left")
     _save(fig, path)
@@ -299,7 +345,96 @@ def plot_comparison(runs: list[AnalysedRun], path: Path) -> Plot:
                 "Mean (left) and maximum (right) of the velocity error ‖dv‖, the Eq. 5.23 error ‖dq‖"
                 + (" and the geodesic angle error" if with_angle else "")
                 + f" for each run, one bar per repetition of the trajectory (as Fig. 7.4 and 8.3); lower is "
-                f"better. Runs in rank order: {order}.")
+                f"better. Runs in rank order: {order}."
+                + (f" Logarithmic axis (the largest bar is more than 10 times the smallest): {', '.join(logs)}."
+                   if logs else ""))
+
+
+def plot_overlay(runs: list[AnalysedRun], path: Path) -> Plot:
+    """The tracking errors of every run on the same axes: ‖dv‖, ‖dq‖ (Eq. 5.23) and the geodesic angle
+    over time, one colour per run (log axis when the runs differ more than tenfold)."""
+    series = [(r, error_series(r.log.frame, r.joints)) for r in runs]
+    with_angle = any(e.angle is not None for _, e in series)
+    quantities = [("dv", "‖dv‖ [rad/s]"), ("dq", "‖dq‖ [rad]")] + ([("angle", "angle error [rad]")]
+                                                                     if with_angle else [])
+    fig, axes = _figure(len(quantities), width=10.0)
+    colors = _colors(len(runs))
+    logs = []
+    for ax, (key, label) in zip(axes, quantities, strict=True):
+        means = []
+        for (run, e), col in zip(series, colors, strict=True):
+            y = getattr(e, key)
+            if y is None:
+                continue
+            t = _col(run.log.frame, "t")
+            _line(ax, t, y, color=col, lw=1.0, alpha=0.9, label=f"{run.rank}. {run.label}")
+            finite = y[np.isfinite(y)]
+            means.append(float(np.mean(finite)) if finite.size else np.nan)
+        if log_scale_wanted(means):
+            ax.set_yscale("log")
+            label += "\n(log scale)"
+            logs.append(label.split(" [")[0])
+        _finish(ax, label)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle("Tracking errors of all runs on the same axes")
+    _save(fig, path)
+    return Plot(path, "Tracking errors of all runs",
+                "The velocity error ‖dv‖, the Eq. 5.23 error ‖dq‖"
+                + (" and the geodesic angle error (the largest of the spherical joints)" if with_angle else "")
+                + " of every run over time, one colour per run (numbered by rank)."
+                + (f" Logarithmic axis where the runs' mean errors differ more than tenfold: "
+                   f"{', '.join(logs)}." if logs else ""))
+
+
+def plot_gain_steps(tuning: ForceTuning, path: Path) -> Plot | None:
+    """The step responses of a gains/1 file (``msk tune-force -o gains.toml``) simulated on the robot's
+    non-linear muscles (:func:`msk.report.artifacts.gain_steps`): the 5 -> 10 N (left) and 5 -> 80 N
+    (right) force steps of the state feedback (top) and the PD baseline (bottom), one colour per set of
+    gains (Fig. 5.3, all muscles on four panels)."""
+    from matplotlib.figure import Figure
+
+    designs = tuning.designs
+    if not designs:
+        return None
+    fig = Figure(figsize=(11.0, 6.6), layout="constrained")
+    axes = fig.subplots(2, 2, sharex="col", squeeze=False)
+    colors = _colors(len(designs))
+    settle = [getattr(d, attr)[key].figures.settling_time for d in designs for attr in ("steps", "pd_steps")
+              for key in ("small", "large")]
+    settle = settle if all(np.isfinite(x) for x in settle) else []  # one never settles: the whole window
+    for c, key in enumerate(("small", "large")):
+        for r, (law, attr) in enumerate((("state feedback", "steps"), ("PD + feed-forward", "pd_steps"))):
+            ax = axes[r, c]
+            first = getattr(designs[0], attr)[key]
+            t_end = float(first.t[-1])
+            ax.plot([-0.04 * t_end, 0.0, 0.0, t_end], [first.f0, first.f0, first.f1, first.f1], "k--", lw=0.9,
+                    label="reference" if (r, c) == (0, 0) else None)
+            for d, col in zip(designs, colors, strict=True):
+                resp = getattr(d, attr)[key]
+                ax.plot(np.r_[-0.04 * t_end, resp.t], np.r_[resp.f0, resp.force], color=col, lw=1.2,
+                        label=d.name if (r, c) == (0, 0) else None)
+            ax.set_title(f"{law}: {first.f0:g} N -> {first.f1:g} N", fontsize="medium")
+            if settle:  # up to the slowest settling, not the whole simulated window
+                ax.set_xlim(-0.04 * t_end, min(t_end, 1.25 * max(settle)))
+            ax.grid(True, lw=0.4, alpha=0.5)
+            if c == 0:
+                ax.set_ylabel("force [N]")
+            if r == 1:
+                ax.set_xlabel("time after the reference step [s]")
+    fig.legend(loc="outside right upper", fontsize="small", frameon=False)
+    fig.suptitle(f"Force steps with the gains of {tuning.path.name} on the non-linear muscles "
+                 f"(ECU period {tuning.period * 1e3:g} ms)" if tuning.period else
+                 f"Force steps with the gains of {tuning.path.name}", x=0.02, ha="left")
+    _save(fig, path)
+    groups = "; ".join(", ".join(d.members) for d in designs if len(d.members) > 1)
+    return Plot(path, f"Force steps of {tuning.path.name}", section="force", caption=
+                f"The gains of {tuning.path} ({tuning.robot}) simulated on each muscle's non-linear model "
+                "with its length held fixed, as msk tune-force does: the 5 -> 10 N (left) and 5 -> 80 N "
+                "(right) force steps of the state-feedback law (top) and of the PD baseline with "
+                "feed-forward (bottom), one colour per muscle (as Fig. 5.3; the figures are in the table "
+                "of force controllers)."
+                + (f" Muscles with the same actuator, spring and gains are drawn once: {groups}." if groups
+                   else ""))
 
 
 def _colors(n: int) -> list[Any]:
@@ -333,6 +468,13 @@ def plot_tasks(report: Report, out_dir: Path) -> list[PlotTask]:
     tasks: list[PlotTask] = []
     if runs:
         tasks.append(("comparison", lambda: plot_comparison(runs, out_dir / "comparison.png")))
+    if len(runs) > 1:
+        tasks.append(("tracking errors of all runs", lambda: plot_overlay(runs, out_dir / "overlay.png")))
+    for i, tuning in enumerate(report.tunings, start=1):
+        if tuning.designs:
+            tasks.append((f"steps of {tuning.path.name}",
+                          lambda tu=tuning, k=i: plot_gain_steps(tu, out_dir / f"steps{k:02d}-"
+                                                                           f"{slug(tu.path.stem)}.png")))
     for i, run in enumerate(report.runs, start=1):
         if not run.summary["metrics"]:
             continue

@@ -139,10 +139,9 @@ def joints_table(runs: list[AnalysedRun]) -> TableSpec:
             values.append([None] * 4 + [j[k] for k in keys])
             groups.append((j["rep"], j["joint"], run.summary["robot"]))
     _mark_best(spec, values, groups, range(4, 4 + len(keys)))
-    spec.caption = ("Kind: sph a spherical joint, rev a revolute one. Per joint: ‖dq‖ and ‖dv‖ of the joint's own components (|q_ref - q| for a revolute "
-                    "joint), "
-                    "the geodesic angle for a spherical joint; * marks the best run per repetition "
-                    "and joint.")
+    spec.caption = ("Kind: sph a spherical joint, rev a revolute one. Per joint: ‖dq‖ and ‖dv‖ of the "
+                    "joint's own components (|q_ref - q| for a revolute joint), the geodesic angle for a "
+                    "spherical joint; * marks the best run per repetition and joint.")
     return spec
 
 
@@ -189,11 +188,10 @@ def health_table(runs: list[AnalysedRun]) -> TableSpec:
             notes.append(f"{run.label}: {s['nonfinite_rows']} periods with non-finite errors, left out of "
                          "the "
                          "means and maxima")
-    spec.caption = ("Time: the run's duration. QP fallbacks: periods where the force distribution (Eq. 5.28) fell back to bounded "
-                    "least "
-                    "squares. Step p50/p99/max: latency of the high-level control step (median, 99th "
-                    "percentile, largest); overruns: steps longer than the period. "
-                    "A dash: the log does not record it." + ("".join(" " + n + "." for n in notes)))
+    spec.caption = ("Time: the run's duration. QP fallbacks: periods where the force distribution "
+                    "(Eq. 5.28) fell back to bounded least squares. Step p50/p99/max: latency of the "
+                    "high-level control step (median, 99th percentile, largest); overruns: steps longer "
+                    "than the period. A dash: the log does not record it." + ("".join(" " + n + "." for n in notes)))
     return spec
 
 
@@ -226,7 +224,7 @@ def model_table(model: ModelArtifact) -> TableSpec:
     how = {k: _MODEL_EXTRA.get(k, (k.replace("_", " "), "num")) for k in extra}
     heads = ["muscle", "model", "train/val", "RMSE\n[mm]", "MAE\n[mm]", "R²"] + [how[k][0] for k in extra]
     robot = f" ({model.robot})" if model.robot else ""
-    spec = TableSpec(f"Muscle model {model.path.name}/{robot}: validation errors (Table 4.2)", heads)
+    spec = TableSpec(f"Validation errors (Table 4.2) of the muscle model {model.path}{robot}", heads)
     spec.numeric = [False, False, True, True, True, True] + [True] * len(extra)
     for m in model.metrics:
         kind = str(m.get("model", DASH))
@@ -259,8 +257,11 @@ def _avg(rows: list[dict[str, Any]], key: str) -> float | None:
     return sum(vals) / len(vals) if vals else None
 
 
-_STEP_HEADS = {"rise_time": "rise time\n[s]", "overshoot": "overshoot", "settling_time": "settling\n[s]",
-               "steady_state_error": "steady-state\nerror [N]", "peak_voltage": "peak\nvoltage [V]"}
+_STEP_HEADS = {"rise_time": "rise\n[s]", "overshoot": "over-\nshoot [%]", "settling_time": "settling\n[s]",
+               "steady_state_error": "error\n[N]", "peak_voltage": "peak\n[V]"}
+#: Fixed decimals of the step figures (rise and settling time [s], overshoot [%], error [N], voltage [V]).
+_STEP_FORMAT = {"rise_time": ".3f", "overshoot": ".1f", "settling_time": ".3f", "steady_state_error": ".3f",
+                "peak_voltage": ".2f"}
 
 
 def tuning_table(tuning: ForceTuning) -> TableSpec:
@@ -282,15 +283,16 @@ def tuning_table(tuning: ForceTuning) -> TableSpec:
                 if figs is None:
                     continue
                 spec.rows.append([str(m.get("name", "?")) if first else "", design, label or DASH]
-                                 + [fmt(_num(figs.get(k)), ".4g") for k in STEP_FIGURES])
+                                 + [fmt(_num(figs.get(k)), _STEP_FORMAT[k]) for k in STEP_FIGURES])
                 values.append([None] * 3 + [_abs(figs.get(k)) for k in STEP_FIGURES])
                 groups.append((m.get("name"), label))
                 first = False
     _mark_best(spec, values, groups, [3, 5])  # rise and settling time: faster is better
     spec.caption = ("Step responses of each muscle's force loop on the non-linear muscle (msk tune-force): "
                     "rise "
-                    "time 10-90 %, overshoot, settling time 2 %, steady-state error, peak voltage; the "
-                    "state-space design against the PD baseline, * marks the faster.")
+                    "time 10-90 %, overshoot, settling time into a 2 % band, steady-state error f_ref - f at "
+                    "the end of the window, peak applied voltage; the state-space design against the PD "
+                    "baseline, * marks the faster.")
     return spec
 
 

@@ -52,10 +52,10 @@ def test_json_output_and_artifact(run_msk, session, tmp_path):
 
 def test_table_and_plots(run_msk, session, tmp_path):
     out = tmp_path / "model"
-    code, stdout, stderr = run_msk("fit-jacobian", str(session), "--robot", "anthrob", "-o", str(out), *FAST,
-                                   columns="160")
+    code, stdout, stderr = run_msk("fit-jacobian", str(session), "--robot", "anthrob", "-o", str(out), *FAST)
     assert code == 0, stderr
     assert "Table 4.2" in stdout and "brachialis" in stdout and "RMSE" in stdout
+    assert "…" not in stdout and "e-0" not in stdout and "[mm]" in stdout     # 80 columns, in mm
     assert "tendon controllability" in stdout
     pngs = sorted(p.name for p in out.glob("*.png"))
     assert pngs == ["jacobian_elbow.png", "jacobian_shoulder.png", "lengths.png"]
@@ -112,3 +112,35 @@ def test_bad_options(run_msk, session, tmp_path):
     code, _, stderr = run_msk("fit-jacobian", str(session), "--robot", "anthrob", "-o", str(tmp_path / "m"),
                               "--grouping", "joint")
     assert code == 2 and "grouping" in stderr
+
+
+def test_table_fits_80_columns_in_mm(monkeypatch):
+    import io
+
+    from rich.console import Console
+
+    from msk.cli import fit_jacobian
+    from msk.fit.fitting import FitSettings, MuscleFit
+
+    fits = [MuscleFit(name, "mlp", ["shoulder"], 27544, 5742, 0.15e-3, 0.1e-3, 0.15e-3 ** 2, 0.99998,
+                      "2x32 tanh x2 + poly3", 3, 0.12e-3)
+            for name in ("anterior_deltoid", "posterior_deltoid", "supraspinatus")]
+    fits.append(MuscleFit("triceps", "polynomial", ["elbow"], 45755, 9755, 0.035e-3, 0.028e-3, 0.035e-3 ** 2,
+                          0.99999, "degree 8", 8, 0.035e-3))
+
+    class Result:
+        muscles = fits
+        settings = FitSettings()
+
+        class model:  # noqa: N801 (stands in for the fitted model)
+            robot_name = "anthrob"
+
+    buf = io.StringIO()
+    monkeypatch.setattr(fit_jacobian, "out", Console(file=buf, width=80, color_system=None))
+    fit_jacobian._print_table(Result)
+    text = buf.getvalue()
+    assert max(len(line) for line in text.splitlines()) <= 80
+    assert "…" not in text and "e-0" not in text
+    for cell in ("0.150", "0.100", "0.0225", "0.99998", "27544/5742", "0.035", "0.99999", "45755/9755"):
+        assert cell in text, cell
+    assert "[mm]" in text and "[mm²]" in text and "anterior_deltoid" in text and "posterior_deltoid" in text

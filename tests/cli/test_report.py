@@ -7,6 +7,7 @@ since the MskError -> exit code mapping lives in ``msk.cli.main`` around the typ
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -104,7 +105,83 @@ def test_model_dir_and_tune_force_json_are_documented(runs, tmp_path):
     assert any("metrics" in n for n in doc["models"][0]["notes"])           # missing parts degrade
     assert doc["force_tuning"][0]["muscles"][0]["step"]["rise_time"] == 0.01
     text = invoke("report", str(model), str(tune)).stdout
-    assert "Fitted muscle model" in text and "Force controllers" in text
+    flat = " ".join(text.split())  # titles wrap to the width of their table
+    assert "Validation errors (Table 4.2) of the muscle model" in flat and "Force controllers" in flat
+    assert "model model" not in text
+
+
+@pytest.fixture(scope="module")
+def gains(tmp_path_factory):
+    p = tmp_path_factory.mktemp("gains") / "gains.toml"
+    result = invoke("tune-force", "--robot", "sphere5", "-o", str(p))
+    assert result.exit_code == 0, result.output
+    return p
+
+
+def test_gains_toml_is_an_input_with_its_step_plot(runs, gains, tmp_path):
+    from msk.control.gains import load_gains
+
+    doc = json.loads(invoke("report", str(gains), "--json").stdout)
+    tuning = doc["force_tuning"][0]
+    assert tuning["period"] == load_gains(gains, "sphere5").period
+    assert [m["name"] for m in tuning["muscles"]] == load_robot("sphere5").muscle_names
+    assert set(tuning["muscles"][0]["step"]) == {"5->10 N", "5->80 N"}
+    assert 0.0 < tuning["muscles"][0]["step"]["5->80 N"]["rise_time"] < 2.0
+    out = tmp_path / "rep"
+    result = invoke("report", str(runs[0]), str(runs[1]), str(gains), "-o", str(out))
+    assert result.exit_code == 0, result.output
+    steps = sorted(out.glob("steps*.png"))
+    assert len(steps) == 1 and steps[0].stat().st_size > 10_000
+    html = (out / "report.html").read_text(encoding="utf-8")
+    force = html.split('<h2 id="force">')[1]
+    assert "Force steps of gains.toml" in force and "data:image/png;base64," in force
+
+
+def test_html_has_a_verdict_and_a_table_of_contents(runs, tmp_path):
+    out = tmp_path / "rep"
+    assert invoke("report", str(runs[1]), str(runs[0]), "-o", str(out)).exit_code == 0
+    html = (out / "report.html").read_text(encoding="utf-8")
+    verdict = re.search(r'<p class="verdict" id="verdict">(.*?)</p>', html).group(1)
+    assert verdict.startswith("Best controller: dsc, mean ‖dq‖ ") and "cfc" in verdict
+    assert "No fault" in verdict
+    toc = re.search(r'<nav class="toc" id="toc">(.*?)</nav>', html, re.S).group(1)
+    anchors = re.findall(r'href="#([^"]+)"', toc)
+    assert {"inputs", "tracking", "plots"} <= set(anchors)
+    for a in anchors:                                         # every entry leads somewhere
+        assert f'id="{a}"' in html, a
+    assert html.index('id="verdict"') < html.index('id="toc"') < html.index('id="inputs"')
+    assert "overlay.png" not in html and "Tracking errors of all runs" in html   # embedded, one plot
+
+
+def test_report_tables_fit_80_columns_in_mm(runs, tmp_path):
+    import io
+
+    from rich.console import Console
+
+    from msk.report.artifacts import build_report
+    from msk.report.tables import report_tables, to_rich
+
+    model = tmp_path / "model"
+    model.mkdir()
+    metrics = [{"name": n, "model": "mlp", "detail": "2x32 tanh x2 + poly3", "joints": ["shoulder"],
+                "n_train": 27544, "n_val": 5742, "rmse": 0.15e-3, "mae": 0.1e-3, "mse": 0.0225e-6,
+                "r2": 0.99998, "degree": 3, "train_rmse": 0.12e-3, "poor": False}
+               for n in load_robot("anthrob").muscle_names]
+    (model / "metadata.json").write_text(json.dumps({"schema": "muscle-model/1", "robot": "anthrob",
+                                                     "metrics": metrics}))
+    buf = io.StringIO()
+    console = Console(file=buf, width=80, color_system=None)
+    specs = report_tables(build_report([*runs, model]))
+    for spec in specs:
+        console.print(to_rich(spec))
+    text = buf.getvalue()
+    assert "…" not in text                                       # no cell cut at 80 columns
+    cells = {cell for spec in specs for row in spec.rows for c, cell in enumerate(row) if spec.numeric[c]}
+    assert all(cell in text for cell in cells)                   # nor cropped: every number whole
+    assert max(len(line) for line in text.splitlines()) <= 80
+    assert re.search(r"\b0\.150\b", text) and re.search(r"\b0\.120\b", text)   # 0.15 mm, 0.12 mm
+    assert not re.search(r"\de[-+]\d", text)                    # no scientific notation
+    assert "train_rmse" not in text and "3.000" not in text
 
 
 # ------------------------------------------------------------------------------------------- bad input

@@ -64,3 +64,38 @@ def test_inconsistent_arrays(saved):
     np.savez(d / "model.npz", **arr)
     with pytest.raises(DataFileError, match="incomplete or inconsistent"):
         load_muscle_model(d)
+
+
+def test_lengths_print_in_mm_with_fixed_decimals():
+    from msk.fit.artifact import mm, mm2
+
+    assert mm(0.15e-3) == "0.150" and mm(1.498e-4) == "0.150" and mm(0.0123) == "12.300"
+    assert mm2(0.15e-3 ** 2) == "0.0225"
+    assert mm(float("nan")) == mm(None) == "–"
+
+
+def _fake_result(rmse):  # type: ignore[no-untyped-def]
+    from types import SimpleNamespace as NS
+
+    from msk.fit.fitting import FitSettings, MuscleFit
+
+    fits = [MuscleFit("biceps", "mlp", ["elbow"], 900, 200, rmse, 0.1e-3, rmse ** 2, 0.99995,
+                      "2x32 tanh + poly3", 3, 0.12e-3),
+            MuscleFit("triceps", "polynomial", ["elbow"], 900, 200, 0.05e-3, 0.04e-3, 0.05e-3 ** 2, 0.99999,
+                      "degree 4", 4, 0.05e-3)]
+    data = NS(paths=["s.parquet"], session=np.zeros(1100, dtype=int), setpoints=np.array([2.0]))
+    ctrl = NS(n_poses=10, share_uncontrollable=0.0, share_rank_deficient=0.0, share_no_positive_nullspace=0.0,
+              example=None)
+    return NS(model=NS(robot_name="anthrob"), data=data, settings=FitSettings(), pose_delays={}, poor=[],
+              muscles=fits, controllability=ctrl, warnings=[])
+
+
+def test_summary_reports_errors_in_mm():
+    from msk.fit.artifact import summary_markdown
+
+    text = summary_markdown(_fake_result(0.15e-3), [])
+    row = next(line for line in text.splitlines() if line.startswith("| biceps"))
+    assert "| 0.150 |" in row and "| 0.0225 |" in row and "| 0.100 |" in row   # RMSE, MSE, MAE
+    assert "RMSE [mm]" in text and "MSE [mm^2]" in text
+    table = text.split("## Validation errors")[1].split("## Tendon")[0]
+    assert not any(c in table for c in ("e-0", "e+0"))

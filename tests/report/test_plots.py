@@ -12,7 +12,7 @@ from run_synth import make_run_log  # the synthetic run/1 logs of the metrics te
 
 from msk.report.artifacts import build_report
 from msk.report.html import render_html, write_html
-from msk.report.plots import envelope, write_plots
+from msk.report.plots import envelope, log_scale_wanted, muscle_joints, plot_comparison, write_plots
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -115,3 +115,30 @@ def test_envelope_keeps_the_extremes():
     assert len(tt) <= 2100 and yy.max() == 7.0 and yy.min() == -3.0
     assert np.all(np.diff(tt) > 0)
     assert envelope(t[:10], y[:10])[0].shape == (10,)
+
+
+def test_log_scale_when_one_run_is_more_than_ten_times_better(tmp_path):
+    assert log_scale_wanted([0.01, 0.3]) and log_scale_wanted([0.3, np.nan, 0.02])
+    assert not log_scale_wanted([0.05, 0.3]) and not log_scale_wanted([0.0, 1.0])
+    assert not log_scale_wanted([0.5])
+    far = build_report([make_run_log(tmp_path / "dsc.parquet", deltas=(0.01, 0.01)),
+                        make_run_log(tmp_path / "cfc.parquet", controller="cfc", deltas=(0.6, 0.6))])
+    plot = plot_comparison(far.ranked_runs(), tmp_path / "far.png")
+    assert "Logarithmic axis" in plot.caption and "mean ‖dq‖" in plot.caption.split("Logarithmic")[1]
+    near = build_report([make_run_log(tmp_path / "a.parquet", deltas=(0.05, 0.05)),
+                         make_run_log(tmp_path / "b.parquet", controller="cfc", deltas=(0.1, 0.1))])
+    assert "Logarithmic" not in plot_comparison(near.ranked_runs(), tmp_path / "near.png").caption
+
+
+def test_forces_grouped_by_joint_and_runs_overlaid(written):
+    report, plots, _, _ = written
+    arm = next(r for r in report.runs if r.summary["robot"] == "anthrob")
+    groups = muscle_joints(arm)
+    assert list(groups) == ["shoulder", "elbow"]
+    assert "biceps" in groups["shoulder"] and "biceps" in groups["elbow"]   # spans both: in both panels
+    assert "triceps" in groups["elbow"] and "triceps" not in groups["shoulder"]
+    forces = next(p for p in plots if p.path.name.startswith("run03") and p.path.name.endswith("forces.png"))
+    assert "one panel per joint" in forces.caption
+    overlay = [p for p in plots if p.path.name == "overlay.png"]
+    assert len(overlay) == 1 and overlay[0].path.stat().st_size > 10_000
+    assert "of every run over time" in overlay[0].caption
