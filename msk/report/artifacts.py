@@ -254,7 +254,8 @@ def _load_gains_file(path: Path, robot: Any) -> Any:
 
 def gain_steps(path: str | Path) -> ForceTuning:
     """Read a gains file (schema ``gains/1``) and simulate its laws on the robot's non-linear muscles: per
-    muscle the 5 -> 10 N and 5 -> 80 N steps of the state feedback ``v_A = -k . x + V f_ref`` and of the PD
+    muscle the 5 -> 10 N and 5 -> 80 N steps (scaled to the muscle's range as msk tune-force does,
+    :func:`msk.control.force_design.design_steps`) of the state feedback ``v_A = -k . x + V f_ref`` and of the PD
     baseline (:func:`msk.control.step_response.simulate_force_step`, the steps of ``msk tune-force``).
 
     The robot is the shipped one the file names; a file for another robot is refused (DataFileError).
@@ -283,9 +284,9 @@ def gain_steps(path: str | Path) -> ForceTuning:
     rows: list[dict[str, Any]] = []
     designs: dict[tuple[Any, ...], GainSteps] = {}
     figures: dict[tuple[Any, ...], dict[str, Any]] = {}
-    steps = (("small", fd.SMALL_STEP), ("large", fd.LARGE_STEP))
     for g in gs.muscles:
         m = robot.muscle(g.name)
+        steps = tuple(fd.design_steps(m).items())  # the steps msk tune-force tests this muscle with
         sf = (*g.k, g.V)
         pd = (g.pd_kp, g.pd_kd, g.pd_ff)
         key = (repr(m.actuator), repr(m.spring), m.spindle_radius, g.voltage_limit, sf, pd)

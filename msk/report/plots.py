@@ -289,6 +289,16 @@ def plot_forces(run: AnalysedRun, path: Path) -> Plot | None:
                    else ""))
 
 
+def _log_axis(ax: Axes) -> None:
+    """A logarithmic y axis labelled at 1, 2 and 5 times each power of ten, in plain numbers (0.02, 0.1)."""
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    ax.set_yscale("log")
+    ax.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:g}"))
+    ax.yaxis.set_minor_formatter(NullFormatter())
+
+
 def log_scale_wanted(values: list[float], ratio: float = 10.0) -> bool:
     """Whether bars of ``values`` need a log axis: all finite ones positive and max/min > ``ratio``."""
     v = np.asarray([x for x in values if x is not None and np.isfinite(x)], dtype=float)
@@ -324,10 +334,7 @@ def plot_comparison(runs: list[AnalysedRun], path: Path) -> Plot:
                 ax.bar(x + (ri - (len(reps) - 1) / 2) * width, vals, width * 0.95, color=colors[ri],
                        label=f"rep {rp}")
             if log_scale_wanted(every):
-                from matplotlib.ticker import NullFormatter
-
-                ax.set_yscale("log")
-                ax.yaxis.set_minor_formatter(NullFormatter())
+                _log_axis(ax)
                 ax.set_ylabel("log scale", fontsize="small")
                 logs.append(f"{stat} {label}")
             ax.set_xticks(x, [r.label for r in runs], rotation=20 if len(runs) > 3 else 0, ha="right"
@@ -371,7 +378,7 @@ def plot_overlay(runs: list[AnalysedRun], path: Path) -> Plot:
             finite = y[np.isfinite(y)]
             means.append(float(np.mean(finite)) if finite.size else np.nan)
         if log_scale_wanted(means):
-            ax.set_yscale("log")
+            _log_axis(ax)
             label += "\n(log scale)"
             logs.append(label.split(" [")[0])
         _finish(ax, label)
@@ -405,15 +412,19 @@ def plot_gain_steps(tuning: ForceTuning, path: Path) -> Plot | None:
     for c, key in enumerate(("small", "large")):
         for r, (law, attr) in enumerate((("state feedback", "steps"), ("PD + feed-forward", "pd_steps"))):
             ax = axes[r, c]
-            first = getattr(designs[0], attr)[key]
-            t_end = float(first.t[-1])
-            ax.plot([-0.04 * t_end, 0.0, 0.0, t_end], [first.f0, first.f0, first.f1, first.f1], "k--", lw=0.9,
-                    label="reference" if (r, c) == (0, 0) else None)
+            resps = [getattr(d, attr)[key] for d in designs]
+            t_end = max(float(x.t[-1]) for x in resps)
+            refs = sorted({(x.f0, x.f1) for x in resps})  # steps are scaled to each muscle's range
+            for k, (f0, f1) in enumerate(refs):
+                ax.plot([-0.04 * t_end, 0.0, 0.0, t_end], [f0, f0, f1, f1], "k--", lw=0.8,
+                        label="reference" if (r, c, k) == (0, 0, 0) else None)
             for d, col in zip(designs, colors, strict=True):
                 resp = getattr(d, attr)[key]
                 ax.plot(np.r_[-0.04 * t_end, resp.t], np.r_[resp.f0, resp.force], color=col, lw=1.2,
                         label=d.name if (r, c) == (0, 0) else None)
-            ax.set_title(f"{law}: {first.f0:g} N -> {first.f1:g} N", fontsize="medium")
+            ends = sorted({f1 for _, f1 in refs})
+            starts = sorted({f0 for f0, _ in refs})
+            ax.set_title(f"{law}: {_span(starts)} N -> {_span(ends)} N", fontsize="medium")
             if settle:  # up to the slowest settling, not the whole simulated window
                 ax.set_xlim(-0.04 * t_end, min(t_end, 1.25 * max(settle)))
             ax.grid(True, lw=0.4, alpha=0.5)
@@ -430,11 +441,16 @@ def plot_gain_steps(tuning: ForceTuning, path: Path) -> Plot | None:
     return Plot(path, f"Force steps of {tuning.path.name}", section="force", caption=
                 f"The gains of {tuning.path} ({tuning.robot}) simulated on each muscle's non-linear model "
                 "with its length held fixed, as msk tune-force does: the 5 -> 10 N (left) and 5 -> 80 N "
-                "(right) force steps of the state-feedback law (top) and of the PD baseline with "
-                "feed-forward (bottom), one colour per muscle (as Fig. 5.3; the figures are in the table "
-                "of force controllers)."
+                "(right; both scaled to each muscle's force range) force steps of the state-feedback law "
+                "(top) and of the PD baseline with feed-forward (bottom), one colour per muscle (as "
+                "Fig. 5.3; the figures are in the table of force controllers)."
                 + (f" Muscles with the same actuator, spring and gains are drawn once: {groups}." if groups
                    else ""))
+
+
+def _span(values: list[float]) -> str:
+    """``5`` for one value, ``54..80`` for several (the smallest and the largest)."""
+    return f"{values[0]:g}" if len(values) == 1 else f"{values[0]:g}..{values[-1]:g}"
 
 
 def _colors(n: int) -> list[Any]:

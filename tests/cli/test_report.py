@@ -125,8 +125,14 @@ def test_gains_toml_is_an_input_with_its_step_plot(runs, gains, tmp_path):
     tuning = doc["force_tuning"][0]
     assert tuning["period"] == load_gains(gains, "sphere5").period
     assert [m["name"] for m in tuning["muscles"]] == load_robot("sphere5").muscle_names
-    assert set(tuning["muscles"][0]["step"]) == {"5->10 N", "5->80 N"}
-    assert 0.0 < tuning["muscles"][0]["step"]["5->80 N"]["rise_time"] < 2.0
+    import tomllib
+
+    recorded = tomllib.loads(gains.read_text())["muscles"]          # the figures msk tune-force wrote
+    for m, rec in zip(tuning["muscles"], recorded, strict=True):
+        small, large = m["step"].values()                           # the steps, scaled to the muscle
+        assert large["rise_time"] == pytest.approx(rec["step"]["rise_time"], rel=1e-9)
+        assert small["settling_time"] == pytest.approx(rec["step_small"]["settling_time"], rel=1e-9)
+        assert list(m["pd"].values())[1]["rise_time"] == pytest.approx(rec["pd_step"]["rise_time"], rel=1e-9)
     out = tmp_path / "rep"
     result = invoke("report", str(runs[0]), str(runs[1]), str(gains), "-o", str(out))
     assert result.exit_code == 0, result.output
