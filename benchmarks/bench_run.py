@@ -27,10 +27,10 @@ def main() -> None:
     ap.add_argument("--jacobian", default=None, help="model DIR or 'geometric' (default: the robot's shipped)")
     ap.add_argument("--steps", type=int, default=3000)
     args = ap.parse_args()
-    parts = prepare_run(RunConfig(controller=args.controller, robot=args.robot, jacobian=args.jacobian,
+    run = prepare_run(RunConfig(controller=args.controller, robot=args.robot, jacobian=args.jacobian,
                                   output=os.devnull))
-    ctl, be, traj, obs = parts["controller"], parts["backend"], parts["trajectory"], parts["observer"]
-    sk = parts["robot"].skeleton
+    ctl, be, traj, obs = run.controller, run.backend, run.trajectory, run.observer
+    sk = run.robot.skeleton
     gen = traj.generator(be.host_period)
     alpha0 = sk.normalize(traj.start)
     f0 = ctl.distributor.solve(ctl.kin.jacobian(alpha0), sk.gravity(alpha0)).f
@@ -59,7 +59,7 @@ def main() -> None:
     gc.enable()
     be.shutdown()
     p50, p99 = np.percentile(lat, [50, 99])
-    print(f"{args.controller} on {args.robot} ({parts['metadata']['msk.kinematics']}): high-level step over {n} "
+    print(f"{args.controller} on {args.robot} ({run.metadata['msk.kinematics']}): high-level step over {n} "
           f"periods: p50 {p50 * 1e3:.3f} ms, p99 {p99 * 1e3:.3f} ms, max {lat.max() * 1e3:.3f} ms "
           f"(period {be.host_period * 1e3:.1f} ms)")
 

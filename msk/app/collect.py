@@ -2,8 +2,9 @@
 while the limb moves through the workspace; samples of (q, theta, f) recorded at a fixed rate into a
 session/1 file.
 
-Written once against the backend interface: on the simulator a :class:`msk.sim.hand.WorkspaceHand`
-moves the limb (the ``driver``); on a real robot a person does.
+Written once against the backend interface (the host loop of :mod:`msk.app.loop`): on the simulator a
+:class:`msk.sim.hand.WorkspaceHand` moves the limb (the ``driver``, :func:`hand_driver`); on a real robot
+a person does.  :func:`execute_collect` builds the backend (:mod:`msk.app.backends`) and the hand.
 """
 
 from __future__ import annotations
@@ -16,12 +17,15 @@ from typing import Any
 
 import numpy as np
 
+from msk.app.loop import host_loop
 from msk.backend.backend import Backend, Measurement
-from msk.core.errors import FaultError, InputError
+from msk.core.errors import InputError
 from msk.core.interrupt import DeferredInterrupt
 from msk.ecu import low_level as ll
 from msk.io.session import SessionWriter
+from msk.model.robot import Robot
 from msk.model.workspace import Workspace
+from msk.sim.plant import Plant
 
 
 @dataclass
@@ -151,7 +155,7 @@ def record_session(backend: Backend, path: str | Path, duration: float, rate: fl
     [N], writing ``path`` as it goes (an interruption keeps every row written before it).
 
     ``gains`` (m x G) default to :func:`collect_gains` (the state-space force control of msk tune-force);
-    ``driver(t, measurement)`` runs before every high-level period (the simulated hand).
+    ``driver(t, measurement)`` runs before every high-level period (the simulated hand, :func:`hand_driver`).
     """
     with DeferredInterrupt() as ctrl_c:  # Ctrl-C ends the loop between two periods, never mid-write
         try:
@@ -186,37 +190,45 @@ def _record(backend: Backend, path: str | Path, duration: float, rate: float, fo
     summary = CollectSummary(str(path), 0, 0.0, 0, ws.n_cells, 0.0, 0.0, 0.0, force, force_band, rate)
     visited: set[int] = set()
     in_band = 0
+    t_start = 0.0
     wall0 = time.perf_counter()
     meta = {"msk.force_band": str(force_band), "msk.duration": str(float(duration))}
     meta.update(metadata or {})
     writer = SessionWriter(path, robot, rate, force, source, extra_metadata=meta)
-    try:
+
+    def start() -> Measurement:
+        nonlocal t_start
         meas = backend.start(alpha0, forces=force)
         backend.configure(ll.MODE_FORCE_SS, g)
         backend.command(np.full(len(robot.muscles), force))
         t_start = meas.t
-        for k in range(n_periods):
-            ctrl_c.check()
-            if driver is not None:
-                driver(meas.t, meas)
-            meas = backend.step()
-            if (k + 1) % every == 0:
-                writer.write(meas.t - t_start, meas.alpha, meas.theta, meas.force, meas.current)
-                visited.add(ws.cell(meas.alpha))
-                if np.all(np.abs(meas.force - force) <= force_band):
-                    in_band += 1
-                summary.rows = writer.rows
-                summary.duration = meas.t - t_start
-                summary.cells_visited = len(visited)
-                summary.coverage = len(visited) / max(ws.n_cells, 1)
-                summary.in_band = in_band / max(summary.rows, 1)
-                if progress is not None:
-                    progress(summary)
-    except KeyboardInterrupt:
-        summary.exit_reason = "interrupted"
-    except FaultError as e:
-        summary.exit_reason = "fault"
-        summary.fault = {"kind": e.kind, "message": e.message, "t_detected": e.t, "source": e.source}
+        return meas
+
+    def step(k: int, meas: Measurement) -> None:  # the setpoints are held; the hand moves the limb
+        if driver is not None:
+            driver(meas.t, meas)
+
+    def sample(k: int, meas: Measurement) -> None:
+        nonlocal in_band
+        if (k + 1) % every:
+            return
+        writer.write(meas.t - t_start, meas.alpha, meas.theta, meas.force, meas.current)
+        visited.add(ws.cell(meas.alpha))
+        if np.all(np.abs(meas.force - force) <= force_band):
+            in_band += 1
+        summary.rows = writer.rows
+        summary.duration = meas.t - t_start
+        summary.cells_visited = len(visited)
+        summary.coverage = len(visited) / max(ws.n_cells, 1)
+        summary.in_band = in_band / max(summary.rows, 1)
+        if progress is not None:
+            progress(summary)
+
+    try:
+        # the collector stays on over long sessions (the hand's and the writer's objects)
+        out = host_loop(backend, start, n_periods, step, after=sample, ctrl_c=ctrl_c, gc_free=False)
+        summary.exit_reason = out.exit_reason
+        summary.fault = out.fault.to_dict() if out.fault is not None else None
     finally:
         try:
             writer.update_metadata({"msk.exit_reason": summary.exit_reason, "msk.rows": str(writer.rows)})
@@ -224,4 +236,102 @@ def _record(backend: Backend, path: str | Path, duration: float, rate: float, fo
             writer.close()
     summary.rows = writer.rows_written
     summary.wall_time = time.perf_counter() - wall0
+    return summary
+
+
+def hand_driver(robot: Robot, plant: Plant, seed: int, speed: float) -> Callable[[float, Measurement], None]:
+    """The simulated person's hand of ``msk collect`` (a :class:`msk.sim.hand.WorkspaceHand` with peak joint
+    speed ``speed`` [rad/s], its path seeded by ``seed``) acting on ``plant``: its target moves at 100 Hz,
+    the person carries the limb's weight, and it steers towards unvisited workspace cells at 20 Hz."""
+    from msk.sim.hand import WorkspaceHand
+
+    hand = WorkspaceHand(robot, Workspace(robot), np.random.default_rng([seed, 3]), speed=speed)
+    calls = [0]
+
+    def drive(t: float, meas: Measurement) -> None:
+        calls[0] += 1
+        if calls[0] % 2 == 1:  # a person's hand: its target moves at 100 Hz (3 mrad steps at 0.3 rad/s)
+            a, v = hand.target(t)
+            plant.set_hand(a, v, hand.stiffness, hand.damping)
+            plant.tau_ext[:] = robot.skeleton.gravity(plant.state.alpha)  # the person also carries the limb
+        if calls[0] % 10 == 0:  # 20 Hz is plenty to steer the hand towards unvisited cells
+            hand.note_visit(meas.alpha)
+
+    return drive
+
+
+@dataclass
+class CollectConfig:
+    """Everything ``msk collect`` needs (see ``msk collect --help``)."""
+
+    output: str
+    robot: str = "anthrob"
+    target: str = "sim"
+    can: Any = None                     # msk.deploy.target.CanOptions for target "can" (None: the defaults)
+    duration: float = 60.0
+    rate: float = 50.0
+    force: float = 2.0
+    force_band: float = 1.0
+    seed: int = 0
+    gains: str | None = None            # gains.toml of msk tune-force (its omega raised), or None: control.toml
+    friction: str | None = None
+    speed: float | None = None          # the simulated hand's peak speed [rad/s]; None: control.toml, else 0.8
+
+
+@dataclass
+class PreparedCollect:
+    """A session ready to record (:func:`prepare_collect`): the robot, the backend (built; it owns a bus on
+    ``--target can``), the ECU gains (:func:`collect_gains`), the hand (None on a robot), the session's extra
+    metadata and the notes to print about the gains."""
+
+    config: CollectConfig
+    robot: Robot
+    backend: Backend
+    gains: np.ndarray
+    driver: Callable[[float, Measurement], None] | None
+    metadata: dict[str, Any]
+    notes: list[str]
+
+
+def prepare_collect(cfg: CollectConfig) -> PreparedCollect:
+    """Check the configuration and build the backend (:mod:`msk.app.backends`) and, where the robot is
+    simulated, the hand that moves it."""
+    from msk.app.backends import make_backend
+    from msk.model.robot import load_robot
+    from msk.sim.plant import PlantOptions
+
+    r = load_robot(cfg.robot)
+    output = Path(cfg.output)
+    if output.exists() and output.is_dir():
+        raise InputError(f"-o {output}: is a directory")
+    from msk.control.gains import load_gains
+
+    g, notes = collect_gains(r, None if cfg.gains is None else load_gains(cfg.gains, r))
+    speed = cfg.speed
+    if speed is None:
+        speed = collect_settings(r).get("hand_speed", DEFAULT_HAND_SPEED)
+    if not speed > 0:
+        raise InputError(f"--speed must be positive, got {speed}")
+    # the backend last: once it exists (a bus may be open) nothing here raises before the session owns it
+    built = make_backend(r, cfg.target, PlantOptions(friction=cfg.friction), seed=cfg.seed, can=cfg.can,
+                         output=output)
+    # simulated: a hand moves the limb (on a robot, you do)
+    drive = hand_driver(r, built.plant, cfg.seed, speed) if built.plant is not None else None
+    meta = {"msk.seed": str(cfg.seed)}
+    if built.plant is not None:
+        meta["msk.friction"] = built.plant.friction.name
+    return PreparedCollect(cfg, r, built.backend, g, drive, meta, notes)
+
+
+def execute_collect(prep: PreparedCollect, progress: Callable[[CollectSummary], None] | None = None
+                    ) -> CollectSummary:
+    """Record the prepared session (the library side of ``msk collect``); the summary's extra names the
+    robot, target, seed and CAN log, the notes about the gains and why the session is too poor to fit
+    (``too_poor``, None if it is not, :func:`in_band_problem`)."""
+    cfg = prep.config
+    summary = record_session(prep.backend, cfg.output, cfg.duration, cfg.rate, cfg.force, cfg.target,
+                             gains=prep.gains, driver=prep.driver, force_band=cfg.force_band, progress=progress,
+                             metadata=prep.metadata)
+    summary.extra.update(robot=prep.robot.name, target=cfg.target, seed=cfg.seed, can_log=prep.backend.can_log,
+                         notes=prep.notes, too_poor=in_band_problem(summary))
     return summary

@@ -1,11 +1,11 @@
 """``msk run``: a controller on a backend, along a trajectory, with state estimation, a safety guard, the
 run/1 log and the run summary of docs/contracts.md.
 
-The loop, once per high-level period (5 ms):
+The loop (:func:`msk.app.loop.host_loop`), once per high-level period (5 ms):
 
-1. estimate the state: joint sensors, velocities where a sensor reports them, the high-gain observer of
-   Eq. 8.1-8.2 for the slow joints (the Anthrob's 60 Hz shoulder motion capture), backward differences
-   elsewhere;
+1. estimate the state, once per measurement (the first starts the controller and its first step): joint
+   sensors, velocities where a sensor reports them, the high-gain observer of Eq. 8.1-8.2 for the slow
+   joints (the Anthrob's 60 Hz shoulder motion capture), backward differences elsewhere;
 2. the trajectory's reference (Eq. 5.37-5.39) and the controller's high-level step -> ECU setpoints;
 3. the guard: commanded forces are clamped to [f_min, f_max] (the force distribution and the ECUs), the
    ECUs clamp the voltage; a tracking error or a state outside its bounds ends the run as a fault
@@ -16,22 +16,19 @@ The loop, once per high-level period (5 ms):
 from __future__ import annotations
 
 import json
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from msk.app.loop import host_loop
 from msk.backend.backend import Backend, Measurement
 from msk.control.controller import Controller, HostState
 from msk.core.errors import FaultError, InputError
 from msk.core.interrupt import DeferredInterrupt
-from msk.io.parquet import ParquetLog
-from msk.io.runlog import SCHEMA, joints_metadata, run_columns
-from msk.io.session import alpha_to_columns
+from msk.io.runlog import RunRow, RunWriter, joints_metadata
 from msk.model.robot import Robot
 from msk.report.metrics import latency_stats
 
@@ -111,139 +108,95 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
     gen = trajectory.generator(host_period)
     n = gen.n_ticks
     m = len(robot.muscles)
-    cols = run_columns(robot)
-    meta = {
-        "msk.schema": SCHEMA, "msk.robot": robot.name, "msk.controller": controller.name, "msk.target": target,
-        "msk.joints": joints_metadata(robot), "msk.muscles": robot.muscle_names,
-        "msk.host_period": str(host_period), "msk.ecu_period": str(backend.ecu_period),
-        "msk.trajectory": getattr(trajectory, "name", ""),
-        "msk.created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-    }
-    meta.update(metadata or {})
     estimator = StateEstimator(robot, host_period, observer)
-    latencies = np.zeros(n)
-    exit_reason, fault = "completed", None
-    wall0 = time.perf_counter()
-    duration = 0.0
-    k_done = 0
-    t0 = 0.0
     # initial pose and tension: the trajectory's start, each muscle at the static forces that hold it
     alpha0 = sk.normalize(trajectory.start)
     L0 = controller.kin.jacobian(alpha0)
     f0 = controller.distributor.solve(L0, sk.gravity(alpha0)).f
-    log = ParquetLog(log_path, cols, meta, rows_per_group=1000)
-    row = np.empty(len(cols))
-    nq, nv = sk.nq, sk.nv
-    # no garbage-collector pauses inside the control loop: the loop's objects are freed by reference
-    # counting; what forms cycles is collected when the run ends
-    import gc
+    log = RunWriter(log_path, robot, controller.name, target, host_period, backend.ecu_period,
+                    getattr(trajectory, "name", ""), metadata, rows_per_group=1000)
+    no_load = np.full(m, np.nan)
+    t0 = 0.0
+    # what the period's step computed, for its log row and the guard
+    cur: dict[str, Any] = {}
 
-    gc_was_enabled = gc.isenabled()
-    gc.collect()
-    gc.freeze()
-    gc.disable()
-    # Ctrl-C ends the loop between two periods (never inside a log write or a bus exchange), and the
-    # shutdown below runs to its end
-    ctrl_c = DeferredInterrupt().__enter__()
-    try:
+    def start() -> Measurement:
+        nonlocal t0
         meas = backend.start(alpha0, forces=f0)
         backend.configure(controller.low_level_mode, controller.ecu_gains())
         t0 = meas.t
+        # the first measurement is estimated once: the same estimate starts the controller and its first step
         ref = gen.at(0)
         alpha, v = estimator.estimate(meas, ref.a)
+        cur["first"] = (alpha, v)
         controller.reset(HostState(meas.t, alpha, v, meas.theta, meas.theta_dot, meas.force))
-        for k in range(n):
-            ctrl_c.check()
-            tic = time.perf_counter()
-            ref = gen.at(k)
-            alpha, v = estimator.estimate(meas, ref.a)
-            if not (np.all(np.isfinite(alpha)) and np.all(np.isfinite(meas.force))):
-                raise FaultError("sensor-nan", f"non-finite sensor reading at t = {meas.t - t0:.3f} s", t=meas.t,
-                                 source="sensors")
-            state = HostState(meas.t - t0, alpha, v, meas.theta, meas.theta_dot, meas.force)
-            cmd = controller.step(state, ref)
-            backend.command(cmd.setpoint)
-            latencies[k] = time.perf_counter() - tic
-            dq_fixed = sk.error_fixed(alpha, ref.alpha)
-            # log row: state at the start of the period, the reference, the command
-            row[0], row[1] = meas.t - t0, ref.rep
-            i = 2
-            row[i:i + nq] = alpha_to_columns(robot, alpha)
-            i += nq
-            row[i:i + nq] = alpha_to_columns(robot, ref.alpha)
-            i += nq
-            row[i:i + nv] = v
-            i += nv
-            row[i:i + nv] = ref.v
-            i += nv
-            row[i:i + nv] = dq_fixed
-            i += nv
-            row[i:i + m] = meas.force
-            i += m
-            row[i:i + m] = cmd.force_ref
-            i += m
-            row[i:i + m] = meas.extra.get("force_load", np.full(m, np.nan))
-            i += m
-            row[i:i + m] = meas.theta
-            i += m
-            row[i:i + m] = meas.voltage
-            i += m
-            row[i] = float(cmd.qp_fallback)
-            row[i + 1] = latencies[k]
-            row[i + 2] = float(latencies[k] > host_period)
-            log.append(row)
-            k_done = k + 1
-            dq = cmd.info.get("dq")  # the controllers' own Eq. 5.23 error, else computed here
-            err = float(np.linalg.norm(sk.error(alpha, ref.alpha) if dq is None else dq))
-            if err > guard.max_error or float(np.linalg.norm(v)) > guard.max_velocity:
-                what = (f"tracking error {err:.3f} rad > {guard.max_error} rad" if err > guard.max_error
-                        else f"joint speed {np.linalg.norm(v):.2f} rad/s > {guard.max_velocity} rad/s")
-                raise FaultError("bound-exceeded", f"{what} at t = {meas.t - t0:.3f} s; motors off",
-                                 t=meas.t - t0, source="guard")
-            meas = backend.step()
-            duration = meas.t - t0
-            if progress is not None:
-                progress(duration, n * host_period)
-    except KeyboardInterrupt:
-        exit_reason = "interrupted"
-    except FaultError as e:
-        exit_reason = "fault"
-        bfault = getattr(backend, "fault", None)
-        fault = dict(bfault) if bfault else {"kind": e.kind, "source": e.source, "t_detected": e.t,
-                                             "t_motors_off": e.t}
-        if bfault:  # the backend reports robot time; the summary counts from the run's start
-            fault["t_detected"] = float(fault["t_detected"]) - t0
-            fault["t_motors_off"] = float(fault["t_motors_off"]) - t0
-        fault["message"] = e.message
-    finally:
-        if gc_was_enabled:
-            gc.enable()
-        gc.unfreeze()
-        backend.shutdown()
-        wall = time.perf_counter() - wall0
-        lat = latency_stats(latencies[:k_done]) if k_done else {"p50": 0.0, "p99": 0.0, "max": 0.0, "mean": 0.0}
-        ctl_summary = _jsonable(controller.summary())
-        timing = {**lat, "overruns": int(np.sum(latencies[:k_done] > host_period)), "wall_time": wall,
-                  "real_time_factor": duration / wall if wall > 0 else None}
+        return meas
+
+    def step(k: int, meas: Measurement) -> np.ndarray:
+        ref = gen.at(k)
+        first = cur.pop("first", None)
+        alpha, v = first if first is not None else estimator.estimate(meas, ref.a)
+        if not (np.all(np.isfinite(alpha)) and np.all(np.isfinite(meas.force))):
+            raise FaultError("sensor-nan", f"non-finite sensor reading at t = {meas.t - t0:.3f} s", t=meas.t,
+                             source="sensors")
+        cmd = controller.step(HostState(meas.t - t0, alpha, v, meas.theta, meas.theta_dot, meas.force), ref)
+        cur["ref"], cur["alpha"], cur["v"], cur["cmd"] = ref, alpha, v, cmd
+        return cmd.setpoint
+
+    def record(k: int, meas: Measurement, latency: float) -> None:
+        # the state at the start of the period, the reference, the command
+        ref, alpha, v, cmd = cur["ref"], cur["alpha"], cur["v"], cur["cmd"]
+        log.write(RunRow(t=meas.t - t0, rep=ref.rep, alpha=alpha, alpha_ref=ref.alpha, v=v, v_ref=ref.v,
+                         dq=sk.error_fixed(alpha, ref.alpha), force=meas.force, force_ref=cmd.force_ref,
+                         force_load=meas.extra.get("force_load", no_load), theta=meas.theta, voltage=meas.voltage,
+                         qp_fallback=float(cmd.qp_fallback), step_latency=latency,
+                         overrun=float(latency > host_period)))
+
+    def check(k: int, meas: Measurement) -> None:
+        ref, alpha, v, cmd = cur["ref"], cur["alpha"], cur["v"], cur["cmd"]
+        dq = cmd.info.get("dq")  # the controllers' own Eq. 5.23 error, else computed here
+        err = float(np.linalg.norm(sk.error(alpha, ref.alpha) if dq is None else dq))
+        if err > guard.max_error or float(np.linalg.norm(v)) > guard.max_velocity:
+            what = (f"tracking error {err:.3f} rad > {guard.max_error} rad" if err > guard.max_error
+                    else f"joint speed {np.linalg.norm(v):.2f} rad/s > {guard.max_velocity} rad/s")
+            raise FaultError("bound-exceeded", f"{what} at t = {meas.t - t0:.3f} s; motors off", t=meas.t,
+                             source="guard")
+
+    def after(k: int, meas: Measurement) -> None:
+        if progress is not None:
+            progress(meas.t - t0, n * host_period)
+
+    # Ctrl-C ends the loop between two periods (never inside a log write or a bus exchange), and the
+    # shutdown and the log's footer below run to their end
+    with DeferredInterrupt() as ctrl_c:
         try:
-            log.update_metadata({"msk.timing": json.dumps(timing), "msk.exit_reason": exit_reason,
-                                 "msk.fault": json.dumps(fault), "msk.controller_summary":
-                                     json.dumps(ctl_summary)})
+            out = host_loop(backend, start, n, step, record, check, after, ctrl_c=ctrl_c, gc_free=True)
+        except BaseException:
+            log.close()
+            raise
+        lat = latency_stats(out.latencies) if out.periods else {"p50": 0.0, "p99": 0.0, "max": 0.0, "mean": 0.0}
+        ctl_summary = _jsonable(controller.summary())
+        wall, duration = out.wall_time, out.duration
+        timing = {**lat, "overruns": int(np.sum(out.latencies > host_period)), "wall_time": wall,
+                  "real_time_factor": duration / wall if wall > 0 else None}
+        fault = out.fault.to_dict() if out.fault is not None else None
+        try:
+            log.update_metadata({"msk.timing": json.dumps(timing), "msk.exit_reason": out.exit_reason,
+                                 "msk.fault": json.dumps(fault), "msk.controller_summary": json.dumps(ctl_summary)})
         finally:
             log.close()
-            ctrl_c.__exit__()
     from msk.io.runlog import read_run_log
     from msk.report.metrics import run_metrics
 
     frame = read_run_log(log_path).frame
     metrics = run_metrics(frame, joints_metadata(robot)) if len(frame) else []
     extra: dict[str, Any] = {"controller_summary": ctl_summary}
-    bus_summary = getattr(backend, "summary", None)
-    if callable(bus_summary):
-        extra["can"] = bus_summary()
-    return RunResult(controller.name, robot.name, target, exit_reason, fault, duration, wall,
+    bus = backend.summary()
+    if bus is not None:
+        extra["can"] = bus.to_dict()
+    return RunResult(controller.name, robot.name, target, out.exit_reason, fault, duration, wall,
                      {"p50": lat["p50"], "p99": lat["p99"], "max": lat["max"]}, str(log_path),
-                     getattr(backend, "can_log", None), metrics, extra)
+                     backend.can_log, metrics, extra)
 
 
 def _jsonable(d: dict[str, Any]) -> dict[str, Any]:
@@ -318,8 +271,25 @@ def resolve_gains(robot: Robot, spec: str | None) -> tuple[Any, str]:
     return load_gains(spec, robot), spec
 
 
-def prepare_run(cfg: RunConfig) -> dict[str, Any]:
+@dataclass
+class PreparedRun:
+    """Everything a run is made of (:func:`prepare_run`): the robot, its control parameters
+    (msk.io.control_toml.ControlParams), the trajectory, the controller, the backend, the observer (None: off),
+    the run log's path and its metadata."""
+
+    robot: Robot
+    params: Any
+    trajectory: Any
+    controller: Controller
+    backend: Backend
+    observer: Any
+    output: Path
+    metadata: dict[str, Any]
+
+
+def prepare_run(cfg: RunConfig) -> PreparedRun:
     """Build robot, parameters, kinematics, controller, backend, trajectory and observer from a config."""
+    from msk.app.backends import TARGETS, make_backend
     from msk.control.controller import ControlContext, controller_class
     from msk.control.trajectory import default_trajectory, load_trajectory
     from msk.io.control_toml import load_control_params, parse_overrides
@@ -341,7 +311,7 @@ def prepare_run(cfg: RunConfig) -> dict[str, Any]:
     gains, gains_source = resolve_gains(robot, cfg.gains)
     ctx = ControlContext(robot, params, kin, gains, dict(cfg.options))
     controller = cls(ctx)
-    if cfg.target not in ("sim", "can"):
+    if cfg.target not in TARGETS:
         raise InputError(f"--target must be sim or can, got {cfg.target!r}")
     from msk.backend.faults import Injection
     from msk.sim.plant import PlantOptions
@@ -359,42 +329,19 @@ def prepare_run(cfg: RunConfig) -> dict[str, Any]:
 
         observer = HighGainObserver.from_params(robot.skeleton, params.require("observer"), params.host_period)
     # the backend last: once it exists (a bus may be open) nothing here raises before the run owns it
-    backend: Backend
-    if cfg.target == "sim":
-        from msk.sim.backend import SimBackend
-
-        backend = SimBackend(robot, popts, host_period=params.host_period, seed=cfg.seed, injections=injections)
-        plant_meta = {**popts.to_dict(), "friction": backend.plant.friction.name,
-                      "force_sensor": backend.plant.force_sensor, "seed": cfg.seed}
-    else:
-        import dataclasses
-
-        from msk.deploy.target import CanOptions, can_backend, default_can_log
-
-        copts = cfg.can or CanOptions()
-        if copts.can_log is None:
-            copts = dataclasses.replace(copts, can_log=default_can_log(output))
-        backend = can_backend(robot, copts, popts, params.host_period, cfg.seed, injections)
-        em = backend.link.emulator
-        plant_meta = {"interface": copts.interface, "channel": copts.channel, "emulated": em is not None,
-                      "realtime": copts.realtime, "seed": cfg.seed}
-        if em is not None:
-            plant_meta.update({**popts.to_dict(), "friction": em.plant.friction.name,
-                               "force_sensor": em.plant.force_sensor})
-    meta = {"msk.plant": plant_meta, "msk.kinematics": kin_source, "msk.gains": gains_source,
+    built = make_backend(robot, cfg.target, popts, params.host_period, cfg.seed, injections, cfg.can, output)
+    meta = {"msk.plant": built.metadata, "msk.kinematics": kin_source, "msk.gains": gains_source,
             "msk.control": str(params.path) if params.path else "", "msk.overrides": list(cfg.overrides),
             "msk.observer": observer is not None, "msk.injections": list(cfg.injections),
-            "msk.can_log": getattr(backend, "can_log", None) or ""}
-    return {"robot": robot, "params": params, "trajectory": traj, "controller": controller, "backend": backend,
-            "observer": observer, "output": output, "metadata": meta}
+            "msk.can_log": built.backend.can_log or ""}
+    return PreparedRun(robot, params, traj, controller, built.backend, observer, output, meta)
 
 
 def execute_run(cfg: RunConfig, progress: Callable[[float, float], None] | None = None) -> RunResult:
     """Prepare and run (the library side of ``msk run``)."""
-    parts = prepare_run(cfg)
+    run = prepare_run(cfg)
     try:
-        return run_controller(parts["robot"], parts["controller"], parts["backend"], parts["trajectory"],
-                              parts["output"], cfg.target, parts["observer"], Guard(max_error=cfg.max_error),
-                              parts["metadata"], progress)
+        return run_controller(run.robot, run.controller, run.backend, run.trajectory, run.output, cfg.target,
+                              run.observer, Guard(max_error=cfg.max_error), run.metadata, progress)
     finally:
-        parts["backend"].shutdown()  # already done when the run started; safe twice
+        run.backend.shutdown()  # already done when the run started; safe twice

@@ -12,18 +12,25 @@ controller never knows which one it talks to:
             meas = be.step()                  # advance one high-level period, read the sensors
 
 The base class owns the shared rules: lifetime (a context manager; :meth:`shutdown` is safe twice and
-leaves the motors off) and argument checks.  A backend implements the underscore methods.
+leaves the motors off), argument checks, the fault drills (:meth:`inject`: one
+:class:`~msk.backend.faults.InjectionSchedule`, fired at the start of the period it falls in; a backend
+implements only the effect of each kind) and the record of the fault that ended the job (:attr:`fault`).
+What the caller may ask besides: :attr:`can_log` (the CAN log written, None without a bus) and
+:meth:`summary` (the bus figures, None without a bus).  A backend implements the underscore methods.
 """
 
 from __future__ import annotations
 
 import warnings
 from abc import ABC, abstractmethod
+from collections.abc import Iterable
 from dataclasses import dataclass, field
+from typing import Any, ClassVar
 
 import numpy as np
 
-from msk.core.errors import InputError
+from msk.backend.faults import Fault, Injection, InjectionSchedule, validate_injection
+from msk.core.errors import FaultError, InputError
 from msk.ecu import low_level as ll
 from msk.model.robot import Robot
 
@@ -51,8 +58,30 @@ class Measurement:
     extra: dict[str, np.ndarray] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class BusSummary:
+    """Bus figures of a run on a CAN bus: the CAN log and its frame count, the protocol's counters
+    (garbage frames ignored, values saturated; msk.deploy.protocol.Counters), the garbage the emulated ECUs
+    ignored (None on a robot), and how many muscles acknowledged the final MuscleOff."""
+
+    can_log: str | None
+    frames: int | None
+    counters: dict[str, int]
+    ecu_garbage: int | None
+    off_acknowledged: int
+
+    def to_dict(self) -> dict[str, Any]:
+        c: dict[str, Any] = dict(self.counters)
+        if self.ecu_garbage is not None:
+            c["ecu_garbage"] = self.ecu_garbage
+        return {"can_log": self.can_log, "frames": self.frames, **c, "off_acknowledged": self.off_acknowledged}
+
+
 class Backend(ABC):
     """A robot (simulated or real) seen from the host: ECUs with their low-level laws, and sensors."""
+
+    #: what :func:`msk.backend.faults.validate_injection` checks injections against: ``sim`` or ``can``
+    target: ClassVar[str] = "sim"
 
     def __init__(self, robot: Robot, host_period: float, ecu_period: float) -> None:
         if not host_period > 0 or not ecu_period > 0:
@@ -68,12 +97,19 @@ class Backend(ABC):
         self.m = len(robot.muscles)
         self._open = True
         self._started = False
+        self._schedule = InjectionSchedule()
+        self._fault: Fault | None = None
+        self._can_log: str | None = None
 
     # ---- public API (shared rules) ---------------------------------------------------------------------
     def start(self, alpha0: np.ndarray | None = None, forces: float | np.ndarray = 0.0) -> Measurement:
         """Initialise every ECU and switch it on (Fig. B.1); returns the first measurement."""
         self._check_open()
-        meas = self._start(alpha0, forces)
+        try:
+            meas = self._start(alpha0, forces)
+        except FaultError as e:
+            self._fault = Fault.from_error(e)
+            raise
         self._started = True
         return meas
 
@@ -95,12 +131,54 @@ class Backend(ABC):
             sp = full
         if sp.shape != (self.m, ll.S):
             raise InputError(f"setpoints must have shape ({self.m}, {ll.S}), got {sp.shape}")
-        self._command(sp)
+        try:
+            self._command(sp)
+        except FaultError as e:
+            self._fault = Fault.from_error(e)
+            raise
 
     def step(self) -> Measurement:
-        """Advance one high-level period and return the sensors' readings at its end."""
+        """Advance one high-level period and return the sensors' readings at its end.  The injections due
+        in this period (``t < t_start + host_period``) take effect first, in time order."""
         self._check_open()
-        return self._step()
+        for inj in self._schedule.due(self._time() + self.host_period):
+            self._apply_injection(inj)
+        try:
+            return self._step()
+        except FaultError as e:
+            self._fault = Fault.from_error(e)
+            raise
+
+    def inject(self, injection: Injection | Iterable[Injection]) -> None:
+        """Schedule fault drills (``--inject``): each takes effect at the start of the high-level period its
+        time ``t`` [s] of robot time falls in, once.  InputError (exit 2) for one that names no node or
+        muscle of the robot or that this backend cannot stage."""
+        self._check_open()
+        items = [injection] if isinstance(injection, Injection) else list(injection)
+        for inj in items:
+            validate_injection(self.robot, inj, target=self.target)
+            self._check_injection(inj)
+        for inj in items:
+            self._schedule.add(inj)
+
+    @property
+    def pending_injections(self) -> tuple[Injection, ...]:
+        """The injections that have not fired yet, in time order."""
+        return self._schedule.pending
+
+    @property
+    def fault(self) -> Fault | None:
+        """The fault that ended the job (times in robot time [s]), None while there was none."""
+        return self._fault
+
+    @property
+    def can_log(self) -> str | None:
+        """The CAN log this backend writes (None: no bus, or not logged)."""
+        return self._can_log
+
+    def summary(self) -> BusSummary | None:
+        """Bus figures for the run summary (None: no bus)."""
+        return None
 
     def shutdown(self) -> None:
         """Motors off and the connection closed.  Safe to call twice."""
@@ -131,6 +209,38 @@ class Backend(ABC):
     def _check_open(self) -> None:
         if not self._open:
             raise InputError(f"{type(self).__name__} is shut down")
+
+    def _apply_injection(self, inj: Injection) -> None:
+        """The effect of one injection (design.md "Fault drills"), by kind."""
+        if inj.kind == "heartbeat-loss":
+            self._stop_heartbeat(inj.t)
+        elif inj.kind == "ecu-silent":
+            self._silence_node(int(inj.arg or 0), inj.t)
+        elif inj.kind == "sensor-nan":
+            self._nan_sensor(self.robot.muscle_names.index(inj.arg or ""), inj.t)
+        elif inj.kind == "bus-garbage":
+            self._bus_garbage(inj.t)
+
+    def _check_injection(self, inj: Injection) -> None:
+        """Refuse (InputError) an injection this backend cannot stage (beyond validate_injection)."""
+        return None
+
+    # ---- fault drills: the effect of each kind ---------------------------------------------------------
+    @abstractmethod
+    def _stop_heartbeat(self, t: float) -> None:
+        """heartbeat-loss: the host stops broadcasting its HeartBeat from robot time ``t`` [s]."""
+
+    @abstractmethod
+    def _silence_node(self, node: int, t: float) -> None:
+        """ecu-silent: the ECU ``node`` stops answering at ``t`` [s]."""
+
+    @abstractmethod
+    def _nan_sensor(self, muscle: int, t: float) -> None:
+        """sensor-nan: muscle index ``muscle``'s force sensor reads NaN from ``t`` [s]."""
+
+    @abstractmethod
+    def _bus_garbage(self, t: float) -> None:
+        """bus-garbage: malformed frames on the bus from ``t`` [s]."""
 
     # ---- to implement ---------------------------------------------------------------------------------
     @abstractmethod

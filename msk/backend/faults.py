@@ -11,9 +11,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import bisect
+from collections.abc import Iterable
+from dataclasses import dataclass, replace
+from typing import Any
 
-from msk.core.errors import InputError
+from msk.core.errors import FaultError, InputError
 from msk.model.robot import Robot
 
 INJECTION_KINDS = ("heartbeat-loss", "ecu-silent", "sensor-nan", "bus-garbage")
@@ -59,3 +62,72 @@ def validate_injection(robot: Robot, inj: Injection, target: str) -> None:
     if inj.kind == "bus-garbage" and target != "can":
         raise InputError("--inject bus-garbage: the simulator has no bus; use --target can "
                          "(e.g. --target can --interface virtual --emulate-ecus)")
+
+
+@dataclass(frozen=True)
+class Fault:
+    """What ended a job as a fault (the ``fault`` of the run summary, design.md): ``kind`` (an injection
+    kind, ``bound-exceeded``, ``nonfinite-command``, ...), ``source`` (the ECU node, ``guard``, ...),
+    ``t_detected`` and ``t_motors_off`` [s] and the one-line ``message``.
+
+    Built one way, :meth:`from_error`, from the :class:`~msk.core.errors.FaultError` that ended the job.
+    """
+
+    kind: str
+    source: str | None
+    t_detected: float | None
+    t_motors_off: float | None
+    message: str
+
+    @staticmethod
+    def from_error(e: FaultError) -> Fault:
+        """The record of the fault ``e`` (its times as raised: robot time [s])."""
+        return Fault(e.kind, e.source, e.t, e.t_motors_off, e.message)
+
+    def since(self, t0: float) -> Fault:
+        """The same fault with its times counted from ``t0`` [s] (the start of the run)."""
+        def shift(t: float | None) -> float | None:
+            return None if t is None else float(t) - t0
+
+        return replace(self, t_detected=shift(self.t_detected), t_motors_off=shift(self.t_motors_off))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, "source": self.source, "t_detected": self.t_detected,
+                "t_motors_off": self.t_motors_off, "message": self.message}
+
+
+#: injection times within this of a period boundary [s] count as on it (float rounding of the clocks)
+BOUNDARY = 1e-9
+
+
+class InjectionSchedule:
+    """The injections still to fire, in time order (stable for equal times): :meth:`due` pops, once each,
+    those due before a robot time.  The one scheduler of both backends (:class:`msk.backend.backend.Backend`
+    feeds its :meth:`~msk.backend.backend.Backend.inject` effects from it)."""
+
+    def __init__(self, injections: Iterable[Injection] = ()) -> None:
+        self._pending: list[Injection] = []
+        for inj in injections:
+            self.add(inj)
+
+    def add(self, inj: Injection) -> None:
+        """Schedule ``inj`` after every pending injection at or before its time."""
+        bisect.insort_right(self._pending, inj, key=lambda i: i.t)
+
+    def due(self, t1: float) -> list[Injection]:
+        """Remove and return, in time order, the injections with ``t < t1`` [s], the end of the period about
+        to run.  An injection on a period boundary belongs to the period that starts there, however the
+        backend's clock rounds it (within :data:`BOUNDARY` s): the simulator's clock counts ECU ticks, the CAN
+        host's adds up host periods, and both must fire ``heartbeat-loss@0.5`` in the same period."""
+        n = bisect.bisect_left(self._pending, t1 - BOUNDARY, key=lambda i: i.t)
+        if n == 0:
+            return []
+        out, self._pending = self._pending[:n], self._pending[n:]
+        return out
+
+    @property
+    def pending(self) -> tuple[Injection, ...]:
+        return tuple(self._pending)
+
+    def __len__(self) -> int:
+        return len(self._pending)

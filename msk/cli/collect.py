@@ -57,60 +57,17 @@ def command(
     Example: msk collect --robot anthrob --target can --interface virtual --emulate-ecus --duration 60 -o s.parquet
     Example: msk collect --robot anthrob --target can --interface socketcan --channel can0 --duration 600 -o s.parquet
     """
-    import numpy as np
-
-    from msk.app.collect import DEFAULT_HAND_SPEED, collect_gains, collect_settings, in_band_problem, record_session
+    from msk.app.collect import CollectConfig, execute_collect, in_band_problem, prepare_collect
     from msk.cli.common import warn
-    from msk.core.errors import InputError
-    from msk.model.robot import load_robot
-    from msk.model.workspace import Workspace
 
-    r = load_robot(robot)
-    copts = can_options(target, interface, channel, bitrate, emulate_ecus, realtime, can_log)
-    if output.exists() and output.is_dir():
-        raise InputError(f"-o {output}: is a directory")
-    from msk.control.gains import load_gains
-
-    g, notes = collect_gains(r, None if gains is None else load_gains(gains, r))
-    for note in notes:
+    cfg = CollectConfig(output=str(output), robot=robot, target=target,
+                        can=can_options(target, interface, channel, bitrate, emulate_ecus, realtime, can_log),
+                        duration=duration, rate=rate, force=force, force_band=force_band, seed=seed,
+                        gains=str(gains) if gains is not None else None, friction=friction, speed=speed)
+    prep = prepare_collect(cfg)
+    for note in prep.notes:
         if not json_out:
             warn(note)
-    from msk.sim.hand import WorkspaceHand
-    from msk.sim.plant import PlantOptions
-
-    if speed is None:
-        speed = collect_settings(r).get("hand_speed", DEFAULT_HAND_SPEED)
-    if not speed > 0:
-        raise InputError(f"--speed must be positive, got {speed}")
-    if copts is None:
-        from msk.sim.backend import SimBackend
-
-        backend = SimBackend(r, PlantOptions(friction=friction), seed=seed)
-        plant = backend.plant
-    else:
-        import dataclasses
-
-        from msk.deploy.target import can_backend, default_can_log
-
-        if copts.can_log is None:
-            copts = dataclasses.replace(copts, can_log=default_can_log(output))
-        backend = can_backend(r, copts, PlantOptions(friction=friction), seed=seed)
-        em = backend.link.emulator
-        plant = em.plant if em is not None else None
-    drive = None
-    if plant is not None:  # simulated: a hand moves the limb (on a robot, you do)
-        hand = WorkspaceHand(r, Workspace(r), np.random.default_rng([seed, 3]), speed=speed)
-        calls = [0]
-
-        def drive(t: float, meas) -> None:  # type: ignore[no-untyped-def]
-            calls[0] += 1
-            if calls[0] % 2 == 1:  # a person's hand: its target moves at 100 Hz (3 mrad steps at 0.3 rad/s)
-                a, v = hand.target(t)
-                plant.set_hand(a, v, hand.stiffness, hand.damping)
-                plant.tau_ext[:] = r.skeleton.gravity(plant.state.alpha)  # the person also carries the limb
-            if calls[0] % 10 == 0:  # 20 Hz is plenty to steer the hand towards unvisited cells
-                hand.note_visit(meas.alpha)
-
     enabled = show_progress(json_out)
     fields = "{task.fields[rows]} samples  cov {task.fields[cov]}  in band {task.fields[band]}"
     with progress_bar(enabled, "collect", duration, fields) as bar:
@@ -121,14 +78,8 @@ def command(
                 bar.update(completed=s.duration, rows=s.rows, cov=f"{100 * s.coverage:.1f}%",
                            band=f"{100 * s.in_band:.1f}%")
 
-        meta = {"msk.seed": str(seed)}
-        if plant is not None:
-            meta["msk.friction"] = plant.friction.name
-        summary = record_session(backend, output, duration, rate, force, target, gains=g, driver=drive,
-                                 force_band=force_band, progress=on_progress, metadata=meta)
+        summary = execute_collect(prep, on_progress)
     d = summary.to_dict()
-    d.update(robot=r.name, target=target, seed=seed, can_log=getattr(backend, "can_log", None), notes=notes,
-             too_poor=in_band_problem(summary))
     if json_out:
         print_json(d)
     else:

@@ -58,8 +58,11 @@ class FaultError(MskError):
 
     exit_code = 1
 
-    def __init__(self, kind: str, message: str, t: float | None = None, source: str | None = None) -> None:
+    def __init__(self, kind: str, message: str, t: float | None = None, source: str | None = None,
+                 t_motors_off: float | None = None) -> None:
         self.kind = kind
         self.t = t
         self.source = source
+        #: robot time [s] by which every motor was off (default: ``t``, when the fault was detected)
+        self.t_motors_off = t if t_motors_off is None else t_motors_off
         super().__init__(message)

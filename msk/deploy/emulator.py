@@ -26,7 +26,6 @@ import time
 import can
 import numpy as np
 
-from msk.backend.faults import Injection, validate_injection
 from msk.deploy import protocol as pr
 from msk.ecu import low_level as ll
 from msk.ecu.state import STATE_CODES, EcuState
@@ -42,7 +41,7 @@ class EmulatedEcus:
     """The robot's ECUs and joint-sensor node on ``bus`` (see module docstring)."""
 
     def __init__(self, robot: Robot, bus: can.BusABC, options: PlantOptions | None = None, seed: int = 0,
-                 host_period: float = 5e-3, injections: list[Injection] | tuple[Injection, ...] = ()) -> None:
+                 host_period: float = 5e-3) -> None:
         self.robot = robot
         self.bus = bus
         self.rig = SimRig(robot, options, seed)
@@ -60,9 +59,6 @@ class EmulatedEcus:
         self._period = 0
         self._volt_mean = np.zeros(self.m)
         self._saturated = np.zeros(self.m, dtype=bool)
-        for inj in injections:
-            validate_injection(robot, inj, target="can")
-        self._pending = sorted((i for i in injections if i.kind in ("ecu-silent", "sensor-nan")), key=lambda i: i.t)
         #: ECU nodes that are dead (unpowered, or silent after an ecu-silent drill): they ignore the bus
         self.dead_nodes: set[int] = set()
         self.foreign = 0          # frames for addresses that are not this robot's muscles
@@ -177,18 +173,21 @@ class EmulatedEcus:
         self.plant.setpoint[i] = 0.0
         self._ctype[i] = pr.control_type(mode, p[1:])
 
+    # ---- fault drills (scheduled by the host's backend, msk.backend.faults.InjectionSchedule) ------------
+    def silence_node(self, node: int, t: float) -> None:
+        """ecu-silent: ECU ``node`` fails at robot time ``t`` [s] (Error, motors off) and ignores the bus."""
+        with self._lock:
+            self.dead_nodes.add(node)
+            for f, mu in zip(self.fsm, self.robot.muscles, strict=True):
+                if mu.ecu_node == node:
+                    f.hardware_failure(t, "ECU stopped answering (injected)")
+
+    def nan_sensor(self, muscle: int) -> None:
+        """sensor-nan: muscle index ``muscle``'s force sensor reads NaN from now on."""
+        with self._lock:
+            self.rig.nan_muscles.add(muscle)
+
     # ---- time -------------------------------------------------------------------------------------------
-    def _inject(self, t1: float) -> None:
-        while self._pending and self._pending[0].t < t1:
-            inj = self._pending.pop(0)
-            if inj.kind == "ecu-silent":
-                node = int(inj.arg or 0)
-                self.dead_nodes.add(node)
-                for f, mu in zip(self.fsm, self.robot.muscles, strict=True):
-                    if mu.ecu_node == node:
-                        f.hardware_failure(inj.t, "ECU stopped answering (injected)")
-            elif inj.kind == "sensor-nan":
-                self.rig.nan_muscles.add(self.robot.muscle_names.index(inj.arg or ""))
 
     def advance_to(self, t_end: float) -> None:
         """Handle the frames on the bus, then run the plant high-level period by period up to robot time
@@ -200,7 +199,6 @@ class EmulatedEcus:
 
     def _period_step(self) -> None:
         t0 = self.rig.t
-        self._inject(t0 + self.host_period)
         for f in self.fsm:
             f.tick(t0)
         self.rig.sync_motors()

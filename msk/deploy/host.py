@@ -30,8 +30,8 @@ from typing import Any
 import can
 import numpy as np
 
-from msk.backend.backend import Backend, Measurement
-from msk.backend.faults import Injection, validate_injection
+from msk.backend.backend import Backend, BusSummary, Measurement
+from msk.backend.faults import Injection
 from msk.core.errors import FaultError, InputError
 from msk.deploy import protocol as pr
 from msk.deploy.bus import BusError, BusRecorder, GarbageSource
@@ -108,6 +108,8 @@ class EmulatorLink(Link):
 class CanBackend(Backend):
     """The host's CAN driver (see module docstring)."""
 
+    target = "can"
+
     def __init__(self, robot: Robot, bus: can.BusABC, link: Link | None = None, host_period: float = 5e-3,
                  ecu_period: float = 1e-3, injections: list[Injection] | tuple[Injection, ...] = (),
                  can_log: str | Path | None = None, reply_timeout: float = 0.1,
@@ -120,13 +122,6 @@ class CanBackend(Backend):
         self._index = {a: i for i, a in enumerate(self.addresses)}
         self.joints = robot.skeleton.joints
         self.reply_timeout = float(reply_timeout)
-        for inj in injections:
-            validate_injection(robot, inj, target="can")
-            if inj.kind in ("ecu-silent", "sensor-nan") and self.link.emulator is None:
-                raise InputError(f"--inject {inj.kind}: staged by the emulated ECUs (--emulate-ecus); on a robot, "
-                                 "unplug the ECU or the sensor instead")
-        self._pending = sorted((i for i in injections if i.kind in ("heartbeat-loss", "bus-garbage")),
-                               key=lambda i: i.t)
         self._garbage = garbage
         self._garbage_until = -np.inf
         m, sk = self.m, robot.skeleton
@@ -149,9 +144,9 @@ class CanBackend(Backend):
         self._heartbeat = True
         self._hb_counter = 0
         self.t_last_heartbeat: float | None = None
-        self.fault: dict[str, object] | None = None
         self.off_acknowledged: list[str] = []
-        self.can_log = str(can_log) if can_log else None
+        self.inject(injections)  # refused (exit 2) before the CAN log is opened
+        self._can_log = str(can_log) if can_log else None
         self._wall0 = time.perf_counter()
         self.recorder = BusRecorder(can_log, time.time()) if can_log else None
 
@@ -304,7 +299,7 @@ class CanBackend(Backend):
     def _command(self, setpoint: np.ndarray) -> None:
         if not np.all(np.isfinite(setpoint)):
             bad = [self.robot.muscles[i].name for i in np.nonzero(~np.all(np.isfinite(setpoint), axis=1))[0]]
-            self._fault("nonfinite-command", "host", f"a non-finite command for {', '.join(bad)} was not sent")
+            self._raise_fault("nonfinite-command", "host", f"a non-finite command for {', '.join(bad)} was not sent")
         self._seq += 1
         for i, a in enumerate(self.addresses):
             if self._ctype[i]:
@@ -313,18 +308,30 @@ class CanBackend(Backend):
     def _time(self) -> float:
         return self._t
 
-    def _apply_injections(self, t1: float) -> None:
-        while self._pending and self._pending[0].t < t1:
-            inj = self._pending.pop(0)
-            if inj.kind == "heartbeat-loss":
-                self._heartbeat = False
-            elif inj.kind == "bus-garbage" and self._garbage is not None:
-                self._garbage_until = inj.t + GARBAGE_DURATION
+    # ---- fault drills ---------------------------------------------------------------------------------------
+    def _check_injection(self, inj: Injection) -> None:
+        if inj.kind in ("ecu-silent", "sensor-nan") and self.link.emulator is None:
+            raise InputError(f"--inject {inj.kind}: staged by the emulated ECUs (--emulate-ecus); on a robot, "
+                             "unplug the ECU or the sensor instead")
+        if inj.kind == "bus-garbage" and self._garbage is None:
+            raise InputError("--inject bus-garbage: needs a bus handle of its own for the garbage "
+                             "(give the injection to msk.deploy.target.can_backend)")
+
+    def _stop_heartbeat(self, t: float) -> None:
+        self._heartbeat = False
+
+    def _silence_node(self, node: int, t: float) -> None:
+        self.link.emulator.silence_node(node, t)
+
+    def _nan_sensor(self, muscle: int, t: float) -> None:
+        self.link.emulator.nan_sensor(muscle)
+
+    def _bus_garbage(self, t: float) -> None:
+        self._garbage_until = t + GARBAGE_DURATION
 
     def _step(self) -> Measurement:
         t0 = self._t
         t1 = t0 + self.host_period
-        self._apply_injections(t1)
         if self._heartbeat:
             self._heartbeat_frame()
         if self._garbage is not None and t0 < self._garbage_until:
@@ -348,23 +355,22 @@ class CanBackend(Backend):
                 kind, why = "heartbeat-loss", "after the host's heartbeat stopped"
             else:
                 kind, why = "ecu-silent", "the ECU went silent"
-            self._fault(kind, f"node {self.robot.muscles[i].ecu_node}",
+            self._raise_fault(kind, f"node {self.robot.muscles[i].ecu_node}",
                         f"{self._who(i)} sent no sensor frame for {MISSED_PERIODS} periods ({why})",
                         motors_off=(self.t_last_heartbeat + HEARTBEAT_TIMEOUT + self.host_period
                                     if kind == "heartbeat-loss" and self.t_last_heartbeat is not None else None))
         bad = np.nonzero(~np.isfinite(self.force) | ~np.isfinite(self.theta))[0]
         if bad.size:
             i = int(bad[0])
-            self._fault("sensor-nan", f"node {self.robot.muscles[i].ecu_node}",
+            self._raise_fault("sensor-nan", f"node {self.robot.muscles[i].ecu_node}",
                         f"{self._who(i)} reports an invalid sensor value")
         return self._measurement()
 
-    def _fault(self, kind: str, source: str, what: str, motors_off: float | None = None) -> None:
+    def _raise_fault(self, kind: str, source: str, what: str, motors_off: float | None = None) -> None:
         t = self._t
         self._switch_off_all()
-        self.fault = {"kind": kind, "source": source, "t_detected": t,
-                      "t_motors_off": min(t, motors_off) if motors_off is not None else t}
-        raise FaultError(kind, f"fault at t = {t:.3f} s: {what}; motors off", t=t, source=source)
+        raise FaultError(kind, f"fault at t = {t:.3f} s: {what}; motors off", t=t, source=source,
+                         t_motors_off=min(t, motors_off) if motors_off is not None else t)
 
     def _measurement(self) -> Measurement:
         fresh = self.joint_fresh.copy()
@@ -387,11 +393,8 @@ class CanBackend(Backend):
             self.link.close()
             self.bus.shutdown()
 
-    def summary(self) -> dict[str, Any]:
+    def summary(self) -> BusSummary:
         """Bus figures for the run summary: frames logged, garbage ignored, saturated values."""
-        c = self.counters.to_dict()
         em = self.link.emulator
-        if em is not None:
-            c["ecu_garbage"] = em.counters.garbage
-        return {"can_log": self.can_log, "frames": self.recorder.frames if self.recorder else None, **c,
-                "off_acknowledged": len(self.off_acknowledged)}
+        return BusSummary(self.can_log, self.recorder.frames if self.recorder else None, self.counters.to_dict(),
+                          em.counters.garbage if em is not None else None, len(self.off_acknowledged))

@@ -56,7 +56,7 @@ def can_backend(robot: Robot, opts: CanOptions, plant: PlantOptions | None = Non
         if opts.emulate_ecus:
             ebus = open_bus(opts.interface, opts.channel, opts.bitrate)
             opened.append(ebus)
-            link = EmulatorLink(EmulatedEcus(robot, ebus, plant, seed, host_period, injections), opts.realtime)
+            link = EmulatorLink(EmulatedEcus(robot, ebus, plant, seed, host_period), opts.realtime)
         garbage = None
         if any(i.kind == "bus-garbage" for i in injections):
             gbus = open_bus(opts.interface, opts.channel, opts.bitrate)

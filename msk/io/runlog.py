@@ -21,13 +21,18 @@ the plant options), ``msk.joints`` (JSON list of {name, kind, nv}), ``msk.muscle
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+from numpy.typing import NDArray
+
 from msk.core.errors import DataFileError
-from msk.io.parquet import read_metadata
-from msk.io.session import q_columns
+from msk.io.parquet import ParquetLog, read_metadata
+from msk.io.session import alpha_to_columns, q_columns
 from msk.model.robot import Robot
 
 SCHEMA = "run/1"
@@ -56,6 +61,98 @@ def run_columns(robot: Robot) -> list[str]:
 
 def joints_metadata(robot: Robot) -> list[dict[str, Any]]:
     return [{"name": j.name, "kind": j.kind, "nv": j.nv} for j in robot.skeleton.joints]
+
+
+@dataclass
+class RunRow:
+    """One row of a run/1 log (one high-level period): the state at the period's start, the reference and
+    the command.  ``alpha``/``alpha_ref`` in Pinocchio order (the writer turns them into the ``q.*``
+    columns), velocities (nv) [rad/s], ``dq`` (nv) the Eq. 5.23 components [rad], per muscle ``force``,
+    ``force_ref``, ``force_load`` [N], ``theta`` [rad], ``voltage`` [V]; ``qp_fallback`` and ``overrun``
+    0/1, ``step_latency`` [s]."""
+
+    t: float
+    rep: float
+    alpha: NDArray[np.float64]
+    alpha_ref: NDArray[np.float64]
+    v: NDArray[np.float64]
+    v_ref: NDArray[np.float64]
+    dq: NDArray[np.float64]
+    force: NDArray[np.float64]
+    force_ref: NDArray[np.float64]
+    force_load: NDArray[np.float64]
+    theta: NDArray[np.float64]
+    voltage: NDArray[np.float64]
+    qp_fallback: float
+    step_latency: float
+    overrun: float
+
+
+def run_row_columns(robot: Robot) -> dict[str, list[str]]:
+    """The run/1 columns each :class:`RunRow` field fills, by field name."""
+    mn = robot.muscle_names
+    return {"t": ["t"], "rep": ["rep"], "alpha": q_columns(robot, "q"), "alpha_ref": q_columns(robot, "q_ref"),
+            "v": v_columns(robot, "v"), "v_ref": v_columns(robot, "v_ref"),
+            "dq": [f"dq.{k}" for k in range(robot.skeleton.nv)],
+            "force": [f"force.{m}" for m in mn], "force_ref": [f"force_ref.{m}" for m in mn],
+            "force_load": [f"force_load.{m}" for m in mn], "theta": [f"theta.{m}" for m in mn],
+            "voltage": [f"voltage.{m}" for m in mn], "qp_fallback": ["qp_fallback"],
+            "step_latency": ["step_latency"], "overrun": ["overrun"]}
+
+
+_ROW_FIELDS = tuple(f.name for f in fields(RunRow))
+_ALPHA_FIELDS = ("alpha", "alpha_ref")
+
+
+class RunWriter(ParquetLog):
+    """Writes a run/1 log row by row, in row groups (interrupt-safe, see :class:`ParquetLog`).  A row is a
+    :class:`RunRow` (or a mapping of its field names); each field lands in the columns of its name
+    (:func:`run_row_columns`), checked against :func:`run_columns` when the writer is made."""
+
+    def __init__(self, path: str | Path, robot: Robot, controller: str, target: str, host_period: float,
+                 ecu_period: float, trajectory: str = "", extra_metadata: dict[str, Any] | None = None,
+                 rows_per_group: int = 1000) -> None:
+        meta: dict[str, Any] = {
+            "msk.schema": SCHEMA, "msk.robot": robot.name, "msk.controller": controller, "msk.target": target,
+            "msk.joints": joints_metadata(robot), "msk.muscles": robot.muscle_names,
+            "msk.host_period": str(host_period), "msk.ecu_period": str(ecu_period), "msk.trajectory": trajectory,
+            "msk.created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        }
+        meta.update(extra_metadata or {})
+        self.robot = robot
+        cols = run_columns(robot)
+        super().__init__(path, cols, meta, rows_per_group)
+        index = {c: i for i, c in enumerate(cols)}
+        by_field = run_row_columns(robot)
+        named = [c for f in _ROW_FIELDS for c in by_field[f]]
+        if sorted(named) != sorted(cols):
+            raise ValueError(f"RunRow fields fill {sorted(set(named) ^ set(cols))} not as run_columns")
+        self._where: list[tuple[str, slice, int]] = []
+        for f in _ROW_FIELDS:
+            ix = [index[c] for c in by_field[f]]
+            start = ix[0] if ix else 0
+            if ix != list(range(start, start + len(ix))):
+                raise ValueError(f"the columns of RunRow.{f} are not adjacent in run_columns")
+            self._where.append((f, slice(start, start + len(ix)), len(ix)))
+        self._row = np.empty(len(cols))
+
+    def write(self, row: RunRow | Mapping[str, Any]) -> None:
+        """Append one row; ValueError naming the field that is missing or of the wrong length."""
+        get = row.__getitem__ if isinstance(row, Mapping) else row.__getattribute__
+        r = self._row
+        for name, sl, n in self._where:
+            try:
+                val = get(name)
+            except (KeyError, AttributeError):
+                raise ValueError(f"run log row: missing {name!r}") from None
+            if name in _ALPHA_FIELDS:
+                val = alpha_to_columns(self.robot, val)
+            val = np.asarray(val, dtype=float)
+            if val.size != n:
+                raise ValueError(f"run log row: {name!r} has {val.size} values, the columns "
+                                 f"{', '.join(run_row_columns(self.robot)[name][:3])}... need {n}")
+            r[sl] = val.reshape(n)
+        self.append(r)
 
 
 @dataclass

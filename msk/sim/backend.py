@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 from msk.backend.backend import Backend, Measurement
-from msk.backend.faults import Injection, validate_injection
-from msk.core.errors import FaultError
+from msk.backend.faults import Injection
+from msk.core.errors import FaultError, InputError
 from msk.model.robot import Robot
 from msk.sim.plant import PlantOptions
 from msk.sim.rig import SimRig
@@ -30,13 +30,9 @@ class SimBackend(Backend):
         self.plant = self.rig.plant
         self.sensors = self.rig.sensors
         self.fsm = self.rig.fsm
-        self.injections = sorted(injections, key=lambda i: i.t)
-        for inj in self.injections:
-            validate_injection(robot, inj, target="sim")
-        self._pending = list(self.injections)
         self._heartbeat = True
         self._period = 0
-        self.fault: dict[str, object] | None = None
+        self.inject(injections)
 
     # ---- Backend implementation --------------------------------------------------------------------------
     def _start(self, alpha0: np.ndarray | None, forces: float | np.ndarray) -> Measurement:
@@ -68,23 +64,23 @@ class SimBackend(Backend):
         self.shutdown_motors()
         self.plant.voltage[:] = 0.0
 
-    def _apply_injections(self, t1: float) -> None:
-        """Fire, once each and in time order, the injections due before robot time ``t1`` [s]."""
-        while self._pending and self._pending[0].t < t1:
-            inj = self._pending.pop(0)
-            if inj.kind == "heartbeat-loss":
-                self._heartbeat = False
-            elif inj.kind == "ecu-silent":
-                node = int(inj.arg or 0)
-                for f, mu in zip(self.fsm, self.robot.muscles, strict=True):
-                    if mu.ecu_node == node:
-                        f.hardware_failure(inj.t, "ECU stopped answering (injected)")
-            elif inj.kind == "sensor-nan":
-                self.rig.nan_muscles.add(self.robot.muscle_names.index(inj.arg or ""))
+    # ---- fault drills ---------------------------------------------------------------------------------------
+    def _stop_heartbeat(self, t: float) -> None:
+        self._heartbeat = False
+
+    def _silence_node(self, node: int, t: float) -> None:
+        for f, mu in zip(self.fsm, self.robot.muscles, strict=True):
+            if mu.ecu_node == node:
+                f.hardware_failure(t, "ECU stopped answering (injected)")
+
+    def _nan_sensor(self, muscle: int, t: float) -> None:
+        self.rig.nan_muscles.add(muscle)
+
+    def _bus_garbage(self, t: float) -> None:  # pragma: no cover - refused by validate_injection
+        raise InputError("--inject bus-garbage: the simulator has no bus; use --target can")
 
     def _step(self) -> Measurement:
         t0 = self.rig.t
-        self._apply_injections(t0 + self.host_period)
         self._period += 1
         nan = self.rig.nan_muscles
         # the host broadcasts its heartbeat every period; the ECUs' 200 ms timeout is checked every 10 ms
@@ -119,10 +115,9 @@ class SimBackend(Backend):
         else:
             kind = "ecu-silent"
         self.shutdown_motors()
-        self.fault = {"kind": kind, "source": f"ECU node {mu.ecu_node} ({mu.name}): {reason}",
-                      "t_detected": t, "t_motors_off": f.t_error if f.t_error is not None else t}
         raise FaultError(kind, f"fault at t = {t:.3f} s: ECU node {mu.ecu_node} ({mu.name}) stopped replying "
-                               f"({reason}); motors off", t=t, source=f"node {mu.ecu_node}")
+                               f"({reason}); motors off", t=t, source=f"ECU node {mu.ecu_node} ({mu.name}): {reason}",
+                         t_motors_off=f.t_error if f.t_error is not None else t)
 
     def shutdown_motors(self) -> None:
         for f in self.fsm:

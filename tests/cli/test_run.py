@@ -5,8 +5,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+import pandas as pd
 import pyarrow.parquet as pq
 import pytest
+from scipy.spatial.transform import Rotation
 
 MSK = [sys.executable, "-m", "msk.cli"]
 SHORT = str(Path(__file__).parents[1] / "data" / "sphere5_short.toml")
@@ -26,13 +29,32 @@ def test_run_summary_equals_report(tmp_path):
         assert key in summary
     assert summary["exit_reason"] == "completed" and summary["fault"] is None and summary["can_log"] is None
     assert set(summary["step_latency"]) >= {"p50", "p99", "max"}
+    md = pq.read_metadata(log).metadata
+    assert md[b"msk.schema"] == b"run/1"
+    # the summary's figures, recomputed from the log's q / q_ref / v / v_ref columns without msk: sphere5 is one
+    # spherical joint, where ||dq|| of Eq. 5.23 (Eq. 5.19, a hemisphere representative) is sin(angle / 2)
+    # of the geodesic angle between the measured and the reference rotation
+    frame = pq.read_table(log).to_pandas()
+    xyzw = [f"q.ball.{c}" for c in "xyzw"]
+    ref_xyzw = [f"q_ref.ball.{c}" for c in "xyzw"]
+    angle = (Rotation.from_quat(frame[ref_xyzw].to_numpy()).inv() * Rotation.from_quat(frame[xyzw].to_numpy())
+             ).magnitude()
+    dv = np.linalg.norm(frame[[f"v_ref.ball.{c}" for c in "xyz"]].to_numpy()
+                        - frame[[f"v.ball.{c}" for c in "xyz"]].to_numpy(), axis=1)
+    indep = pd.DataFrame({"rep": frame["rep"], "dq": np.sin(angle / 2), "dv": dv, "angle": angle}) \
+        .groupby("rep").agg(["mean", "max"])
+    assert [m["rep"] for m in summary["metrics"]] == [int(r) for r in indep.index] == [0]
+    for m, (_, row) in zip(summary["metrics"], indep.iterrows(), strict=True):
+        for key in ("dq", "dv", "angle"):
+            assert m[f"{key}_mean"] == pytest.approx(row[(key, "mean")], rel=1e-9, abs=1e-12), key
+            assert m[f"{key}_max"] == pytest.approx(row[(key, "max")], rel=1e-9, abs=1e-12), key
+    assert summary["metrics"][0]["dq_mean"] > 0
+    # and msk report reads the same figures from the log
     rep = _run("report", str(log), "--json")
     assert rep.returncode == 0, rep.stderr
     (run,) = json.loads(rep.stdout)["runs"]
     assert run["metrics"] == summary["metrics"]
     assert run["controller"] == "dsc" and run["robot"] == "sphere5"
-    md = pq.read_metadata(log).metadata
-    assert md[b"msk.schema"] == b"run/1"
 
 
 def test_injected_heartbeat_loss_is_a_fault_with_the_log_kept(tmp_path):

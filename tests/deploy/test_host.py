@@ -30,16 +30,16 @@ def _run(tmp_path: Path, injections=(), target="can", realtime=False, progress=N
     """dsc on sphere5 along the short trajectory; returns (result, backend)."""
     cfg = RunConfig(controller="dsc", robot="sphere5", jacobian="geometric", trajectory=SHORT, target="sim",
                     output=str(tmp_path / f"{name}.parquet"))
-    parts = prepare_run(cfg)
-    sim = parts["backend"]
+    run = prepare_run(cfg)
+    sim = run.backend
     backend = sim
     if target == "can":
         sim.shutdown()
-        backend = can_backend(parts["robot"], CanOptions(channel=_channel(), emulate_ecus=True, realtime=realtime,
-                                                          can_log=str(tmp_path / f"{name}.blf")),
-                              sim.options, parts["params"].host_period, 0, [Injection.parse(s) for s in injections])
-    res = run_controller(parts["robot"], parts["controller"], backend, parts["trajectory"], parts["output"],
-                         target, parts["observer"], Guard(), parts["metadata"], progress)
+        backend = can_backend(run.robot, CanOptions(channel=_channel(), emulate_ecus=True, realtime=realtime,
+                                                     can_log=str(tmp_path / f"{name}.blf")),
+                              sim.options, run.params.host_period, 0, [Injection.parse(s) for s in injections])
+    res = run_controller(run.robot, run.controller, backend, run.trajectory, run.output,
+                         target, run.observer, Guard(), run.metadata, progress)
     return res, backend
 
 

@@ -1,0 +1,67 @@
+"""The one place that chooses and builds a backend (``--target sim|can``), for ``msk run`` and ``msk collect``.
+
+    built = make_backend(robot, "can", PlantOptions(friction="high"), host_period=5e-3, seed=1,
+                         can=CanOptions(interface="virtual", emulate_ecus=True), output=Path("run.parquet"))
+    built.backend      # a Backend: SimBackend, or CanBackend (the CAN log next to ``output`` by default)
+    built.plant        # the simulated plant behind it (the simulator's or the emulated ECUs'), None on a robot
+    built.metadata     # the run log's msk.plant
+
+The app layer is the only one that knows both the simulator and the CAN driver.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from msk.backend.backend import Backend
+from msk.backend.faults import Injection
+from msk.core.errors import InputError
+from msk.deploy.target import CanOptions
+from msk.model.robot import Robot
+from msk.sim.plant import Plant, PlantOptions
+
+TARGETS = ("sim", "can")
+
+
+@dataclass
+class BuiltBackend:
+    """A backend with what only its builder knows: the simulated plant behind it (None on a robot) and the
+    description of the target for the logs' ``msk.plant``."""
+
+    backend: Backend
+    plant: Plant | None
+    metadata: dict[str, Any]
+
+
+def make_backend(robot: Robot, target: str, plant: PlantOptions | None = None, host_period: float = 5e-3,
+                 seed: int = 0, injections: Sequence[Injection] = (), can: CanOptions | None = None,
+                 output: str | Path | None = None) -> BuiltBackend:
+    """The backend of ``target`` (``sim``: the built-in simulator with ``plant``; ``can``: the host driver on
+    ``can`` (default: python-can's virtual bus), emulated ECUs with ``plant`` if asked), at ``host_period``
+    [s], the simulator's noise seeded with ``seed``, the fault drills ``injections`` scheduled.  The CAN log
+    defaults to ``output`` with the suffix ``.blf``."""
+    popts = plant or PlantOptions()
+    if target not in TARGETS:
+        raise InputError(f"--target must be sim or can, got {target!r}")
+    if target == "sim":
+        from msk.sim.backend import SimBackend
+
+        sim = SimBackend(robot, popts, host_period=host_period, seed=seed, injections=injections)
+        return BuiltBackend(sim, sim.plant, {**popts.to_dict(), "friction": sim.plant.friction.name,
+                                             "force_sensor": sim.plant.force_sensor, "seed": seed})
+    from msk.deploy.target import can_backend, default_can_log
+
+    copts = can or CanOptions()
+    if copts.can_log is None and output is not None:
+        copts = dataclasses.replace(copts, can_log=default_can_log(output))
+    be = can_backend(robot, copts, popts, host_period, seed, list(injections))
+    em = be.link.emulator
+    meta: dict[str, Any] = {"interface": copts.interface, "channel": copts.channel, "emulated": em is not None,
+                            "realtime": copts.realtime, "seed": seed}
+    if em is not None:
+        meta.update({**popts.to_dict(), "friction": em.plant.friction.name, "force_sensor": em.plant.force_sensor})
+    return BuiltBackend(be, em.plant if em is not None else None, meta)
