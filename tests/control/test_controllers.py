@@ -5,6 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from msk.app.loop import host_loop
 from msk.app.run import RunConfig, execute_run
 from msk.control.controller import REGISTRY, ControlContext, HostState, make_controller
 from msk.control.gains import default_ecu_gains
@@ -63,25 +64,30 @@ def _lyapunov_run(tmp_path):
     sk = robot.skeleton
     alpha0 = np.concatenate([quat.to_pinocchio(quat.from_axis_angle([1, 0, 0], 0.02)), []])
     f0 = ctl.distributor.solve(kin.jacobian(alpha0), sk.gravity(alpha0)).f
-    meas = be.start(alpha0, forces=f0)
-    be.configure(ctl.low_level_mode, ctl.ecu_gains())
+
+    def start():
+        meas = be.start(alpha0, forces=f0)
+        be.configure(ctl.low_level_mode, ctl.ecu_gains())
+        return meas
+
     ref = traj.generator(1e-3).at(0)          # the rest pose, held: regulation
     ref = type(ref)(ref.k, ref.t, ref.rep, traj.start, np.zeros(3), np.zeros(3), traj.start)
     V, bound = [], []
     from msk.ecu.dsc_ecu import X_S1, X_S2
 
-    for _ in range(1500):
+    def step(k, meas):
         st = HostState(meas.t, sk.normalize(meas.alpha), meas.v, meas.theta, meas.theta_dot, meas.force)
         cmd = ctl.step(st, ref)
-        be.command(cmd.setpoint)
         r = cmd.info["r"]
         H = sk.mass_matrix(st.alpha)
         z1 = meas.force - be.plant.ecu_state[:, X_S1]
         z2 = meas.theta_dot - be.plant.ecu_state[:, X_S2]
         V.append(0.5 * r @ H @ r + 0.5 * z1 @ z1 + 0.5 * z2 @ z2)
         bound.append(r @ (ctl.Kd * r) + z1 @ (ctl.Lambda2 * z1) + z2 @ (ctl.Lambda3 * z2))
-        meas = be.step()
-    be.shutdown()
+        return cmd.setpoint
+
+    out = host_loop(be, start, 1500, step)
+    assert out.exit_reason == "completed", out.fault
     return np.array(V), np.array(bound)
 
 
