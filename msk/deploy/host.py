@@ -356,14 +356,15 @@ class CanBackend(Backend):
             else:
                 kind, why = "ecu-silent", "the ECU went silent"
             self._raise_fault(kind, f"node {self.robot.muscles[i].ecu_node}",
-                        f"{self._who(i)} sent no sensor frame for {MISSED_PERIODS} periods ({why})",
-                        motors_off=(self.t_last_heartbeat + HEARTBEAT_TIMEOUT + self.host_period
-                                    if kind == "heartbeat-loss" and self.t_last_heartbeat is not None else None))
+                              f"{self._who(i)} sent no sensor frame for {MISSED_PERIODS} periods ({why})",
+                              motors_off=(self.t_last_heartbeat + HEARTBEAT_TIMEOUT + self.host_period
+                                          if kind == "heartbeat-loss" and self.t_last_heartbeat is not None
+                                          else None))
         bad = np.nonzero(~np.isfinite(self.force) | ~np.isfinite(self.theta))[0]
         if bad.size:
             i = int(bad[0])
             self._raise_fault("sensor-nan", f"node {self.robot.muscles[i].ecu_node}",
-                        f"{self._who(i)} reports an invalid sensor value")
+                              f"{self._who(i)} reports an invalid sensor value")
         return self._measurement()
 
     def _raise_fault(self, kind: str, source: str, what: str, motors_off: float | None = None) -> None:
