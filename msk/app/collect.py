@@ -268,7 +268,7 @@ class CollectConfig:
     robot: str = "anthrob"
     target: str = "sim"
     can: Any = None                     # msk.deploy.target.CanOptions for target "can" (None: the defaults)
-    duration: float = 60.0
+    duration: float = 300.0
     rate: float = 50.0
     force: float = 2.0
     force_band: float = 1.0
