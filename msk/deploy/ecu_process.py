@@ -35,7 +35,7 @@ from typing import Any
 import can
 import numpy as np
 
-from msk.backend.faults import Injection
+from msk.backend.faults import Injection, InjectionSchedule
 from msk.core.errors import FaultError
 from msk.deploy.broker import Broker
 from msk.deploy.bus import open_bus
@@ -91,13 +91,25 @@ class RealtimeEcus(EmulatedEcus):
     """:class:`EmulatedEcus` run by the ECU process: the Fig. B.1 watchdog judged on the wall clock
     (every :data:`WATCHDOG_PERIOD`, heartbeats stamped when they arrive), every motor-off stamped."""
 
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
+    def __init__(self, robot: Robot, bus: Any, options: PlantOptions | None = None, seed: int = 0,
+                 host_period: float = 5e-3, injections: list[Injection] | tuple[Injection, ...] = ()) -> None:
+        super().__init__(robot, bus, options, seed, host_period)
+        # the drills the ECUs stage themselves, on their own robot clock (the host's schedule cannot reach
+        # into this process): ecu-silent and sensor-nan
+        self._drills = InjectionSchedule(i for i in injections if i.kind in ("ecu-silent", "sensor-nan"))
         self.motor_off_wall: list[float | None] = [None] * self.m
         self._enabled_before = np.zeros(self.m, dtype=bool)
         self.hb_stamps: list[float] = []
         self.last_heartbeat_wall: float | None = None
         self.lag_max = 0.0
+
+    def _period_step(self) -> None:
+        for inj in self._drills.due(self.rig.t + self.host_period):
+            if inj.kind == "ecu-silent":
+                self.silence_node(int(inj.arg or 0), inj.t)
+            else:
+                self.nan_sensor(self.robot.muscle_names.index(inj.arg or ""))
+        super()._period_step()
 
     def _clock(self) -> float:
         """The ECUs' robot time now: the wall clock since :meth:`release_time` (before it: the plant's)."""
@@ -362,6 +374,12 @@ class RemoteEcus:
     @property
     def report(self) -> EcuReport | None:
         return self.proc.report
+
+    def silence_node(self, node: int, t: float) -> None:
+        """ecu-silent: staged by the ECU process itself, on its own clock (given at its start)."""
+
+    def nan_sensor(self, muscle: int) -> None:
+        """sensor-nan: staged by the ECU process itself, on its own clock (given at its start)."""
 
     @property
     def counters(self) -> Any:
