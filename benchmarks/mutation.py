@@ -13,10 +13,11 @@ Each mutant is ONE textual change to one file, found on the AST of the functions
 Not mutated: docstrings, index and slice expressions, shapes (tuples), ``range()`` arguments, string
 formatting and the bodies of input-validation guards (an ``if`` whose body only raises) -- a mutant there
 changes no law.  The change is applied to a temporary COPY of the repository (the real files are never
-touched, also on Ctrl-C); the mapped fast test files then run in a fresh interpreter with ``PYTHONPATH`` at
-the copy, ``-x`` and no bytecode cache.  A mutant of a numba file runs with a fresh ``NUMBA_CACHE_DIR``
-(numba's cache does not see that a compiled caller inlined a changed callee); the others share a cache
-warmed by the baseline run.  Killed = the tests fail (or time out).  Prints the score per module, the
+touched, also on Ctrl-C); the mapped fast test files then run by ``pytest.main`` with ``-x`` in a child
+forked from this process (which imported the tests' third-party modules once), msk imported from the copy
+and no bytecode written.  A mutant of a numba file runs with a fresh numba cache directory (numba's cache
+does not see that a compiled caller inlined a changed callee); the others share a cache warmed by the
+baseline run.  Killed = the tests fail (or time out).  Prints the score per module, the
 survivors (file:line, operator, original -> mutant) and the total time.
 
 ``--module`` takes a path (``msk/model/friction.py``) or a short name (``friction``); ``--tests`` replaces
@@ -208,19 +209,76 @@ def _copy_tree(dst: Path) -> None:
                                                              ".mypy_cache", ".ruff_cache", ".pytest_cache"))
 
 
+_LOCAL_MODULES = ("msk", "test_", "conftest", "law_fixtures", "fit_synth", "run_synth", "tests", "__main__")
+
+
+def _preload(copy: Path, tests: list[str]) -> None:
+    """Import in this process the third-party modules the tests use (found by running them once in a
+    subprocess), so that each forked mutant run pays only for msk and the tests themselves."""
+    code = ("import json, sys, pytest; pytest.main(['-q', '-p', 'no:cacheprovider', '--co', *sys.argv[1:]]); "
+            "print('MODULES=' + json.dumps(sorted(sys.modules)))")
+    env = dict(os.environ, PYTHONPATH=str(copy), PYTHONDONTWRITEBYTECODE="1")
+    p = subprocess.run([sys.executable, "-c", code, *tests], cwd=copy, env=env, capture_output=True, text=True)
+    line = [x for x in p.stdout.splitlines() if x.startswith("MODULES=")]
+    for name in json.loads(line[-1][8:]) if line else []:
+        if name.split(".")[0].startswith(_LOCAL_MODULES) or name in sys.modules:
+            continue
+        try:
+            __import__(name)
+        except Exception:  # noqa: BLE001 - a module that only imports in its own context: left to the child
+            pass
+
+
+def _child(copy: Path, tests: list[str], cache: Path, log: Path) -> None:
+    """The forked run of one mutant: msk imported from the copy, the tests run by pytest.main."""
+    fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
+    os.dup2(fd, 1)
+    os.dup2(fd, 2)
+    os.chdir(copy)
+    sys.dont_write_bytecode = True
+    sys.path[:0] = [str(copy), str(copy / "tests")]
+    os.environ["PYTHONPATH"] = str(copy)
+    import numba  # noqa: PLC0415 - preloaded; the cache directory is per mutant
+    import pytest  # noqa: PLC0415
+
+    numba.config.CACHE_DIR = str(cache)
+    import msk  # noqa: PLC0415
+
+    if not str(msk.__file__).startswith(str(copy)):
+        print(f"msk imported from {msk.__file__}, not from the copy", flush=True)
+        os._exit(3)
+    rc = pytest.main(["-x", "-q", "-p", "no:cacheprovider", *tests])
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(int(rc))
+
+
 def _run_tests(copy: Path, tests: list[str], cache: Path, timeout: float) -> tuple[str, str]:
-    env = dict(os.environ, PYTHONPATH=str(copy), NUMBA_CACHE_DIR=str(cache), PYTHONDONTWRITEBYTECODE="1",
-               OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
-    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests]
-    try:
-        p = subprocess.run(cmd, cwd=copy, env=env, capture_output=True, text=True, timeout=timeout)
-    except subprocess.TimeoutExpired:
-        return "timeout", ""
-    if p.returncode == 0:
-        return "survived", p.stdout
-    if p.returncode == 1:
-        return "killed", p.stdout
-    return "error", p.stdout + p.stderr
+    """Run ``tests`` against the copy in a forked child; (status, output)."""
+    log = copy.parent / "mutant.log"
+    pid = os.fork()
+    if pid == 0:
+        try:
+            _child(copy, tests, cache, log)
+        finally:
+            os._exit(4)
+    t0 = time.monotonic()
+    while True:
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done:
+            break
+        if time.monotonic() - t0 > timeout:
+            os.kill(pid, 9)
+            os.waitpid(pid, 0)
+            return "timeout", ""
+        time.sleep(0.05)
+    out = log.read_text(errors="replace")
+    code = os.waitstatus_to_exitcode(status)
+    if code == 0:
+        return "survived", out
+    if code == 1:
+        return "killed", out
+    return "error", out
 
 
 def _resolve(name: str) -> str:
@@ -264,6 +322,7 @@ def main() -> int:
             if missing:
                 print(f"{module}: test files missing: {', '.join(missing)}; skipped", flush=True)
                 continue
+            _preload(copy, tests)
             status, out = _run_tests(copy, tests, warm, args.timeout)
             if status != "survived":
                 print(f"{module}: the unmutated tests do not pass ({status}); skipped\n{out[-2000:]}", flush=True)
