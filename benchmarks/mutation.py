@@ -64,6 +64,7 @@ TARGETS: dict[str, tuple[list[str], list[str] | None]] = {
     "msk/control/observer.py": (["tests/control/test_observer.py"], None),
     "msk/control/force_design.py": (["tests/control/test_force_design.py"], None),
     "msk/sim/kernels.py": (["tests/sim/test_kernels.py"], ["_stribeck", "plant_forces"]),
+    "msk/sim/sensors.py": (["tests/sim/test_sensors.py"], None),
 }
 
 
