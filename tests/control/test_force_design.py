@@ -252,3 +252,96 @@ def test_a_60_n_muscle_is_never_asked_for_80_n(m1):
 def test_a_suggested_pole_is_never_printed_as_the_current_one(value, now, text):
     assert fd._suggestion(value, now) == text
     assert fd._suggestion(value, now) != f"{now:g}"
+
+
+# ---- the design's numbers against an independent route (scipy.signal.cont2discrete, hand values) -------
+def test_pole_spec_and_discrete_poles_by_hand():
+    p = fd.PoleSpec(1.1, 14.0, -3000.0).continuous()
+    r = 14.0 * math.sqrt(1.1 ** 2 - 1.0)                      # over-damped: two real poles
+    np.testing.assert_allclose(p, [-15.4 + r, -15.4 - r, -3000.0], rtol=1e-12)
+    p = fd.PoleSpec(0.5, 20.0, -100.0).continuous()           # -10 +- 20 sqrt(0.75) j
+    np.testing.assert_allclose(p, [-10 + 20j * math.sqrt(0.75), -10 - 20j * math.sqrt(0.75), -100.0], rtol=1e-12)
+    np.testing.assert_allclose(fd.discrete_poles([-10.0, -3000.0], 1e-3), [math.exp(-0.01), math.exp(-3.0)],
+                               rtol=1e-12)
+
+
+def test_design_against_cont2discrete(m1):
+    """Ad, bd by scipy's cont2discrete (zoh), the closed loop's poles by numpy.linalg.eigvals, the
+    pre-filter's unit DC gain by a long simulation of the discrete loop."""
+    model = fd.build_muscle_model(m1)
+    # Eq. 4.33 by hand for sphere5's m1 (Table B.3): K = 5000 N/m (linear spring)
+    jt = 14.3e-7 + 0.4e-7
+    a_hand = np.array([[-0.516 / 3.08e-5, -11.5e-3 * 128 / 3.08e-5, 0.0],
+                       [11.5e-3 / (128 * jt), -1.5e-5 / (0.59 * 128 * jt), -0.006 / (0.59 * 128 ** 2 * jt)],
+                       [0.0, 5000.0 * 0.006, 0.0]])
+    np.testing.assert_allclose(model.A, a_hand, rtol=1e-12)
+    np.testing.assert_allclose(model.b, [1 / 3.08e-5, 0.0, 0.0], rtol=1e-12)
+    np.testing.assert_allclose(model.g, [0.0, 0.0, 5000.0], rtol=1e-12)
+    assert model.operating_force == pytest.approx(0.5 * (2.0 + 100.0))
+    for T_ in (1e-3, 2e-3):
+        spec = fd.PoleSpec(1.1, 14.0, -3000.0)
+        sf = fd.design_state_feedback(model, T_, spec)
+        ad, bd, *_ = scipy.signal.cont2discrete((a_hand, np.array([[1 / 3.08e-5], [0.0], [0.0]]), np.eye(3),
+                                                 np.zeros((3, 1))), T_, method="zoh")
+        np.testing.assert_allclose(sf.Ad, ad, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(sf.bd, bd[:, 0], rtol=1e-9, atol=1e-12)
+        acl = ad - np.outer(bd[:, 0], sf.k)
+        want = np.sort_complex(np.exp(spec.continuous() * T_))
+        np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(acl)), want, rtol=1e-6, atol=1e-9)
+        x = np.zeros(3)
+        for _ in range(int(round(3.0 / T_))):
+            x = acl @ x + bd[:, 0] * sf.V * 10.0
+        assert x[2] == pytest.approx(10.0, rel=1e-6)             # 10 N reference, 10 N force
+
+
+def test_progressive_spring_operating_point(m1):
+    prog = dataclasses.replace(m1, spring=Spring(3000.0, 40.0))
+    model = fd.build_muscle_model(prog, operating_force=20.0)
+    assert model.stiffness == pytest.approx(3000.0 + 40.0 * 20.0)
+    assert model.A[2, 1] == pytest.approx(3800.0 * 0.006) and model.g[2] == pytest.approx(3800.0)
+    model = fd.build_muscle_model(prog)                            # default: the middle of 2..100 N
+    assert model.stiffness == pytest.approx(3000.0 + 40.0 * 51.0)
+
+
+def test_position_gains_discrete_poles_against_cont2discrete(m1):
+    g = fd.position_pd_gains(m1, T, 1.0, 100.0)
+    jt = 14.3e-7 + 0.4e-7
+    beta = 11.5e-3 / (0.516 * jt * 128)
+    alpha = 1.5e-5 / (128 * 0.59 * jt) + 11.5e-3 ** 2 / (0.516 * jt)
+    assert g.kp == pytest.approx(100.0 ** 2 / beta, rel=1e-12)
+    assert g.kd == pytest.approx((2 * 100.0 - alpha) / beta, rel=1e-12)
+    # full model (i, theta_dot, theta), force compensated, v = -kd theta_dot - kp theta
+    a = np.array([[-0.516 / 3.08e-5, -11.5e-3 * 128 / 3.08e-5, 0.0],
+                  [11.5e-3 / (128 * jt), -1.5e-5 / (0.59 * 128 * jt), 0.0],
+                  [0.0, 1.0, 0.0]])
+    ad, bd, *_ = scipy.signal.cont2discrete((a, np.array([[1 / 3.08e-5], [0.0], [0.0]]), np.eye(3),
+                                             np.zeros((3, 1))), T, method="zoh")
+    want = np.linalg.eigvals(ad - bd @ np.array([[0.0, g.kd, g.kp]]))
+    np.testing.assert_allclose(np.sort_complex(g.poles_discrete), np.sort_complex(want), rtol=1e-7, atol=1e-10)
+    # allow_overdamped: kd = 0 and the back-EMF's damping, zeta = alpha / (2 omega)
+    o = fd.position_pd_gains(m1, T, 0.5, 50.0, allow_overdamped=True)
+    assert o.kd == 0.0 and o.zeta == pytest.approx(alpha / 100.0, rel=1e-12)
+    assert o.kp == pytest.approx(50.0 ** 2 / beta, rel=1e-12)
+
+
+def test_baseline_gains_and_step_window(m1):
+    ff = 0.516 * 0.006 / (11.5e-3 * 0.59 * 128)               # Eq. 5.5 [V/N]
+    assert fd.feedforward_gain(m1.actuator, m1.spindle_radius) == pytest.approx(ff, rel=1e-12)
+    pd = fd.pd_force_gains(m1, 0.3, 0.002)
+    assert (pd.kp, pd.kd) == (0.3, 0.002) and pd.ff == pytest.approx(ff, rel=1e-12)
+    # 20 time constants of the slowest pole, within 1.5 .. 10 s
+    slow = 14.0 * (1.1 - math.sqrt(1.1 ** 2 - 1.0))
+    assert fd._step_duration(fd.PoleSpec(1.1, 14.0, -3000.0)) == pytest.approx(20.0 / slow, rel=1e-12)
+    assert fd._step_duration(fd.PoleSpec(0.5, 5.0, -3000.0)) == pytest.approx(20.0 / 2.5, rel=1e-12)
+    assert fd._step_duration(fd.PoleSpec(1.0, 3.0, -3.5)) == pytest.approx(20.0 / 3.0, rel=1e-12)
+    assert fd._step_duration(fd.PoleSpec(1.0, 5.0, -2.5)) == pytest.approx(8.0, rel=1e-12)
+    assert fd._step_duration(fd.PoleSpec(1.0, 100.0, -3000.0)) == 1.5
+    assert fd._step_duration(fd.PoleSpec(1.0, 1.0, -3000.0)) == 10.0
+
+
+def test_controllability_matrix_by_hand():
+    a = np.array([[1.0, 2.0], [3.0, 4.0]])
+    b = np.array([1.0, -1.0])
+    np.testing.assert_array_equal(fd.controllability_matrix(a, b), [[1.0, -1.0], [-1.0, -1.0]])
+    assert fd.controllability_ratio(np.diag([1.0, 2.0]), [1.0, 0.0]) == 0.0
+    assert fd.controllability_ratio(np.diag([1.0, 2.0]), [1.0, 1.0]) > 0.1

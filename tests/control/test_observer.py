@@ -155,3 +155,70 @@ def test_from_params_and_input_errors(anthrob):
     bad[4] = np.nan
     with pytest.raises(FaultError):
         obs.step(bad)
+
+
+# ---- Eq. 8.2 tick by tick, by hand (hopper2: ball hip q[0:4] v[0:3], hinge knee q[4] v[3]) ----------------
+def _rotvec_between(q0, q1):
+    """Moving-frame rotation vector from q0 to q1 (scipy), the tangent Pinocchio's difference returns."""
+    from scipy.spatial.transform import Rotation
+
+    return (Rotation.from_quat(q0).inv() * Rotation.from_quat(q1)).as_rotvec()
+
+
+@pytest.mark.parametrize("mode", ["hold", "predict"])
+def test_knee_observer_ticks_by_hand(hopper2, mode):
+    from scipy.spatial.transform import Rotation
+
+    obs = HighGainObserver(hopper2.skeleton, [1.0, 1.0, 1.0, 40.0], [1.0, 1.0, 1.0, 400.0], DT,
+                           joints=("knee",), mode=mode, latency=0.01)
+    hip0, hip1 = Rotation.from_rotvec([0.1, 0.0, 0.0]).as_quat(), Rotation.from_rotvec([0.1, 0.02, 0.0]).as_quat()
+    e0 = obs.step(np.concatenate([hip0, [0.2]]), gamma0=[0.0, 0.0, 0.0, 3.0])
+    assert e0.alpha[4] == 0.2 and e0.v[3] == 0.0 and e0.new_sample
+    # tick 1, a new sample 0.25 rad: propagate (alpha 0.2, v = dt gamma0 = 0.015), its age 10 ms + dt / 2
+    v_p = DT * 3.0
+    meas = 0.25 + (v_p * (0.01 + 0.5 * DT) if mode == "predict" else 0.0)
+    dq = meas - 0.2
+    a1, v1 = 0.2 + DT * 40.0 * dq, v_p + DT * 400.0 * dq
+    e1 = obs.step(np.concatenate([hip1, [0.25]]), gamma0=[0.0, 0.0, 0.0, -2.0])
+    assert e1.alpha[4] == pytest.approx(a1, rel=1e-12) and e1.v[3] == pytest.approx(v1, rel=1e-12)
+    assert e1.dq[3] == pytest.approx(dq, rel=1e-12) and e1.new_sample
+    # the hip passes through: its measurement, and the backward difference as its velocity
+    np.testing.assert_allclose(e1.alpha[:4], hip1, atol=1e-12)
+    np.testing.assert_allclose(e1.v[:3], _rotvec_between(hip0, hip1) / DT, rtol=1e-9)
+    assert np.all(e1.dq[:3] == 0.0)
+    # tick 2, the sample held: propagate with gamma0 = -2, the age grows by dt
+    a_p, v_p = a1 + DT * v1, v1 + DT * (-2.0)
+    meas = 0.25 + (v_p * (0.01 + 1.5 * DT) if mode == "predict" else 0.0)
+    dq = meas - a_p
+    e2 = obs.step(np.concatenate([hip1, [0.25]]))
+    assert not e2.new_sample
+    assert e2.alpha[4] == pytest.approx(a_p + DT * 40.0 * dq, rel=1e-12)
+    assert e2.v[3] == pytest.approx(v_p + DT * 400.0 * dq, rel=1e-12)
+    np.testing.assert_allclose(e2.v[:3], 0.0, atol=1e-12)
+    # tick 3: no gamma0 given at tick 2, so the velocity propagates unchanged
+    a_p, v_p = e2.alpha[4] + DT * e2.v[3], e2.v[3]
+    meas = 0.25 + (v_p * (0.01 + 2.5 * DT) if mode == "predict" else 0.0)
+    e3 = obs.step(np.concatenate([hip1, [0.25]]), v_meas=[0.5, -0.5, 0.25, 9.0])
+    assert e3.v[3] == pytest.approx(v_p + DT * 400.0 * (meas - a_p), rel=1e-12)
+    np.testing.assert_array_equal(e3.v[:3], [0.5, -0.5, 0.25])      # the caller's velocity passes through
+
+
+def test_ball_observer_tick_by_hand(hopper2):
+    """Observed ball joint, hold mode: dq = vec(Q~ o Q_y) (Eq. 5.23), alpha = alpha (+) h1 dq dt (the
+    exponential map, scipy), v = v + h2 dq dt."""
+    from scipy.spatial.transform import Rotation
+
+    h1, h2 = np.array([30.0, 20.0, 10.0, 1.0]), np.array([300.0, 200.0, 100.0, 1.0])
+    obs = HighGainObserver(hopper2.skeleton, h1, h2, DT, joints=("hip",), mode="hold")
+    q0 = Rotation.from_rotvec([0.1, -0.05, 0.2]).as_quat()
+    obs.reset(np.concatenate([q0, [0.3]]), v=[0.2, -0.1, 0.3, 0.0])
+    qy = Rotation.from_rotvec([0.15, -0.02, 0.18]).as_quat()
+    e = obs.step(np.concatenate([qy, [0.3]]))
+    # propagate: q0 (+) v dt
+    rp = Rotation.from_quat(q0) * Rotation.from_rotvec(np.array([0.2, -0.1, 0.3]) * DT)
+    d = (rp.inv() * Rotation.from_quat(qy)).as_quat()
+    dq = d[:3] * np.sign(d[3])
+    np.testing.assert_allclose(e.dq[:3], dq, rtol=1e-9)
+    want = (rp * Rotation.from_rotvec(h1[:3] * dq * DT)).as_quat()
+    np.testing.assert_allclose(e.alpha[:4] * np.sign(e.alpha[3]), want * np.sign(want[3]), atol=1e-12)
+    np.testing.assert_allclose(e.v[:3], [0.2, -0.1, 0.3] + DT * h2[:3] * dq, rtol=1e-12)
