@@ -224,3 +224,55 @@ def test_unknown_names_and_missing_files(sphere5, tmp_path):
         load_trajectory(tmp_path / "missing.toml", sphere5)
     with pytest.raises(DataFileError, match="not valid TOML"):
         load_trajectory(write(tmp_path, "duration = \n"), sphere5)
+
+
+def test_revolute_filter_ticks_by_hand(tmp_path, anthrob):
+    """Eq. 5.37-5.39 for three ticks, by hand: a = P (x_t - x) - D v, v += dt a, x += dt v."""
+    P, D, x0, xt, dt = 3.0, 2.0, 0.2, 1.2, 0.01
+    f = write(tmp_path, f"duration = 1.0\nP = {P}\nD = {D}\n[start]\nelbow = {x0}\n[[poses]]\nt = 0.0\nelbow = {xt}\n")
+    gen = load_trajectory(f, anthrob).generator(dt)
+    e = anthrob.skeleton.joint("elbow")
+    x, v = x0, 0.0
+    for k in range(3):
+        a = P * (xt - x) - D * v
+        ref = gen.step()
+        assert ref.k == k and ref.t == pytest.approx(k * dt)
+        assert ref.alpha[e.idx_q] == pytest.approx(x, rel=1e-12)
+        assert ref.v[e.idx_v] == pytest.approx(v, rel=1e-12, abs=1e-15)
+        assert ref.a[e.idx_v] == pytest.approx(a, rel=1e-12)
+        v = v + dt * a
+        x = x + dt * v
+    # tick 0: a = 3 * 1.0 = 3; tick 1: v = 0.03, x = 0.2003, a = 3 * 0.9997 - 2 * 0.03 = 2.9391
+    assert gen.at(1).a[e.idx_v] == pytest.approx(2.9391, rel=1e-12)
+
+
+def test_spherical_filter_tick_by_hand(tmp_path, sphere5):
+    """One spherical tick: a = P vec(Q~ o Q_t) - D v (moving frame), alpha = alpha (+) v dt (scipy)."""
+    from scipy.spatial.transform import Rotation
+
+    f = write(tmp_path, """
+duration = 1.0
+P = [5.0, 4.0, 3.0]
+D = [4.0, 3.0, 2.0]
+[start]
+ball = { axis = [0.0, 0.0, 1.0], angle = 0.3 }
+[[poses]]
+t = 0.0
+ball = { axis = [1.0, 0.0, 0.0], angle = 0.5 }
+""")
+    dt = 0.01
+    gen = load_trajectory(f, sphere5).generator(dt)
+    q0 = Rotation.from_rotvec([0.0, 0.0, 0.3])
+    qt = Rotation.from_rotvec([0.5, 0.0, 0.0])
+    d = (q0.inv() * qt).as_quat()
+    a0 = np.array([5.0, 4.0, 3.0]) * d[:3] * np.sign(d[3])
+    r0 = gen.step()
+    np.testing.assert_allclose(r0.a, a0, rtol=1e-12)
+    v1 = dt * a0
+    q1 = q0 * Rotation.from_rotvec(v1 * dt)
+    d = (q1.inv() * qt).as_quat()
+    a1 = np.array([5.0, 4.0, 3.0]) * d[:3] * np.sign(d[3]) - np.array([4.0, 3.0, 2.0]) * v1
+    r1 = gen.step()
+    np.testing.assert_allclose(r1.v, v1, rtol=1e-12)
+    np.testing.assert_allclose(r1.alpha * np.sign(r1.alpha[3]), q1.as_quat() * np.sign(q1.as_quat()[3]), atol=1e-14)
+    np.testing.assert_allclose(r1.a, a1, rtol=1e-10)
