@@ -59,9 +59,10 @@ def test_friction_terms_enter_phi1_as_eq_7_9(robot, mf_input):
     assert np.min(np.abs(tau_f)) > 1e-4 and np.min(np.abs(f_f)) > 1e-3
     # inside the bounds of Eq. 7.31: no sigma-modification in this step
     assert np.all(np.abs(tau_f) < 0.06)
-    assert np.all(np.abs(f_f / (st.force if mf_input == "length-rate" else 1.0)) < (0.6 if mf_input == "length-rate" else 15.0))
     if mf_input == "force":
-        assert np.all(f_f > 0.0)
+        assert np.all((f_f > 0.0) & (f_f < 15.0))
+    else:
+        assert np.all(np.abs(f_f / st.force) < 0.6)
     ctl.step(st, case.ref)
     tau0, r = dsc_torque(robot, ctl, case)
     np.testing.assert_allclose(ctl.torques[0], tau0 + tau_f - L.T @ f_f, rtol=1e-9, atol=1e-12)

@@ -73,7 +73,8 @@ def test_muscle_forces_routing_friction_and_joint_torques_two_hinges():
     lim_lo, lim_hi = np.array([-np.inf, -1.0, -1.0]), np.array([np.inf, 1.0, 1.0])
     out = _call(mp, theta, l, L, v, q, kind, idx_q, idx_v, jf_array(JF), lim_lo, lim_hi, np.zeros((3, 5)),
                 500.0, 2.0, tau_ext=np.array([0.3, -0.1]))
-    fd = np.array([0.0, 3000.0 / 40.0 * math.expm1(40.0 * dx[1]), 4000.0 * dx[2], 2000.0 / 10.0 * math.expm1(10 * dx[3])])
+    fd = np.array([0.0, 3000.0 / 40.0 * math.expm1(40.0 * dx[1]), 4000.0 * dx[2],
+                   2000.0 / 10.0 * math.expm1(10 * dx[3])])
     np.testing.assert_allclose(out["f_drive"], fd, rtol=1e-12)
     # f_load = f_drive (1 - mu sat(s / eps)) (Section 6.1.4, Eq. A.57)
     fl = np.array([0.0, fd[1] * (1 - 0.3), fd[2] * (1 + 0.2), fd[3] * (1 - 0.25 * s[3] / 1e-3)])
