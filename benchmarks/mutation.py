@@ -7,7 +7,8 @@ Each mutant is ONE textual change to one file, found on the AST of the functions
 * ``sign``   a ``+`` made ``-`` or a ``-`` made ``+`` (binary), or a unary minus dropped;
 * ``drop``   the right-hand term of a ``+``/``-`` dropped (``a + b`` -> ``a``);
 * ``const``  a non-zero numeric constant doubled (``0.5`` -> ``1.0``);
-* ``scale``  a product halved (``Kd * r`` -> ``0.5 * (Kd * r)``);
+* ``scale``  a product halved (``Kd * r`` -> ``0.5 * (Kd * r)``; not a product compared with 0, where
+  that cannot change anything);
 * ``swap``   the operands of a ``-`` or ``/`` swapped (``a / b`` -> ``b / a``).
 
 Not mutated: docstrings, index and slice expressions, shapes (tuples), ``range()`` arguments, string
@@ -15,10 +16,10 @@ formatting and the bodies of input-validation guards (an ``if`` whose body only 
 changes no law.  The change is applied to a temporary COPY of the repository (the real files are never
 touched, also on Ctrl-C); the mapped fast test files then run by ``pytest.main`` with ``-x`` in a child
 forked from this process (which imported the tests' third-party modules once), msk imported from the copy
-and no bytecode written.  A mutant of a numba file runs with a fresh numba cache directory (numba's cache
-does not see that a compiled caller inlined a changed callee); the others share a cache warmed by the
-baseline run.  Killed = the tests fail (or time out).  Prints the score per module, the
-survivors (file:line, operator, original -> mutant) and the total time.
+(its bytecode cached apart, the mutated file's always recompiled).  A mutant of a numba file runs with a
+fresh numba cache directory (numba's cache does not see that a compiled caller inlined a changed callee);
+the others share a cache warmed by the baseline run.  Killed = the tests fail (or time out).  Prints the
+score per module, the survivors (file:line, operator, original -> mutant) and the total time.
 
 ``--module`` takes a path (``msk/model/friction.py``) or a short name (``friction``); ``--tests`` replaces
 the mapped test files.  ``--max-per-module`` caps the mutants per module (a seeded, evenly spread sample,
@@ -29,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import importlib.util
 import json
 import os
 import random
@@ -50,7 +52,11 @@ TARGETS: dict[str, tuple[list[str], list[str] | None]] = {
     "msk/model/actuator_dynamics.py": (["tests/model/test_actuator_dynamics.py", "tests/model/test_actuator.py"],
                                        None),
     "msk/model/quaternion.py": (["tests/model/test_quaternion.py"], None),
-    "msk/model/skeleton.py": (["tests/model/test_skeleton.py"], None),
+    # the skeleton's math, not its bookkeeping (joint tables, frame names)
+    "msk/model/skeleton.py": (["tests/model/test_skeleton.py"],
+                              ["normalize", "total_mass", "mass_matrix", "coriolis", "coriolis_matrix", "gravity",
+                               "inverse_dynamics", "forward_dynamics", "integrate", "difference", "A", "error",
+                               "error_fixed", "_error", "angle_errors", "frame_placement", "point_in_base"]),
     "msk/ecu/low_level.py": (["tests/ecu/test_low_level.py"], None),
     "msk/ecu/dsc_ecu.py": (["tests/ecu/test_dsc_ecu.py"], None),
     "msk/control/cmv.py": (["tests/control/test_cmv.py"], None),
@@ -100,6 +106,7 @@ class _Finder(ast.NodeVisitor):
         self.offs = _offsets(src)
         self.found: list[Mutant] = []
         self._depth = 0          # inside a selected function
+        self._sign_only: set[int] = set()   # products compared with 0: halving them cannot change anything
 
     def _seg(self, node: ast.AST) -> tuple[int, int, str]:
         s = self.offs[node.lineno] + node.col_offset  # type: ignore[attr-defined]
@@ -159,6 +166,12 @@ class _Finder(ast.NodeVisitor):
             return
         self.generic_visit(node)
 
+    def visit_Compare(self, node: ast.Compare) -> None:
+        sides = [node.left, *node.comparators]
+        if any(isinstance(x, ast.Constant) and x.value == 0 for x in sides):
+            self._sign_only.update(id(x) for x in sides)
+        self.generic_visit(node)
+
     # ---- mutated --------------------------------------------------------------------------------------
     def visit_BinOp(self, node: ast.BinOp) -> None:
         if self._depth:
@@ -168,7 +181,7 @@ class _Finder(ast.NodeVisitor):
                 self._add(node, "drop", node.left)
             if isinstance(node.op, (ast.Sub, ast.Div)):
                 self._add(node, "swap", ast.BinOp(node.right, node.op, node.left))
-            if isinstance(node.op, ast.Mult):
+            if isinstance(node.op, ast.Mult) and id(node) not in self._sign_only:
                 self._add(node, "scale", ast.BinOp(ast.Constant(0.5), ast.Mult(), node))
         self.generic_visit(node)
 
@@ -237,7 +250,6 @@ def _child(copy: Path, tests: list[str], cache: Path, log: Path) -> None:
     os.dup2(fd, 1)
     os.dup2(fd, 2)
     os.chdir(copy)
-    sys.dont_write_bytecode = True
     sys.path[:0] = [str(copy), str(copy / "tests")]
     os.environ["PYTHONPATH"] = str(copy)
     import numba  # noqa: PLC0415 - preloaded; the cache directory is per mutant
@@ -301,10 +313,24 @@ def main() -> int:
     ap.add_argument("--timeout", type=float, default=180.0, help="seconds per mutant before it counts as killed")
     ap.add_argument("--list", action="store_true", help="list the mutants, run nothing")
     ap.add_argument("--json", help="write the results to this file")
+    ap.add_argument("--rerun", metavar="JSON",
+                    help="run again only the survivors of an earlier --json (killed ones keep their status)")
     args = ap.parse_args()
 
     modules = [_resolve(m) for m in args.module] if args.module else list(TARGETS)
-    plan = {m: sample(find_mutants(m, TARGETS[m][1]), args.max_per_module, args.seed) for m in modules}
+    done: dict[str, list[Mutant]] = {}
+    if args.rerun:
+        old = {k: [Mutant(**x) for x in v] for k, v in json.loads(Path(args.rerun).read_text()).items()}
+        modules = [m for m in modules if m in old]
+        for m in modules:
+            src = (ROOT / m).read_bytes()
+            for x in old[m]:
+                if src[x.start:x.end].decode() != x.original:
+                    sys.exit(f"--rerun: {m} changed since {args.rerun} (line {x.line}); run it afresh")
+            done[m] = [x for x in old[m] if x.status in ("killed", "timeout")]
+        plan = {m: [x for x in old[m] if x.status not in ("killed", "timeout")] for m in modules}
+    else:
+        plan = {m: sample(find_mutants(m, TARGETS[m][1]), args.max_per_module, args.seed) for m in modules}
     if args.list:
         for m, ms in plan.items():
             print(f"{m}: {len(ms)} mutants")
@@ -317,12 +343,19 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="msk-mutation-") as tmp:
         copy = Path(tmp) / "repo"
         _copy_tree(copy)
+        # bytecode of the copy in a cache of its own; the mutated file's entry is deleted before every run
+        # (a pyc is validated by the source's mtime in whole seconds and its size: a same-size mutant
+        # written within the same second would otherwise run the previous mutant's bytecode)
+        sys.pycache_prefix = str(Path(tmp) / "pyc")
         warm = Path(tmp) / "numba-warm"
         for module, mutants in plan.items():
             tests = args.tests or TARGETS[module][0]
             missing = [t for t in tests if not (copy / t).exists()]
             if missing:
                 print(f"{module}: test files missing: {', '.join(missing)}; skipped", flush=True)
+                continue
+            if not mutants:
+                results[module] = done.get(module, [])
                 continue
             _preload(copy, tests)
             status, out = _run_tests(copy, tests, warm, args.timeout)
@@ -336,6 +369,7 @@ def main() -> int:
             try:
                 for k, mu in enumerate(mutants):
                     path.write_bytes(original[:mu.start] + mu.mutated.encode() + original[mu.end:])
+                    Path(importlib.util.cache_from_source(str(path))).unlink(missing_ok=True)
                     cache = Path(tempfile.mkdtemp(prefix="numba-", dir=tmp)) if numba_file else warm
                     mu.status, out = _run_tests(copy, tests, cache, args.timeout)
                     if numba_file:
@@ -345,6 +379,8 @@ def main() -> int:
                     print(f"  [{k + 1}/{len(mutants)}] {module}:{mu.line} {mu.op} {mu.status}", flush=True)
             finally:
                 path.write_bytes(original)
+                Path(importlib.util.cache_from_source(str(path))).unlink(missing_ok=True)
+            mutants = sorted(done.get(module, []) + mutants, key=lambda x: (x.start, x.op))
             results[module] = mutants
             n = len(mutants)
             killed = sum(m.status in ("killed", "timeout") for m in mutants)

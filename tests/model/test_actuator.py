@@ -83,7 +83,7 @@ def test_holding_voltage_current_and_steady_velocity_by_hand():
 
 
 @pytest.mark.parametrize(("i0", "w0", "v", "f"), [(0.1, 1.0, 6.0, 20.0), (-0.5, 2.0, -3.0, 30.0),
-                                                  (0.0, 0.0, 0.2, 50.0)])
+                                                  (0.0, 0.0, 0.2, 50.0), (0.3, 2.0, 2.0, 10.0)])
 def test_exact_step_against_expm(i0, w0, v, f):
     """Full model: the step of actuator_step = the zero-order-hold solution by scipy's expm of the
     augmented (i, theta, theta_dot, 1) system, c_F fixed at the start of the step."""
@@ -105,3 +105,16 @@ def test_exact_step_against_expm(i0, w0, v, f):
     th1, w1 = sol.y[:, -1]
     got = ad.actuator_step(0.516, 3.08e-5, 11.5e-3, JT, 128.0, 0.59, 1.5e-5, RS, False, i0, 0.3, w0, v, f, dt)
     np.testing.assert_allclose(got, [(v - 11.5e-3 * 128 * w1) / 0.516, th1, w1], rtol=1e-7, atol=1e-9)
+
+
+@pytest.mark.parametrize("a", [
+    [[-3.0, 1.0], [-2.0, -0.5]],          # complex pair
+    [[-1.0, 4.0], [-4.0, -1.0]],          # complex, fast rotation
+    [[-2.0, 0.3], [0.1, -1.0]],           # distinct real, close
+    [[-500.0, -20.0], [3.0, -0.2]],       # distinct real, far apart (the motor's case)
+    [[-1.0, 1.0], [0.0, -1.0]],           # repeated
+])
+@pytest.mark.parametrize("t", [1e-3, 0.3, 2.0])
+def test_closed_form_matrix_exponential(a, t):
+    got = np.array(ad._expm2(a[0][0], a[0][1], a[1][0], a[1][1], t)).reshape(2, 2)
+    np.testing.assert_allclose(got, expm(np.array(a) * t), rtol=1e-9, atol=1e-12)
