@@ -158,3 +158,16 @@ def test_bad_shapes_raise_input_errors():
     with pytest.raises(FaultError):  # a diverged controller must not poison the weights silently
         bank.update([0.5, 0.5], [np.nan, 0.0], DT)
     assert np.all(np.isfinite(bank.weights))
+
+
+def test_small_layouts_by_hand():
+    np.testing.assert_allclose(log_spaced_centres(5), [-1.0, -0.01, 0.0, 0.01, 1.0], rtol=1e-12)
+    np.testing.assert_allclose(log_spaced_centres(4, smallest=0.1), [-1.0, -0.1, 0.1, 1.0], rtol=1e-12)
+    np.testing.assert_allclose(log_spaced_centres(7, smallest=0.01), [-1.0, -0.1, -0.01, 0.0, 0.01, 0.1, 1.0],
+                               rtol=1e-12)
+    np.testing.assert_array_equal(log_spaced_centres(3), [-1.0, 0.0, 1.0])
+    np.testing.assert_array_equal(log_spaced_centres(2), [-1.0, 1.0])
+    np.testing.assert_allclose(equidistant_centres(5), [-1.0, -0.5, 0.0, 0.5, 1.0])
+    # widths: the larger gap to the neighbours, times the overlap
+    np.testing.assert_allclose(widths_from_spacing([-1.0, 0.0, 0.5, 2.0]), [1.0, 1.0, 1.5, 1.5])
+    np.testing.assert_allclose(widths_from_spacing([-1.0, 0.0, 0.5, 2.0], overlap=2.0), [2.0, 2.0, 3.0, 3.0])
