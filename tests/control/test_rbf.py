@@ -171,3 +171,25 @@ def test_small_layouts_by_hand():
     # widths: the larger gap to the neighbours, times the overlap
     np.testing.assert_allclose(widths_from_spacing([-1.0, 0.0, 0.5, 2.0]), [1.0, 1.0, 1.5, 1.5])
     np.testing.assert_allclose(widths_from_spacing([-1.0, 0.0, 0.5, 2.0], overlap=2.0), [2.0, 2.0, 3.0, 3.0])
+
+
+def test_features_evaluate_and_update_by_hand():
+    """Eq. 7.10-7.13, 7.31 with numbers: centres -1, 0, 1 (widths 1), input range 0..4, so x = 3 -> u = 0.5."""
+    bank = RbfBank(RbfLayout.linear(3), [0.0], [4.0], gamma=2.0, sigma=0.5, lower=-1.0, upper=1.0,
+                   weights=[[0.1, 0.2, 0.3]])
+    phi = np.exp(-np.array([1.5 ** 2, 0.5 ** 2, 0.5 ** 2]))
+    np.testing.assert_allclose(bank.features([3.0]), [phi], rtol=1e-12)
+    y = 0.1 * phi[0] + 0.2 * phi[1] + 0.3 * phi[2]
+    np.testing.assert_allclose(bank.evaluate([3.0]), [y], rtol=1e-12)
+    # inside the bounds: dTheta = -Gamma Phi e
+    assert bank.update([3.0], [0.4], 0.01)[0] == pytest.approx(y, rel=1e-12)
+    w1 = np.array([0.1, 0.2, 0.3]) - 0.01 * 2.0 * 0.4 * phi
+    np.testing.assert_allclose(bank.weights, [w1], rtol=1e-12)
+    # outside the bounds (y > 1): and the sigma term -sigma Theta
+    bank.weights = [[2.0, 2.0, 2.0]]
+    bank.update([3.0], [0.4], 0.01)
+    np.testing.assert_allclose(bank.weights, [2.0 - 0.01 * (2.0 * 0.4 * phi + 0.5 * 2.0)], rtol=1e-12)
+    # below the lower bound, too
+    bank.weights = [[-2.0, -2.0, -2.0]]
+    bank.update([3.0], [0.0], 0.01)
+    np.testing.assert_allclose(bank.weights, [-2.0 + 0.01 * 0.5 * 2.0 * np.ones(3)], rtol=1e-12)
