@@ -22,8 +22,10 @@ the others share a cache warmed by the baseline run.  Killed = the tests fail (o
 score per module, the survivors (file:line, operator, original -> mutant) and the total time.
 
 ``--module`` takes a path (``msk/model/friction.py``) or a short name (``friction``); ``--tests`` replaces
-the mapped test files.  ``--max-per-module`` caps the mutants per module (a seeded, evenly spread sample,
-``--seed``); 0 = all.  ``--list`` prints the mutants without running them.  ``--json`` writes the results.
+the mapped test files, ``--function`` the mapped functions.  ``--max-per-module`` caps the mutants per
+module (a seeded random sample, ``--seed``); 0 = all.  ``--list`` prints the mutants without running
+them.  ``--json`` writes the results; ``--rerun JSON`` runs only that file's survivors again (after new
+tests: killed mutants stay killed, as the tests that killed them are still there).
 """
 
 from __future__ import annotations
@@ -308,6 +310,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--module", action="append", help="module path or short name (repeatable; default: all)")
     ap.add_argument("--tests", nargs="+", help="test files to run instead of the mapped ones")
+    ap.add_argument("--function", action="append", help="mutate only these functions (repeatable)")
     ap.add_argument("--max-per-module", type=int, default=40, help="cap of mutants per module (0: all)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--timeout", type=float, default=180.0, help="seconds per mutant before it counts as killed")
@@ -330,7 +333,8 @@ def main() -> int:
             done[m] = [x for x in old[m] if x.status in ("killed", "timeout")]
         plan = {m: [x for x in old[m] if x.status not in ("killed", "timeout")] for m in modules}
     else:
-        plan = {m: sample(find_mutants(m, TARGETS[m][1]), args.max_per_module, args.seed) for m in modules}
+        plan = {m: sample(find_mutants(m, args.function or TARGETS[m][1]), args.max_per_module, args.seed)
+                for m in modules}
     if args.list:
         for m, ms in plan.items():
             print(f"{m}: {len(ms)} mutants")
