@@ -37,6 +37,7 @@ import json
 import os
 import random
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -246,8 +247,9 @@ def _preload(copy: Path, tests: list[str]) -> None:
             pass
 
 
-def _child(copy: Path, tests: list[str], cache: Path, log: Path) -> None:
+def _child(copy: Path, tests: list[str], cache: Path, log: Path, jit: bool) -> None:
     """The forked run of one mutant: msk imported from the copy, the tests run by pytest.main."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
     os.dup2(fd, 1)
     os.dup2(fd, 2)
@@ -258,6 +260,7 @@ def _child(copy: Path, tests: list[str], cache: Path, log: Path) -> None:
     import pytest  # noqa: PLC0415
 
     numba.config.CACHE_DIR = str(cache)
+    numba.config.DISABLE_JIT = not jit
     import msk  # noqa: PLC0415
 
     if not str(msk.__file__).startswith(str(copy)):
@@ -269,13 +272,13 @@ def _child(copy: Path, tests: list[str], cache: Path, log: Path) -> None:
     os._exit(int(rc))
 
 
-def _run_tests(copy: Path, tests: list[str], cache: Path, timeout: float) -> tuple[str, str]:
+def _run_tests(copy: Path, tests: list[str], cache: Path, timeout: float, jit: bool = True) -> tuple[str, str]:
     """Run ``tests`` against the copy in a forked child; (status, output)."""
     log = copy.parent / "mutant.log"
     pid = os.fork()
     if pid == 0:
         try:
-            _child(copy, tests, cache, log)
+            _child(copy, tests, cache, log, jit)
         finally:
             os._exit(4)
     t0 = time.monotonic()
@@ -315,6 +318,9 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--timeout", type=float, default=180.0, help="seconds per mutant before it counts as killed")
     ap.add_argument("--list", action="store_true", help="list the mutants, run nothing")
+    ap.add_argument("--no-jit", action="store_true",
+                    help="run the mutants of numba files (and their baseline) with numba's JIT disabled: the same "
+                         "source interpreted, no compilation per mutant")
     ap.add_argument("--json", help="write the results to this file")
     ap.add_argument("--rerun", metavar="JSON",
                     help="run again only the survivors of an earlier --json (killed ones keep their status)")
@@ -344,6 +350,8 @@ def main() -> int:
 
     t_start = time.monotonic()
     results: dict[str, list[Mutant]] = {}
+    # a plain kill (SIGTERM) unwinds like Ctrl-C: the temporary copy is removed
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(130))
     with tempfile.TemporaryDirectory(prefix="msk-mutation-") as tmp:
         copy = Path(tmp) / "repo"
         _copy_tree(copy)
@@ -362,21 +370,22 @@ def main() -> int:
                 results[module] = done.get(module, [])
                 continue
             _preload(copy, tests)
-            status, out = _run_tests(copy, tests, warm, args.timeout)
-            if status != "survived":
-                print(f"{module}: the unmutated tests do not pass ({status}); skipped\n{out[-2000:]}", flush=True)
-                continue
             path = copy / module
             original = path.read_bytes()
             numba_file = b"njit" in original
+            jit = not (numba_file and args.no_jit)
+            status, out = _run_tests(copy, tests, warm, args.timeout, jit)
+            if status != "survived":
+                print(f"{module}: the unmutated tests do not pass ({status}); skipped\n{out[-2000:]}", flush=True)
+                continue
             t_mod = time.monotonic()
             try:
                 for k, mu in enumerate(mutants):
                     path.write_bytes(original[:mu.start] + mu.mutated.encode() + original[mu.end:])
                     Path(importlib.util.cache_from_source(str(path))).unlink(missing_ok=True)
-                    cache = Path(tempfile.mkdtemp(prefix="numba-", dir=tmp)) if numba_file else warm
-                    mu.status, out = _run_tests(copy, tests, cache, args.timeout)
-                    if numba_file:
+                    cache = Path(tempfile.mkdtemp(prefix="numba-", dir=tmp)) if numba_file and jit else warm
+                    mu.status, out = _run_tests(copy, tests, cache, args.timeout, jit)
+                    if cache != warm:
                         shutil.rmtree(cache, ignore_errors=True)
                     if mu.status == "error":
                         print(f"  error running {module}:{mu.line} {mu.op}: {out[-500:]}", flush=True)
@@ -389,7 +398,11 @@ def main() -> int:
             n = len(mutants)
             killed = sum(m.status in ("killed", "timeout") for m in mutants)
             score = 100.0 * killed / n if n else float("nan")
-            print(f"{module}: {killed}/{n} killed ({score:.0f} %) in {time.monotonic() - t_mod:.0f} s", flush=True)
+            print(f"{module}: {killed}/{n} killed ({score:.0f} %) in {time.monotonic() - t_mod:.0f} s"
+                  + ("" if jit or not numba_file else " (JIT disabled)"), flush=True)
+            if args.json:
+                Path(args.json).write_text(json.dumps({k: [asdict(m) for m in v] for k, v in results.items()},
+                                                      indent=1))
 
     print("\nmodule                                 mutants  killed  score")
     tot_n = tot_k = 0
