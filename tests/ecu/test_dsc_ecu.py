@@ -92,6 +92,20 @@ def test_local_length_rate_equals_the_host_feed_forward():
     vb = d.dsc_law(gh, setpoint(25.0, ffw=ffw), meas(21.0, 1.6), xh, DT)
     assert va == pytest.approx(vb, rel=1e-12)
     assert xl[d.X_FDOT] == pytest.approx(fdot, rel=1e-12)
+    # tick 3: raw f_dot = 500 N/s; the filter moves a third of the way from 333.3 towards it
+    fdot = fdot + (1.0 / 3.0) * (500.0 - fdot)
+    k = 5000.0 + 40.0 * 21.5
+    ldot = fdot / k - 0.006 * 1.7
+    ffw = (ldot - lb) - k * ldot
+    va = d.dsc_law(gl, setpoint(25.0, lb=lb), meas(21.5, 1.7), xl, DT)
+    vb = d.dsc_law(gh, setpoint(25.0, ffw=ffw), meas(21.5, 1.7), xh, DT)
+    assert va == pytest.approx(vb, rel=1e-12)
+    assert xl[d.X_FDOT] == pytest.approx(fdot, rel=1e-12)
+    # no filter (T_F = 0): the raw difference
+    g0, x0 = gains(LOCAL=1.0, TF=0.0), np.zeros(ll.X)
+    d.dsc_law(g0, setpoint(25.0, lb=lb), meas(20.0, 1.5), x0, DT)
+    d.dsc_law(g0, setpoint(25.0, lb=lb), meas(21.0, 1.5), x0, DT)
+    assert x0[d.X_FDOT] == pytest.approx(1000.0, rel=1e-12)
 
 
 def test_phi1_extrapolated_with_the_host_rate():
