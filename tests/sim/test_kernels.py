@@ -147,13 +147,19 @@ def test_ball_cone_limit():
 
 
 @pytest.mark.parametrize("angle", [0.7, -0.9])
-def test_ball_twist_limit(angle):
-    axis = np.array([0.0, 1.0, 0.0])
-    rot = Rotation.from_rotvec(angle * axis)                    # pure twist about the limit axis
-    out = _ball(rot.as_quat(), np.zeros(3), axis, 0.4, [-0.5, 0.3])
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_ball_twist_limit(angle, sign):
+    """A pure twist about a general limit axis; either sign of the quaternion (the kernel wraps the angle)."""
+    axis = np.array([0.3, 0.5, -0.8])
+    axis /= np.linalg.norm(axis)
+    rot = Rotation.from_rotvec(angle * axis)
+    out = _ball(sign * rot.as_quat(), np.zeros(3), axis, 0.4, [-0.5, 0.3])
     excess = angle - (0.3 if angle > 0 else -0.5)
     np.testing.assert_allclose(out["tau"], -400.0 * excess * axis, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(out["damp"], 3.0 * np.eye(3))
+    # inside the twist range: nothing
+    out = _ball(sign * Rotation.from_rotvec(0.2 * axis).as_quat(), np.zeros(3), axis, 0.4, [-0.5, 0.3])
+    np.testing.assert_array_equal(out["tau"], 0.0)
 
 
 def test_ball_hand_impedance():
