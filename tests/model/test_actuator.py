@@ -113,8 +113,10 @@ def test_exact_step_against_expm(i0, w0, v, f):
     [[-2.0, 0.3], [0.1, -1.0]],           # distinct real, close
     [[-500.0, -20.0], [3.0, -0.2]],       # distinct real, far apart (the motor's case)
     [[-1.0, 1.0], [0.0, -1.0]],           # repeated
+    [[-1.0, 1e-10], [-1e-10, -1.0]],      # complex, tiny imaginary part (the sin(x)/x -> 1 branch)
+    [[-1.0, 1e-10], [1e-10, -1.0]],       # real, nearly repeated (the sinh(x)/x -> 1 branch)
 ])
 @pytest.mark.parametrize("t", [1e-3, 0.3, 2.0])
 def test_closed_form_matrix_exponential(a, t):
     got = np.array(ad._expm2(a[0][0], a[0][1], a[1][0], a[1][1], t)).reshape(2, 2)
-    np.testing.assert_allclose(got, expm(np.array(a) * t), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(got, expm(np.array(a) * t), rtol=1e-9, atol=1e-14)
