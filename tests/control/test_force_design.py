@@ -345,3 +345,14 @@ def test_controllability_matrix_by_hand():
     np.testing.assert_array_equal(fd.controllability_matrix(a, b), [[1.0, -1.0], [-1.0, -1.0]])
     assert fd.controllability_ratio(np.diag([1.0, 2.0]), [1.0, 0.0]) == 0.0
     assert fd.controllability_ratio(np.diag([1.0, 2.0]), [1.0, 1.0]) > 0.1
+
+
+def test_design_steps_by_hand(m1):
+    # force_max 8 N: top 0.9 * 8 = 7.2 N, start max(0.5, min(5, 0.8)) = 0.8 N, small step to the lesser of
+    # 0.8 + 5 and halfway to the top, 0.8 + 0.5 (7.2 - 0.8) = 4.0 N
+    weak = dataclasses.replace(m1, force_min=0.5, force_max=8.0)
+    steps = fd.design_steps(weak)
+    assert steps["small"] == (0.8, pytest.approx(4.0)) and steps["large"] == (0.8, pytest.approx(7.2))
+    # force_max 20 N: top 18 N, start 2 N (force_min), small step 2 -> 7 N (5 N up, below halfway = 10 N)
+    mid = dataclasses.replace(m1, force_min=2.0, force_max=20.0)
+    assert fd.design_steps(mid) == {"small": (2.0, 7.0), "large": (2.0, 18.0)}
