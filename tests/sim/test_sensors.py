@@ -87,3 +87,11 @@ def test_ideal_sensors_see_the_truth(hopper2):
     r = s.read(0.1)
     np.testing.assert_allclose(r.alpha, truth(0.1)[0], atol=1e-12)
     np.testing.assert_allclose(r.v, truth(0.1)[1])
+
+
+def test_a_sample_due_exactly_now_is_seen(hopper2):
+    """(0.3 - 0.1) * 10 = 1.9999999999999998 in floating point: the sample of 0.2 s, due at 0.3 s with 0.1 s
+    latency, is read at 0.3 s all the same."""
+    s = recorded(hopper2, [JointSensor(rate=10.0, latency=0.1), JointSensor(rate=10.0, latency=0.1)])
+    r = s.read(0.3)
+    assert r.sample_time[1] == pytest.approx(0.2) and r.alpha[4] == pytest.approx(0.2)
