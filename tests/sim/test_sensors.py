@@ -95,3 +95,14 @@ def test_a_sample_due_exactly_now_is_seen(hopper2):
     s = recorded(hopper2, [JointSensor(rate=10.0, latency=0.1), JointSensor(rate=10.0, latency=0.1)])
     r = s.read(0.3)
     assert r.sample_time[1] == pytest.approx(0.2) and r.alpha[4] == pytest.approx(0.2)
+
+
+def test_recording_in_several_calls_keeps_every_tick(hopper2):
+    s = JointSensors(hopper2, TICK, np.random.default_rng(0), ideal=True)
+    for start in (1, 4, 7):                       # ticks 1-3, 4-6, 7-9, one call each
+        t = np.arange(start, start + 3) * TICK
+        q, v = zip(*(truth(x) for x in t), strict=True)
+        s.record(t, np.array(q), np.array(v))
+    for k in range(1, 10):
+        s._last_k[:] = -1                         # read each tick afresh
+        assert s.read(k * TICK).alpha[4] == pytest.approx(k * TICK)
