@@ -104,5 +104,4 @@ def test_recording_in_several_calls_keeps_every_tick(hopper2):
         q, v = zip(*(truth(x) for x in t), strict=True)
         s.record(t, np.array(q), np.array(v))
     for k in range(1, 10):
-        s._last_k[:] = -1                         # read each tick afresh
         assert s.read(k * TICK).alpha[4] == pytest.approx(k * TICK)
