@@ -13,9 +13,18 @@ import pytest
 
 from msk.ecu import dsc_ecu as d
 from msk.ecu import low_level as ll
-from msk.model.actuator import reduced_theta_ddot
 
 DT = 1e-3
+
+
+
+def theta_ddot_eq_4_35(theta_dot, f, v, c_f=0.59):
+    """Eq. 4.35 for the RE-25 of Table B.3, written out: (-mu_v/(r_G c_F J_T) - c_M^2/(R_A J_T)) theta_dot
+    - R_S f/(r_G^2 c_F J_T) + c_M v_A/(R_A J_T r_G) [rad/s^2]."""
+    jt = 14.3e-7 + 0.4e-7
+    return ((-1.5e-5 / (128 * c_f * jt) - 11.5e-3 ** 2 / (0.516 * jt)) * theta_dot
+            - 0.006 * f / (128 ** 2 * c_f * jt) + 11.5e-3 * v / (0.516 * jt * 128))
+
 # K0 [N/m], b [1/m], R_S [m], g2 [rad/(s^2 V)], a_v [1/s], a_f [rad/(s^2 N)], filters mu1, mu2 [s]
 P = dict(MU1=0.01, MU2=0.005, LAMBDA2=15.0, LAMBDA3=150.0, K0=5000.0, KB=40.0, RS=0.006, G2=50.0, AV=-30.0,
          AF=-0.2, LOCAL=0.0, TF=0.002, EXTRAP=0.0, DERIV=0.0)
@@ -169,7 +178,8 @@ def test_ecu_gains_are_the_motor_model_of_eq_4_35(sphere5):
     phi2 = (3.0 - 15.0 * z1) / (k * 0.006)
     s2 = phi2 * (1.0 - math.exp(-DT / 0.005))
     want = phi2 / 0.005 - k * 0.006 * z1 - 150.0 * (thd - s2)
-    got = reduced_theta_ddot(mu.actuator, mu.spindle_radius, thd, f, v)
+    assert mu.actuator.gear_efficiency == 0.59 and mu.spindle_radius == 0.006
+    got = theta_ddot_eq_4_35(thd, f, v)
     assert got == pytest.approx(want, rel=1e-9)
     assert np.all(g[:, d.G_LOCAL] == 0.0)
     gl = d.dsc_gains(sphere5, [15.0, 14.0, 13.0, 12.0, 11.0], 150.0, 0.02, 0.004, extrapolate=True, derivatives=True)

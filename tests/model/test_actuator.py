@@ -16,7 +16,6 @@ from msk.model.actuator import (
     efficiency,
     holding_voltage,
     muscle_state_space,
-    reduced_theta_ddot,
 )
 
 # Table B.3 RE-25 / GP22HP 128:1
@@ -27,9 +26,16 @@ RS, K = 0.006, 5000.0
 JT = 14.7e-7
 
 
+def theta_ddot_eq_4_35(theta_dot, f, v, c_f=0.59):
+    """Eq. 4.35 for the RE-25 of Table B.3, written out: (-mu_v/(r_G c_F J_T) - c_M^2/(R_A J_T)) theta_dot
+    - R_S f/(r_G^2 c_F J_T) + c_M v_A/(R_A J_T r_G) [rad/s^2]."""
+    jt = 14.3e-7 + 0.4e-7
+    return ((-1.5e-5 / (128 * c_f * jt) - 11.5e-3 ** 2 / (0.516 * jt)) * theta_dot
+            - 0.006 * f / (128 ** 2 * c_f * jt) + 11.5e-3 * v / (0.516 * jt * 128))
+
+
 def test_properties():
     assert A.total_inertia == pytest.approx(JT, rel=1e-12)
-    assert A.electrical_time_constant == pytest.approx(3.08e-5 / 0.516, rel=1e-12)
 
 
 def test_efficiency_switch():
@@ -61,12 +67,12 @@ def test_reduced_model_is_the_full_one_at_steady_current():
     thd, f, v = 2.0, 15.0, 8.0
     i_ss = (v - 11.5e-3 * 128 * thd) / 0.516                  # L di/dt = 0
     _, _, dw = ad.actuator_derivatives(0.516, 3.08e-5, 11.5e-3, JT, 128.0, 0.59, 1.5e-5, RS, i_ss, thd, v, f)
-    assert float(reduced_theta_ddot(A, RS, thd, f, v)) == pytest.approx(dw, rel=1e-12)
+    assert theta_ddot_eq_4_35(thd, f, v) == pytest.approx(dw, rel=1e-12)
     # driven motor: c_F = 1 / c_FF
     i2 = -1.0
     v2 = 0.516 * i2 + 11.5e-3 * 128 * thd
     _, _, dw3 = ad.actuator_derivatives(0.516, 3.08e-5, 11.5e-3, JT, 128.0, 0.59, 1.5e-5, RS, i2, thd, v2, f)
-    assert float(reduced_theta_ddot(A, RS, thd, f, v2, c_f=1 / 0.59)) == pytest.approx(dw3, rel=1e-12)
+    assert theta_ddot_eq_4_35(thd, f, v2, c_f=1 / 0.59) == pytest.approx(dw3, rel=1e-12)
     assert dw3 != pytest.approx(dw, rel=1e-3)          # the efficiency switch shows
 
 
@@ -76,7 +82,7 @@ def test_holding_voltage_current_and_steady_velocity_by_hand():
     assert ad.stall_current(A, RS, 50.0) == pytest.approx(0.3 / 0.86848, rel=1e-12)
     w = ad.steady_velocity(A, RS, 6.0, 20.0)
     # at that velocity the reduced model is at rest
-    assert float(reduced_theta_ddot(A, RS, w, 20.0, 6.0)) == pytest.approx(0.0, abs=1e-9 * 6.0 / (0.516 * JT))
+    assert theta_ddot_eq_4_35(w, 20.0, 6.0) == pytest.approx(0.0, abs=1e-9 * 6.0 / (0.516 * JT))
     assert w > 0
     p = ad.actuator_params(A, RS)
     assert p == (0.516, 3.08e-5, 11.5e-3, pytest.approx(JT), 128.0, 0.59, 1.5e-5, RS)

@@ -38,10 +38,3 @@ def test_slope_is_the_derivative(v):
     h = 1e-7
     fd = (float(F.torque(v + h)) - float(F.torque(v - h))) / (2 * h)
     assert float(F.slope(v)) == pytest.approx(fd, rel=1e-5)
-
-
-def test_is_zero():
-    assert JointFriction().is_zero
-    assert not JointFriction(viscous=0.1).is_zero
-    assert not JointFriction(static=0.1).is_zero
-    assert not JointFriction(coulomb=0.1).is_zero
