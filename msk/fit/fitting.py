@@ -269,6 +269,36 @@ def estimate_pose_delays(data: FitData, robot: Robot, joints: list[str]) -> dict
     return {jn: float(v) for jn, v in zip(joints, tau, strict=True)}
 
 
+#: Below this share of the workspace's cells covered by in-band samples, a poor fit is blamed on coverage.
+MIN_COVERAGE = 0.15
+#: Below this share of samples with every force in the band, a poor fit is blamed on the force band.
+MIN_IN_BAND_SHARE = 0.10
+
+
+def poor_fit_reason(data: FitData) -> str:
+    """One line saying why the sessions give a poor model: the workspace coverage of their in-band samples
+    (:class:`msk.model.workspace.Workspace` cells), their robot time, and the share of samples in the force
+    band, with what to change."""
+    from msk.model.workspace import Workspace
+
+    ws = Workspace(data.robot)
+    rows = np.flatnonzero(data.in_band.all(axis=1))
+    cells = {ws.cell(data.alpha[k]) for k in rows}
+    coverage = len(cells) / max(ws.n_cells, 1)
+    duration = float(sum(np.ptp(data.t[data.session == k]) for k in range(data.n_sessions) if
+                         np.any(data.session == k)))
+    share = rows.size / max(data.n, 1)
+    facts = (f"the sessions' in-band samples cover {100 * coverage:.1f}% of the {ws.n_cells} workspace cells in "
+             f"{duration:.0f} s of robot time, {100 * share:.1f}% of the samples in the +-{data.force_band:g} N band")
+    if coverage < MIN_COVERAGE:
+        return (f"why: {facts}; record longer (msk collect --duration, e.g. {max(300, 2 * duration):.0f} s) or "
+                "move the limb through more of the workspace")
+    if share < MIN_IN_BAND_SHARE:
+        return (f"why: {facts}; hold the forces better (a faster [collect] force_omega, a slower hand) or widen "
+                "--force-band")
+    return f"why: {facts}; coverage and band look sufficient: check the sensors' noise and the robot's routing"
+
+
 # ---- the fit -----------------------------------------------------------------------------------------
 def fit_muscle_model(sessions: list[Session], robot: Robot, settings: FitSettings | None = None,
                      progress: Progress | None = None) -> FitResult:
@@ -454,8 +484,9 @@ def fit_muscle_model(sessions: list[Session], robot: Robot, settings: FitSetting
                               lm.mae, lm.mse, lm.r2, detail, degrees[i], tr_rmse, poor))
         if poor:
             warn.append(f"muscle {mu.name}: POOR FIT, validation RMSE {lm.rmse * 1e3:.3f} mm, R^2 {lm.r2:.5f} "
-                        f"(limits {settings.poor_rmse * 1e3:.3g} mm, {settings.poor_r2}); check the samples "
-                        "(coverage, force band, sensor noise) before using this model")
+                        f"(limits {settings.poor_rmse * 1e3:.3g} mm, {settings.poor_r2})")
+    if any(f.poor for f in fits):
+        warn.append(poor_fit_reason(data))
 
     # ---- tendon controllability (Section 4.4) over covered poses ----
     report(0.92, "tendon controllability")

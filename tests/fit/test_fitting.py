@@ -194,3 +194,24 @@ def test_mean_quaternion_is_the_chordal_mean():
     M = q.T @ q
     lam = np.linalg.eigvalsh(M)[-1]
     assert r[0] >= 0 and np.allclose(M @ r, lam * r, atol=1e-12 * lam)
+
+
+def test_a_poor_fit_is_explained_in_one_line(sphere5):
+    """The reason names coverage, robot time and the band share, and says what to change."""
+    from types import SimpleNamespace
+
+    from msk.fit.fitting import poor_fit_reason
+    from msk.model.workspace import Workspace
+
+    n = 500
+    alpha = np.tile(sphere5.skeleton.neutral(), (n, 1))  # one pose: one cell of the workspace
+    data = SimpleNamespace(robot=sphere5, in_band=np.ones((n, len(sphere5.muscles)), bool), alpha=alpha,
+                           t=np.linspace(0.0, 10.0, n), session=np.zeros(n, int), n_sessions=1, n=n,
+                           force_band=1.0)
+    line = poor_fit_reason(data)
+    cells = Workspace(sphere5).n_cells
+    assert f"{100 / cells:.1f}% of the {cells} workspace cells in 10 s" in line
+    assert "record longer" in line and "300 s" in line
+    data.in_band[:] = False
+    data.in_band[:20] = True  # 4 % in band, still one cell: coverage is named first
+    assert "record longer" in poor_fit_reason(data)
