@@ -57,7 +57,9 @@ def make_backend(robot: Robot, target: str, plant: PlantOptions | None = None, h
 
     copts = can or CanOptions()
     if copts.can_log is None and output is not None:
-        copts = dataclasses.replace(copts, can_log=default_can_log(output))
+        from msk.io.outputs import fresh_name
+
+        copts = dataclasses.replace(copts, can_log=str(fresh_name(default_can_log(output))))
     be = can_backend(robot, copts, popts, host_period, seed, list(injections))
     em = be.link.emulator
     meta: dict[str, Any] = {"interface": copts.interface, "channel": copts.channel, "emulated": em is not None,

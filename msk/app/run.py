@@ -341,7 +341,9 @@ def prepare_run(cfg: RunConfig) -> PreparedRun:
     popts = PlantOptions(friction=cfg.friction, force_sensor=cfg.force_sensor, muscle_model=cfg.muscle_model,
                          ecu_period=params.ecu_period)
     injections = [Injection.parse(s) for s in cfg.injections]
-    output = Path(cfg.output) if cfg.output else Path(f"msk-run-{robot.name}-{cfg.controller}.parquet")
+    from msk.io.outputs import fresh_name
+
+    output = Path(cfg.output) if cfg.output else fresh_name(f"msk-run-{robot.name}-{cfg.controller}.parquet")
     if output.is_dir():
         raise InputError(f"-o {output}: is a directory")
     observer = None

@@ -47,6 +47,8 @@ def command(
     speed: float | None = typer.Option(None, "--speed",
                                        help="Peak joint speed of the simulated hand [rad/s] (sim; default: "
                                             "control.toml [collect] hand_speed, else 0.8)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing -o (and --can-log) file "
+                                                              "(it is replaced only once the session ends)."),
     json_out: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout and nothing else."),
 ) -> None:
     """Record a sampling session: every muscle held at --force by its ECU while the limb moves through the
@@ -57,11 +59,28 @@ def command(
     Example: msk collect --robot anthrob --target can --interface virtual --emulate-ecus --duration 60 -o s.parquet
     Example: msk collect --robot anthrob --target can --interface socketcan --channel can0 --duration 600 -o s.parquet
     """
+    import dataclasses
+
     from msk.app.collect import CollectConfig, execute_collect, in_band_problem, prepare_collect
     from msk.cli.common import warn
+    from msk.io.outputs import check_outputs, fresh_name, robot_inputs
+    from msk.model.robot import load_robot
 
-    cfg = CollectConfig(output=str(output), robot=robot, target=target,
-                        can=can_options(target, interface, channel, bitrate, emulate_ecus, realtime, can_log),
+    r = load_robot(robot)
+    copts = can_options(target, interface, channel, bitrate, emulate_ecus, realtime, can_log)
+    default_log = None
+    if copts is not None and copts.can_log is None:  # chosen here, so it never replaces a file
+        from msk.deploy.target import default_can_log
+
+        default_log = str(fresh_name(default_can_log(output)))
+        copts = dataclasses.replace(copts, can_log=default_log)
+    if output.is_dir():
+        from msk.core.errors import InputError
+
+        raise InputError(f"-o {output}: is a directory")
+    check_outputs([("-o", output), ("--can-log", can_log), ("the CAN log", default_log)],
+                  robot_inputs(r) + [("--gains", gains)], overwrite=overwrite, recordings=("-o", "--can-log"))
+    cfg = CollectConfig(output=str(output), robot=robot, target=target, can=copts,
                         duration=duration, rate=rate, force=force, force_band=force_band, seed=seed,
                         gains=str(gains) if gains is not None else None, friction=friction, speed=speed)
     prep = prepare_collect(cfg)
@@ -94,8 +113,10 @@ def command(
         err.print(f"[bold red]fault:[/bold red] {escape(summary.fault['message'] if summary.fault else '')}")
         raise typer.Exit(1)
     if summary.exit_reason == "interrupted":
+        from msk.core.interrupt import exit_code
+
         err.print(f"interrupted: kept {summary.rows} samples in {output}")
-        raise typer.Exit(130)
+        raise typer.Exit(exit_code())
     problem = in_band_problem(summary)
     if problem is not None:
         err.print(f"[bold red]session too poor to fit:[/bold red] {escape(problem)} (kept in {escape(str(output))})")

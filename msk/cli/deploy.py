@@ -76,9 +76,12 @@ def dbc(
     """
     from msk.core.errors import InputError
     from msk.deploy.dbc import robot_dbc
+    from msk.io.outputs import check_outputs, robot_inputs
     from msk.model.robot import load_robot
 
-    text = robot_dbc(load_robot(robot) if robot else None)
+    r = load_robot(robot) if robot else None
+    check_outputs([("-o", output)], robot_inputs(r) if r is not None else [])
+    text = robot_dbc(r)
     try:
         output.write_text(text)
     except OSError as e:

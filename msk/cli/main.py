@@ -14,6 +14,7 @@ import typer
 from msk.cli import collect as _collect
 from msk.cli import deploy as _deploy
 from msk.cli import fit_jacobian as _fit
+from msk.cli import recover as _recover
 from msk.cli import report as _report
 from msk.cli import robot as _robot
 from msk.cli import run as _run
@@ -37,6 +38,7 @@ The pipeline, in order (each output feeds the next):
   5. msk report        compare runs: tracking tables, plots, report.html
 
   msk robot show|check ROBOT   print and validate a robot description (robot.toml)
+  msk recover FILE             a session or run log after a crash (kill -9, power cut)
   msk deploy bus-load          CAN bus load of a controller's traffic (--target can runs on a CAN bus)
 
 Quick start (the Anthrob on the built-in simulator, shipped model and gains):
@@ -129,6 +131,7 @@ app.command("collect")(_collect.command)
 app.command("fit-jacobian")(_fit.command)
 app.command("run")(_run.command)
 app.command("report")(_report.command)
+app.command("recover")(_recover.command)
 app.add_typer(_deploy.app, name="deploy")
 
 
@@ -149,7 +152,9 @@ def main(invoke) -> int:  # type: ignore[no-untyped-def]
         err.print(f"[bold red]error:[/bold red] {escape(e.message)}", markup=True, highlight=False, soft_wrap=True)
         sys.exit(e.exit_code)
     except KeyboardInterrupt:
-        sys.exit(130)
+        from msk.core.interrupt import exit_code
+
+        sys.exit(exit_code())
     return 0
 
 

@@ -54,7 +54,9 @@ def command(
                                                              "trajectory's own repetitions."),
     seed: int = typer.Option(0, "--seed", help="Seed of the simulator's noise."),
     output: Path | None = typer.Option(None, "-o", "--output", help="Run log to write (Parquet, run/1). Default: "
-                                                                    "msk-run-ROBOT-CONTROLLER.parquet."),
+                                                                    "msk-run-ROBOT-CONTROLLER.parquet, or "
+                                                                    "msk-run-ROBOT-CONTROLLER-2.parquet ... if "
+                                                                    "that exists."),
     overrides: list[str] = typer.Option([], "--set", help="Override a control parameter, e.g. --set Kd=10 "
                                                            "--set dsc.mu1=0.02, or set an option of the "
                                                            "controller, e.g. --set extrapolate=false "
@@ -66,6 +68,8 @@ def command(
                                               "has [observer])."),
     max_error: float = typer.Option(1.0, "--max-error", help="Tracking error bound [rad] that ends the run as a "
                                                              "fault."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing -o (and --can-log) file (it is "
+                                                              "replaced only once the run ends)."),
     json_out: bool = typer.Option(False, "--json", help="Print the run summary as JSON on stdout, nothing else."),
 ) -> None:
     """Run a controller along a trajectory and print its tracking figures (Tables B.5, B.7, B.9).
@@ -76,14 +80,40 @@ def command(
     Example: msk run -c dsc --target can --interface virtual --emulate-ecus -o can.parquet   (CAN log can.blf)
     Example: msk run -c dsc --target can --interface socketcan --channel can0 -o robot.parquet
     """
-    from msk.app.run import RunConfig, execute_run
+    import dataclasses
 
+    from msk.app.run import RunConfig, execute_run
+    from msk.control.controller import controller_class
+    from msk.io.outputs import check_outputs, fresh_name, robot_inputs
+    from msk.model.robot import load_robot
+
+    controller_class(controller)  # an unknown controller first, as before
+    r = load_robot(robot)
+    copts = can_options(target, interface, channel, bitrate, emulate_ecus, realtime, can_log)
+    if output is None:  # a name chosen here never replaces a file: a second run keeps the first run's log
+        output = fresh_name(f"msk-run-{r.name}-{controller}.parquet")
+    if output.is_dir():
+        from msk.core.errors import InputError
+
+        raise InputError(f"-o {output}: is a directory")
+    default_log = None
+    if copts is not None and copts.can_log is None:
+        from msk.deploy.target import default_can_log
+
+        default_log = str(fresh_name(default_can_log(output)))
+        copts = dataclasses.replace(copts, can_log=default_log)
+    traj_file = Path(trajectory) if trajectory and Path(trajectory).is_file() else None
+    model_dir = Path(jacobian) if jacobian and jacobian != "geometric" else None
+    check_outputs([("-o", output), ("--can-log", can_log), ("the CAN log", default_log)],
+                  robot_inputs(r) + [("--gains", gains), ("--control", control), ("--trajectory", traj_file),
+                                     ("--jacobian", model_dir)],
+                  overwrite=overwrite, recordings=("-o", "--can-log"))
     cfg = RunConfig(controller=controller, robot=robot, target=target, jacobian=jacobian,
                     gains=str(gains) if gains else None, control=str(control) if control else None,
                     trajectory=trajectory, friction=friction, force_sensor=force_sensor,
-                    muscle_model=muscle_model, repeat=repeat, seed=seed, output=str(output) if output else None,
+                    muscle_model=muscle_model, repeat=repeat, seed=seed, output=str(output),
                     overrides=list(overrides), injections=list(inject), observer=observer, max_error=max_error,
-                    can=can_options(target, interface, channel, bitrate, emulate_ecus, realtime, can_log))
+                    can=copts)
     enabled = show_progress(json_out)
     with progress_bar(enabled, f"run {controller}", 1.0) as bar:
         def on_progress(t: float, total: float) -> None:
@@ -111,5 +141,7 @@ def command(
         err.print(f"[bold red]fault:[/bold red] {escape(str(f.get('message', f.get('kind'))))}")
         raise typer.Exit(1)
     if result.exit_reason == "interrupted":
+        from msk.core.interrupt import exit_code
+
         err.print(f"interrupted: the log keeps every row written before ({result.log})")
-        raise typer.Exit(130)
+        raise typer.Exit(exit_code())

@@ -107,9 +107,12 @@ def command(
     from msk.control.gains import design_robot, designs_document, ecu_period, gain_set, step_figures
     from msk.ecu.c_header import write_c_header
     from msk.io.gains_toml import write_gains
+    from msk.io.outputs import check_outputs, robot_inputs
     from msk.model.robot import load_robot
 
     r = load_robot(robot)
+    check_outputs([("-o", output), ("--emit-c", emit_c), ("--plot", plot)],
+                  robot_inputs(r, everything=False) + [("--control", control)])
     if muscle:
         bad = [m for m in muscle if m not in r.muscle_names]
         if bad:
