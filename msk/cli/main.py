@@ -138,12 +138,14 @@ app.add_typer(_deploy.app, name="deploy")
 def main(invoke) -> int:  # type: ignore[no-untyped-def]
     """Run the CLI, mapping msk errors to one message and an exit code."""
     from msk.core.errors import MskError
+    from msk.core.interrupt import TerminateAsInterrupt
 
     debug = "--debug" in sys.argv[1:]
     if debug:  # accept --debug anywhere on the line: move it in front of the subcommand
         sys.argv[1:] = ["--debug"] + [a for a in sys.argv[1:] if a != "--debug"]
     try:
-        invoke()
+        with TerminateAsInterrupt():  # SIGTERM as Ctrl-C: the loops stop cleanly, exit 143
+            invoke()
     except MskError as e:
         if debug:
             raise
