@@ -10,7 +10,7 @@ stream next to the output, ``OUTPUT.partial`` (the *journal*):
   ``msk.crc32`` (CRC-32 of the batch's float64 values, row-major), so that a torn or garbled last batch is
   detected and dropped (see :func:`read_journal`);
 * a flush happens every ``flush_every`` seconds of robot time (the ``t`` column; default 0.5 s) and whenever
-  ``rows_per_group`` rows are buffered, and each flush ends with ``os.fsync``: a crash at robot time T loses
+  ``rows_per_group`` rows are buffered, and each flush ends with ``os.fdatasync``: a crash at robot time T loses
   at most the rows after T - ``flush_every`` - one period.
 
 :meth:`ParquetLog.close` converts the journal into the Parquet file (row groups of ``rows_per_group`` rows,
