@@ -216,7 +216,9 @@ def write_synthetic_session(path: str | Path, robot: Robot, duration: float = 12
         meas = np.array([robot.skeleton.normalize(a) for a in meas])
     fmeas = f + rng.normal(scale=robot.sensors.force_noise, size=f.shape)
 
-    w = SessionWriter(path, robot, rate, setpoint, "sim", with_current=False, rows_per_group=5000)
+    # synthetic data needs no crash safety: one journal flush per row group, not one per 0.5 s
+    w = SessionWriter(path, robot, rate, setpoint, "sim", with_current=False, rows_per_group=5000,
+                      flush_every=float("inf"))
     try:
         for i in range(n):
             w.write(i / rate, meas[i], theta[i], fmeas[i])

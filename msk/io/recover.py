@@ -71,11 +71,17 @@ def recover(path: str | Path, overwrite: bool = False) -> Recovered:
         raise DataFileError(p, f"nothing to recover: {j} holds no complete row (the recording was stopped "
                                "before its first flush); delete it")
     if p.exists() and not overwrite:
+        import pyarrow.parquet as pq
+
         try:
             old = read_metadata(p)
-            what = f"a valid file ({old.get('msk.schema', 'Parquet')}, {old.get('msk.rows', '?')} rows)"
-        except DataFileError:
-            what = "a file"
+            n_old = pq.ParquetFile(str(p)).metadata.num_rows
+            what = f"a valid file ({old.get('msk.schema', 'Parquet')}, {n_old} rows)"
+        except Exception:  # not Parquet, unreadable
+            n_old, what = -1, "a file"
+        if n_old >= jr.rows:  # killed after the file was finalised, before the journal was deleted
+            raise DataFileError(p, f"exists and is {what}: it holds every row of {j.name} ({jr.rows}), so the "
+                                   f"recording was finalised; delete {j} (or give --overwrite)")
         raise DataFileError(p, f"exists and is {what}; give --overwrite to replace it with the {jr.rows} rows "
                                f"recovered from {j.name}, or move it away first")
     schema = jr.metadata.get("msk.schema", "")

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from msk.core.errors import DataFileError
-from msk.io.parquet import ParquetLog, read_metadata
+from msk.io.parquet import FLUSH_EVERY, ParquetLog, read_metadata
 from msk.model.robot import Robot
 
 SCHEMA = "session/1"
@@ -80,11 +80,12 @@ def session_columns(robot: Robot, with_current: bool = True) -> list[str]:
 
 
 class SessionWriter(ParquetLog):
-    """Writes a session/1 file row by row, in row groups (interrupt-safe, see :class:`ParquetLog`)."""
+    """Writes a session/1 file row by row, crash-safe through the journal of :class:`ParquetLog`
+    (``flush_every`` [s of robot time] between journal flushes)."""
 
     def __init__(self, path: str | Path, robot: Robot, rate_hz: float, force_setpoint: float, source: str,
                  extra_metadata: dict[str, Any] | None = None, with_current: bool = True,
-                 rows_per_group: int = 500) -> None:
+                 rows_per_group: int = 500, flush_every: float = FLUSH_EVERY) -> None:
         meta: dict[str, Any] = {
             "msk.schema": SCHEMA,
             "msk.robot": robot.name,
@@ -95,7 +96,8 @@ class SessionWriter(ParquetLog):
         }
         meta.update(extra_metadata or {})
         self.robot = robot
-        super().__init__(path, session_columns(robot, with_current), meta, rows_per_group)
+        super().__init__(path, session_columns(robot, with_current), meta, rows_per_group,
+                         flush_every=flush_every)
         m = len(robot.muscles)
         self._row = np.empty(len(self.columns))
         self._nq = robot.skeleton.nq

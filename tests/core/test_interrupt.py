@@ -50,3 +50,31 @@ def test_sigterm_is_deferred_like_ctrl_c():
         with pytest.raises(KeyboardInterrupt):  # the loop ends at its safe point, the shutdown runs
             stop.check()
     assert signal.getsignal(signal.SIGTERM) is before
+
+
+def test_sigterm_is_deferred_like_ctrl_c_and_gives_exit_143():
+    from msk.core.interrupt import exit_code, last_signal
+
+    before = signal.getsignal(signal.SIGTERM)
+    with DeferredInterrupt() as stop:
+        os.kill(os.getpid(), signal.SIGTERM)    # lands mid-write: noted only
+        assert stop.requested and stop.signal == signal.SIGTERM
+        with pytest.raises(KeyboardInterrupt):
+            stop.check()
+    assert signal.getsignal(signal.SIGTERM) is before
+    assert last_signal() == signal.SIGTERM and exit_code() == 143
+    with DeferredInterrupt() as stop:
+        os.kill(os.getpid(), signal.SIGINT)
+        with pytest.raises(KeyboardInterrupt):
+            stop.check()
+    assert exit_code() == 130
+
+
+def test_outside_the_loops_sigterm_raises_at_once():
+    from msk.core.interrupt import TerminateAsInterrupt, exit_code
+
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(KeyboardInterrupt):
+        with TerminateAsInterrupt():
+            os.kill(os.getpid(), signal.SIGTERM)
+    assert signal.getsignal(signal.SIGTERM) is before and exit_code() == 143

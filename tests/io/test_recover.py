@@ -102,3 +102,17 @@ def test_an_existing_file_is_replaced_only_with_overwrite(tmp_path):
     assert out.read_bytes() == before and journal_path(out).exists()
     res = recover(out, overwrite=True)
     assert res.rows == 202 and pq.read_table(out).num_rows == 202
+
+
+def test_killed_between_finalise_and_journal_delete(tmp_path):
+    out = tmp_path / "a.parquet"
+    log = ParquetLog(out, ["t"], {"msk.schema": "run/1"})
+    for k in range(300):
+        log.append(np.array([k * 0.005]))
+    journal = log.journal.read_bytes()
+    log.close()
+    journal_path(out).write_bytes(journal)  # as if the process died right after os.replace
+    before = out.read_bytes()
+    with pytest.raises(DataFileError, match="recording was finalised"):
+        recover(out)
+    assert out.read_bytes() == before
