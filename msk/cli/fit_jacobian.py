@@ -52,11 +52,13 @@ def command(
     from msk.fit.dataset import load_sessions
     from msk.fit.fitting import FitSettings, fit_muscle_model
     from msk.fit.mlp import MLPSettings
+    from msk.io.outputs import check_outputs, robot_inputs
     from msk.model.robot import load_robot
 
     r = load_robot(robot)
     if output.exists() and not output.is_dir():
         raise InputError(f"-o {output}: exists and is not a directory")
+    check_outputs([("-o", output)], robot_inputs(r, everything=False) + [("session", s) for s in sessions])
     settings = FitSettings(force_band=force_band, val_fraction=val_fraction, seed=seed, block=block,
                            spring=spring, max_degree=max_degree, base_degree=base_degree, grouping=grouping,
                            ensemble=ensemble, pose_delay=pose_delay,

@@ -46,6 +46,10 @@ def command(
     from msk.report.artifacts import build_report
     from msk.report.tables import report_tables, to_rich
 
+    if out_dir is not None:  # the plots and pages must not land on (or in) an input run log or model
+        from msk.io.outputs import check_outputs
+
+        check_outputs([("-o", out_dir)], [("input", p) for p in inputs])
     report = build_report(list(inputs))
     if json_out:
         print_json(report.to_json())
