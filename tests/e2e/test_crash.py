@@ -11,7 +11,8 @@ reached to a side file.  The test then checks that the recovered file
 * lost at most 1 s of robot time (last recovered t >= reached - 1 s),
 * holds the same values as the uninterrupted run with the same seed, row by row (the wall-clock columns
   step_latency/overrun excepted),
-* is accepted by msk fit-jacobian (sessions) and msk report (run logs).
+* is accepted by msk report (run logs; msk fit-jacobian needs a longer session than these: a recovered
+  session's fit is in tests/cli/test_recover.py).
 
 An external SIGKILL at a random wall time, and SIGTERM (exit 143, a valid file), are sent by the test itself.
 """
@@ -157,17 +158,12 @@ def _kill_times(seed: int, n: int) -> list[float]:
     return [round(float(x), 3) for x in np.random.default_rng(seed).uniform(1.0, 3.5, n)]
 
 
-def _collect_case(tmp_path, run_msk, references, t_kill, mode, fit=False):
+def _collect_case(tmp_path, run_msk, references, t_kill, mode):
     out = tmp_path / "s.parquet"
     reached = _killed_by_hook(COLLECT + ["--duration", "20000", "-o", str(out)], tmp_path, t_kill, mode)
     assert not out.exists() and journal_path(out).exists()  # what SIGKILL leaves: only the journal
     _recover(run_msk, out)
     _check_recovered(out, references["collect"], 0.02, reached)
-    if fit:
-        code, _, stderr = run_msk("fit-jacobian", str(out), "--robot", "sphere5", "-o", str(tmp_path / "model"),
-                                  "--no-plots", "--force-band", "3", "--block", "0.5", "--epochs", "2",
-                                  "--hidden", "8", "--ensemble", "1", "--threads", "1")
-        assert code == 0, stderr
 
 
 def _run_case(tmp_path, run_msk, references, t_kill, mode, report=False):
@@ -180,11 +176,6 @@ def _run_case(tmp_path, run_msk, references, t_kill, mode, report=False):
         code, stdout, stderr = run_msk("report", str(out))
         assert code == 0, stderr
         assert "dsc" in stdout
-
-
-@pytest.mark.slow
-def test_collect_killed_mid_write_is_recovered_and_fitted(tmp_path, run_msk, references):
-    _collect_case(tmp_path, run_msk, references, 9.5, "write", fit=True)
 
 
 def test_run_killed_mid_write_is_recovered_and_reported(tmp_path, run_msk, references):
