@@ -52,7 +52,7 @@ def test_sigterm_is_deferred_like_ctrl_c():
     assert signal.getsignal(signal.SIGTERM) is before
 
 
-def test_sigterm_is_deferred_like_ctrl_c_and_gives_exit_143():
+def test_sigterm_gives_exit_143_and_sigint_130():
     from msk.core.interrupt import exit_code, last_signal
 
     before = signal.getsignal(signal.SIGTERM)
