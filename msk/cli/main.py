@@ -14,6 +14,7 @@ import typer
 from msk.cli import collect as _collect
 from msk.cli import deploy as _deploy
 from msk.cli import fit_jacobian as _fit
+from msk.cli import recover as _recover
 from msk.cli import report as _report
 from msk.cli import robot as _robot
 from msk.cli import run as _run
@@ -37,6 +38,7 @@ The pipeline, in order (each output feeds the next):
   5. msk report        compare runs: tracking tables, plots, report.html
 
   msk robot show|check ROBOT   print and validate a robot description (robot.toml)
+  msk recover FILE             a session or run log after a crash (kill -9, power cut)
   msk deploy bus-load          CAN bus load of a controller's traffic (--target can runs on a CAN bus)
 
 Quick start (the Anthrob on the built-in simulator, shipped model and gains):
@@ -129,18 +131,21 @@ app.command("collect")(_collect.command)
 app.command("fit-jacobian")(_fit.command)
 app.command("run")(_run.command)
 app.command("report")(_report.command)
+app.command("recover")(_recover.command)
 app.add_typer(_deploy.app, name="deploy")
 
 
 def main(invoke) -> int:  # type: ignore[no-untyped-def]
     """Run the CLI, mapping msk errors to one message and an exit code."""
     from msk.core.errors import MskError
+    from msk.core.interrupt import TerminateAsInterrupt
 
     debug = "--debug" in sys.argv[1:]
     if debug:  # accept --debug anywhere on the line: move it in front of the subcommand
         sys.argv[1:] = ["--debug"] + [a for a in sys.argv[1:] if a != "--debug"]
     try:
-        invoke()
+        with TerminateAsInterrupt():  # SIGTERM as Ctrl-C: the loops stop cleanly, exit 143
+            invoke()
     except MskError as e:
         if debug:
             raise
@@ -149,7 +154,9 @@ def main(invoke) -> int:  # type: ignore[no-untyped-def]
         err.print(f"[bold red]error:[/bold red] {escape(e.message)}", markup=True, highlight=False, soft_wrap=True)
         sys.exit(e.exit_code)
     except KeyboardInterrupt:
-        sys.exit(130)
+        from msk.core.interrupt import exit_code
+
+        sys.exit(exit_code())
     return 0
 
 
