@@ -9,6 +9,7 @@ is wrong.
 
 from __future__ import annotations
 
+import re
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
@@ -18,6 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from msk.core import checks
 from msk.core.errors import RobotDescriptionError
 from msk.model.actuator import Actuator
 from msk.model.friction import FrictionPreset, JointFriction, MuscleFriction
@@ -38,6 +40,37 @@ _ACTUATOR_FIELDS = {
     "voltage_limit": "[V]",
 }
 _WRAP_KINDS = ("sphere", "cylinder")
+
+#: ECU nodes msk's CAN addressing can hold (a muscle's address is 2 node + channel in 7 bits, node 0 is the
+#: host): docs/can.md.
+ECU_NODES = (1, 63)
+#: The longest muscle, joint or robot name (it becomes a C string and part of DBC message names).
+MAX_NAME = 64
+#: Characters a muscle or joint name may hold: printable ASCII without quotes, backslash or whitespace.
+_NAME_OK = re.compile(r"^[!#-&(-\[\]-~]+$")
+
+#: The keys robot.toml knows, per table (design.md "Robot description"); anything else is an error.
+_TOP_KEYS = ("name", "description", "skeleton", "actuators", "muscles", "joints", "friction", "sensors")
+_MUSCLE_KEYS = ("name", "joints", "actuator", "spindle_radius", "stiffness", "spring", "force_min", "force_max",
+                "origin", "insertion", "wrap", "ecu", "notes")
+_SPRING_KEYS = ("kind", "hardening")
+_ANCHOR_KEYS = ("body", "point")
+_WRAP_KEYS = ("kind", "body", "center", "radius", "axis")
+_ECU_KEYS = ("node", "channel")
+_SPHERICAL_KEYS = ("cone", "twist", "axis")
+_RANGE_KEYS = ("range",)
+_FRICTION_KEYS = ("joint", "muscle")
+_JOINT_FRICTION_KEYS = ("viscous", "epsilon", "static", "coulomb", "stribeck_velocity", "stribeck_exponent")
+_MUSCLE_FRICTION_KEYS = ("coulomb",)
+_SENSOR_KEYS = ("force_sensor", "force_noise", "encoder_counts", "joints")
+_JOINT_SENSOR_KEYS = ("rate", "latency", "noise", "velocity", "velocity_noise")
+
+
+def safe_identifier(name: str) -> str:
+    """``name`` as a C/DBC identifier part: every character outside ``[A-Za-z0-9_]`` becomes ``_``
+    (``m.1`` -> ``m_1``).  :func:`load_robot` refuses names whose identifiers collide."""
+    return re.sub(r"[^A-Za-z0-9_]", "_", name)
+
 
 #: Used when robot.toml gives no [joints.NAME] cone for a spherical joint [rad].
 DEFAULT_CONE = 0.6
@@ -236,6 +269,27 @@ class _Reader:
     def fail(self, field_: str, problem: str) -> RobotDescriptionError:
         return RobotDescriptionError(self.path, field_, problem)
 
+    def keys(self, table: dict[str, Any], known: tuple[str, ...], where: str) -> None:
+        """Refuse keys of ``table`` that robot.toml does not know (usually typos), naming a close match."""
+        for bad in table:
+            if bad not in known:
+                raise self.fail(f"{where}.{bad}" if where else bad,
+                                f"unknown key{checks.close_match(bad, known)}; valid here: {', '.join(known)}")
+
+    def name(self, table: dict[str, Any], where: str, what: str) -> str:
+        """A muscle's name: it becomes a C string and a DBC identifier part, so 1..64 printable ASCII
+        characters without quotes, backslash or whitespace."""
+        val = self.get(table, "name", where, str)
+        fld = f"{where}.name"
+        if not val:
+            raise self.fail(fld, f"a {what} name must not be empty")
+        if len(val) > MAX_NAME:
+            raise self.fail(fld, f"a {what} name has at most {MAX_NAME} characters, got {len(val)}")
+        if not _NAME_OK.match(val):
+            raise self.fail(fld, f"{what} name {val!r} may hold only printable ASCII without quotes, backslash "
+                                 "or whitespace (it becomes a C string and a DBC identifier)")
+        return val
+
     def get(self, table: dict[str, Any], key: str, where: str, kind: type | tuple[type, ...],
             default: Any = ..., positive: bool = False, nonneg: bool = False) -> Any:
         fld = f"{where}.{key}" if where else key
@@ -273,26 +327,39 @@ class _Reader:
         val = self.get(table, key, where, list)
         if len(val) != n or any(isinstance(x, bool) or not isinstance(x, int | float) for x in val):
             raise self.fail(fld, f"expected a list of {n} numbers, got {val!r}")
-        return tuple(float(x) for x in val)
+        try:
+            out = tuple(float(x) for x in val)
+        except OverflowError:
+            raise self.fail(fld, f"numbers must be finite, got {val!r}") from None
+        if not all(np.isfinite(out)):
+            raise self.fail(fld, f"numbers must be finite, got {list(out)}")
+        return out
 
 
 def load_robot(robot: str | Path) -> Robot:
     """Load and validate a robot description (docs/contracts.md); ``robot`` is a shipped name or a robot.toml path."""
     path = resolve_robot_path(robot)
+    text = checks.read_text_file(path, lambda p, problem: RobotDescriptionError(p, None, problem))
     try:
-        raw = tomllib.loads(path.read_text())
+        raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise RobotDescriptionError(path, None, f"not valid TOML: {e}") from e
-    except OSError as e:
-        raise RobotDescriptionError(path, None, f"cannot read: {e}") from e
     r = _Reader(path)
+    r.keys(raw, _TOP_KEYS, "")
     name = r.get(raw, "name", "", str)
+    if not name.strip() or len(name) > MAX_NAME or any(not c.isprintable() for c in name) or "*/" in name:
+        raise r.fail("name", f"the robot's name must be 1..{MAX_NAME} printable characters on one line "
+                             f"(and no '*/'), got {name!r}")
+    description = r.get(raw, "description", "", str, default="")
+    if any(not c.isprintable() for c in description):
+        raise r.fail("description", "must be one line of printable text (no newline or control characters)")
     skel_file = r.get(raw, "skeleton", "", str)
     skel_path = (path.parent / skel_file).resolve()
     if not skel_path.is_file():
         raise r.fail("skeleton", f"skeleton file {skel_file!r} not found (looked in {path.parent})")
     model = load_skeleton_model(skel_path)
     skeleton = Skeleton(model, skel_path)
+    _check_joint_names(r, skeleton)
     notes: list[str] = []
 
     # actuators
@@ -320,16 +387,23 @@ def load_robot(robot: str | Path) -> Robot:
         raise r.fail("muscles", "no [[muscles]] defined")
     muscles: list[Muscle] = []
     seen: set[str] = set()
+    idents: dict[str, str] = {}
     joint_names = {j.name for j in skeleton.joints}
     for i, tab in enumerate(mus_list):
         where = f"muscles[{i}]"
         if not isinstance(tab, dict):
             raise r.fail(where, "expected a table")
-        mname = r.get(tab, "name", where, str)
+        mname = r.name(tab, where, "muscle")
         where = f"muscles[{i}] ({mname})"
+        r.keys(tab, _MUSCLE_KEYS, where)
         if mname in seen:
             raise r.fail(f"{where}.name", "duplicate muscle name")
+        ident = safe_identifier(mname)
+        if ident in idents:
+            raise r.fail(f"{where}.name", f"muscle {mname!r} and muscle {idents[ident]!r} map to the same "
+                                          f"identifier {ident!r} in the DBC and the C header; rename one")
         seen.add(mname)
+        idents[ident] = mname
         joints = r.get(tab, "joints", where, list)
         if not joints or not all(isinstance(j, str) for j in joints):
             raise r.fail(f"{where}.joints", "expected a non-empty list of joint names")
@@ -345,6 +419,7 @@ def load_robot(robot: str | Path) -> Robot:
         spring = Spring(k)
         if "spring" in tab:
             st = r.get(tab, "spring", where, dict)
+            r.keys(st, _SPRING_KEYS, f"{where}.spring")
             kind = r.get(st, "kind", f"{where}.spring", str, default="linear")
             if kind == "linear":
                 spring = Spring(k)
@@ -364,6 +439,7 @@ def load_robot(robot: str | Path) -> Robot:
             ww = f"{where}.wrap[{w_i}]"
             if not isinstance(wt, dict):
                 raise r.fail(ww, "expected a table")
+            r.keys(wt, _WRAP_KEYS, ww)
             kind = r.get(wt, "kind", ww, str)
             if kind not in _WRAP_KINDS:
                 raise r.fail(f"{ww}.kind", f"unknown wrap kind {kind!r}; valid: {', '.join(_WRAP_KINDS)}")
@@ -381,7 +457,11 @@ def load_robot(robot: str | Path) -> Robot:
         if len(wraps) > 1:
             raise r.fail(f"{where}.wrap", "at most one wrap obstacle per muscle is supported")
         ecu = r.get(tab, "ecu", where, dict)
+        r.keys(ecu, _ECU_KEYS, f"{where}.ecu")
         node = r.get(ecu, "node", f"{where}.ecu", int, nonneg=True)
+        if not ECU_NODES[0] <= node <= ECU_NODES[1]:
+            raise r.fail(f"{where}.ecu.node", f"must be in {ECU_NODES[0]}..{ECU_NODES[1]} (msk's CAN addressing "
+                                              f"holds 63 ECUs; node 0 is the host), got {node}")
         channel = r.get(ecu, "channel", f"{where}.ecu", int, nonneg=True)
         if channel > 1:
             raise r.fail(f"{where}.ecu.channel", f"an ECU drives two muscles: channel 0 or 1, got {channel}")
@@ -400,11 +480,28 @@ def load_robot(robot: str | Path) -> Robot:
     sensors = _sensors(r, raw, skeleton)
     return Robot(name=name, path=path, skeleton=skeleton, actuators=actuators, muscles=tuple(muscles),
                  ranges=ranges, friction=friction, default_friction=default_friction, sensors=sensors,
-                 description=str(raw.get("description", "")), notes=notes)
+                 description=description, notes=notes)
+
+
+def _check_joint_names(r: _Reader, skeleton: Skeleton) -> None:
+    """Joint names become DBC message names (``JointAngle_NAME``): the rules of muscle names apply."""
+    idents: dict[str, str] = {}
+    for j in skeleton.joints:
+        if not j.name or len(j.name) > MAX_NAME or not _NAME_OK.match(j.name):
+            raise RobotDescriptionError(skeleton.source, f"joint {j.name!r}",
+                                        f"a joint name must be 1..{MAX_NAME} printable ASCII characters without "
+                                        "quotes, backslash or whitespace (it becomes a DBC identifier)")
+        ident = safe_identifier(j.name)
+        if ident in idents:
+            raise RobotDescriptionError(skeleton.source, f"joint {j.name!r}",
+                                        f"joints {idents[ident]!r} and {j.name!r} map to the same identifier "
+                                        f"{ident!r} in the DBC; rename one")
+        idents[ident] = j.name
 
 
 def _anchor(r: _Reader, tab: dict[str, Any], key: str, where: str, skeleton: Skeleton) -> Anchor:
     t = r.get(tab, key, where, dict)
+    r.keys(t, _ANCHOR_KEYS, f"{where}.{key}")
     body = r.get(t, "body", f"{where}.{key}", str)
     if not skeleton.has_frame(body):
         raise r.fail(f"{where}.{key}.body",
@@ -417,13 +514,15 @@ def _ranges(r: _Reader, raw: dict[str, Any], skeleton: Skeleton, notes: list[str
     for jn in tables:
         if jn not in {j.name for j in skeleton.joints}:
             raise r.fail(f"joints.{jn}",
-                         f"unknown joint; the skeleton has {', '.join(j.name for j in skeleton.joints)}")
+                         f"unknown joint{checks.close_match(jn, [j.name for j in skeleton.joints])}; the "
+                         f"skeleton has {', '.join(j.name for j in skeleton.joints)}")
     out: dict[str, JointRange] = {}
     for j in skeleton.joints:
         t = tables.get(j.name, {})
         where = f"joints.{j.name}"
         if not isinstance(t, dict):
             raise r.fail(where, f"expected a table, got {type(t).__name__} {t!r}")
+        r.keys(t, _SPHERICAL_KEYS if j.is_spherical else _RANGE_KEYS, where)
         if j.is_spherical:
             cone = r.get(t, "cone", where, float, default=None, positive=True)
             twist = r.vec(t, "twist", where, n=2, default=None)
@@ -473,8 +572,10 @@ def _friction(r: _Reader, raw: dict[str, Any]) -> tuple[dict[str, FrictionPreset
             continue
         if not isinstance(t, dict):
             raise r.fail(where, "expected a table")
+        r.keys(t, _FRICTION_KEYS, where)
         jt = r.get(t, "joint", where, dict, default={})
         jw = f"{where}.joint"
+        r.keys(jt, _JOINT_FRICTION_KEYS, jw)
         joint = JointFriction(
             viscous=r.get(jt, "viscous", jw, float, default=0.0, nonneg=True),
             epsilon=r.get(jt, "epsilon", jw, float, default=1e-5, positive=True),
@@ -484,6 +585,7 @@ def _friction(r: _Reader, raw: dict[str, Any]) -> tuple[dict[str, FrictionPreset
             stribeck_exponent=r.get(jt, "stribeck_exponent", jw, float, default=2.0, positive=True),
         )
         mt = r.get(t, "muscle", where, dict, default={})
+        r.keys(mt, _MUSCLE_FRICTION_KEYS, f"{where}.muscle")
         mu = r.get(mt, "coulomb", f"{where}.muscle", float, default=0.0, nonneg=True)
         if mu >= 1.0:
             raise r.fail(f"{where}.muscle.coulomb", f"must be below 1, got {mu}")
@@ -497,6 +599,7 @@ def _friction(r: _Reader, raw: dict[str, Any]) -> tuple[dict[str, FrictionPreset
 def _sensors(r: _Reader, raw: dict[str, Any], skeleton: Skeleton) -> Sensors:
     t = r.get(raw, "sensors", "", dict, default={})
     where = "sensors"
+    r.keys(t, _SENSOR_KEYS, where)
     fs = r.get(t, "force_sensor", where, str, default="driving-end")
     if fs not in ("driving-end", "load-end"):
         raise r.fail(f"{where}.force_sensor", f"expected driving-end or load-end, got {fs!r}")
@@ -509,6 +612,7 @@ def _sensors(r: _Reader, raw: dict[str, Any], skeleton: Skeleton) -> Sensors:
             raise r.fail(w, f"unknown joint; the skeleton has {', '.join(sorted(names))}")
         if not isinstance(js, dict):
             raise r.fail(w, f"expected a table, got {type(js).__name__} {js!r}")
+        r.keys(js, _JOINT_SENSOR_KEYS, w)
         joints[jn] = JointSensor(
             rate=r.get(js, "rate", w, float, default=1000.0, positive=True),
             latency=r.get(js, "latency", w, float, default=0.0, nonneg=True),

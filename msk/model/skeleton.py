@@ -60,9 +60,9 @@ def _joint_kind(jm: pin.JointModel) -> tuple[str, tuple[float, float, float]]:
     if name in _PRISMATIC_AXES:
         return "prismatic", _PRISMATIC_AXES[name]
     if name == "JointModelRevoluteUnaligned":
-        return "revolute", tuple(float(a) for a in jm.axis)  # type: ignore[return-value]
+        return "revolute", tuple(float(a) for a in jm.extract().axis)  # type: ignore[return-value]
     if name == "JointModelPrismaticUnaligned":
-        return "prismatic", tuple(float(a) for a in jm.axis)  # type: ignore[return-value]
+        return "prismatic", tuple(float(a) for a in jm.extract().axis)  # type: ignore[return-value]
     if name == "JointModelSpherical":
         return "spherical", (0.0, 0.0, 1.0)
     raise ValueError(name)
@@ -81,15 +81,131 @@ def load_skeleton_model(path: str | Path) -> pin.Model:
     if "<rlmdl" in head:
         from msk.model.rlmdl import load_rlmdl
 
-        return load_rlmdl(path)
+        return check_model(load_rlmdl(path), path)
+    model = None
     try:
         if suffix == ".urdf" or "<robot" in head:
-            return pin.buildModelFromUrdf(str(path))
-        if "<mujoco" in head:
-            return pin.buildModelFromMJCF(str(path))
+            _check_urdf_numbers(path)
+            model = pin.buildModelFromUrdf(str(path))
+        elif "<mujoco" in head:
+            _check_mjcf_numbers(path)
+            model = pin.buildModelFromMJCF(str(path))
+    except RobotDescriptionError:
+        raise
     except Exception as e:  # Pinocchio raises ValueError/RuntimeError with C++ text
         raise RobotDescriptionError(path, None, f"skeleton file does not parse: {e}") from e
-    raise RobotDescriptionError(path, None, "unknown skeleton format (expected rlmdl XML, URDF or MJCF)")
+    if model is None:
+        raise RobotDescriptionError(path, None, "unknown skeleton format (expected rlmdl XML, URDF or MJCF)")
+    return check_model(model, path)
+
+
+#: URDF attributes that hold numbers (urdfdom only prints an error for a bad one and goes on).
+_URDF_NUMBERS = {"mass": ("value",), "inertia": ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"),
+                 "origin": ("xyz", "rpy"), "axis": ("xyz",), "limit": ("lower", "upper", "effort", "velocity")}
+
+
+def _check_urdf_numbers(path: Path) -> None:
+    """Every number of a URDF's links and joints parses and is finite; every <inertial> has a <mass>."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as e:
+        raise RobotDescriptionError(path, None, f"not valid XML: {e}") from None
+    for owner in list(root.iter("link")) + list(root.iter("joint")):
+        oname = owner.get("name", "?")
+        for el in owner.iter():
+            for attr in _URDF_NUMBERS.get(el.tag, ()):
+                text = el.get(attr)
+                if text is None:
+                    continue
+                try:
+                    vals = [float(x) for x in text.split()]
+                except ValueError:
+                    vals = []
+                if not vals or not all(np.isfinite(vals)):
+                    raise RobotDescriptionError(path, f"{owner.tag} {oname!r} <{el.tag} {attr}>",
+                                                f"expected finite numbers, got {text!r}")
+        if owner.tag == "link":
+            for inertial in owner.findall("inertial"):
+                if inertial.find("mass") is None or inertial.find("mass").get("value") is None:  # type: ignore[union-attr]
+                    raise RobotDescriptionError(path, f"link {oname!r} <inertial>", "has no <mass value=...>")
+                if inertial.find("inertia") is None:
+                    raise RobotDescriptionError(path, f"link {oname!r} <inertial>", "has no <inertia .../>")
+
+
+#: MJCF attributes that hold numbers (Pinocchio skips some, e.g. a NaN ``<option gravity>``).
+_MJCF_NUMBERS = ("pos", "quat", "euler", "axisangle", "xyaxes", "zaxis", "axis", "range", "mass", "diaginertia",
+                 "fullinertia", "gravity", "size", "fromto", "armature", "damping", "stiffness", "ref",
+                 "springref", "timestep")
+
+
+def _check_mjcf_numbers(path: Path) -> None:
+    """Every numeric attribute of an MJCF file parses and is finite."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as e:
+        raise RobotDescriptionError(path, None, f"not valid XML: {e}") from None
+    for el in root.iter():
+        for attr in _MJCF_NUMBERS:
+            text = el.get(attr)
+            if text is None:
+                continue
+            try:
+                vals = [float(x) for x in text.split()]
+            except ValueError:
+                vals = []
+            if not vals or not all(np.isfinite(vals)):
+                label = f"<{el.tag} name={el.get('name')!r}>" if el.get("name") else f"<{el.tag}>"
+                raise RobotDescriptionError(path, f"{label} {attr}", f"expected finite numbers, got {text!r}")
+
+
+def check_model(model: pin.Model, path: str | Path) -> pin.Model:
+    """Refuse a skeleton whose physics is impossible: every moving body has a finite mass > 0, a finite
+    centre of mass and a rotational inertia that is symmetric positive definite and whose principal moments
+    obey the triangle inequality (I1 <= I2 + I3); joint axes are finite and non-zero; position limits are
+    not reversed; gravity is finite."""
+    src = Path(path)
+    g = np.asarray(model.gravity.linear, dtype=float)
+    if not np.all(np.isfinite(g)):
+        raise RobotDescriptionError(src, "gravity", f"must be finite, got {g.tolist()}")
+    for j in range(1, model.njoints):
+        jm = model.joints[j]
+        jname = model.names[j]
+        short = jm.shortname()
+        if short in ("JointModelRevoluteUnaligned", "JointModelPrismaticUnaligned"):
+            axis = np.asarray(jm.extract().axis, dtype=float)
+            if not np.all(np.isfinite(axis)) or np.linalg.norm(axis) < 1e-9:
+                raise RobotDescriptionError(src, f"joint {jname!r}: axis",
+                                            f"must be a finite, non-zero vector, got {axis.tolist()}")
+        if short != "JointModelSpherical" and jm.nq == 1:
+            lo = float(model.lowerPositionLimit[jm.idx_q])
+            hi = float(model.upperPositionLimit[jm.idx_q])
+            if np.isfinite(lo) and np.isfinite(hi) and hi < lo:
+                raise RobotDescriptionError(src, f"joint {jname!r}: range",
+                                            f"lower limit {lo:g} is above the upper limit {hi:g}")
+        inertia = model.inertias[j]
+        mass = float(inertia.mass)
+        where = f"body of joint {jname!r}"
+        if not np.isfinite(mass) or mass <= 0:
+            raise RobotDescriptionError(src, f"{where}: mass", f"must be a finite number > 0 kg, got {mass:g}")
+        lever = np.asarray(inertia.lever, dtype=float)
+        if not np.all(np.isfinite(lever)):
+            raise RobotDescriptionError(src, f"{where}: centre of mass", f"must be finite, got {lever.tolist()}")
+        rot = np.asarray(inertia.inertia, dtype=float)
+        if not np.all(np.isfinite(rot)):
+            raise RobotDescriptionError(src, f"{where}: inertia", "must be finite")
+        ev = np.linalg.eigvalsh(0.5 * (rot + rot.T))
+        if ev[0] <= 0:
+            raise RobotDescriptionError(src, f"{where}: inertia",
+                                        f"must be positive definite, got principal moments {ev.tolist()} kg m^2")
+        if ev[2] > (ev[0] + ev[1]) * (1 + 1e-6):
+            raise RobotDescriptionError(src, f"{where}: inertia",
+                                        f"principal moments {ev.tolist()} kg m^2 break the triangle inequality "
+                                        "(each must be at most the sum of the other two)")
+    return model
 
 
 class Skeleton:
