@@ -132,7 +132,7 @@ def record_session(backend: Backend, path: str | Path, duration: float, rate: fl
                    source: str, alpha0: np.ndarray | None = None, gains: np.ndarray | None = None,
                    driver: Callable[[float, Measurement], None] | None = None, force_band: float = 1.0,
                    progress: Callable[[CollectSummary], None] | None = None,
-                   metadata: dict[str, Any] | None = None) -> CollectSummary:
+                   metadata: dict[str, Any] | None = None, yes: bool = False) -> CollectSummary:
     """Record a session of ``duration`` [s] at ``rate`` [Hz] with every muscle force-controlled at ``force``
     [N], writing ``path`` as it goes (an interruption keeps every row written before it).
 
@@ -142,33 +142,53 @@ def record_session(backend: Backend, path: str | Path, duration: float, rate: fl
     with DeferredInterrupt() as ctrl_c:  # Ctrl-C ends the loop between two periods, never mid-write
         try:
             return _record(backend, path, duration, rate, force, source, alpha0, gains, driver, force_band,
-                           progress, metadata, ctrl_c)
+                           progress, metadata, ctrl_c, yes)
         finally:
             backend.shutdown()
 
 
-def _record(backend: Backend, path: str | Path, duration: float, rate: float, force: float, source: str,
-            alpha0: np.ndarray | None, gains: np.ndarray | None, driver: Callable[[float, Measurement], None] | None,
-            force_band: float, progress: Callable[[CollectSummary], None] | None,
-            metadata: dict[str, Any] | None, ctrl_c: DeferredInterrupt) -> CollectSummary:
-    robot = backend.robot
-    if not duration > 0:
-        raise InputError(f"--duration must be positive, got {duration}")
-    host_rate = 1.0 / backend.host_period
-    if not rate > 0 or rate > host_rate:
-        raise InputError(f"--rate must be in (0, {host_rate:g}] Hz (the host rate), got {rate}")
+#: Bytes per session row and muscle / joint coordinate (float64 columns): the size estimate of --yes.
+_ROW_BYTES_PER_MUSCLE = 3 * 8
+_ROW_BYTES_PER_Q = 8
+
+
+def check_session_options(robot, host_period: float, duration: float, rate: float, force: float,  # type: ignore[no-untyped-def]
+                          force_band: float, yes: bool = False) -> int:
+    """Refuse (exit 2, naming the option) session options that are not finite, out of range, that record
+    no sample, or whose size is absurd without ``yes``; returns the host periods per sample."""
+    from msk.core import checks
+
+    checks.positive(duration, "--duration")
+    host_rate = 1.0 / host_period
+    checks.in_range(rate, "--rate", 0.0, host_rate, lo_open=True, unit="Hz")
     every = host_rate / rate
     if abs(every - round(every)) > 1e-6:
         raise InputError(f"--rate {rate:g} Hz must divide the host rate {host_rate:g} Hz")
-    every = int(round(every))
+    checks.finite(force, "--force")
     fmaxs = np.array([mu.force_max for mu in robot.muscles])
     if force > fmaxs.min():
         raise InputError(f"--force {force} N exceeds the smallest force_max ({fmaxs.min()} N)")
     if force < 0:
         raise InputError(f"--force must not be negative, got {force}")
+    checks.positive(force_band, "--force-band")
+    rows = duration * rate
+    if rows < 1:
+        raise InputError(f"--duration {duration:g} s at --rate {rate:g} Hz records no sample; give at least "
+                         f"{1.0 / rate:g} s")
+    checks.size_guard(f"--duration {duration:g} s at {rate:g} Hz", rows,
+                      _ROW_BYTES_PER_MUSCLE * len(robot.muscles) + _ROW_BYTES_PER_Q * robot.skeleton.nq + 16, yes)
+    return int(round(every))
+
+
+def _record(backend: Backend, path: str | Path, duration: float, rate: float, force: float, source: str,
+            alpha0: np.ndarray | None, gains: np.ndarray | None, driver: Callable[[float, Measurement], None] | None,
+            force_band: float, progress: Callable[[CollectSummary], None] | None,
+            metadata: dict[str, Any] | None, ctrl_c: DeferredInterrupt, yes: bool = False) -> CollectSummary:
+    robot = backend.robot
+    every = check_session_options(robot, backend.host_period, duration, rate, force, force_band, yes)
     ws = Workspace(robot)
     g = collect_gains(robot)[0] if gains is None else gains
-    n_periods = int(round(duration * host_rate))
+    n_periods = int(round(duration / backend.host_period))
     summary = CollectSummary(str(path), 0, 0.0, 0, ws.n_cells, 0.0, 0.0, 0.0, force, force_band, rate)
     visited: set[int] = set()
     in_band = 0
@@ -258,6 +278,7 @@ class CollectConfig:
     gains: str | None = None            # gains.toml of msk tune-force (its omega raised), or None: control.toml
     friction: str | None = None
     speed: float | None = None          # the simulated hand's peak speed [rad/s]; None: control.toml, else 0.8
+    yes: bool = False                   # record even when the size estimate is absurd (--yes)
 
 
 @dataclass
@@ -282,18 +303,23 @@ def prepare_collect(cfg: CollectConfig) -> PreparedCollect:
     from msk.model.robot import load_robot
     from msk.sim.plant import PlantOptions
 
+    from msk.core import checks
+    from msk.io.control_toml import DEFAULT_HOST_PERIOD
+
+    checks.integer(cfg.seed, "--seed", lo=0)
     r = load_robot(cfg.robot)
     output = Path(cfg.output)
     if output.exists() and output.is_dir():
         raise InputError(f"-o {output}: is a directory")
+    # before the backend exists (a bus may open); record_session checks again with the backend's own period
+    check_session_options(r, DEFAULT_HOST_PERIOD, cfg.duration, cfg.rate, cfg.force, cfg.force_band, cfg.yes)
     from msk.io.gains_toml import load_gains
 
     g, notes = collect_gains(r, None if cfg.gains is None else load_gains(cfg.gains, r))
     speed = cfg.speed
     if speed is None:
         speed = collect_settings(r).hand_speed
-    if not speed > 0:
-        raise InputError(f"--speed must be positive, got {speed}")
+    checks.positive(speed, "--speed")
     # the backend last: once it exists (a bus may be open) nothing here raises before the session owns it
     built = make_backend(r, cfg.target, PlantOptions(friction=cfg.friction), seed=cfg.seed, can=cfg.can,
                          output=output)
@@ -313,7 +339,7 @@ def execute_collect(prep: PreparedCollect, progress: Callable[[CollectSummary], 
     cfg = prep.config
     summary = record_session(prep.backend, cfg.output, cfg.duration, cfg.rate, cfg.force, cfg.target,
                              gains=prep.gains, driver=prep.driver, force_band=cfg.force_band, progress=progress,
-                             metadata=prep.metadata)
+                             metadata=prep.metadata, yes=cfg.yes)
     summary.extra.update(robot=prep.robot.name, target=cfg.target, seed=cfg.seed, can_log=prep.backend.can_log,
                          notes=prep.notes, too_poor=in_band_problem(summary))
     return summary

@@ -223,6 +223,7 @@ class RunConfig:
     options: dict[str, Any] = field(default_factory=dict)   # the controller's options (msk.control.options)
     max_error: float = 1.0
     can: Any = None                     # msk.deploy.target.CanOptions for target "can" (None: the defaults)
+    yes: bool = False                   # run even when the run log's size estimate is absurd (--yes)
 
 
 def resolve_kinematics(robot: Robot, spec: str | None) -> tuple[Any, str]:
@@ -313,9 +314,14 @@ def prepare_run(cfg: RunConfig) -> PreparedRun:
     from msk.app.backends import TARGETS, make_backend
     from msk.control.controller import ControlContext, controller_class
     from msk.control.trajectory import default_trajectory, load_trajectory
+    from msk.core import checks
     from msk.io.control_toml import load_control_params, parse_overrides
     from msk.model.robot import load_robot
 
+    checks.integer(cfg.seed, "--seed", lo=0)
+    checks.positive(cfg.max_error, "--max-error")
+    if cfg.repeat is not None:
+        checks.integer(cfg.repeat, "--repeat", lo=1)
     cls = controller_class(cfg.controller)
     params_set, options = split_settings(cfg.controller, parse_overrides(cfg.overrides), cfg.options)
     robot = load_robot(cfg.robot)
@@ -341,6 +347,20 @@ def prepare_run(cfg: RunConfig) -> PreparedRun:
     popts = PlantOptions(friction=cfg.friction, force_sensor=cfg.force_sensor, muscle_model=cfg.muscle_model,
                          ecu_period=params.ecu_period)
     injections = [Injection.parse(s) for s in cfg.injections]
+    total = traj.duration * traj.repetitions
+    rows = total / params.host_period
+    m, nq, nv = len(robot.muscles), robot.skeleton.nq, robot.skeleton.nv
+    checks.size_guard(f"a run of {total:.3g} s ({traj.repetitions} x {traj.duration:g} s)", rows,
+                      8.0 * (12 * m + 4 * nq + 6 * nv + 8), cfg.yes)
+    seen: set[tuple[str, str | None, float]] = set()
+    for spec, inj in zip(cfg.injections, injections, strict=True):
+        if inj.t >= total:
+            raise InputError(f"--inject {spec}: t = {inj.t:g} s is at or after the run's end ({total:g} s); "
+                             "it would never happen")
+        key = (inj.kind, inj.arg, inj.t)
+        if key in seen:
+            raise InputError(f"--inject {spec}: given twice")
+        seen.add(key)
     output = Path(cfg.output) if cfg.output else Path(f"msk-run-{robot.name}-{cfg.controller}.parquet")
     if output.is_dir():
         raise InputError(f"-o {output}: is a directory")

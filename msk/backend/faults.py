@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import bisect
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass, replace
 from typing import Any
@@ -43,6 +44,8 @@ class Injection:
             t = float(t_s)
         except ValueError:
             raise InputError(f"--inject {spec!r}: {t_s!r} is not a time in seconds") from None
+        if not math.isfinite(t) or t < 0:
+            raise InputError(f"--inject {spec!r}: the time must be a finite number of seconds >= 0, got {t_s!r}")
         if kind in ("ecu-silent", "sensor-nan") and not arg:
             raise InputError(f"--inject {spec!r}: {kind} needs an argument ({kind}:NODE@T or {kind}:MUSCLE@T)")
         return Injection(kind, t, arg or None)

@@ -48,6 +48,8 @@ def command(
                                        help="Peak joint speed of the simulated hand [rad/s] (sim; default: "
                                             "control.toml [collect] hand_speed, else 0.8)."),
     json_out: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout and nothing else."),
+    yes: bool = typer.Option(False, "--yes", help="Record even when the session would be absurdly large (the "
+                                                  "estimate is refused otherwise)."),
 ) -> None:
     """Record a sampling session: every muscle held at --force by its ECU while the limb moves through the
     workspace (on the simulator an external hand moves it; on a robot, you do).
@@ -63,7 +65,8 @@ def command(
     cfg = CollectConfig(output=str(output), robot=robot, target=target,
                         can=can_options(target, interface, channel, bitrate, emulate_ecus, realtime, can_log),
                         duration=duration, rate=rate, force=force, force_band=force_band, seed=seed,
-                        gains=str(gains) if gains is not None else None, friction=friction, speed=speed)
+                        gains=str(gains) if gains is not None else None, friction=friction, speed=speed,
+                        yes=yes)
     prep = prepare_collect(cfg)
     for note in prep.notes:
         if not json_out:

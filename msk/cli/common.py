@@ -100,6 +100,9 @@ def can_options(target: str, interface: str, channel: str | None, bitrate: int, 
         if emulate or realtime or channel is not None or can_log is not None:
             raise InputError("--emulate-ecus, --realtime, --channel and --can-log apply to --target can")
         return None
+    from msk.core.checks import integer
+
+    integer(bitrate, "--bitrate", lo=10_000, hi=1_000_000)  # classic CAN: 10 kbit/s .. 1 Mbit/s
     from msk.deploy.target import CanOptions
 
     return CanOptions(interface=interface, channel=channel, bitrate=int(bitrate), emulate_ecus=emulate,

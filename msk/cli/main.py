@@ -142,8 +142,11 @@ def main(invoke) -> int:  # type: ignore[no-untyped-def]
     try:
         invoke()
     except MskError as e:
-        if debug:
-            raise
+        if debug:  # the traceback, then the same exit code as without --debug (2 stays 2)
+            import traceback
+
+            traceback.print_exc()
+            sys.exit(e.exit_code)
         from msk.cli.common import err, escape
 
         err.print(f"[bold red]error:[/bold red] {escape(e.message)}", markup=True, highlight=False, soft_wrap=True)

@@ -67,6 +67,8 @@ def command(
     max_error: float = typer.Option(1.0, "--max-error", help="Tracking error bound [rad] that ends the run as a "
                                                              "fault."),
     json_out: bool = typer.Option(False, "--json", help="Print the run summary as JSON on stdout, nothing else."),
+    yes: bool = typer.Option(False, "--yes", help="Run even when the run log would be absurdly large (the "
+                                                  "estimate is refused otherwise)."),
 ) -> None:
     """Run a controller along a trajectory and print its tracking figures (Tables B.5, B.7, B.9).
 
@@ -82,7 +84,7 @@ def command(
                     gains=str(gains) if gains else None, control=str(control) if control else None,
                     trajectory=trajectory, friction=friction, force_sensor=force_sensor,
                     muscle_model=muscle_model, repeat=repeat, seed=seed, output=str(output) if output else None,
-                    overrides=list(overrides), injections=list(inject), observer=observer, max_error=max_error,
+                    overrides=list(overrides), injections=list(inject), observer=observer, max_error=max_error, yes=yes,
                     can=can_options(target, interface, channel, bitrate, emulate_ecus, realtime, can_log))
     enabled = show_progress(json_out)
     with progress_bar(enabled, f"run {controller}", 1.0) as bar:

@@ -105,10 +105,14 @@ def command(
       msk tune-force --robot sphere5 -m m1 --omega 20 --plot steps.png
     """
     from msk.control.gains import design_robot, designs_document, ecu_period, gain_set, step_figures
+    from msk.core import checks
     from msk.ecu.c_header import write_c_header
     from msk.io.gains_toml import write_gains
     from msk.model.robot import load_robot
 
+    if plot is not None:  # before the design: a bad --plot must not cost the whole run
+        checks.output_path(plot, "--plot", (".png", ".svg", ".pdf", ".jpg", ".jpeg", ".eps", ".ps", ".tif",
+                                            ".tiff", ".webp"))
     r = load_robot(robot)
     if muscle:
         bad = [m for m in muscle if m not in r.muscle_names]

@@ -291,13 +291,14 @@ def load_trajectory(source: str | Path, robot: Robot, params: ControlParams | No
     (``params`` defaults to the robot's control.toml).  Problems raise :class:`~msk.core.errors.InputError`
     (file not found) or :class:`~msk.core.errors.DataFileError` naming the file and the field.
     """
+    from msk.core.checks import read_text_file
+
     path = resolve_trajectory_path(source, robot)
+    text = read_text_file(path)
     try:
-        raw = tomllib.loads(path.read_text())
+        raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise DataFileError(path, f"not valid TOML: {e}") from e
-    except OSError as e:
-        raise DataFileError(path, f"cannot read: {e}") from e
     return _parse(raw, path, robot, params)
 
 
@@ -397,7 +398,21 @@ def _pose_config(r: _Reader, tab: dict[str, Any], where: str, base: Array, robot
             raise r.fail(fld, f"unknown joint; the robot has {', '.join(names)}")
         j = skel.joint(key)
         if j.is_spherical:
-            alpha[j.idx_q:j.idx_q + 4] = _rotation(r, val, fld)
+            qp = _rotation(r, val, fld)
+            rng = robot.ranges.get(j.name)
+            if rng is not None and not rng.defaulted:
+                from msk.model.workspace import swing_twist
+
+                sw, psi = swing_twist(quat.to_thesis(qp), np.asarray(rng.axis))
+                tilt = float(np.linalg.norm(sw))
+                tol = 1e-6
+                if tilt > rng.cone + tol:
+                    raise r.fail(fld, f"tilts {tilt:.3f} rad, outside the joint's cone of {rng.cone} rad "
+                                      f"(robot.toml [joints.{j.name}] cone)")
+                if not rng.twist_lower - tol <= psi <= rng.twist_upper + tol:
+                    raise r.fail(fld, f"twists {psi:.3f} rad, outside the joint's twist range "
+                                      f"[{rng.twist_lower}, {rng.twist_upper}] rad (robot.toml [joints.{j.name}])")
+            alpha[j.idx_q:j.idx_q + 4] = qp
         else:
             if not isinstance(val, int | float) or isinstance(val, bool):
                 unit = "rad" if j.kind == "revolute" else "m"
@@ -421,7 +436,10 @@ def _rotation(r: _Reader, val: Any, fld: str) -> Array:
         axis = r.vector(val["axis"], 3, f"{fld}.axis")
         if np.linalg.norm(axis) < 1e-9:
             raise r.fail(f"{fld}.axis", "must not be the zero vector")
-        qt = quat.from_axis_angle(axis, r.number(val["angle"], f"{fld}.angle"))
+        angle = r.number(val["angle"], f"{fld}.angle")
+        if abs(angle) > math.pi:
+            raise r.fail(f"{fld}.angle", f"must be in [-pi, pi] rad, got {angle:g}")
+        qt = quat.from_axis_angle(axis, angle)
     elif keys == {"quaternion"}:
         qt = r.vector(val["quaternion"], 4, f"{fld}.quaternion")
         norm = float(np.linalg.norm(qt))

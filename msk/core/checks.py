@@ -148,3 +148,20 @@ def size_guard(what: str, rows: float, bytes_per_row: float, yes: bool = False) 
     if rows > SIZE_LIMIT_ROWS or total > SIZE_LIMIT_BYTES:
         raise InputError(f"{what} would record {rows:.3g} rows ({human_bytes(total)}); refused; "
                          "pass --yes to run anyway")
+
+
+def output_path(path: str | Path, option: str, suffixes: Iterable[str] | None = None) -> Path:
+    """An output file ``path`` of ``option``: its directory exists, it is not a directory and (with
+    ``suffixes``, e.g. ``(".png", ".svg")``) its extension is one of them.  Checked before any work."""
+    p = Path(path)
+    if p.is_dir():
+        raise InputError(f"{option} {p}: is a directory")
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise InputError(f"{option} {p}: the directory {parent} does not exist")
+    if suffixes is not None:
+        allowed = sorted({s.lower() for s in suffixes})
+        if p.suffix.lower() not in allowed:
+            raise InputError(f"{option} {p}: unknown file type {p.suffix or '(none)'!r}; "
+                             f"use one of {', '.join(allowed)}")
+    return p

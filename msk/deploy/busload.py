@@ -38,6 +38,10 @@ class BusLoadRow:
         return self.per_second * self.bits_worst
 
 
+#: The most muscles msk's CAN addressing holds: ECU nodes 1..63, two channels each.
+MAX_MUSCLES = 126
+
+
 def eq31(muscles: int, rate: float) -> float:
     """Eq. 3.1: BDW = muscles * ((4 + 16) + 3 * 16) bit * rate [bit/s] (payload only)."""
     return muscles * EQ31_BITS_PER_MUSCLE * rate
@@ -46,13 +50,14 @@ def eq31(muscles: int, rate: float) -> float:
 def bus_load(robot: Robot, rate: float = 200.0, bitrate: float = 1e6, muscles: int | None = None) -> dict[str, Any]:
     """The traffic of ``robot`` (or of ``muscles`` muscles with the robot's joints) at ``rate`` [Hz] on a bus
     of ``bitrate`` [bit/s]: per-message rows and totals (see module docstring)."""
-    if not rate > 0:
-        raise InputError(f"--rate must be positive, got {rate}")
-    if not bitrate > 0:
-        raise InputError(f"--bitrate must be positive, got {bitrate}")
+    from msk.core import checks
+
+    checks.in_range(rate, "--rate", 0.1, 1e5, unit="Hz")
+    checks.in_range(bitrate, "--bitrate", 1e4, 8e6, unit="bit/s")  # classic CAN 10 kbit/s .. CAN FD 8 Mbit/s
     m = len(robot.muscles) if muscles is None else int(muscles)
-    if m < 1:
-        raise InputError(f"--muscles must be at least 1, got {m}")
+    if not 1 <= m <= MAX_MUSCLES:
+        raise InputError(f"--muscles must be in 1..{MAX_MUSCLES} (63 ECU nodes x 2 channels of msk's CAN "
+                         f"addressing), got {m}")
     proto = Protocol()
     n_rev = sum(1 for j in robot.skeleton.joints if j.kind != "spherical")
     n_sph = sum(1 for j in robot.skeleton.joints if j.kind == "spherical")

@@ -198,10 +198,13 @@ def build_dataset(sessions: list[Session], robot: Robot, force_band: float = 1.0
     """
     if not sessions:
         raise InputError("no session files given")
-    if force_band <= 0:
-        raise InputError(f"--force-band must be positive, got {force_band}")
-    if not 0.0 < val_fraction < 0.9:
-        raise InputError(f"--val-fraction must be in (0, 0.9), got {val_fraction}")
+    from msk.core import checks
+
+    checks.positive(force_band, "--force-band")
+    checks.in_range(val_fraction, "--val-fraction", 0.0, 0.9, lo_open=True, hi_open=True)
+    checks.integer(seed, "--seed", lo=0)
+    checks.positive(block, "--block")
+    checks.nonneg(guard, "guard")
     rng = np.random.default_rng(seed)
     parts: dict[str, list] = {k: [] for k in ("t", "s", "alpha", "length", "force", "band", "val", "guard")}
     setpoints = []

@@ -85,6 +85,15 @@ class FitSettings:
     controllability_poses: int = 1000
 
     def validate(self) -> None:
+        from msk.core import checks
+
+        checks.positive(self.force_band, "--force-band")
+        checks.in_range(self.val_fraction, "--val-fraction", 0.0, 0.9, lo_open=True, hi_open=True)
+        checks.integer(self.seed, "--seed", lo=0)
+        checks.positive(self.block, "--block")
+        checks.nonneg(self.guard, "guard")
+        checks.integer(self.ensemble, "--ensemble", lo=1)
+        checks.positive(self.poor_rmse, "--max-rmse")
         if self.grouping not in GROUPINGS:
             raise InputError(f"unknown grouping {self.grouping!r}; valid: {', '.join(GROUPINGS)}")
         if self.pose_delay not in POSE_DELAYS:

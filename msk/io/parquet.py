@@ -113,4 +113,13 @@ def read_metadata(path: str | Path) -> dict[str, str]:
         md = pq.read_metadata(str(p)).metadata or {}
     except Exception as e:  # pyarrow.lib.ArrowInvalid and friends
         raise DataFileError(p, f"not a Parquet file ({e.__class__.__name__}: {e})") from e
-    return {k.decode(): v.decode() for k, v in md.items() if not k.startswith(b"ARROW:")}
+    out: dict[str, str] = {}
+    for k, v in md.items():
+        if k.startswith(b"ARROW:"):
+            continue
+        try:
+            out[k.decode("utf-8")] = v.decode("utf-8")
+        except UnicodeDecodeError:
+            raise DataFileError(p, f"metadata key {k.decode('utf-8', 'replace')!r}: not UTF-8 text "
+                                   "(a damaged or foreign file)") from None
+    return out

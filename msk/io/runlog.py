@@ -212,4 +212,71 @@ def read_run_log(path: str | Path) -> RunLog:
     for c in ("t", "rep"):
         if c not in frame.columns:
             raise DataFileError(p, f"missing column {c!r}")
+    _check(p, frame, md)
     return RunLog(p, frame, md)
+
+
+def _check(p: Path, frame: Any, md: dict[str, str]) -> None:
+    """A run log's rows and metadata are sane: rows exist, time increases strictly, ``rep`` holds
+    repetition indices >= 0, spherical ``q``/``q_ref`` are unit quaternions, and the metadata msk reads
+    (``msk.muscles``, ``msk.joints``, ``msk.host_period``, ``msk.injections``) decodes to what it should."""
+    import numpy as np
+
+    from msk.io.session import QUATERNION_NORM_TOL, check_time
+
+    if len(frame) == 0:
+        raise DataFileError(p, "the run log holds no rows (the run stopped before its first period)")
+    t = frame["t"].to_numpy(dtype=float)
+    finite_t = t[np.isfinite(t)]
+    check_time(p, finite_t)
+    rep = frame["rep"].to_numpy(dtype=float)
+    rep = rep[np.isfinite(rep)]
+    if rep.size and (rep.min() < 0 or np.any(rep != np.round(rep))):
+        raise DataFileError(p, f"column rep must hold repetition indices 0, 1, ..., got {rep.min():g}")
+
+    def meta(key: str) -> Any:
+        raw = md.get(key)
+        if raw is None:
+            return None
+        try:
+            return json.loads(raw)
+        except json.JSONDecodeError:
+            raise DataFileError(p, f"metadata {key} is not valid JSON: {raw[:40]!r}") from None
+
+    muscles = meta("msk.muscles")
+    if muscles is not None and (not isinstance(muscles, list) or not all(isinstance(m, str) for m in muscles)):
+        raise DataFileError(p, "metadata msk.muscles must be a JSON list of muscle names, got "
+                               f"{md['msk.muscles'][:40]!r}")
+    joints = meta("msk.joints")
+    if joints is not None:
+        ok = isinstance(joints, list) and bool(joints) and all(
+            isinstance(j, dict) and isinstance(j.get("name"), str) and j.get("kind") in ("revolute", "prismatic",
+                                                                                        "spherical")
+            and isinstance(j.get("nv"), int) and not isinstance(j.get("nv"), bool) and j["nv"] in (1, 3)
+            for j in joints)
+        if not ok:
+            raise DataFileError(p, "metadata msk.joints must be a non-empty JSON list of {name, kind, nv}, got "
+                                   f"{md['msk.joints'][:60]!r}")
+        for j in joints:
+            if j["kind"] == "spherical":
+                cols = [f"{pre}.{j['name']}.{c}" for pre in ("q", "q_ref") for c in "wxyz"]
+                if all(c in frame.columns for c in cols):
+                    for pre in ("q", "q_ref"):
+                        q = frame[[f"{pre}.{j['name']}.{c}" for c in "wxyz"]].to_numpy(dtype=float)
+                        q = q[np.all(np.isfinite(q), axis=1)]
+                        norm = np.linalg.norm(q, axis=1)
+                        bad = np.flatnonzero(np.abs(norm - 1.0) > QUATERNION_NORM_TOL)
+                        if bad.size:
+                            raise DataFileError(p, f"columns {pre}.{j['name']}.w/x/y/z are not a unit quaternion "
+                                                   f"({bad.size} rows, norm {norm[bad[0]]:.4g})")
+    if "msk.host_period" in md:
+        try:
+            hp = float(md["msk.host_period"])
+        except ValueError:
+            hp = float("nan")
+        if not (np.isfinite(hp) and hp > 0):
+            raise DataFileError(p, f"metadata msk.host_period = {md['msk.host_period']!r} must be a positive "
+                                   "number of seconds")
+    inj = meta("msk.injections")
+    if inj is not None and not isinstance(inj, list):
+        raise DataFileError(p, "metadata msk.injections must be a JSON list")

@@ -142,6 +142,49 @@ class Session:
         return int(self.t.shape[0])
 
 
+#: How far a recorded joint quaternion's norm may be from 1 (msk writes unit quaternions).
+QUATERNION_NORM_TOL = 1e-2
+
+
+def check_time(path: Path, t: Array) -> None:
+    """A log's ``t`` column increases strictly (no duplicated, reversed or constant time)."""
+    if t.size >= 2:
+        dt = np.diff(t)
+        bad = np.flatnonzero(dt <= 0)
+        if bad.size:
+            i = int(bad[0]) + 1
+            what = "repeats" if dt[bad[0]] == 0 else "goes backwards"
+            raise DataFileError(path, f"column t {what} at row {i} (t = {t[i]:g} s after {t[i - 1]:g} s; "
+                                      f"{bad.size} such rows): duplicated, reordered or constant time")
+
+
+def check_quaternions(path: Path, robot: Robot, qcols: Array, prefix: str) -> None:
+    """Every spherical joint's ``PREFIX.<joint>.w/x/y/z`` row is a unit quaternion."""
+    k = 0
+    for j in robot.skeleton.joints:
+        if j.is_spherical:
+            norm = np.linalg.norm(qcols[:, k:k + 4], axis=1)
+            bad = np.flatnonzero(np.abs(norm - 1.0) > QUATERNION_NORM_TOL)
+            if bad.size:
+                i = int(bad[0])
+                raise DataFileError(path, f"columns {prefix}.{j.name}.w/x/y/z are not a unit quaternion at row "
+                                          f"{i} (norm {norm[i]:.4g}; {bad.size} rows)")
+            k += 4
+        else:
+            k += 1
+
+
+def _meta_number(path: Path, md: dict[str, str], key: str, lo_open: bool) -> float:
+    try:
+        v = float(md[key])
+    except ValueError:
+        raise DataFileError(path, f"metadata {key} = {md[key]!r} is not a number") from None
+    if not np.isfinite(v) or (v <= 0 if lo_open else v < 0):
+        raise DataFileError(path, f"metadata {key} = {md[key]!r} must be a finite number "
+                                  f"{'> 0' if lo_open else '>= 0'}")
+    return v
+
+
 def read_session(path: str | Path, robot: Robot) -> Session:
     """Read and validate a session/1 file for ``robot``.
 
@@ -184,6 +227,11 @@ def read_session(path: str | Path, robot: Robot) -> Session:
             row = int(np.argwhere(bad)[0][0])
             raise DataFileError(p, f"non-finite values in the {name} columns ({int(bad.sum())} values, first "
                                    f"at row {row})")
+    check_time(p, t)
+    check_quaternions(p, robot, qcols, "q")
+    for key, lo_open in (("msk.rate_hz", True), ("msk.force_setpoint", False), ("msk.force_band", True)):
+        if key in md:
+            _meta_number(p, md, key, lo_open)
     cur_cols = [f"current.{m}" for m in mn]
     current = arr(cur_cols) if all(c in names for c in cur_cols) else None
     return Session(p, robot.name, md, t, columns_to_alpha(robot, qcols), theta, force, current)
