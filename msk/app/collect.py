@@ -300,11 +300,10 @@ def prepare_collect(cfg: CollectConfig) -> PreparedCollect:
     """Check the configuration and build the backend (:mod:`msk.app.backends`) and, where the robot is
     simulated, the hand that moves it."""
     from msk.app.backends import make_backend
-    from msk.model.robot import load_robot
-    from msk.sim.plant import PlantOptions
-
     from msk.core import checks
     from msk.io.control_toml import DEFAULT_HOST_PERIOD
+    from msk.model.robot import load_robot
+    from msk.sim.plant import PlantOptions
 
     checks.integer(cfg.seed, "--seed", lo=0)
     r = load_robot(cfg.robot)

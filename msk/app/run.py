@@ -95,6 +95,20 @@ class StateEstimator:
         return alpha, v
 
 
+def _load_force(meas: Measurement, backend: Backend, m: int) -> np.ndarray:
+    """The load-end force of every muscle [N]: the simulator's, or that of the emulated ECUs' plant on
+    ``--target can --emulate-ecus`` (lockstep: the same instant); NaN on a real robot, which has no sensor
+    for it (docs/contracts.md, run/1)."""
+    f = meas.extra.get("force_load")
+    if f is not None:
+        return np.asarray(f, dtype=float)
+    em = getattr(getattr(backend, "link", None), "emulator", None)
+    plant = getattr(em, "plant", None)
+    if plant is not None:
+        return np.array(plant.f_load, dtype=float)
+    return np.full(m, np.nan)
+
+
 def run_controller(robot: Robot, controller: Controller, backend: Backend, trajectory: Any, log_path: Path,
                    target: str, observer: Any = None, guard: Guard | None = None,
                    metadata: dict[str, Any] | None = None,
@@ -116,7 +130,6 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
     f0 = controller.distributor.solve(L0, sk.gravity(alpha0)).f
     log = RunWriter(log_path, robot, controller.name, target, host_period, backend.ecu_period,
                     getattr(trajectory, "name", ""), metadata, rows_per_group=1000)
-    no_load = np.full(m, np.nan)
     t0 = 0.0
     # what the period's step computed, for its log row and the guard
     cur: dict[str, Any] = {}
@@ -149,7 +162,7 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
         ref, alpha, v, cmd = cur["ref"], cur["alpha"], cur["v"], cur["cmd"]
         log.write(RunRow(t=meas.t - t0, rep=ref.rep, alpha=alpha, alpha_ref=ref.alpha, v=v, v_ref=ref.v,
                          dq=sk.error_fixed(alpha, ref.alpha), force=meas.force, force_ref=cmd.force_ref,
-                         force_load=meas.extra.get("force_load", no_load), theta=meas.theta, voltage=meas.voltage,
+                         force_load=_load_force(meas, backend, m), theta=meas.theta, voltage=meas.voltage,
                          qp_fallback=float(cmd.qp_fallback), step_latency=latency,
                          overrun=float(latency > host_period)))
 

@@ -1,6 +1,7 @@
 """The protocol database as DBC text: the generic one (every message at address 0, as shipped in
 ``msk.dbc``) or one robot's, with a message per muscle and joint (``MuscleSensor_biceps``, ...) for bus
-analysers that decode by identifier."""
+analysers that decode by identifier.  Names become identifiers by :func:`msk.model.robot.safe_identifier`
+(``m.1`` -> ``m_1``); :func:`msk.model.robot.load_robot` has refused names that would collide."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import copy
 import cantools
 
 from msk.deploy.protocol import Protocol, robot_addresses
-from msk.model.robot import Robot
+from msk.model.robot import Robot, safe_identifier
 
 _MUSCLE = ("MuscleCommand", "MuscleOn", "MuscleOff", "MuscleInit", "MuscleSensor", "MuscleStatus")
 _REVOLUTE = ("JointAngle",)
@@ -24,10 +25,10 @@ def robot_dbc(robot: Robot | None = None) -> str:
     messages = [proto.messages["HeartBeat"]]
     for mu, a in zip(robot.muscles, robot_addresses(robot), strict=True):
         for name in _MUSCLE:
-            messages.append(_at(proto.messages[name], a, f"{name}_{mu.name}"))
+            messages.append(_at(proto.messages[name], a, f"{name}_{safe_identifier(mu.name)}"))
     for n, j in enumerate(robot.skeleton.joints):
         for name in (_SPHERICAL if j.kind == "spherical" else _REVOLUTE):
-            messages.append(_at(proto.messages[name], n, f"{name}_{j.name}"))
+            messages.append(_at(proto.messages[name], n, f"{name}_{safe_identifier(j.name)}"))
     db = cantools.database.can.Database(messages=messages, nodes=proto.db.nodes, version=proto.db.version)
     return db.as_dbc_string()
 

@@ -42,7 +42,11 @@ class SimBackend(Backend):
             f.initialize(t)
             f.on_msg(t)
         self.rig.sync_motors()
-        return self._measurement(np.zeros(self.m))
+        meas = self._measurement(np.zeros(self.m))
+        # the initial state is known: row 0 of a run log gets the load-end force too, not NaN
+        meas.extra["force_load"] = np.array(self.plant.f_load, dtype=float)
+        meas.extra["force_drive"] = np.array(self.plant.f_drive, dtype=float)
+        return meas
 
     def _configure(self, mode: np.ndarray, gains: np.ndarray) -> None:
         t = self.rig.t
