@@ -258,6 +258,15 @@ def resolve_kinematics(robot: Robot, spec: str | None) -> tuple[Any, str]:
     model_robot = getattr(mm, "robot", None) or getattr(mm, "robot_name", None)
     if model_robot not in (None, robot.name):
         raise InputError(f"--jacobian {spec}: a muscle model of robot {model_robot!r}, not of {robot.name!r}")
+    names = list(getattr(mm, "muscle_names", robot.muscle_names))
+    if names != robot.muscle_names:
+        missing = [n for n in robot.muscle_names if n not in names]
+        extra = [n for n in names if n not in robot.muscle_names]
+        what = (f"it has no muscle {missing[0]!r}" if missing
+                else f"it has muscle {extra[0]!r}, which the robot has not" if extra
+                else "its muscles are in another order")
+        raise InputError(f"--jacobian {spec}: the model's muscles ({', '.join(names)}) do not match robot "
+                         f"{robot.name}'s ({', '.join(robot.muscle_names)}): {what}; fit a model for this robot")
     return mm, str(spec)
 
 

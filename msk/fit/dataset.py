@@ -75,7 +75,21 @@ def load_sessions(paths: list[str | Path], robot: Robot) -> list[Session]:
     """Read and validate session/1 files (DataFileError names the file and the problem)."""
     if not paths:
         raise InputError("no session files given")
-    return [read_session(p, robot) for p in paths]
+    seen: dict[Path, str] = {}
+    for p in paths:
+        key = Path(p).resolve()
+        if key in seen:
+            raise InputError(f"session {p} is given twice (as {seen[key]} too): its samples would count double")
+        seen[key] = str(p)
+    sessions = [read_session(p, robot) for p in paths]
+    digests: dict[tuple, str] = {}
+    for s in sessions:  # the same recording under two names (a copy) counts double too
+        key = (len(s), float(s.t[0]) if len(s) else 0.0, float(s.t[-1]) if len(s) else 0.0,
+               hash(s.theta.tobytes()))
+        if len(s) and key in digests:
+            raise InputError(f"sessions {digests[key]} and {s.path} hold the same samples: give each recording once")
+        digests[key] = str(s.path)
+    return sessions
 
 
 def measured_lengths(session: Session, robot: Robot, spring: str = "model") -> Array:

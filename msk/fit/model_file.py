@@ -100,9 +100,12 @@ def read_model(directory: str | Path) -> MuscleModel:
     mpath = d / METADATA
     if not mpath.is_file():
         raise DataFileError(d, f"no {METADATA}: not a muscle model directory written by msk fit-jacobian")
+    from msk.core.checks import read_text_file
+
+    text = read_text_file(mpath)  # a binary or non-UTF-8 metadata.json: DataFileError naming it
     try:
-        meta = json.loads(mpath.read_text())
-    except (OSError, json.JSONDecodeError) as e:
+        meta = json.loads(text)
+    except json.JSONDecodeError as e:
         raise DataFileError(mpath, f"cannot read the model metadata: {e}") from e
     if not isinstance(meta, dict) or meta.get("schema") != SCHEMA:
         got = meta.get("schema") if isinstance(meta, dict) else None
