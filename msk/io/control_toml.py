@@ -435,7 +435,9 @@ def load_control_params(robot: Robot, path: str | Path | None = None,
 
 def _read_toml(path: Path) -> dict[str, Any]:
     try:
-        return tomllib.loads(path.read_text())
+        from msk.core.checks import read_text_file
+
+        return tomllib.loads(read_text_file(path))
     except tomllib.TOMLDecodeError as e:
         raise DataFileError(path, f"not valid TOML: {e}") from e
     except OSError as e:

@@ -122,8 +122,13 @@ def load_gains(path: str | Path, robot: Robot | str | Path) -> GainSet:
     """
     p = Path(path)
     r = robot if isinstance(robot, Robot) else load_robot(robot)
+    from msk.core.checks import read_text_file
+
+    if not p.exists():
+        raise DataFileError(p, "gains file not found (write one with `msk tune-force --robot "
+                               f"{r.name} -o {p}`)")
     try:
-        raw = tomllib.loads(p.read_text())
+        raw = tomllib.loads(read_text_file(p))
     except FileNotFoundError as e:
         raise DataFileError(p, "gains file not found (write one with `msk tune-force --robot "
                                f"{r.name} -o {p}`)") from e
