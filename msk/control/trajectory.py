@@ -437,8 +437,8 @@ def _rotation(r: _Reader, val: Any, fld: str) -> Array:
         if np.linalg.norm(axis) < 1e-9:
             raise r.fail(f"{fld}.axis", "must not be the zero vector")
         angle = r.number(val["angle"], f"{fld}.angle")
-        if abs(angle) > math.pi:
-            raise r.fail(f"{fld}.angle", f"must be in [-pi, pi] rad, got {angle:g}")
+        if abs(angle) > 2 * math.pi:  # beyond one turn is a unit mix-up (degrees?), not a rotation
+            raise r.fail(f"{fld}.angle", f"must be in [-2 pi, 2 pi] rad, got {angle:g}")
         qt = quat.from_axis_angle(axis, angle)
     elif keys == {"quaternion"}:
         qt = r.vector(val["quaternion"], 4, f"{fld}.quaternion")
