@@ -314,7 +314,14 @@ def prepare_collect(cfg: CollectConfig) -> PreparedCollect:
     check_session_options(r, DEFAULT_HOST_PERIOD, cfg.duration, cfg.rate, cfg.force, cfg.force_band, cfg.yes)
     from msk.io.gains_toml import load_gains
 
-    g, notes = collect_gains(r, None if cfg.gains is None else load_gains(cfg.gains, r))
+    gain_set = None
+    if cfg.gains is not None:
+        from msk.app.run import check_gains_period
+        from msk.io.control_toml import load_control_params
+
+        gain_set = load_gains(cfg.gains, r)
+        check_gains_period(gain_set, load_control_params(r).ecu_period, str(cfg.gains))
+    g, notes = collect_gains(r, gain_set)
     speed = cfg.speed
     if speed is None:
         speed = collect_settings(r).hand_speed

@@ -270,6 +270,15 @@ def resolve_kinematics(robot: Robot, spec: str | None) -> tuple[Any, str]:
     return mm, str(spec)
 
 
+def check_gains_period(gains: Any, ecu_period: float, source: str) -> None:
+    """Gains designed for another ECU period are other gains (the discrete design of Eq. 5.9-5.13 depends
+    on it): refuse them, naming both periods."""
+    period = float(getattr(gains, "period", ecu_period))
+    if abs(period - ecu_period) > 1e-9 * max(abs(ecu_period), 1e-12):
+        raise InputError(f"{source}: the gains were designed for an ECU period of {period:g} s, but control.toml "
+                         f"[periods] ecu is {ecu_period:g} s; re-run msk tune-force for this period")
+
+
 def resolve_gains(robot: Robot, spec: str | None) -> tuple[Any, str]:
     """The low-level force/position gains: a gains.toml, or (None) the robot's shipped ``gains.toml``, else the
     design from its control.toml defaults."""
@@ -359,6 +368,7 @@ def prepare_run(cfg: RunConfig) -> PreparedRun:
         traj = dataclasses.replace(traj, repetitions=int(cfg.repeat))
     kin, kin_source = resolve_kinematics(robot, cfg.jacobian)
     gains, gains_source = resolve_gains(robot, cfg.gains)
+    check_gains_period(gains, params.ecu_period, gains_source)
     ctx = ControlContext(robot, params, kin, gains, options)
     controller = cls(ctx)
     if cfg.target not in TARGETS:

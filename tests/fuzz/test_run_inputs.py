@@ -32,13 +32,14 @@ elbow = 0.3
 
 @pytest.fixture(scope="module")
 def sphere5_gains_toml(tmp_path_factory) -> str:  # type: ignore[no-untyped-def]
-    from msk.control.gains import design_robot, gain_set, write_gains
+    from msk.control.gains import design_robot, gain_set
+    from msk.io.gains_toml import write_gains
     from msk.model.robot import load_robot
 
     r = load_robot("sphere5")
     designs = design_robot(r, r.muscle_names)
     p = tmp_path_factory.mktemp("gains") / "gains.toml"
-    write_gains(p, gain_set(r, designs, source="test"), r, designs)
+    write_gains(p, gain_set(r, designs, source="test"), r)
     return p.read_text()
 
 
