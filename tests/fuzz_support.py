@@ -7,14 +7,16 @@ writes NaN/inf into an output file; never changes an input file.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import hashlib
 import json
 import math
 import re
 import shutil
+import tempfile
 import tomllib
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -110,6 +112,14 @@ def check_cli(run_msk: Callable[..., tuple[int, str, str]], args: list[str], inp
         if p.is_file() and p not in existing and p not in {Path(k) for k in before}:
             assert_no_nan_in_output(p)
     return code, out, err
+
+
+@contextlib.contextmanager
+def scratch() -> Iterator[Path]:
+    """A temporary working directory for one example: entered, then left before it is removed (hypothesis
+    resolves paths between examples and needs a cwd that exists)."""
+    with tempfile.TemporaryDirectory() as t, contextlib.chdir(t):
+        yield Path(t)
 
 
 def copy_dir(src: Path, dst: Path) -> Path:

@@ -103,9 +103,9 @@ def _load_force(meas: Measurement, backend: Backend, m: int) -> np.ndarray:
     if f is not None:
         return np.asarray(f, dtype=float)
     em = getattr(getattr(backend, "link", None), "emulator", None)
-    plant = getattr(em, "plant", None)
-    if plant is not None:
-        return np.array(plant.f_load, dtype=float)
+    f_load = getattr(getattr(em, "plant", None), "f_load", None)  # an emulator in its own process has none
+    if f_load is not None:
+        return np.array(f_load, dtype=float)
     return np.full(m, np.nan)
 
 

@@ -208,12 +208,19 @@ def _row_scaling(A: Array, b: Array) -> Array:
     return d
 
 
+#: The longest ECU period a design accepts [s] (the thesis' ECUs run at 1 kHz).
+MAX_ECU_PERIOD = 1.0
+
+
 def controllability_ratio(A: ArrayLike, b: ArrayLike) -> float:
     """sigma_min / sigma_max of the row-scaled controllability matrix: 0 for an uncontrollable pair."""
     a = np.asarray(A, dtype=float)
     bb = np.asarray(b, dtype=float).reshape(-1)
     d = _row_scaling(a, bb)
-    s = np.linalg.svd(controllability_matrix(a, bb) / d[:, None], compute_uv=False)
+    c = controllability_matrix(a, bb) / d[:, None]
+    if not np.all(np.isfinite(c)):  # an overflowed discretisation: no usable design
+        return 0.0
+    s = np.linalg.svd(c, compute_uv=False)
     return float(s[-1] / s[0]) if s[0] > 0 else 0.0
 
 
@@ -534,8 +541,8 @@ def build_force_design(muscle: Muscle, period: float, poles: PoleSpec, *,
     position PD's poles, ``substeps`` plant sub-steps per period in the step responses, ``steps`` whether to
     simulate the step responses of Fig. 5.3 (and check the saturation warning).
     """
-    if not (isinstance(period, int | float) and math.isfinite(period) and period > 0.0):
-        raise DesignError(f"--period must be a positive number of seconds, got {period}")
+    if not (isinstance(period, int | float) and math.isfinite(period) and 0.0 < period <= MAX_ECU_PERIOD):
+        raise DesignError(f"--period must be in (0, {MAX_ECU_PERIOD:g}] s (an ECU period), got {period}")
     poles.validate()
     if not (math.isfinite(pd_kd_ratio) and pd_kd_ratio >= 0.0):
         raise DesignError(f"the PD baseline's derivative time kd/kp must be >= 0 s, got {pd_kd_ratio}")

@@ -21,8 +21,8 @@ def _c_float(x: float) -> str:
 
 
 def _c_string(s: str) -> str:
-    """A C string literal (backslash and double quote escaped)."""
-    return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    """A C string literal (backslash and double quote escaped; ``?`` as ``\\?`` so that no trigraph forms)."""
+    return '"' + s.replace("\\", "\\\\").replace('"', '\\"').replace("?", "\\?") + '"'
 
 
 def c_header(gains: GainSet, robot: Robot) -> str:

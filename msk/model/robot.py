@@ -46,8 +46,11 @@ _WRAP_KINDS = ("sphere", "cylinder")
 ECU_NODES = (1, 63)
 #: The longest muscle, joint or robot name (it becomes a C string and part of DBC message names).
 MAX_NAME = 64
-#: Characters a muscle or joint name may hold: printable ASCII without quotes, backslash or whitespace.
-_NAME_OK = re.compile(r"^[!#-&(-\[\]-~]+$")
+def _name_ok(name: str) -> bool:
+    """A muscle or joint name: 1..MAX_NAME printable characters (no newline, tab or other control
+    character), no leading or trailing space.  Quotes and backslashes are escaped in the C header; every
+    character outside ``[A-Za-z0-9_]`` becomes ``_`` in DBC identifiers (:func:`safe_identifier`)."""
+    return 0 < len(name) <= MAX_NAME and name.isprintable() and name == name.strip()
 
 #: The keys robot.toml knows, per table (design.md "Robot description"); anything else is an error.
 _TOP_KEYS = ("name", "description", "skeleton", "actuators", "muscles", "joints", "friction", "sensors")
@@ -277,17 +280,17 @@ class _Reader:
                                 f"unknown key{checks.close_match(bad, known)}; valid here: {', '.join(known)}")
 
     def name(self, table: dict[str, Any], where: str, what: str) -> str:
-        """A muscle's name: it becomes a C string and a DBC identifier part, so 1..64 printable ASCII
-        characters without quotes, backslash or whitespace."""
+        """A muscle's name: it becomes a C string and a DBC identifier part (see :func:`_name_ok`)."""
         val = self.get(table, "name", where, str)
         fld = f"{where}.name"
         if not val:
             raise self.fail(fld, f"a {what} name must not be empty")
         if len(val) > MAX_NAME:
             raise self.fail(fld, f"a {what} name has at most {MAX_NAME} characters, got {len(val)}")
-        if not _NAME_OK.match(val):
-            raise self.fail(fld, f"{what} name {val!r} may hold only printable ASCII without quotes, backslash "
-                                 "or whitespace (it becomes a C string and a DBC identifier)")
+        if not _name_ok(val):
+            raise self.fail(fld, f"{what} name {val!r} must be printable characters on one line (no newline, tab "
+                                 "or control character, no leading or trailing space): it becomes a C string and "
+                                 "a DBC identifier")
         return val
 
     def get(self, table: dict[str, Any], key: str, where: str, kind: type | tuple[type, ...],
@@ -487,10 +490,10 @@ def _check_joint_names(r: _Reader, skeleton: Skeleton) -> None:
     """Joint names become DBC message names (``JointAngle_NAME``): the rules of muscle names apply."""
     idents: dict[str, str] = {}
     for j in skeleton.joints:
-        if not j.name or len(j.name) > MAX_NAME or not _NAME_OK.match(j.name):
+        if not _name_ok(j.name):
             raise RobotDescriptionError(skeleton.source, f"joint {j.name!r}",
-                                        f"a joint name must be 1..{MAX_NAME} printable ASCII characters without "
-                                        "quotes, backslash or whitespace (it becomes a DBC identifier)")
+                                        f"a joint name must be 1..{MAX_NAME} printable characters on one line "
+                                        "(it becomes a DBC identifier)")
         ident = safe_identifier(j.name)
         if ident in idents:
             raise RobotDescriptionError(skeleton.source, f"joint {j.name!r}",

@@ -116,8 +116,19 @@ def test_quaternion_reference_unit_hemisphere_and_converges(tmp_path, sphere5):
 
 
 def test_quaternion_target_beyond_pi_turns_the_short_way(tmp_path, sphere5):
+    import shutil
+
+    from msk.model.robot import load_robot
+
+    # a 2.68 rad tilt lies outside sphere5's 1 rad cone (refused): a copy with the widest cone, pi
+    d = tmp_path / "wide"
+    shutil.copytree(sphere5.directory, d)
+    toml = (d / "robot.toml").read_text()
+    (d / "robot.toml").write_text(toml.replace("[joints.ball]\ncone = 1.0", "[joints.ball]\ncone = 3.14159"))
+    wide = load_robot(d / "robot.toml")
+    assert wide.ranges["ball"].cone == 3.14159
     axis = np.array([0.0, 1.0, 0.0])
-    s = load_trajectory(spherical_step(tmp_path, axis, 3.6), sphere5).sample(DT)  # = -2.68 rad about y
+    s = load_trajectory(spherical_step(tmp_path, axis, 3.6), wide).sample(DT)  # = -2.68 rad about y
     q = s.alpha[:, 0:4]
     assert np.all(q[:, 3] >= 0.0)
     rot = 2 * np.arctan2(q[:, 1], q[:, 3])  # signed angle about y

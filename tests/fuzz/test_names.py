@@ -7,12 +7,10 @@ import dataclasses
 import re
 import shutil
 import subprocess
-import tempfile
-from pathlib import Path
 
 import hypothesis.strategies as st
 import pytest
-from fuzz_support import SPHERE5, check_cli, copy_dir, fuzz_pair
+from fuzz_support import SPHERE5, check_cli, copy_dir, fuzz_pair, scratch
 
 #: Printable ASCII and a few hostile characters (quotes, backslash, newline, non-ASCII, comment markers).
 _ALPHABET = st.sampled_from(list("abcXYZ019_.-+*/#%&()[]{}<>=!?@$^|~,;:`") + ['"', "'", "\\", "\n", " ", "\u00fc",
@@ -45,9 +43,7 @@ def _c_header(gains, robot) -> str:  # type: ignore[no-untyped-def]
 
 @fuzz_pair(15, names=st.lists(_NAME, min_size=5, max_size=5))
 def _names(run_msk, monkeypatch, sphere5_gains, names):  # type: ignore[no-untyped-def]
-    with tempfile.TemporaryDirectory() as t:
-        tmp = Path(t)
-        monkeypatch.chdir(tmp)
+    with scratch() as tmp:
         d = copy_dir(SPHERE5, tmp / "s5")
         text = (d / "robot.toml").read_text()
         for i, n in enumerate(names):

@@ -3,11 +3,8 @@ tune-force gets a hostile value (NaN, inf, negative, zero, tiny, huge, not a num
 
 from __future__ import annotations
 
-import tempfile
-from pathlib import Path
-
 import hypothesis.strategies as st
-from fuzz_support import OPTION_VALUES, check_cli, fuzz_pair
+from fuzz_support import OPTION_VALUES, check_cli, fuzz_pair, scratch
 
 TINY = """name = "tiny"
 duration = 0.05
@@ -40,9 +37,7 @@ def _case(draw):  # type: ignore[no-untyped-def]
 
 @fuzz_pair(12, args=_case())
 def _options(run_msk, monkeypatch, args):  # type: ignore[no-untyped-def]
-    with tempfile.TemporaryDirectory() as t:
-        tmp = Path(t)
-        monkeypatch.chdir(tmp)
+    with scratch() as tmp:
         (tmp / "tiny.toml").write_text(TINY)
         check_cli(run_msk, args, [tmp / "tiny.toml"], tmp)
 

@@ -3,11 +3,8 @@ mutation of its rows, columns, metadata or bytes."""
 
 from __future__ import annotations
 
-import tempfile
-from pathlib import Path
-
 import pytest
-from fuzz_support import check_cli, fuzz_pair, mutated_parquet
+from fuzz_support import check_cli, fuzz_pair, mutated_parquet, scratch
 
 TINY = """name = "tiny"
 duration = 0.1
@@ -37,9 +34,7 @@ def logs(tmp_path_factory):  # type: ignore[no-untyped-def]
 @fuzz_pair(15, data=__import__("hypothesis").strategies.data())
 def _session(run_msk, monkeypatch, logs, data):  # type: ignore[no-untyped-def]
     blob = data.draw(mutated_parquet(logs / "s.parquet"))
-    with tempfile.TemporaryDirectory() as t:
-        tmp = Path(t)
-        monkeypatch.chdir(tmp)
+    with scratch() as tmp:
         s = tmp / "s.parquet"
         s.write_bytes(blob)
         check_cli(run_msk, ["fit-jacobian", s, "-r", "sphere5", "-o", tmp / "model", "--epochs", "1",
@@ -52,9 +47,7 @@ test_session, test_session_slow = _session
 @fuzz_pair(15, data=__import__("hypothesis").strategies.data())
 def _run_log(run_msk, monkeypatch, logs, data):  # type: ignore[no-untyped-def]
     blob = data.draw(mutated_parquet(logs / "run.parquet"))
-    with tempfile.TemporaryDirectory() as t:
-        tmp = Path(t)
-        monkeypatch.chdir(tmp)
+    with scratch() as tmp:
         log = tmp / "run.parquet"
         log.write_bytes(blob)
         check_cli(run_msk, ["report", log, "--json"], [log], tmp)

@@ -42,13 +42,13 @@ ROBOT_CASES = [
     ("E18", SPHERE5, "robot.toml", "node = 1,", "node = 0,", "1..63"),
     ("E19", SPHERE5, "robot.toml", "node = 1,", "node = 64,", "1..63"),
     ("E26", SPHERE5, "robot.toml", 'name = "m1"', 'name = ""', "empty"),
-    ("E23", SPHERE5, "robot.toml", 'name = "m1"', 'name = "m\\"1"', "quotes"),
-    ("E24", SPHERE5, "robot.toml", 'name = "m1"', 'name = "m\u00fc"', "ASCII"),
+    ("E23", SPHERE5, "robot.toml", 'name = "m1"', 'name = "m\\"1"', None),  # legal: escaped in C, _ in DBC
+    ("E24", SPHERE5, "robot.toml", 'name = "m1"', 'name = "m\u00fc"', None),
     ("E25", SPHERE5, "robot.toml", ('name = "m1"', 'name = "m2"'), ('name = "m.1"', 'name = "m_1"'),
      "same identifier"),
     ("E25b", SPHERE5, "robot.toml", 'name = "m1"', 'name = "m_1"', None),  # no collision alone
     ("E38", SPHERE5, "robot.toml", 'description = "', 'description = "a\\nb', "one line"),
-    ("E39", SPHERE5, "robot.toml", 'name = "m1"', 'name = "m1\\n#error x"', "whitespace"),
+    ("E39", SPHERE5, "robot.toml", 'name = "m1"', 'name = "m1\\n#error x"', "newline"),
     ("G1", SPHERE5, "sphere5.xml", 'mass="', 'mass="-', "mass"),
     ("G5", SPHERE5, "sphere5.xml", 'mass="1.0"', 'mass="0"', "mass"),
     ("G12", SPHERE5, "sphere5.xml", 'diaginertia="', 'diaginertia="1 1 100" x="', "triangle"),

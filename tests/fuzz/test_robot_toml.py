@@ -3,11 +3,10 @@ that `msk robot check` accepts also makes a DBC that cantools loads."""
 
 from __future__ import annotations
 
-import tempfile
 from pathlib import Path
 
 import hypothesis.strategies as st
-from fuzz_support import HOPPER2, SPHERE5, check_cli, copy_dir, fuzz_pair, mutated_toml, mutated_xml
+from fuzz_support import HOPPER2, SPHERE5, check_cli, copy_dir, fuzz_pair, mutated_toml, mutated_xml, scratch
 
 _TEXTS = {name: (d / "robot.toml").read_text() for name, d in (("sphere5", SPHERE5), ("hopper2", HOPPER2))}
 _SKELETONS = {"sphere5": "sphere5.xml", "hopper2": "hopper2.xml"}
@@ -53,9 +52,7 @@ def _xml_case(draw):  # type: ignore[no-untyped-def]
 @fuzz_pair(15, case=_toml_case())
 def _robot_toml(run_msk, monkeypatch, case):  # type: ignore[no-untyped-def]
     name, data = case
-    with tempfile.TemporaryDirectory() as t:
-        tmp = Path(t)
-        monkeypatch.chdir(tmp)
+    with scratch() as tmp:
         _check_and_dbc(run_msk, _robot(tmp, name, toml=data), tmp)
 
 
@@ -65,9 +62,7 @@ test_robot_toml, test_robot_toml_slow = _robot_toml
 @fuzz_pair(12, case=_xml_case())
 def _skeleton(run_msk, monkeypatch, case):  # type: ignore[no-untyped-def]
     name, data = case
-    with tempfile.TemporaryDirectory() as t:
-        tmp = Path(t)
-        monkeypatch.chdir(tmp)
+    with scratch() as tmp:
         _check_and_dbc(run_msk, _robot(tmp, name, xml=data), tmp)
 
 

@@ -5,12 +5,10 @@ from __future__ import annotations
 
 import json
 import shutil
-import tempfile
-from pathlib import Path
 
 import hypothesis.strategies as st
 import pytest
-from fuzz_support import ANTHROB, SPHERE5, check_cli, copy_dir, fuzz_pair, mutated_toml
+from fuzz_support import ANTHROB, SPHERE5, check_cli, copy_dir, fuzz_pair, mutated_toml, scratch
 
 #: A 0.05 s trajectory: a run costs little more than loading its inputs.
 TINY = """name = "tiny"
@@ -58,9 +56,7 @@ def _run_inputs(run_msk, monkeypatch, sphere5_gains_toml, case):  # type: ignore
     w, data = case
     source = {"control": _CONTROL, "gains": sphere5_gains_toml, "trajectory": TINY}[w]
     mutated = data.draw(mutated_toml(source))
-    with tempfile.TemporaryDirectory() as t:
-        tmp = Path(t)
-        monkeypatch.chdir(tmp)
+    with scratch() as tmp:
         d = copy_dir(SPHERE5, tmp / "s5")
         files = {"control": tmp / "c.toml", "gains": tmp / "g.toml", "trajectory": tmp / "tiny.toml"}
         files["control"].write_text(_CONTROL)
@@ -107,9 +103,7 @@ def _model_case(draw):  # type: ignore[no-untyped-def]
 @fuzz_pair(6, case=_model_case())
 def _model_dir(run_msk, monkeypatch, case):  # type: ignore[no-untyped-def]
     kind, data = case
-    with tempfile.TemporaryDirectory() as t:
-        tmp = Path(t)
-        monkeypatch.chdir(tmp)
+    with scratch() as tmp:
         model = tmp / "model"
         shutil.copytree(ANTHROB / "model", model, ignore=shutil.ignore_patterns("*.png"))
         if kind == "weights":
