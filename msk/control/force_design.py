@@ -542,7 +542,8 @@ def build_force_design(muscle: Muscle, period: float, poles: PoleSpec, *,
     simulate the step responses of Fig. 5.3 (and check the saturation warning).
     """
     if not (isinstance(period, int | float) and math.isfinite(period) and 0.0 < period <= MAX_ECU_PERIOD):
-        raise DesignError(f"--period must be in (0, {MAX_ECU_PERIOD:g}] s (an ECU period), got {period}")
+        raise DesignError(f"--period must be a positive number of seconds, at most {MAX_ECU_PERIOD:g} s "
+                          f"(an ECU period), got {period}")
     poles.validate()
     if not (math.isfinite(pd_kd_ratio) and pd_kd_ratio >= 0.0):
         raise DesignError(f"the PD baseline's derivative time kd/kp must be >= 0 s, got {pd_kd_ratio}")
