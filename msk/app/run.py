@@ -95,6 +95,20 @@ class StateEstimator:
         return alpha, v
 
 
+def _load_force(meas: Measurement, backend: Backend, m: int) -> np.ndarray:
+    """The load-end force of every muscle [N]: the simulator's, or that of the emulated ECUs' plant on
+    ``--target can --emulate-ecus`` (lockstep: the same instant); NaN on a real robot, which has no sensor
+    for it (docs/contracts.md, run/1)."""
+    f = meas.extra.get("force_load")
+    if f is not None:
+        return np.asarray(f, dtype=float)
+    em = getattr(getattr(backend, "link", None), "emulator", None)
+    f_load = getattr(getattr(em, "plant", None), "f_load", None)  # an emulator in its own process has none
+    if f_load is not None:
+        return np.array(f_load, dtype=float)
+    return np.full(m, np.nan)
+
+
 def run_controller(robot: Robot, controller: Controller, backend: Backend, trajectory: Any, log_path: Path,
                    target: str, observer: Any = None, guard: Guard | None = None,
                    metadata: dict[str, Any] | None = None,
@@ -116,7 +130,6 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
     f0 = controller.distributor.solve(L0, sk.gravity(alpha0)).f
     log = RunWriter(log_path, robot, controller.name, target, host_period, backend.ecu_period,
                     getattr(trajectory, "name", ""), metadata, rows_per_group=1000)
-    no_load = np.full(m, np.nan)
     t0 = 0.0
     # what the period's step computed, for its log row and the guard
     cur: dict[str, Any] = {}
@@ -149,7 +162,7 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
         ref, alpha, v, cmd = cur["ref"], cur["alpha"], cur["v"], cur["cmd"]
         log.write(RunRow(t=meas.t - t0, rep=ref.rep, alpha=alpha, alpha_ref=ref.alpha, v=v, v_ref=ref.v,
                          dq=sk.error_fixed(alpha, ref.alpha), force=meas.force, force_ref=cmd.force_ref,
-                         force_load=meas.extra.get("force_load", no_load), theta=meas.theta, voltage=meas.voltage,
+                         force_load=_load_force(meas, backend, m), theta=meas.theta, voltage=meas.voltage,
                          qp_fallback=float(cmd.qp_fallback), step_latency=latency,
                          overrun=float(latency > host_period)))
 
@@ -223,6 +236,7 @@ class RunConfig:
     options: dict[str, Any] = field(default_factory=dict)   # the controller's options (msk.control.options)
     max_error: float = 1.0
     can: Any = None                     # msk.deploy.target.CanOptions for target "can" (None: the defaults)
+    yes: bool = False                   # run even when the run log's size estimate is absurd (--yes)
 
 
 def resolve_kinematics(robot: Robot, spec: str | None) -> tuple[Any, str]:
@@ -244,7 +258,25 @@ def resolve_kinematics(robot: Robot, spec: str | None) -> tuple[Any, str]:
     model_robot = getattr(mm, "robot", None) or getattr(mm, "robot_name", None)
     if model_robot not in (None, robot.name):
         raise InputError(f"--jacobian {spec}: a muscle model of robot {model_robot!r}, not of {robot.name!r}")
+    names = list(getattr(mm, "muscle_names", robot.muscle_names))
+    if names != robot.muscle_names:
+        missing = [n for n in robot.muscle_names if n not in names]
+        extra = [n for n in names if n not in robot.muscle_names]
+        what = (f"it has no muscle {missing[0]!r}" if missing
+                else f"it has muscle {extra[0]!r}, which the robot has not" if extra
+                else "its muscles are in another order")
+        raise InputError(f"--jacobian {spec}: the model's muscles ({', '.join(names)}) do not match robot "
+                         f"{robot.name}'s ({', '.join(robot.muscle_names)}): {what}; fit a model for this robot")
     return mm, str(spec)
+
+
+def check_gains_period(gains: Any, ecu_period: float, source: str) -> None:
+    """Gains designed for another ECU period are other gains (the discrete design of Eq. 5.9-5.13 depends
+    on it): refuse them, naming both periods."""
+    period = float(getattr(gains, "period", ecu_period))
+    if abs(period - ecu_period) > 1e-9 * max(abs(ecu_period), 1e-12):
+        raise InputError(f"{source}: the gains were designed for an ECU period of {period:g} s, but control.toml "
+                         f"[periods] ecu is {ecu_period:g} s; re-run msk tune-force for this period")
 
 
 def resolve_gains(robot: Robot, spec: str | None) -> tuple[Any, str]:
@@ -313,9 +345,14 @@ def prepare_run(cfg: RunConfig) -> PreparedRun:
     from msk.app.backends import TARGETS, make_backend
     from msk.control.controller import ControlContext, controller_class
     from msk.control.trajectory import default_trajectory, load_trajectory
+    from msk.core import checks
     from msk.io.control_toml import load_control_params, parse_overrides
     from msk.model.robot import load_robot
 
+    checks.integer(cfg.seed, "--seed", lo=0)
+    checks.positive(cfg.max_error, "--max-error")
+    if cfg.repeat is not None:
+        checks.integer(cfg.repeat, "--repeat", lo=1)
     cls = controller_class(cfg.controller)
     params_set, options = split_settings(cfg.controller, parse_overrides(cfg.overrides), cfg.options)
     robot = load_robot(cfg.robot)
@@ -331,6 +368,7 @@ def prepare_run(cfg: RunConfig) -> PreparedRun:
         traj = dataclasses.replace(traj, repetitions=int(cfg.repeat))
     kin, kin_source = resolve_kinematics(robot, cfg.jacobian)
     gains, gains_source = resolve_gains(robot, cfg.gains)
+    check_gains_period(gains, params.ecu_period, gains_source)
     ctx = ControlContext(robot, params, kin, gains, options)
     controller = cls(ctx)
     if cfg.target not in TARGETS:
@@ -341,6 +379,20 @@ def prepare_run(cfg: RunConfig) -> PreparedRun:
     popts = PlantOptions(friction=cfg.friction, force_sensor=cfg.force_sensor, muscle_model=cfg.muscle_model,
                          ecu_period=params.ecu_period)
     injections = [Injection.parse(s) for s in cfg.injections]
+    total = traj.duration * traj.repetitions
+    rows = total / params.host_period
+    m, nq, nv = len(robot.muscles), robot.skeleton.nq, robot.skeleton.nv
+    checks.size_guard(f"a run of {total:.3g} s ({traj.repetitions} x {traj.duration:g} s)", rows,
+                      8.0 * (12 * m + 4 * nq + 6 * nv + 8), cfg.yes)
+    seen: set[tuple[str, str | None, float]] = set()
+    for spec, inj in zip(cfg.injections, injections, strict=True):
+        if inj.t >= total:
+            raise InputError(f"--inject {spec}: t = {inj.t:g} s is at or after the run's end ({total:g} s); "
+                             "it would never happen")
+        key = (inj.kind, inj.arg, inj.t)
+        if key in seen:
+            raise InputError(f"--inject {spec}: given twice")
+        seen.add(key)
     from msk.io.outputs import fresh_name
 
     output = Path(cfg.output) if cfg.output else fresh_name(f"msk-run-{robot.name}-{cfg.controller}.parquet")

@@ -50,6 +50,8 @@ def command(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing -o (and --can-log) file "
                                                               "(it is replaced only once the session ends)."),
     json_out: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout and nothing else."),
+    yes: bool = typer.Option(False, "--yes", help="Record even when the session would be absurdly large (the "
+                                                  "estimate is refused otherwise)."),
 ) -> None:
     """Record a sampling session: every muscle held at --force by its ECU while the limb moves through the
     workspace (on the simulator an external hand moves it; on a robot, you do).
@@ -82,7 +84,8 @@ def command(
                   robot_inputs(r) + [("--gains", gains)], overwrite=overwrite, recordings=("-o", "--can-log"))
     cfg = CollectConfig(output=str(output), robot=robot, target=target, can=copts,
                         duration=duration, rate=rate, force=force, force_band=force_band, seed=seed,
-                        gains=str(gains) if gains is not None else None, friction=friction, speed=speed)
+                        gains=str(gains) if gains is not None else None, friction=friction, speed=speed,
+                        yes=yes)
     prep = prepare_collect(cfg)
     for note in prep.notes:
         if not json_out:

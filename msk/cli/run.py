@@ -71,6 +71,8 @@ def command(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing -o (and --can-log) file (it is "
                                                               "replaced only once the run ends)."),
     json_out: bool = typer.Option(False, "--json", help="Print the run summary as JSON on stdout, nothing else."),
+    yes: bool = typer.Option(False, "--yes", help="Run even when the run log would be absurdly large (the "
+                                                  "estimate is refused otherwise)."),
 ) -> None:
     """Run a controller along a trajectory and print its tracking figures (Tables B.5, B.7, B.9).
 
@@ -113,7 +115,7 @@ def command(
                     trajectory=trajectory, friction=friction, force_sensor=force_sensor,
                     muscle_model=muscle_model, repeat=repeat, seed=seed, output=str(output),
                     overrides=list(overrides), injections=list(inject), observer=observer, max_error=max_error,
-                    can=copts)
+                    yes=yes, can=copts)
     enabled = show_progress(json_out)
     with progress_bar(enabled, f"run {controller}", 1.0) as bar:
         def on_progress(t: float, total: float) -> None:

@@ -105,11 +105,15 @@ def command(
       msk tune-force --robot sphere5 -m m1 --omega 20 --plot steps.png
     """
     from msk.control.gains import design_robot, designs_document, ecu_period, gain_set, step_figures
+    from msk.core import checks
     from msk.ecu.c_header import write_c_header
     from msk.io.gains_toml import write_gains
     from msk.io.outputs import check_outputs, robot_inputs
     from msk.model.robot import load_robot
 
+    if plot is not None:  # before the design: a bad --plot must not cost the whole run
+        checks.output_path(plot, "--plot", (".png", ".svg", ".pdf", ".jpg", ".jpeg", ".eps", ".ps", ".tif",
+                                            ".tiff", ".webp"))
     r = load_robot(robot)
     check_outputs([("-o", output), ("--emit-c", emit_c), ("--plot", plot)],
                   robot_inputs(r, everything=False) + [("--control", control)])

@@ -75,7 +75,21 @@ def load_sessions(paths: list[str | Path], robot: Robot) -> list[Session]:
     """Read and validate session/1 files (DataFileError names the file and the problem)."""
     if not paths:
         raise InputError("no session files given")
-    return [read_session(p, robot) for p in paths]
+    seen: dict[Path, str] = {}
+    for p in paths:
+        key = Path(p).resolve()
+        if key in seen:
+            raise InputError(f"session {p} is given twice (as {seen[key]} too): its samples would count double")
+        seen[key] = str(p)
+    sessions = [read_session(p, robot) for p in paths]
+    digests: dict[tuple, str] = {}
+    for s in sessions:  # the same recording under two names (a copy) counts double too
+        key = (len(s), float(s.t[0]) if len(s) else 0.0, float(s.t[-1]) if len(s) else 0.0,
+               hash(s.theta.tobytes()))
+        if len(s) and key in digests:
+            raise InputError(f"sessions {digests[key]} and {s.path} hold the same samples: give each recording once")
+        digests[key] = str(s.path)
+    return sessions
 
 
 def measured_lengths(session: Session, robot: Robot, spring: str = "model") -> Array:
@@ -198,10 +212,13 @@ def build_dataset(sessions: list[Session], robot: Robot, force_band: float = 1.0
     """
     if not sessions:
         raise InputError("no session files given")
-    if force_band <= 0:
-        raise InputError(f"--force-band must be positive, got {force_band}")
-    if not 0.0 < val_fraction < 0.9:
-        raise InputError(f"--val-fraction must be in (0, 0.9), got {val_fraction}")
+    from msk.core import checks
+
+    checks.positive(force_band, "--force-band")
+    checks.in_range(val_fraction, "--val-fraction", 0.0, 0.9, lo_open=True, hi_open=True)
+    checks.integer(seed, "--seed", lo=0)
+    checks.positive(block, "--block")
+    checks.nonneg(guard, "guard")
     rng = np.random.default_rng(seed)
     parts: dict[str, list] = {k: [] for k in ("t", "s", "alpha", "length", "force", "band", "val", "guard")}
     setpoints = []
