@@ -18,6 +18,7 @@ from msk.cli import recover as _recover
 from msk.cli import report as _report
 from msk.cli import robot as _robot
 from msk.cli import run as _run
+from msk.cli import sweep as _sweep
 from msk.cli import tune_force as _tune
 
 _HELP = """msk: a toolchain for musculoskeletal robots, from identification to deployment.
@@ -37,6 +38,7 @@ The pipeline, in order (each output feeds the next):
   4. msk run           run a controller (cfc, dsc, dsc-adaptive, ...)           -> run.parquet
   5. msk report        compare runs: tracking tables, plots, report.html
 
+  msk sweep           robustness sweep of controllers over random plants (Dask) -> sweep.parquet
   msk robot show|check ROBOT   print and validate a robot description (robot.toml)
   msk recover FILE             a session or run log after a crash (kill -9, power cut)
   msk deploy bus-load          CAN bus load of a controller's traffic (--target can runs on a CAN bus)
@@ -130,6 +132,7 @@ app.command("tune-force")(_tune.command)
 app.command("collect")(_collect.command)
 app.command("fit-jacobian")(_fit.command)
 app.command("run")(_run.command)
+app.command("sweep")(_sweep.command)
 app.command("report")(_report.command)
 app.command("recover")(_recover.command)
 app.add_typer(_deploy.app, name="deploy")

@@ -373,3 +373,92 @@ def read_metadata(path: str | Path) -> dict[str, str]:
             raise DataFileError(p, f"metadata key {k.decode('utf-8', 'replace')!r}: not UTF-8 text "
                                    "(a damaged or foreign file)") from None
     return out
+
+
+class ParquetRecords:
+    """Append rows of typed columns (float64, int64, string) to a Parquet file in row groups: the writer of
+    tables whose rows are records rather than samples (``sweep/1``).  Unlike :class:`ParquetLog` it keeps no
+    journal: the rows go straight into row groups of the Parquet file, handed to the OS at each ``flush``, and
+    ``close`` (from ``__exit__``, Ctrl-C or SIGTERM paths alike) writes the footer; a process killed before
+    ``close`` leaves a file without a footer.
+
+    ``columns``: ordered ``(name, type)`` pairs, type one of ``"float64"``, ``"int64"``, ``"string"``; a row is
+    a dict; a missing float is NaN, a missing int or string is null.
+    """
+
+    TYPES = ("float64", "int64", "string")
+
+    def __init__(self, path: str | Path, columns: list[tuple[str, str]], metadata: dict[str, Any],
+                 rows_per_group: int = 1) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        self.path = Path(path)
+        self.columns = [(str(n), str(t)) for n, t in columns]
+        names = [n for n, _ in self.columns]
+        if len(set(names)) != len(names):
+            raise ValueError("duplicate column names")
+        bad = [t for _, t in self.columns if t not in self.TYPES]
+        if bad:
+            raise ValueError(f"column type {bad[0]!r} is not one of {self.TYPES}")
+        self.rows_per_group = max(1, int(rows_per_group))
+        self._meta = {str(k): (v if isinstance(v, str) else json.dumps(v)) for k, v in metadata.items()}
+        self._schema = pa.schema([pa.field(n, getattr(pa, t)()) for n, t in self.columns], metadata=self._meta)
+        if self.path.parent and not self.path.parent.exists():
+            raise DataFileError(self.path, f"directory {self.path.parent} does not exist")
+        try:
+            self._writer = pq.ParquetWriter(str(self.path), self._schema, compression="zstd")
+        except OSError as e:
+            raise DataFileError(self.path, f"cannot write: {e}") from e
+        self._buf: list[dict[str, Any]] = []
+        self.rows_written = 0
+        self._closed = False
+
+    @property
+    def rows(self) -> int:
+        return self.rows_written + len(self._buf)
+
+    def append(self, row: dict[str, Any]) -> None:
+        """Append one row; keys not among the columns are an error (a typo would lose data silently)."""
+        extra = set(row) - {n for n, _ in self.columns}
+        if extra:
+            raise ValueError(f"unknown columns {sorted(extra)}")
+        self._buf.append(row)
+        if len(self._buf) >= self.rows_per_group:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self._buf or self._closed:
+            return
+        import pyarrow as pa
+
+        arrays = []
+        for name, typ in self.columns:
+            vals = [r.get(name) for r in self._buf]
+            if typ == "float64":
+                vals = [float("nan") if v is None else float(v) for v in vals]
+            arrays.append(pa.array(vals, type=getattr(pa, typ)()))
+        self._writer.write_table(pa.Table.from_arrays(arrays, schema=self._schema))
+        self.rows_written += len(self._buf)
+        self._buf = []
+
+    def update_metadata(self, extra: dict[str, Any]) -> None:
+        """Key-value metadata known only at the end, written into the footer at :meth:`close`."""
+        enc = {str(k): (v if isinstance(v, str) else json.dumps(v)) for k, v in extra.items()}
+        self._meta.update(enc)
+        self._writer.add_key_value_metadata(enc)
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        try:
+            self.flush()
+        finally:
+            self._closed = True
+            self._writer.close()
+
+    def __enter__(self) -> ParquetRecords:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
