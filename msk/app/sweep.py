@@ -455,11 +455,12 @@ def _isnan(v: Any) -> bool:
 
 
 def run_sweep(cfg: SweepConfig, on_row: Callable[[dict[str, Any], int, int], None] | None = None,
-              on_start: Callable[[int, int], None] | None = None) -> SweepResult:
+              on_start: Callable[[int, int], None] | None = None,
+              on_cluster: Callable[[Any], None] | None = None) -> SweepResult:
     """Run the sweep of ``cfg`` (the library side of ``msk sweep``).
 
-    ``on_start(total, done)`` is called once the runs are scheduled, ``on_row(row, done, total)`` at every
-    finished run.  Ctrl-C (KeyboardInterrupt) keeps the rows written so far: the file is closed, the cluster
+    ``on_start(total, done)`` is called once the runs are listed, ``on_cluster(client)`` once the Dask
+    client is connected (before the runs are submitted), ``on_row(row, done, total)`` at every finished run.  Ctrl-C (KeyboardInterrupt) keeps the rows written so far: the file is closed, the cluster
     shut down, and the result says ``interrupted``.
     """
     plan = plan_sweep(cfg)
@@ -497,6 +498,8 @@ def run_sweep(cfg: SweepConfig, on_row: Callable[[dict[str, Any], int, int], Non
                 client = Client(cfg.address, timeout=10)
                 workers = len(client.scheduler_info().get("workers", {}))
             scheduler = str(client.scheduler.address)
+            if on_cluster is not None:
+                on_cluster(client)
             client.register_plugin(SweepWarmup(cfg.run))
             futures = {client.submit(run_task, t, cfg.run, plan.plant_file, plan.repetitions, cfg.logs,
                                      key=f"msk-sweep-{t.draw}-{t.controller}-{t.gain}-{t.run_seed}", pure=False): t
@@ -549,8 +552,8 @@ def _finalise(out: Path, plan: SweepPlan) -> None:
     t = pq.read_table(str(out))
     md = {k: v for k, v in (pq.read_metadata(str(out)).metadata or {}).items() if not k.startswith(b"ARROW:")}
     frame = sort_rows(t.to_pandas(), list(plan.metadata["msk.controllers"]))
-    schema = t.schema.with_metadata(md)
-    sorted_t = pa.Table.from_pandas(frame, schema=schema, preserve_index=False)
+    sorted_t = pa.Table.from_pandas(frame, schema=t.schema.remove_metadata(), preserve_index=False)
+    sorted_t = sorted_t.replace_schema_metadata(md)
     tmp = out.with_name(out.name + ".tmp")
     pq.write_table(sorted_t, str(tmp), compression="zstd")
     os.replace(tmp, out)
