@@ -31,7 +31,7 @@ import numpy as np
 
 from msk.app.run import RunConfig
 from msk.core.errors import DataFileError, InputError
-from msk.io.sweep import FIGURES, SCHEMA, SweepWriter, sort_rows, sweep_columns
+from msk.io.sweep import FIGURES, SweepWriter, sort_rows, sweep_columns
 
 #: The run options a sweep passes through to every run (and records, so that --resume can check them).
 RUN_OPTIONS = ("robot", "target", "jacobian", "gains", "control", "trajectory", "friction", "force_sensor",
@@ -460,8 +460,9 @@ def run_sweep(cfg: SweepConfig, on_row: Callable[[dict[str, Any], int, int], Non
     """Run the sweep of ``cfg`` (the library side of ``msk sweep``).
 
     ``on_start(total, done)`` is called once the runs are listed, ``on_cluster(client)`` once the Dask
-    client is connected (before the runs are submitted), ``on_row(row, done, total)`` at every finished run.  Ctrl-C (KeyboardInterrupt) keeps the rows written so far: the file is closed, the cluster
-    shut down, and the result says ``interrupted``.
+    client is connected (before the runs are submitted), ``on_row(row, done, total)`` at every finished run.
+    Ctrl-C (KeyboardInterrupt) keeps the rows written so far: the file is closed, the cluster shut down, and
+    the result says ``interrupted``.
     """
     plan = plan_sweep(cfg)
     out = Path(cfg.output)

@@ -75,10 +75,9 @@ def command(
         print_json(result.to_dict())
     else:
         from msk.io.sweep import read_sweep
-        from msk.report.sweep import robustness_table
-        from msk.report.tables import to_rich
+        from msk.report.tables import sweep_table, to_rich
 
-        out.print(to_rich(robustness_table(read_sweep(result.output))))
+        out.print(to_rich(sweep_table(read_sweep(result.output))))
         resumed = f", {result.skipped} kept from before" if result.skipped else ""
         out.print(f"sweep: {result.output}  {result.rows} runs ({result.failed} failed{resumed}) on "
                   f"{result.workers} Dask workers in {result.wall_time:.1f} s")

@@ -3,6 +3,7 @@
 Each positional argument is classified by its content, not its name (:func:`classify`):
 
 * a Parquet file of schema ``run/1``                      -> a run (:func:`msk.io.runlog.read_run_log`);
+* a Parquet file of schema ``sweep/1`` (``msk sweep``)     -> a sweep (:func:`msk.io.sweep.read_sweep`);
 * a Parquet session (``session/1``) or another schema      -> refused (:class:`DataFileError`, exit 2);
 * a directory with ``metadata.json`` of schema ``muscle-model/1`` (``msk fit-jacobian -o DIR``), or that
   ``metadata.json`` itself                                 -> a fitted muscle model (Table 4.2 and its plots);
@@ -34,14 +35,15 @@ STEP_FIGURES = ("rise_time", "overshoot", "settling_time", "steady_state_error",
 #: Per-muscle columns of a fitted model's metrics (docs/contracts.md, ``msk fit-jacobian --json``).
 MODEL_FIGURES = ("model", "n_train", "n_val", "rmse", "mae", "r2")
 
-RUN, MODEL, TUNE_FORCE, GAINS = "run", "model", "tune-force", "gains"
+RUN, MODEL, TUNE_FORCE, GAINS, SWEEP = "run", "model", "tune-force", "gains", "sweep"
 GAINS_SCHEMA = "gains/1"
 
 
 # -------------------------------------------------------------------------------------- classification
 
 def classify(path: str | Path) -> str:
-    """What an argument of ``msk report`` is: :data:`RUN`, :data:`MODEL`, :data:`TUNE_FORCE` or :data:`GAINS`.
+    """What an argument of ``msk report`` is: :data:`RUN`, :data:`SWEEP`, :data:`MODEL`, :data:`TUNE_FORCE` or
+    :data:`GAINS`.
 
     Raises :class:`DataFileError` naming the file and what it is when it is none of these (a session file
     and a Parquet file of an unknown schema are refused when the run log is read, with their schema).
@@ -64,7 +66,9 @@ def classify(path: str | Path) -> str:
     if not head:
         raise DataFileError(p, "an empty file, not a run log")
     if head.startswith(b"PAR1"):
-        return RUN
+        from msk.io.sweep import is_sweep_file
+
+        return SWEEP if is_sweep_file(p) else RUN
     doc = _try_json(p, head)
     if isinstance(doc, dict):
         schema = str(doc.get("schema", ""))
@@ -358,6 +362,7 @@ class Report:
     runs: list[AnalysedRun] = field(default_factory=list)
     models: list[ModelArtifact] = field(default_factory=list)
     tunings: list[ForceTuning] = field(default_factory=list)
+    sweeps: list[Any] = field(default_factory=list)          # msk.io.sweep.SweepTable of each sweep/1 input
 
     def ranked_runs(self) -> list[AnalysedRun]:
         return sorted(self.runs, key=lambda r: r.rank)
@@ -374,6 +379,10 @@ class Report:
             doc["models"] = [m.to_json() for m in self.models]
         if self.tunings:
             doc["force_tuning"] = [t.to_json() for t in self.tunings]
+        if self.sweeps:
+            from msk.report.sweep import sweep_json
+
+            doc["sweeps"] = [sweep_json(s) for s in self.sweeps]
         return doc
 
 
@@ -396,9 +405,12 @@ def build_report(paths: list[str | Path]) -> Report:
     models = [load_model_dir(p) for p, k in kinds if k == MODEL]
     tunings = [load_tune_force(p) if k == TUNE_FORCE else gain_steps(p) for p, k in kinds
                if k in (TUNE_FORCE, GAINS)]
+    from msk.io.sweep import read_sweep
+
+    sweeps = [read_sweep(p) for p, k in kinds if k == SWEEP]
     runs = [AnalysedRun(log, summarize_run(log), label)
             for log, label in zip(logs, run_labels(logs), strict=True)]
     order = sorted(range(len(runs)), key=lambda i: (rank_key(runs[i].summary), i))
     for rank, i in enumerate(order, start=1):
         runs[i].rank = rank
-    return Report(runs, models, tunings)
+    return Report(runs, models, tunings, sweeps)

@@ -185,7 +185,8 @@ def render_html(report: Report, plots: list[Plot]) -> str:
     from msk.report.tables import run_tables, tuning_table
 
     created = datetime.now(UTC).isoformat(timespec="seconds")
-    run_plots = [p for p in plots if p.section != "force"]
+    run_plots = [p for p in plots if p.section not in ("force", "sweep")]
+    sweep_plots = [p for p in plots if p.section == "sweep"]
     force_plots = [p for p in plots if p.section == "force"]
     toc: list[tuple[int, str, str]] = [(0, "inputs", "Inputs")]
     body: list[str] = []
@@ -203,6 +204,8 @@ def render_html(report: Report, plots: list[Plot]) -> str:
                     f"{len(m.metrics)} muscles)</li>")
     for t in report.tunings:
         body.append(f"<li>force-controller design: {_e(t.path)} ({len(t.muscles)} muscles)</li>")
+    for sw in report.sweeps:
+        body.append(f"<li>sweep: {_e(sw.path)} ({len(sw.frame)} runs)</li>")
     body.append("</ul>")
 
     if report.runs:
@@ -219,6 +222,13 @@ def render_html(report: Report, plots: list[Plot]) -> str:
                 a = f"plot-{i + 1}-{_anchor(p.title)}"
                 toc.append((1, a, p.title))
                 body.append(f'<div id="{a}"></div>' + figure_html(p.path, p.caption, p.title))
+    if report.sweeps:  # msk sweep: robustness tables and plots
+        from msk.report.tables import sweep_table
+
+        toc.append((0, "sweeps", "Robustness sweeps"))
+        body.append('<h2 id="sweeps">Robustness sweeps</h2>')
+        body += [table_html(sweep_table(sw)) for sw in report.sweeps]
+        body += [figure_html(p.path, p.caption, p.title) for p in sweep_plots]
     if report.models:
         toc.append((0, "models", "Fitted muscle models"))
         body.append('<h2 id="models">Fitted muscle models</h2>')

@@ -58,7 +58,7 @@ class Plot:
     path: Path
     title: str
     caption: str
-    section: str = "runs"     # where the HTML page shows it: "runs" or "force" (force-controller designs)
+    section: str = "runs"     # where the HTML page shows it: "runs", "force" (force-controller designs), "sweep"
 
 
 # ------------------------------------------------------------------------------------------------ helpers
@@ -501,7 +501,26 @@ def plot_tasks(report: Report, out_dir: Path) -> list[PlotTask]:
             (f"{run.label}: errors", lambda r=run, s=stem: plot_errors(r, out_dir / f"{s}-errors.png")),
             (f"{run.label}: forces", lambda r=run, s=stem: plot_forces(r, out_dir / f"{s}-forces.png")),
         ]
+    for i, sw in enumerate(report.sweeps, start=1):
+        tasks += _sweep_tasks(sw, out_dir / f"sweep{i:02d}-{slug(sw.path.stem)}")
     return tasks
+
+
+def _sweep_tasks(sw: Any, stem: Path) -> list[PlotTask]:
+    """A sweep's plots (msk.report.sweep): the CDF of the runs' mean ||dq||, and against the gain."""
+    from msk.report.sweep import plot_cdf, plot_gain
+
+    def gain() -> Plot | None:
+        p = plot_gain(sw, Path(f"{stem}-gain.png"))
+        return None if p is None else Plot(p, f"sweep {sw.path.name}: mean ||dq|| against the gain",
+                                           "Median (solid) and worst (dashed) of the runs' mean ||dq|| per gain "
+                                           "value; failed runs are counted, not plotted.", "sweep")
+
+    return [(f"sweep {sw.path.name}: CDF", lambda: Plot(
+                plot_cdf(sw, Path(f"{stem}-cdf.png")), f"sweep {sw.path.name}: CDF of mean ||dq||",
+                "Fraction of runs whose mean ||dq|| is at most x, per controller; a failed run is at +inf, so a "
+                "curve tops out at 1 - failure rate.", "sweep")),
+            (f"sweep {sw.path.name}: gain", gain)]
 
 
 def write_plots(report: Report, out_dir: Path,

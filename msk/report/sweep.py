@@ -55,27 +55,6 @@ def _py(v: Any) -> Any:
     return v.item() if isinstance(v, np.generic) else v
 
 
-def robustness_table(table: SweepTable) -> Any:
-    """The robustness table (a :class:`msk.report.tables.TableSpec`): per controller, and per gain point
-    when the sweep has ``--set`` values."""
-    from msk.report.tables import TableSpec, fmt
-
-    by_gain = len(set(table.frame["gain"])) > 1
-    sets = table.set_columns if by_gain else []
-    spec = TableSpec(f"Robustness over {table.frame['draw'].nunique()} draws ({table.metadata.get('msk.robot')}): "
-                     "mean ||dq|| per run [rad]",
-                     ["controller"] + [s.removeprefix("set.") for s in sets]
-                     + ["runs", "failed", "failure\nrate", "median", "p90", "worst"])
-    spec.numeric = [False] + [True] * (len(sets) + 6)
-    for e in robustness(table, by_gain=by_gain):
-        s = e[MERIT]
-        spec.rows.append([e["controller"]] + [fmt(e["set"][k], ".4g") if isinstance(e["set"][k], float)
-                                              else str(e["set"][k]) for k in sets]
-                         + [str(e["runs"]), str(e["failed"]), fmt(e["failure_rate"], ".2f"),
-                            fmt(s["median"], ".5f"), fmt(s["p90"], ".5f"), fmt(s["max"], ".5f")])
-    return spec
-
-
 def plot_cdf(table: SweepTable, path: Path) -> Path:
     """The empirical CDF of the runs' mean ||dq|| per controller (failed runs at +inf)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -96,6 +75,9 @@ def plot_cdf(table: SweepTable, path: Path) -> Path:
         label = f"{c} ({n - len(x)} of {n} failed)" if len(x) < n else c
         ax.step(np.concatenate([[x[0]], x]), np.concatenate([[0.0], y]), where="post", label=label)
     ax.set_xscale("log")
+    from matplotlib.ticker import NullFormatter
+
+    ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_xlabel("mean ||dq|| of a run [rad]")
     ax.set_ylabel("fraction of runs")
     ax.set_ylim(0, 1.02)
@@ -143,17 +125,6 @@ def plot_gain(table: SweepTable, path: Path) -> Path | None:
     ax.legend()
     fig.savefig(path, dpi=120, metadata={"Software": None})
     return path
-
-
-def write_sweep_plots(table: SweepTable, out_dir: Path) -> list[Path]:
-    """The CDF (and gain) plots of one sweep file into ``out_dir``, named after it."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    stem = table.path.stem
-    plots = [plot_cdf(table, out_dir / f"{stem}-cdf.png")]
-    g = plot_gain(table, out_dir / f"{stem}-gain.png")
-    if g is not None:
-        plots.append(g)
-    return plots
 
 
 def sweep_json(table: SweepTable) -> dict[str, Any]:

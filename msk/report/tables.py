@@ -22,6 +22,7 @@ from msk.report.artifacts import MODEL_FIGURES, STEP_FIGURES, step_figures
 if TYPE_CHECKING:
     from rich.table import Table
 
+    from msk.io.sweep import SweepTable
     from msk.report.artifacts import AnalysedRun, ForceTuning, ModelArtifact, Report
 
 DASH = "–"
@@ -320,7 +321,29 @@ def report_tables(report: Report) -> list[TableSpec]:
     tables = run_tables(report.ranked_runs())
     tables += [model_table(m) for m in report.models]
     tables += [tuning_table(t) for t in report.tunings]
+    tables += [sweep_table(s) for s in report.sweeps]
     return tables
+
+
+def sweep_table(table: SweepTable) -> TableSpec:
+    """The robustness table of a sweep (msk sweep): per controller, and per gain point when the sweep has
+    ``--set`` values, the runs, failures and median / p90 / worst of the runs' mean ||dq|| [rad]."""
+    from msk.report.sweep import MERIT, robustness
+
+    by_gain = len(set(table.frame["gain"])) > 1
+    sets = table.set_columns if by_gain else []
+    spec = TableSpec(f"Robustness over {table.frame['draw'].nunique()} draws ({table.metadata.get('msk.robot')}): "
+                     "mean ||dq|| per run [rad]",
+                     ["controller"] + [s.removeprefix("set.") for s in sets]
+                     + ["runs", "failed", "failure\nrate", "median", "p90", "worst"])
+    spec.numeric = [False] + [True] * (len(sets) + 6)
+    for e in robustness(table, by_gain=by_gain):
+        s = e[MERIT]
+        spec.rows.append([e["controller"]] + [fmt(e["set"][k], ".4g") if isinstance(e["set"][k], float)
+                                              else str(e["set"][k]) for k in sets]
+                         + [str(e["runs"]), str(e["failed"]), fmt(e["failure_rate"], ".2f"),
+                            fmt(s["median"], ".5f"), fmt(s["p90"], ".5f"), fmt(s["max"], ".5f")])
+    return spec
 
 
 def to_rich(spec: TableSpec) -> Table:
