@@ -308,14 +308,26 @@ except ImportError:  # pragma: no cover - dask[distributed] is a dependency
 
 
 class SweepWarmup(_WorkerPlugin):  # type: ignore[misc,valid-type]
-    """A Dask worker plugin: at a worker's start, the imports and :func:`worker_assets` of the sweep."""
+    """A Dask worker plugin: at a worker's start, the imports and :func:`worker_assets` of the sweep.
+
+    ``own_session`` (the local cluster's workers): the worker process leaves the terminal's session
+    (``setsid``), so that Ctrl-C reaches the sweep's driver only, which then shuts the cluster down in order;
+    and where Linux groups the CPU share by session (``sched_autogroup``), each worker gets its own share,
+    as separate ``msk run`` processes would, instead of all workers splitting the share of one terminal.
+    """
 
     name = "msk-sweep-warmup"
 
-    def __init__(self, run: RunConfig) -> None:
+    def __init__(self, run: RunConfig, own_session: bool = False) -> None:
         self.run = run
+        self.own_session = own_session
 
     def setup(self, worker: Any) -> None:
+        if self.own_session and hasattr(os, "setsid"):
+            try:
+                os.setsid()
+            except OSError:  # already a session or process-group leader
+                pass
         _warm(self.run)
 
 
@@ -404,12 +416,17 @@ def start_cluster(workers: int) -> tuple[Any, Any]:
     """A LocalCluster of ``workers`` processes, one thread each, quiet, no dashboard, every server on
     127.0.0.1; returns (cluster, client)."""
     import logging
+    import warnings
 
     from distributed import Client, LocalCluster
 
-    cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True, host="127.0.0.1",
-                           protocol="tcp://", dashboard_address=None, worker_dashboard_address=None,
-                           silence_logs=logging.ERROR)
+    # the scheduler's HTTP server (health, metrics; no dashboard) listens on the scheduler's host, 127.0.0.1,
+    # at 8787 or, when another cluster holds that port, a free one: the warning about it is not ours to show
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True, host="127.0.0.1",
+                               protocol="tcp://", dashboard_address=None, worker_dashboard_address=None,
+                               silence_logs=logging.ERROR)
     try:
         client = Client(cluster)
     except BaseException:
@@ -501,7 +518,7 @@ def run_sweep(cfg: SweepConfig, on_row: Callable[[dict[str, Any], int, int], Non
             scheduler = str(client.scheduler.address)
             if on_cluster is not None:
                 on_cluster(client)
-            client.register_plugin(SweepWarmup(cfg.run))
+            client.register_plugin(SweepWarmup(cfg.run, own_session=cluster is not None))
             futures = {client.submit(run_task, t, cfg.run, plan.plant_file, plan.repetitions, cfg.logs,
                                      key=f"msk-sweep-{t.draw}-{t.controller}-{t.gain}-{t.run_seed}", pure=False): t
                        for t in todo}
