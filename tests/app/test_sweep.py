@@ -97,7 +97,7 @@ def test_two_workers_give_the_same_table_and_bind_127_0_0_1_only(one_worker, tmp
     pd.testing.assert_frame_equal(_table(out1), _table(out2))
 
 
-def test_resume_runs_only_the_missing_rows(one_worker, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def test_resume_runs_only_the_missing_rows_on_a_given_scheduler(one_worker, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     out1 = one_worker[0]
     full = read_sweep(out1)
     out = tmp_path / "sweep.parquet"
@@ -108,7 +108,19 @@ def test_resume_runs_only_the_missing_rows(one_worker, tmp_path: Path) -> None: 
         for r in kept.to_dict("records"):
             w.append(r)
     rows: list[dict] = []
-    result = run_sweep(dataclasses.replace(cfg, resume=True), on_row=lambda r, d, t: rows.append(r))
+    # the missing run on a scheduler of our own (--address): the sweep joins it instead of starting one
+    from msk.app.sweep import start_cluster
+
+    cluster, client = start_cluster(1)
+    try:
+        address = client.scheduler.address
+        result = run_sweep(dataclasses.replace(cfg, resume=True, address=address),
+                           on_row=lambda r, d, t: rows.append(r))
+        assert len(client.scheduler_info()["workers"]) == 1  # our cluster is still up: the sweep only joined it
+    finally:
+        client.close()
+        cluster.close()
+    assert result.scheduler == address and result.workers == 1
     assert [(r["draw"], r["controller"]) for r in rows] == [(1, "cfc")]
     assert result.skipped == 3 and result.rows == 4
     pd.testing.assert_frame_equal(_table(out), _table(out1))
@@ -163,3 +175,39 @@ def test_plan_refuses_bad_input(kw, what, tmp_path: Path) -> None:  # type: igno
     cfg = dataclasses.replace(cfg, **kw)
     with pytest.raises(InputError, match=what):
         plan_sweep(cfg)
+
+
+@pytest.mark.slow
+def test_ctrl_c_keeps_the_finished_rows_and_resume_completes(tmp_path: Path) -> None:
+    """SIGINT to msk sweep (what Ctrl-C sends the terminal's foreground process): exit 130, the file holds
+    the runs finished before, --resume runs the others."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "sweep.parquet"
+    args = [sys.executable, "-c", "from msk.cli import app; app()", "sweep", "-r", "sphere5", "-c", "dsc",
+            "--draws", "8", "--workers", "1", "--jacobian", "geometric", "--trajectory", TINY, "-o", str(out)]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and proc.poll() is None:
+        if out.is_file() and out.stat().st_size > 4:  # the first row group is on disk ("PAR1" alone: none)
+            break
+        time.sleep(0.1)
+    assert proc.poll() is None, proc.communicate()
+    os.kill(proc.pid, signal.SIGINT)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    assert "interrupted" in stderr and "Traceback" not in stderr
+    part = read_sweep(out)
+    assert 1 <= len(part.frame) < 8 and part.metadata["msk.complete"] is False
+    proc = subprocess.run(args + ["--resume", "--json"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    import json
+
+    doc = json.loads(proc.stdout)
+    assert doc["resumed"] == len(part.frame) and doc["rows"] == 8
+    full = read_sweep(out).frame
+    assert list(full["draw"]) == list(range(8)) and full.iloc[:0].columns.equals(part.frame.columns)
