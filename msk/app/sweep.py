@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import json
+import logging
 import os
 import tempfile
 import time
@@ -345,9 +346,36 @@ def _figures(metrics: list[dict[str, Any]], reps: int) -> dict[str, Any]:
     return row
 
 
+class _WarningCount(logging.Handler):
+    """Counts the warnings msk logs during one run (a sweep keeps them out of the terminal)."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+        self.count = 0
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.count += 1
+
+
 def run_task(task: Task, run: RunConfig, plant_file: str | None, reps: int, logs: str | None) -> dict[str, Any]:
     """One run of the sweep, on a worker: a row of the sweep table.  Never raises: an exception is a row with
-    exit_reason ``error``, its class as ``fault_kind`` and its message."""
+    exit_reason ``error``, its class as ``fault_kind`` and its message.  The warnings msk logs during the
+    run are counted (``warnings``), not printed."""
+    counter = _WarningCount()
+    logger = logging.getLogger("msk")
+    propagate = logger.propagate
+    logger.addHandler(counter)
+    logger.propagate = False
+    try:
+        row = _run_task(task, run, plant_file, reps, logs)
+    finally:
+        logger.removeHandler(counter)
+        logger.propagate = propagate
+    row["warnings"] = counter.count
+    return row
+
+
+def _run_task(task: Task, run: RunConfig, plant_file: str | None, reps: int, logs: str | None) -> dict[str, Any]:
     from msk.app.run import execute_run
 
     row: dict[str, Any] = {"draw": task.draw, "controller": task.controller, "gain": task.gain,

@@ -11,7 +11,8 @@ Columns, in order:
 * ``p.SECTION.KEY[.ITEM][.AXIS]`` (float): the drawn plant parameters of ``--plant`` (ITEM a link, muscle
   or joint name, AXIS x/y/z for a vector entry);
 * ``exit_reason`` (completed, fault, error), ``fault_kind`` (the run summary's fault kind, or for
-  ``error`` the exception's class; empty when completed), ``message`` (string);
+  ``error`` the exception's class; empty when completed), ``message`` (string), ``warnings`` (int: the
+  warnings msk logged during the run, e.g. infeasible force distributions; kept out of the terminal);
 * ``duration`` [s] (simulated time run), ``wall_time`` [s];
 * ``reps`` (int: repetitions with figures), ``repI.FIGURE`` for I < the trajectory's repetitions and each
   FIGURE of :data:`FIGURES` (the run summary's per-repetition metrics), and ``FIGURE``: their mean over the
@@ -35,7 +36,7 @@ FIGURES = ("dq_mean", "dq_max", "dv_mean", "dv_max", "angle_mean", "angle_max")
 #: The columns every sweep file starts with (before set.*, p.*) and the ones after them (before rep*).
 KEY_COLUMNS = [("draw", "int64"), ("controller", "string"), ("gain", "int64"), ("run_seed", "int64")]
 OUTCOME_COLUMNS = [("exit_reason", "string"), ("fault_kind", "string"), ("message", "string"),
-                   ("duration", "float64"), ("wall_time", "float64"), ("reps", "int64")]
+                   ("warnings", "int64"), ("duration", "float64"), ("wall_time", "float64"), ("reps", "int64")]
 #: Columns that depend on the machine, not on the sweep (dropped when two sweeps are compared).
 TIMING_COLUMNS = ("wall_time",)
 

@@ -58,6 +58,7 @@ def test_faulted_runs_are_rows_with_their_fault_kind(one_worker) -> None:  # typ
     assert set(cfc["exit_reason"]) == {"fault"} and set(cfc["fault_kind"]) == {"bound-exceeded"}
     assert all("tracking error" in m for m in cfc["message"])
     assert (dsc["reps"] == 2).all() and dsc["rep1.dq_mean"].notna().all()
+    assert (f["warnings"] >= 0).all()
     # the mean over the repetitions is the mean of the per-repetition columns
     pd.testing.assert_series_equal(dsc["dq_mean"], (dsc["rep0.dq_mean"] + dsc["rep1.dq_mean"]) / 2,
                                    check_names=False)
@@ -145,7 +146,7 @@ def test_an_exception_in_a_task_is_an_error_row(tmp_path: Path) -> None:
     run = RunConfig(robot="sphere5", jacobian="geometric", trajectory=str(tmp_path / "missing.toml"))
     row = run_task(Task(0, "dsc", 0, (), 1), run, None, 2, None)
     assert row["exit_reason"] == "error" and row["fault_kind"] and "missing.toml" in row["message"]
-    assert row["draw"] == 0 and row["controller"] == "dsc" and row["wall_time"] >= 0
+    assert row["draw"] == 0 and row["controller"] == "dsc" and row["wall_time"] >= 0 and row["warnings"] == 0
 
 
 def test_gain_points_and_seeds() -> None:
@@ -211,3 +212,35 @@ def test_ctrl_c_keeps_the_finished_rows_and_resume_completes(tmp_path: Path) -> 
     assert doc["resumed"] == len(part.frame) and doc["rows"] == 8
     full = read_sweep(out).frame
     assert list(full["draw"]) == list(range(8)) and full.iloc[:0].columns.equals(part.frame.columns)
+
+
+def test_plant_draws_per_draw_shared_by_the_controllers(tmp_path: Path) -> None:
+    """--plant: each draw's plant is drawn from draw_seed(seed, draw) (its p.* columns), the same for every
+    controller of the draw, another for the next draw."""
+    from msk.app.sweep import _plant_supported
+
+    if not _plant_supported():
+        pytest.skip("this msk run has no --plant (plant-deviation files) yet")
+    from msk.sim.deviation import plant_from_spec
+
+    from msk.model.robot import load_robot
+
+    plants = str(Path(TINY).with_name("sphere5_plants.toml"))
+    cfg = dataclasses.replace(_cfg(tmp_path / "p.parquet", 1), plant=plants, controllers=["dsc", "cfc"])
+    cfg.run.max_error = 1.0
+    run_sweep(cfg)
+    f = read_sweep(tmp_path / "p.parquet").frame
+    p = [c for c in f.columns if c.startswith("p.")]
+    assert "p.skeleton.mass_scale.ball" in p and "p.friction.joint_scale" in p
+    assert any(c.startswith("p.muscles.origin_offset.m1.") for c in p)
+    assert set(f["exit_reason"]) == {"completed"}
+    d0, d1 = f[f["draw"] == 0], f[f["draw"] == 1]
+    assert (d0[p].iloc[0] == d0[p].iloc[1]).all()  # dsc and cfc of a draw: one plant
+    assert (d0[p].iloc[0] != d1[p].iloc[0]).any()   # the next draw: another
+    # the columns are the plant file's draw with the draw's seed
+    from msk.app.sweep import _seeded_plant
+
+    drawn = plant_from_spec(load_robot("sphere5"), _seeded_plant(plants, draw_seed(0, 1), tmp_path))[2]
+    expect = flatten_drawn(drawn)
+    assert {k: d1[k].iloc[0] for k in p} == pytest.approx(expect)
+    assert (d0["dq_mean"].iloc[0] != d1["dq_mean"].iloc[0])  # another plant, another error
