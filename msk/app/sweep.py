@@ -443,15 +443,19 @@ class SweepResult:
 def start_cluster(workers: int) -> tuple[Any, Any]:
     """A LocalCluster of ``workers`` processes, one thread each, quiet, no dashboard, every server on
     127.0.0.1; returns (cluster, client)."""
-    import logging
     import warnings
 
+    import dask
     from distributed import Client, LocalCluster
+    from distributed.utils import get_mp_context
 
     # the scheduler's HTTP server (health, metrics; no dashboard) listens on the scheduler's host, 127.0.0.1,
-    # at 8787 or, when another cluster holds that port, a free one: the warning about it is not ours to show
-    with warnings.catch_warnings():
+    # at 8787 or, when another cluster holds that port, a free one: the warning about it is not ours to show.
+    # The workers fork from one forkserver that imported the run's modules once (msk.app.sweep_preload),
+    # instead of each spawned worker importing them again.
+    with warnings.catch_warnings(), dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):
         warnings.simplefilter("ignore", UserWarning)
+        get_mp_context().set_forkserver_preload(["distributed", "msk.app.sweep_preload"])
         cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True, host="127.0.0.1",
                                protocol="tcp://", dashboard_address=None, worker_dashboard_address=None,
                                silence_logs=logging.ERROR)
