@@ -55,6 +55,7 @@ class SweepConfig:
     address: str | None = None
     resume: bool = False
     logs: str | None = None
+    overwrite: bool = False
 
 
 @dataclass(frozen=True)
@@ -208,6 +209,12 @@ def plan_sweep(cfg: SweepConfig) -> SweepPlan:
         raise InputError(f"--logs {cfg.logs}: not a directory")
     sets = parse_sets(cfg.sets)
     robot = load_robot(cfg.run.robot)
+    from msk.io.outputs import check_outputs, robot_inputs
+
+    inputs = [*robot_inputs(robot), ("--trajectory", cfg.run.trajectory), ("--control", cfg.run.control),
+              ("--gains", cfg.run.gains), ("--plant", cfg.plant), ("--logs", cfg.logs)]
+    # an existing table is kept by --resume (its rows are the sweep's first) or replaced with --overwrite
+    check_outputs([("-o", out)], inputs, overwrite=cfg.overwrite or cfg.resume, recordings=("-o",))
     params = load_control_params(robot, cfg.run.control)
     base = list(cfg.run.overrides)
     points = gain_points(sets)
@@ -524,6 +531,15 @@ def run_sweep(cfg: SweepConfig, on_row: Callable[[dict[str, Any], int, int], Non
     todo = [t for t in plan.tasks if t.key not in done_keys]
     wall0 = time.perf_counter()
     writer = SweepWriter(out, plan.columns, plan.metadata)
+    # SIGTERM (a service manager's stop, `kill PID`) ends the sweep as Ctrl-C does: the file keeps its rows
+    import signal
+    import threading
+
+    def _term(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    old_term = signal.signal(signal.SIGTERM, _term) if threading.current_thread() is threading.main_thread() \
+        else None
     all_rows: list[dict[str, Any]] = []
     interrupted = False
     workers = cfg.workers
@@ -576,6 +592,8 @@ def run_sweep(cfg: SweepConfig, on_row: Callable[[dict[str, Any], int, int], Non
         writer.update_metadata({"msk.engine": "dask", "msk.workers": workers, "msk.wall_time": wall,
                                 "msk.complete": not interrupted and len(all_rows) == len(plan.tasks)})
         writer.close()
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
         for closer in (client, cluster):
             if closer is not None:
                 try:

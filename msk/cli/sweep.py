@@ -25,6 +25,8 @@ def command(
     seed: int = typer.Option(0, "--seed", help="Seed of the sweep: draw d runs with the seed of (seed, d)."),
     output: Path = typer.Option(..., "-o", "--output", help="Sweep table to write (Parquet, sweep/1)."),
     resume: bool = typer.Option(False, "--resume", help="Keep the rows already in the output and run the rest."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing output (without --resume an "
+                                                              "existing -o is refused)."),
     logs: Path | None = typer.Option(None, "--logs", help="Directory to keep every run's log in (run/1); "
                                                           "default: not kept."),
     jacobian: str | None = typer.Option(None, "--jacobian", help="As msk run --jacobian (a model DIR or "
@@ -56,7 +58,7 @@ def command(
                     max_error=max_error)
     cfg = SweepConfig(run=run, controllers=list(controllers), draws=draws, output=str(output), sets=list(sets),
                       plant=plant, seed=seed, workers=workers, address=address, resume=resume,
-                      logs=str(logs) if logs else None)
+                      logs=str(logs) if logs else None, overwrite=overwrite)
     enabled = show_progress(json_out)
     with progress_bar(enabled, "sweep", 1.0, "{task.fields[runs]} {task.fields[failed]}") as bar:
         state = {"failed": 0}

@@ -71,3 +71,10 @@ def test_bad_input_exits_2_with_one_message(args: list[str], field: str, run_msk
 def test_output_in_a_missing_directory_exits_2(run_msk, tmp_path: Path) -> None:
     code, _, stderr = run_msk("sweep", "-r", "sphere5", "-o", str(tmp_path / "no" / "s.parquet"))
     assert code == 2 and "does not exist" in stderr
+
+
+def test_an_existing_output_is_kept_without_resume_or_overwrite(run_msk, tmp_path: Path) -> None:
+    out = tmp_path / "s.parquet"
+    out.write_bytes(b"earlier results")
+    code, _, stderr = run_msk("sweep", "-r", "sphere5", "--trajectory", TINY, "-o", str(out))
+    assert code == 2 and "--overwrite" in stderr and out.read_bytes() == b"earlier results"
