@@ -27,19 +27,19 @@ def _run(tmp_path: Path, injections=(), stop_at: float | None = None, trajectory
     cfg = RunConfig(controller="dsc", robot="sphere5", jacobian="geometric", trajectory=trajectory, target="sim",
                     output=str(tmp_path / "rt.parquet"))
     parts = prepare_run(cfg)
-    sim = parts["backend"]
+    sim = parts.backend
     sim.shutdown()
-    backend = can_backend(parts["robot"], CanOptions(emulate_ecus=True, realtime=True,
+    backend = can_backend(parts.robot, CanOptions(emulate_ecus=True, realtime=True,
                                                       can_log=str(tmp_path / "rt.blf")),
-                          sim.options, parts["params"].host_period, 0, [Injection.parse(s) for s in injections])
+                          sim.options, parts.params.host_period, 0, [Injection.parse(s) for s in injections])
 
     def progress(t, total):
         if stop_at is not None and t >= stop_at:
             raise KeyboardInterrupt
 
     procs = [backend.link.proc.process, backend.link.broker.process]
-    res = run_controller(parts["robot"], parts["controller"], backend, parts["trajectory"], parts["output"],
-                         "can", parts["observer"], Guard(), parts["metadata"], progress)
+    res = run_controller(parts.robot, parts.controller, backend, parts.trajectory, parts.output,
+                         "can", parts.observer, Guard(), parts.metadata, progress)
     return res, backend, procs
 
 
@@ -142,7 +142,7 @@ def test_every_way_out_leaves_no_process_behind(tmp_path, sig):
     p = _start_cli(tmp_path)
     try:
         # running: the broker and the ECU process are up and the log has its first rows
-        assert _wait(lambda: len(_children(p.pid)) >= 2 and (tmp_path / "cli.parquet").exists()
+        assert _wait(lambda: len(_children(p.pid)) >= 2 and (tmp_path / "cli.parquet.partial").exists()
                      or p.poll() is not None, 120.0)
         assert p.poll() is None, p.stderr.read() if p.stderr else ""
         kids = _children(p.pid)
@@ -152,7 +152,7 @@ def test_every_way_out_leaves_no_process_behind(tmp_path, sig):
         if sig == signal.SIGKILL:  # no shutdown at all: the children see their pipe close and end
             assert p.returncode == -signal.SIGKILL
         else:
-            assert p.returncode == 130, err
+            assert p.returncode == (143 if sig == signal.SIGTERM else 130), err
             s = json.loads(out)
             assert s["exit_reason"] == "interrupted"
             assert s["can"]["off_acknowledged"] == 5 and s["can"]["ecus"]["motors_on"] == 0

@@ -121,12 +121,13 @@ def _check_recovered(out: Path, reference: pq.Table, dt: float, reached: float |
     np.testing.assert_allclose(np.diff(t), dt, rtol=0, atol=1e-9)  # evenly spaced: no gap, no torn row
     if reached is not None:
         assert reached - t[-1] <= 1.0, f"lost {reached - t[-1]:.3f} s of robot time"
-    assert table.num_rows <= reference.num_rows
+        assert table.num_rows <= reference.num_rows  # the hook's kill times lie inside the reference
+    n = min(table.num_rows, reference.num_rows)  # a kill from outside may come later than the reference ends
     for name in table.column_names:  # the uninterrupted run's prefix, value for value
         if name in WALL_COLUMNS:
             continue
-        np.testing.assert_array_equal(table.column(name).to_numpy(),
-                                      reference.column(name).to_numpy()[: table.num_rows], err_msg=name)
+        np.testing.assert_array_equal(table.column(name).to_numpy()[:n], reference.column(name).to_numpy()[:n],
+                                      err_msg=name)
     return table
 
 
