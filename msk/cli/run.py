@@ -66,6 +66,10 @@ def command(
     observer: bool | None = typer.Option(None, "--observer/--no-observer",
                                          help="High-gain observer of Eq. 8.1-8.2 (default: on where control.toml "
                                               "has [observer])."),
+    plant: str | None = typer.Option(None, "--plant",
+                                     help="Plant-deviation file, or a NAME under the robot's plants/ (e.g. real): "
+                                          "the simulated plant differs from robot.toml as the file says; the "
+                                          "controller, model and gains keep the description (docs/reality-gap.md)."),
     max_error: float = typer.Option(1.0, "--max-error", help="Tracking error bound [rad] that ends the run as a "
                                                              "fault."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing -o (and --can-log) file (it is "
@@ -79,6 +83,7 @@ def command(
     \b
     Example: msk run --controller dsc                  (the Anthrob on the simulator, shipped model and gains)
     Example: msk run -c dsc-adaptive -r sphere5 --jacobian geometric --friction high -o run.parquet
+    Example: msk run -c dsc --plant real               (the Anthrob's unmodelled effects in the simulated plant)
     Example: msk run -c dsc --target can --interface virtual --emulate-ecus -o can.parquet   (CAN log can.blf)
     Example: msk run -c dsc --target can --interface socketcan --channel can0 -o robot.parquet
     """
@@ -115,7 +120,7 @@ def command(
                     trajectory=trajectory, friction=friction, force_sensor=force_sensor,
                     muscle_model=muscle_model, repeat=repeat, seed=seed, output=str(output),
                     overrides=list(overrides), injections=list(inject), observer=observer, max_error=max_error,
-                    yes=yes, can=copts)
+                    yes=yes, plant=plant, can=copts)
     enabled = show_progress(json_out)
     with progress_bar(enabled, f"run {controller}", 1.0) as bar:
         def on_progress(t: float, total: float) -> None:

@@ -70,3 +70,29 @@ def spring_force(k0: float, hardening: float, dx: float) -> float:
     if hardening == 0.0:
         return k0 * dx
     return k0 / hardening * math.expm1(hardening * dx)
+
+
+@njit(cache=True)
+def series_spring_force(k0: float, hardening: float, compliance: float, dx: float) -> float:
+    """Force [N] of the elastic element g (Eq. 4.29) in series with a linear cable compliance c [m/N]: the
+    f with g^-1(f) + c f = dx, dx = R_S theta + l - l0 the total expansion of Eq. 4.30 [m].
+
+    c = 0 is :func:`spring_force` exactly.  Linear spring: f = dx / (1/K + c), the series stiffness
+    1 / (1/K + 1/K_c).  Progressive spring: Newton's method on h(f) = log1p(b f / K0) / b + c f - dx from the
+    linear lower bound dx / (1/K0 + c); h is increasing and concave, so the iterates rise monotonically to the
+    root (to 1e-12 relative).  Slack (dx <= 0): 0.
+    """
+    if compliance == 0.0:
+        return spring_force(k0, hardening, dx)
+    if dx <= 0.0:
+        return 0.0
+    f = dx / (1.0 / k0 + compliance)
+    if hardening == 0.0:
+        return f
+    for _ in range(50):
+        h = math.log1p(hardening * f / k0) / hardening + compliance * f - dx
+        step = h / (1.0 / (k0 + hardening * f) + compliance)
+        f -= step
+        if abs(step) <= 1e-12 * max(f, 1e-12):
+            break
+    return f

@@ -12,15 +12,15 @@ from numba import njit
 
 from msk.ecu.low_level import M_CURRENT, M_FORCE, M_THETA, M_THETA_DOT, ecu_law
 from msk.model.actuator_dynamics import actuator_step
-from msk.model.spring import spring_force
+from msk.model.spring import series_spring_force
 from msk.model.wrapping import jacobian_row_into
 from msk.sim.dynamics import mass_matrix_and_bias
 from msk.sim.tree import forward_kinematics, integrate_config, point_jacobian
 
 # muscle parameter columns (MP[:, k])
 (MP_RA, MP_LA, MP_CM, MP_JT, MP_RG, MP_CFF, MP_MUV, MP_RS, MP_K0, MP_B, MP_L0, MP_MUC, MP_VLIM, MP_QUANT,
- MP_WRAD) = range(15)
-N_MP = 15
+ MP_WRAD, MP_CT) = range(16)
+N_MP = 16
 
 # status codes
 OK, DIVERGED, NONFINITE = 0, 1, 2
@@ -100,7 +100,8 @@ def plant_forces(mp, theta, l, L, v, q, kind, idx_q, idx_v, jf, tendon_eps,
     """Forces and generalised torques at the start of a substep.
 
     * f_drive [N]: force of the elastic element, g(R_S theta + l - l0) (Eq. 4.30), which loads the spindle
-      (tau_act = R_S f, Eq. 4.28);
+      (tau_act = R_S f, Eq. 4.28); with a cable compliance c = MP_CT [m/N] in series, the f with
+      g^-1(f) + c f = R_S theta + l - l0 (:func:`msk.model.spring.series_spring_force`);
     * f_load [N]: force at the insertion after Coulomb friction in the tendon routing, proportional to the
       transmitted force (Section 6.1.4, Eq. A.57): f_load = f_drive (1 - mu_c sat(s / eps)), s = -L v the
       tendon's sliding velocity towards the motor [m/s];
@@ -116,7 +117,7 @@ def plant_forces(mp, theta, l, L, v, q, kind, idx_q, idx_v, jf, tendon_eps,
     damp[:, :] = 0.0
     for i in range(m):
         dx = mp[i, MP_RS] * theta[i] + l[i] - mp[i, MP_L0]
-        fd = spring_force(mp[i, MP_K0], mp[i, MP_B], dx)
+        fd = series_spring_force(mp[i, MP_K0], mp[i, MP_B], mp[i, MP_CT], dx)
         f_drive[i] = fd
         mu = mp[i, MP_MUC]
         fl = fd

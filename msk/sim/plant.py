@@ -69,6 +69,13 @@ class PlantOptions:
     dynamics: ``compiled`` (msk's own RNEA-based forward dynamics, checked against Pinocchio to 1e-10, the
     whole host period in one compiled call) or ``pinocchio`` (Pinocchio's ABA and H^-1 called from a Python
     loop every substep; the same trajectory to rounding, about 2x slower).
+
+    Plant deviations (``msk run --plant``, :mod:`msk.sim.deviation`; None: none), one entry per muscle or
+    joint velocity component:
+    tendon_friction [-]: mu_c of the routing friction added to the friction preset's (Section 6.1.4);
+    tendon_compliance [m/N]: a cable compliance in series with the elastic element;
+    length_offset [m]: each tendon's length error, added to l0 (Eq. 4.30; positive: a longer, slacker tendon);
+    joint_offset (nv) [rad]: a constant offset of each joint sensor (a rotation vector for a spherical joint).
     """
 
     friction: str | None = None
@@ -83,6 +90,10 @@ class PlantOptions:
     limit_damping: float = 0.5
     velocity_bound: float = 100.0
     dynamics: str = "compiled"
+    tendon_friction: tuple[float, ...] | None = None
+    tendon_compliance: tuple[float, ...] | None = None
+    length_offset: tuple[float, ...] | None = None
+    joint_offset: tuple[float, ...] | None = None
 
     def to_dict(self) -> dict[str, object]:
         return dict(self.__dict__)
@@ -128,6 +139,14 @@ class Plant:
         if not opt.ecu_period > 0:
             raise InputError(f"the ECU period must be positive, got {opt.ecu_period}")
         self.friction = robot.friction_preset(opt.friction)
+        m = len(robot.muscles)
+        for key in ("tendon_friction", "tendon_compliance", "length_offset"):
+            val = getattr(opt, key)
+            if val is not None and len(val) != m:
+                raise InputError(f"plant option {key}: expected {m} entries (one per muscle), got {len(val)}")
+        if opt.joint_offset is not None and len(opt.joint_offset) != robot.skeleton.nv:
+            raise InputError(f"plant option joint_offset: expected {robot.skeleton.nv} entries, got "
+                             f"{len(opt.joint_offset)}")
         self.force_sensor = opt.force_sensor or robot.sensors.force_sensor
         if self.force_sensor not in ("driving-end", "load-end"):
             raise InputError(f"force sensor must be driving-end or load-end, got {self.force_sensor!r}")
@@ -207,7 +226,14 @@ class Plant:
             mp[i] = [a.resistance, a.inductance, a.torque_constant, a.total_inertia, a.gear_ratio,
                      a.gear_efficiency, a.viscous_friction, mu.spindle_radius, mu.spring.stiffness,
                      mu.spring.hardening, 0.0, self.friction.muscle.coulomb, a.voltage_limit,
-                     (2 * np.pi / (counts * a.gear_ratio)) if counts > 0 else 0.0, 0.0]
+                     (2 * np.pi / (counts * a.gear_ratio)) if counts > 0 else 0.0, 0.0, 0.0]
+            if self.options.tendon_friction is not None:
+                mp[i, kn.MP_MUC] += self.options.tendon_friction[i]
+                if not 0.0 <= mp[i, kn.MP_MUC] < 1.0:
+                    raise InputError(f"muscle {mu.name}: routing friction mu_c = {mp[i, kn.MP_MUC]:g} (preset plus "
+                                     "deviation) must be in [0, 1)")
+            if self.options.tendon_compliance is not None:
+                mp[i, kn.MP_CT] = self.options.tendon_compliance[i]
             mus_i[i, 0], mus_pts[i, 0] = anchor(mu.origin.body, mu.origin.point)
             mus_i[i, 1], mus_pts[i, 1] = anchor(mu.insertion.body, mu.insertion.point)
             if mu.wrap:
@@ -230,6 +256,8 @@ class Plant:
         # l0: path lengths at the neutral pose
         self._geometry(sk.neutral())
         mp[:, kn.MP_L0] = self.l.copy()
+        if self.options.length_offset is not None:
+            mp[:, kn.MP_L0] += np.asarray(self.options.length_offset, dtype=float)
 
     def _build_limits(self) -> None:
         robot, sk = self.robot, self.robot.skeleton
@@ -292,9 +320,10 @@ class Plant:
         vv = np.zeros(self.nv) if v is None else np.asarray(v, dtype=float).copy()
         self._geometry(a)
         f = np.broadcast_to(np.asarray(forces, dtype=float), (self.m,))
-        theta = np.array([(mu.spring.expansion(fi) - li + l0) / mu.spindle_radius
-                          for mu, fi, li, l0 in zip(self.robot.muscles, f, self.l, self._mp[:, kn.MP_L0],
-                                                    strict=True)])
+        mp = self._mp
+        theta = np.array([(mu.spring.expansion(fi) + c * max(fi, 0.0) - li + l0) / mu.spindle_radius
+                          for mu, fi, li, l0, c in zip(self.robot.muscles, f, self.l, mp[:, kn.MP_L0], mp[:, kn.MP_CT],
+                                                       strict=True)])
         self.state = PlantState(float(t), a, vv, np.zeros(self.m), theta, np.zeros(self.m))
         self._t0, self._ticks = float(t), 0
         self.ecu_state[:] = 0.0

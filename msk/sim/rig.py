@@ -32,7 +32,7 @@ class SimRig:
         self._rng_force = np.random.default_rng([self.seed, 1])
         self._rng_joint = np.random.default_rng([self.seed, 2])
         self.sensors = JointSensors(robot, self.options.ecu_period, self._rng_joint,
-                                    ideal=not self.options.sensor_noise)
+                                    ideal=not self.options.sensor_noise, offset=self.options.joint_offset)
         self.fsm = [EcuStateMachine(mu.name) for mu in robot.muscles]
         self._force_noise = robot.sensors.force_noise if self.options.sensor_noise else 0.0
         #: muscles whose force sensor reads NaN (fault drills)

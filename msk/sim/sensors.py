@@ -3,7 +3,8 @@ Anthrob's elbow potentiometer, its shoulder motion capture at 60 Hz with 4.3 ms 
 
 The plant's true configuration is recorded at every ECU tick; a sensor samples it at multiples of
 1/rate and delivers each sample ``latency`` seconds later.  At host time t the host sees, per joint, the
-newest sample with ``k / rate + latency <= t``.  Noise: Gaussian on a revolute angle; a random rotation
+newest sample with ``k / rate + latency <= t``.  A constant offset (a calibration error, ``msk run --plant``)
+may be added to every sample.  Noise: Gaussian on a revolute angle; a random rotation
 with Gaussian rotation-vector components for a spherical joint.  All randomness comes from the generator
 the simulator passes in (one seed, one result).
 """
@@ -32,8 +33,11 @@ class JointSensors:
     """Sampling, latency and noise of every joint sensor (see module docstring)."""
 
     def __init__(self, robot: Robot, tick: float, rng: np.random.Generator, ideal: bool = False,
-                 history: float = 0.5) -> None:
+                 history: float = 0.5, offset: np.ndarray | tuple[float, ...] | None = None) -> None:
         self.robot = robot
+        #: constant sensor offsets (nv) [rad], a calibration error: added to a revolute angle, a rotation
+        #: vector applied in the moving frame of a spherical joint (like the noise); also on ideal sensors
+        self.offset = None if offset is None else np.asarray(offset, dtype=float)
         self.tick = tick
         self.rng = rng
         sk = robot.skeleton
@@ -87,6 +91,12 @@ class JointSensors:
                         qj = _perturb_quaternion(qj, self.rng.normal(0.0, spec.noise, 3))
                     else:
                         qj = qj + self.rng.normal(0.0, spec.noise, j.nq)
+                if self.offset is not None:
+                    off = self.offset[j.idx_v:j.idx_v + j.nv]
+                    if j.kind == "spherical":
+                        qj = _perturb_quaternion(qj, off)
+                    else:
+                        qj = qj + off
                 if spec.velocity and spec.velocity_noise > 0.0:
                     vj = vj + self.rng.normal(0.0, spec.velocity_noise, j.nv)
                 self._held[n] = (ts, qj, vj)
