@@ -64,7 +64,8 @@ class _Draws:
 
 
 def _r(x: float) -> float:
-    return float(f"{x:.6g}")
+    """A drawn value for the record (full precision: the record reproduces the plant)."""
+    return float(x)
 
 
 def perturbed_plant(robot: Robot, dev: PlantDeviation,
