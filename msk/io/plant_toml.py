@@ -35,7 +35,7 @@ MUSCLE_KEYS: dict[str, float] = {
 SECTIONS: dict[str, dict[str, float]] = {
     "skeleton": {"mass_scale": 1.0, "com_offset": 0.0},
     "actuators": {"resistance_scale": 1.0, "torque_constant_scale": 1.0},
-    "friction": {"joint_scale": 1.0},
+    "friction": {"joint_scale": 1.0, "tendon_epsilon_scale": 1.0},
     "sensors": {"joint_offset": 0.0, "joint_latency": 0.0, "force_noise_scale": 1.0},
 }
 #: What a (drawn) value of each key must satisfy: "positive" (> 0), "nonneg" (>= 0), "fraction" (0 <= x < 1)
@@ -45,7 +45,7 @@ CONSTRAINTS: dict[str, str] = {
     "anchor_offset": "nonneg", "stiffness_scale": "positive", "length_offset": "nonneg",
     "tendon_friction": "fraction", "tendon_compliance": "nonneg",
     "resistance_scale": "positive", "torque_constant_scale": "positive",
-    "joint_scale": "nonneg",
+    "joint_scale": "nonneg", "tendon_epsilon_scale": "positive",
     "joint_offset": "nonneg", "joint_latency": "nonneg", "force_noise_scale": "nonneg",
 }
 _TOP = {"seed", "description", "skeleton", "muscles", "actuators", "friction", "sensors"}

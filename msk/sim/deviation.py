@@ -18,6 +18,9 @@ description.  What each entry does (docs/reality-gap.md):
 * muscles.tendon_compliance: a cable compliance [m/N] in series with the elastic element;
 * actuators.resistance_scale, torque_constant_scale: R_A and c_M of each muscle's motor (Eq. 4.18-4.20);
 * friction.joint_scale: the viscous, static and Coulomb coefficients of Eq. A.61 of every preset;
+* friction.tendon_epsilon_scale: the half width eps_t [m/s] of the routing friction's linear zone
+  (PlantOptions.tendon_epsilon) times the factor: smaller is closer to true Coulomb sticking, where a tendon
+  at rest holds any force difference up to mu_c f;
 * sensors.joint_offset: a constant offset N(0, std) of each joint sensor [rad] (per rotation-vector axis
   for a spherical joint); sensors.joint_latency: added to each joint sensor's latency [s];
   sensors.force_noise_scale: the force sensors' noise std times the factor.
@@ -139,6 +142,9 @@ def perturbed_plant(robot: Robot, dev: PlantDeviation,
                                                                    coulomb=p.joint.coulomb * js), p.muscle)
                 for name, p in robot.friction.items()}
     drawn["joint_friction_scale"] = _r(js)
+    es = d.value(dev.value("friction", "tendon_epsilon_scale"), d.rng("friction.tendon_epsilon_scale", 0),
+                 "friction.tendon_epsilon_scale")
+    drawn["tendon_epsilon"] = _r(options.tendon_epsilon * es)
 
     # ---- sensors
     sk = robot.skeleton
@@ -168,7 +174,8 @@ def perturbed_plant(robot: Robot, dev: PlantDeviation,
     opts = dataclasses.replace(options, tendon_friction=tuple(per["tendon_friction"]),
                                tendon_compliance=tuple(per["tendon_compliance"]),
                                length_offset=tuple(per["length_offset"]),
-                               joint_offset=tuple(float(x) for x in joint_offset))
+                               joint_offset=tuple(float(x) for x in joint_offset),
+                               tendon_epsilon=options.tendon_epsilon * es)
     return plant_robot, opts, drawn
 
 

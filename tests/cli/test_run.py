@@ -97,6 +97,9 @@ def test_other_injected_faults(tmp_path, spec, kind):
     (["--target", "can", "--interface", "socketcan", "--channel", "mskno0"], "cannot open the CAN bus socketcan"),
     (["--emulate-ecus"], "apply to --target can"),
     (["--target", "can", "--emulate-ecus", "--can-log", "x.txt"], ".blf or .asc"),
+    (["--plant", "nosuchplant"], "named plants: none"),
+    (["--plant", str(Path(__file__).parents[1] / "data" / "sphere5_short.toml")], "unknown key(s)"),
+    (["--target", "can", "--plant", "x"], "needs --emulate-ecus"),
 ])
 def test_bad_input_exits_2(tmp_path, args, needle):
     res = _run("run", "-r", "sphere5", "-t", SHORT, "-o", str(tmp_path / "x.parquet"), *args)
@@ -128,3 +131,28 @@ def test_help_lists_every_controller_and_its_options(run_msk):
     for name, spec in REGISTRY.items():
         assert f"{name}: {', '.join(spec.options.names())}" in text
     assert "dsc: weights, ecu_length_rate, extrapolate, derivatives" in text
+
+
+def test_run_with_a_plant_file_records_the_drawn_plant(tmp_path):
+    """msk run --plant FILE: the simulated plant is perturbed (the figures change), the summary and the log's
+    metadata record the drawn values, the controller keeps the description."""
+    plant = tmp_path / "f.toml"
+    plant.write_text("seed = 3\n[skeleton]\nmass_scale = 1.2\n[muscles]\nstiffness_scale = {normal = [1.0, 0.1]}\n"
+                     "tendon_friction = 0.2\n[muscles.m1]\ntendon_friction = 0.3\n")
+    runs = {}
+    for name, extra in (("nominal", []), ("plant", ["--plant", str(plant)])):
+        log = tmp_path / f"{name}.parquet"
+        res = _run("run", "-r", "sphere5", "--jacobian", "geometric", "-t", SHORT, "--repeat", "1", "-o", str(log),
+                   "--json", *extra)
+        assert res.returncode == 0, res.stderr
+        runs[name] = (json.loads(res.stdout), pq.read_metadata(log).metadata)
+    s0, s1 = runs["nominal"][0], runs["plant"][0]
+    assert s0["plant"] is None and s1["plant"]["file"] == str(plant) and s1["plant"]["seed"] == 3
+    mus = s1["plant"]["muscles"]
+    assert mus["m1"]["tendon_friction"] == 0.3 and mus["m2"]["tendon_friction"] == 0.2
+    assert len({m["stiffness_scale"] for m in mus.values()}) == 5
+    assert s1["plant"]["links"]["ball"]["mass_scale"] == 1.2
+    md = runs["plant"][1]
+    assert json.loads(md[b"msk.plant.deviation"]) == s1["plant"]
+    assert md[b"msk.plant.file"] == str(plant).encode() and b"msk.plant.file" not in runs["nominal"][1]
+    assert s1["metrics"][0]["dq_mean"] != s0["metrics"][0]["dq_mean"]
