@@ -8,8 +8,9 @@ Model (thesis Chapter 4, Appendix A.5)
 * Muscles: DC motor + gearbox + spindle (Eq. 4.18-4.28) with the gearbox efficiency switching of Eq. 4.26,
   full model with inductance (Eq. 4.33) or reduced (Eq. 4.35); the elastic element f = g(R_S theta + l - l0)
   (Eq. 4.29-4.30), linear or progressive, optionally with a cable compliance c in series (g^-1(f) + c f =
-  R_S theta + l - l0, ``PlantOptions.tendon_compliance``); a slack tendon pulls nothing.  ``l0`` is each muscle's path length
-  at the neutral pose, so theta = 0 there means a just-taut tendon.
+  R_S theta + l - l0, ``PlantOptions.tendon_compliance``); a slack tendon pulls nothing.  ``l0`` is each
+  muscle's path length at the neutral pose (plus ``PlantOptions.length_offset``), so theta = 0 there means a
+  just-taut tendon.
 * Friction: joint friction by the extended Stribeck model (Eq. A.61) per velocity component; Coulomb
   friction in the tendon routing, proportional to the transmitted force (mu_c of Table B.3):
   f_load = f_drive (1 - mu_c sat(s/eps_t)), s the sliding velocity of the tendon towards the motor, with a
