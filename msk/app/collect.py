@@ -9,6 +9,7 @@ a person does.  :func:`execute_collect` builds the backend (:mod:`msk.app.backen
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -248,6 +249,7 @@ def hand_driver(robot: Robot, plant: Plant, seed: int, speed: float) -> Callable
     from msk.sim.hand import WorkspaceHand
 
     hand = WorkspaceHand(robot, Workspace(robot), np.random.default_rng([seed, 3]), speed=speed)
+    carried = plant.robot.skeleton   # the limb as it is (a --plant deviation changes its weight)
     calls = [0]
 
     def drive(t: float, meas: Measurement) -> None:
@@ -255,7 +257,7 @@ def hand_driver(robot: Robot, plant: Plant, seed: int, speed: float) -> Callable
         if calls[0] % 2 == 1:  # a person's hand: its target moves at 100 Hz (3 mrad steps at 0.3 rad/s)
             a, v = hand.target(t)
             plant.set_hand(a, v, hand.stiffness, hand.damping)
-            plant.tau_ext[:] = robot.skeleton.gravity(plant.state.alpha)  # the person also carries the limb
+            plant.tau_ext[:] = carried.gravity(plant.state.alpha)  # the person also carries the limb
         if calls[0] % 10 == 0:  # 20 Hz is plenty to steer the hand towards unvisited cells
             hand.note_visit(meas.alpha)
 
@@ -279,6 +281,7 @@ class CollectConfig:
     friction: str | None = None
     speed: float | None = None          # the simulated hand's peak speed [rad/s]; None: control.toml, else 0.8
     yes: bool = False                   # record even when the size estimate is absurd (--yes)
+    plant: str | None = None            # --plant: a plant-deviation file or a name under the robot's plants/
 
 
 @dataclass
@@ -294,6 +297,7 @@ class PreparedCollect:
     driver: Callable[[float, Measurement], None] | None
     metadata: dict[str, Any]
     notes: list[str]
+    plant: dict[str, Any] | None = None   # --plant: the drawn plant deviation
 
 
 def prepare_collect(cfg: CollectConfig) -> PreparedCollect:
@@ -328,13 +332,14 @@ def prepare_collect(cfg: CollectConfig) -> PreparedCollect:
     checks.positive(speed, "--speed")
     # the backend last: once it exists (a bus may be open) nothing here raises before the session owns it
     built = make_backend(r, cfg.target, PlantOptions(friction=cfg.friction), seed=cfg.seed, can=cfg.can,
-                         output=output)
+                         output=output, deviation=cfg.plant)
     # simulated: a hand moves the limb (on a robot, you do)
     drive = hand_driver(r, built.plant, cfg.seed, speed) if built.plant is not None else None
     meta = {"msk.seed": str(cfg.seed)}
     if built.plant is not None:
         meta["msk.friction"] = built.plant.friction.name
-    return PreparedCollect(cfg, r, built.backend, g, drive, meta, notes)
+    meta.update({k: v if isinstance(v, str) else json.dumps(v) for k, v in built.log_metadata().items()})
+    return PreparedCollect(cfg, r, built.backend, g, drive, meta, notes, built.deviation)
 
 
 def execute_collect(prep: PreparedCollect, progress: Callable[[CollectSummary], None] | None = None
@@ -347,5 +352,5 @@ def execute_collect(prep: PreparedCollect, progress: Callable[[CollectSummary], 
                              gains=prep.gains, driver=prep.driver, force_band=cfg.force_band, progress=progress,
                              metadata=prep.metadata, yes=cfg.yes)
     summary.extra.update(robot=prep.robot.name, target=cfg.target, seed=cfg.seed, can_log=prep.backend.can_log,
-                         notes=prep.notes, too_poor=in_band_problem(summary))
+                         notes=prep.notes, too_poor=in_band_problem(summary), plant=prep.plant)
     return summary

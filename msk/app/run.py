@@ -237,6 +237,7 @@ class RunConfig:
     max_error: float = 1.0
     can: Any = None                     # msk.deploy.target.CanOptions for target "can" (None: the defaults)
     yes: bool = False                   # run even when the run log's size estimate is absurd (--yes)
+    plant: str | None = None            # --plant: a plant-deviation file or a name under the robot's plants/
 
 
 def resolve_kinematics(robot: Robot, spec: str | None) -> tuple[Any, str]:
@@ -307,6 +308,7 @@ class PreparedRun:
     observer: Any
     output: Path
     metadata: dict[str, Any]
+    plant: dict[str, Any] | None = None   # --plant: the drawn plant deviation
 
 
 def split_settings(controller: str, settings: dict[str, str],
@@ -405,19 +407,24 @@ def prepare_run(cfg: RunConfig) -> PreparedRun:
 
         observer = HighGainObserver.from_params(robot.skeleton, params.require("observer"), params.host_period)
     # the backend last: once it exists (a bus may be open) nothing here raises before the run owns it
-    built = make_backend(robot, cfg.target, popts, params.host_period, cfg.seed, injections, cfg.can, output)
+    # --plant perturbs a copy of the robot for the simulated plant only; the controller, the fitted model and
+    # the gains above keep the nominal description
+    built = make_backend(robot, cfg.target, popts, params.host_period, cfg.seed, injections, cfg.can, output,
+                         deviation=cfg.plant)
     meta = {"msk.plant": built.metadata, "msk.kinematics": kin_source, "msk.gains": gains_source,
             "msk.control": str(params.path) if params.path else "", "msk.overrides": list(cfg.overrides),
             "msk.observer": observer is not None, "msk.injections": list(cfg.injections),
-            "msk.can_log": built.backend.can_log or ""}
-    return PreparedRun(robot, params, traj, controller, built.backend, observer, output, meta)
+            "msk.can_log": built.backend.can_log or "", **built.log_metadata()}
+    return PreparedRun(robot, params, traj, controller, built.backend, observer, output, meta, built.deviation)
 
 
 def execute_run(cfg: RunConfig, progress: Callable[[float, float], None] | None = None) -> RunResult:
     """Prepare and run (the library side of ``msk run``)."""
     run = prepare_run(cfg)
     try:
-        return run_controller(run.robot, run.controller, run.backend, run.trajectory, run.output, cfg.target,
-                              run.observer, Guard(max_error=cfg.max_error), run.metadata, progress)
+        result = run_controller(run.robot, run.controller, run.backend, run.trajectory, run.output, cfg.target,
+                                run.observer, Guard(max_error=cfg.max_error), run.metadata, progress)
+        result.extra["plant"] = run.plant
+        return result
     finally:
         run.backend.shutdown()  # already done when the run started; safe twice

@@ -49,6 +49,9 @@ def command(
                                             "control.toml [collect] hand_speed, else 0.8)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing -o (and --can-log) file "
                                                               "(it is replaced only once the session ends)."),
+    plant: str | None = typer.Option(None, "--plant",
+                                     help="Plant-deviation file, or a NAME under the robot's plants/: the simulated "
+                                          "plant differs from robot.toml as the file says (docs/reality-gap.md)."),
     json_out: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout and nothing else."),
     yes: bool = typer.Option(False, "--yes", help="Record even when the session would be absurdly large (the "
                                                   "estimate is refused otherwise)."),
@@ -85,7 +88,7 @@ def command(
     cfg = CollectConfig(output=str(output), robot=robot, target=target, can=copts,
                         duration=duration, rate=rate, force=force, force_band=force_band, seed=seed,
                         gains=str(gains) if gains is not None else None, friction=friction, speed=speed,
-                        yes=yes)
+                        yes=yes, plant=plant)
     prep = prepare_collect(cfg)
     for note in prep.notes:
         if not json_out:

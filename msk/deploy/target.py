@@ -50,14 +50,16 @@ def default_can_log(log: str | Path) -> str:
 
 
 def can_backend(robot: Robot, opts: CanOptions, plant: PlantOptions | None = None, host_period: float = 5e-3,
-                seed: int = 0, injections: list[Injection] | tuple[Injection, ...] = ()) -> CanBackend:
-    """The host driver on ``opts.interface``/``opts.channel`` (see module docstring)."""
+                seed: int = 0, injections: list[Injection] | tuple[Injection, ...] = (),
+                plant_robot: Robot | None = None) -> CanBackend:
+    """The host driver on ``opts.interface``/``opts.channel`` (see module docstring).  ``plant_robot``: the
+    emulated ECUs' plant (``--plant``, :mod:`msk.sim.deviation`; default ``robot``)."""
     plant = plant or PlantOptions()
     if opts.realtime and not opts.emulate_ecus:
         raise InputError("--realtime applies to --emulate-ecus (on a robot the bus always runs in real time)")
     addresses = robot_addresses(robot)  # every node must be addressable before anything is opened
     if opts.realtime:
-        return _realtime_backend(robot, opts, plant, host_period, seed, injections, addresses)
+        return _realtime_backend(robot, opts, plant, host_period, seed, injections, addresses, plant_robot)
     bus = open_bus(opts.interface, opts.channel, opts.bitrate)
     opened = [bus]
     try:
@@ -65,7 +67,7 @@ def can_backend(robot: Robot, opts: CanOptions, plant: PlantOptions | None = Non
         if opts.emulate_ecus:
             ebus = open_bus(opts.interface, opts.channel, opts.bitrate)
             opened.append(ebus)
-            link = EmulatorLink(EmulatedEcus(robot, ebus, plant, seed, host_period), opts.realtime)
+            link = EmulatorLink(EmulatedEcus(plant_robot or robot, ebus, plant, seed, host_period), opts.realtime)
         garbage = None
         if any(i.kind == "bus-garbage" for i in injections):
             gbus = open_bus(opts.interface, opts.channel, opts.bitrate)
@@ -86,7 +88,8 @@ def _garbage(bus: can.BusABC, addresses: list[int], seed: int) -> GarbageSource:
 
 
 def _realtime_backend(robot: Robot, opts: CanOptions, plant: PlantOptions, host_period: float, seed: int,
-                      injections: list[Injection] | tuple[Injection, ...], addresses: list[int]) -> CanBackend:
+                      injections: list[Injection] | tuple[Injection, ...], addresses: list[int],
+                      plant_robot: Robot | None = None) -> CanBackend:
     """The host on msk's broker, the emulated ECUs in a process of their own (see module docstring)."""
     from msk.deploy.broker import Broker
     from msk.deploy.ecu_process import EcuProcess, ProcessLink
@@ -98,7 +101,7 @@ def _realtime_backend(robot: Robot, opts: CanOptions, plant: PlantOptions, host_
     opened: list[Any] = [broker]
     try:
         channel = broker.channel(opts.channel or "msk")
-        ecus = EcuProcess(robot, channel, plant, seed, host_period, injections)
+        ecus = EcuProcess(plant_robot or robot, channel, plant, seed, host_period, injections)
         opened.append(ecus)
         bus = open_bus("socketcand", channel)
         opened.append(bus)

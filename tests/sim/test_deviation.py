@@ -177,13 +177,13 @@ def test_run_with_the_file_is_the_run_on_the_edited_robot(tmp_path):
     f.write_text("[skeleton]\nmass_scale = 1.2\n[muscles]\nstiffness_scale = 0.8\n")
     base = dict(controller="dsc", robot="sphere5", jacobian="geometric", trajectory=SHORT)
     a = execute_run(RunConfig(**base, output=str(tmp_path / "a.parquet"), plant=str(f)))
-    parts = prepare_run(RunConfig(**base, output=str(tmp_path / "b.parquet")))
-    parts["backend"].shutdown()
-    nominal = parts["backend"]
+    run = prepare_run(RunConfig(**base, output=str(tmp_path / "b.parquet")))
+    run.backend.shutdown()
+    nominal = run.backend
     edited = load_robot(edited_sphere5(tmp_path, 1.2, 0.8))
     backend = SimBackend(edited, nominal.options, host_period=nominal.host_period, seed=0)
-    b = run_controller(parts["robot"], parts["controller"], backend, parts["trajectory"], parts["output"], "sim",
-                       parts["observer"], metadata=parts["metadata"])
+    b = run_controller(run.robot, run.controller, backend, run.trajectory, run.output, "sim", run.observer,
+                       metadata=run.metadata)
     fa, fb = _frame(a.log), _frame(b.log)
     for c in fa.columns:
         np.testing.assert_array_equal(fa[c].to_numpy(), fb[c].to_numpy(), err_msg=c)
