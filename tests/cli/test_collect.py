@@ -19,5 +19,6 @@ def test_collect_with_a_plant_file(tmp_path, run_msk):
     assert all(m["tendon_friction"] == 0.1 for m in d["plant"]["muscles"].values())
     md = pq.read_metadata(out).metadata
     assert json.loads(md[b"msk.plant.deviation"]) == d["plant"]
-    code, _, stderr = run_msk("collect", "-r", "sphere5", "--duration", "2", "--plant", "real", "-o", str(out))
+    code, _, stderr = run_msk("collect", "-r", "sphere5", "--duration", "2", "--plant", "real",
+                              "-o", str(tmp_path / "s2.parquet"))
     assert code == 2 and "named plants: none" in stderr
