@@ -221,9 +221,8 @@ def test_plant_draws_per_draw_shared_by_the_controllers(tmp_path: Path) -> None:
 
     if not _plant_supported():
         pytest.skip("this msk run has no --plant (plant-deviation files) yet")
-    from msk.sim.deviation import plant_from_spec
-
     from msk.model.robot import load_robot
+    from msk.sim.deviation import plant_from_spec
 
     plants = str(Path(TINY).with_name("sphere5_plants.toml"))
     cfg = dataclasses.replace(_cfg(tmp_path / "p.parquet", 1), plant=plants, controllers=["dsc", "cfc"])
