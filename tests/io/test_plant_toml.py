@@ -81,7 +81,7 @@ def test_names_resolve_under_the_robots_plants_directory(tmp_path):
     f = tmp_path / "f.toml"
     f.write_text("seed = 1\n[friction]\njoint_scale = 2.0\n")
     assert resolve_plant_path(str(f), robot_dir) == f.resolve()
-    with pytest.raises(InputError, match="named plants: real"):
+    with pytest.raises(InputError, match="named plants: random, real"):
         resolve_plant_path("nope", robot_dir)
     bad = tmp_path / "bad.toml"
     bad.write_text("seed = \n")
