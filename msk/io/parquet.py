@@ -287,11 +287,10 @@ class ParquetLog:
         Parquet file at :meth:`close`."""
         self._meta.update(_encode(extra))
 
-    def close(self) -> None:
-        """Flush, then turn the journal into the Parquet file at ``path`` (atomically) and delete the journal.
-        Safe to call twice."""
+    def _end_journal(self) -> bool:
+        """Flush what is buffered and close the journal (writer, syncer, file); False if it was closed already."""
         if self._closed:
-            return
+            return False
         try:
             self.flush()
         finally:
@@ -301,6 +300,13 @@ class ParquetLog:
             finally:
                 self._stop_syncer()
                 self._fh.close()
+        return True
+
+    def close(self) -> None:
+        """Flush, then turn the journal into the Parquet file at ``path`` (atomically) and delete the journal.
+        Safe to call twice."""
+        if not self._end_journal():
+            return
         journal = read_journal(self.journal)
         if journal.rows != self.rows_written:  # pragma: no cover - the journal is ours and fsynced
             raise DataFileError(self.journal, f"holds {journal.rows} rows, {self.rows_written} were written "
@@ -311,17 +317,8 @@ class ParquetLog:
     def abort(self) -> None:
         """Stop without writing the Parquet file: flush what is buffered and leave the journal (for
         ``msk recover``), or delete it if it holds no rows.  Safe to call twice and after :meth:`close`."""
-        if self._closed:
+        if not self._end_journal():
             return
-        try:
-            self.flush()
-        finally:
-            self._closed = True
-            try:
-                self._writer.close()
-            finally:
-                self._stop_syncer()
-                self._fh.close()
         if self.rows_written == 0:
             self.journal.unlink(missing_ok=True)
 

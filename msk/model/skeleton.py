@@ -117,13 +117,7 @@ def _check_urdf_numbers(path: Path) -> None:
         for el in owner.iter():
             for attr in _URDF_NUMBERS.get(el.tag, ()):
                 text = el.get(attr)
-                if text is None:
-                    continue
-                try:
-                    vals = [float(x) for x in text.split()]
-                except ValueError:
-                    vals = []
-                if not vals or not all(np.isfinite(vals)):
+                if text is not None and not _finite_numbers(text):
                     raise RobotDescriptionError(path, f"{owner.tag} {oname!r} <{el.tag} {attr}>",
                                                 f"expected finite numbers, got {text!r}")
         if owner.tag == "link":
@@ -132,6 +126,15 @@ def _check_urdf_numbers(path: Path) -> None:
                     raise RobotDescriptionError(path, f"link {oname!r} <inertial>", "has no <mass value=...>")
                 if inertial.find("inertia") is None:
                     raise RobotDescriptionError(path, f"link {oname!r} <inertial>", "has no <inertia .../>")
+
+
+def _finite_numbers(text: str) -> bool:
+    """Whether an XML attribute holds one or more whitespace-separated finite numbers."""
+    try:
+        vals = [float(x) for x in text.split()]
+    except ValueError:
+        return False
+    return bool(vals) and all(np.isfinite(vals))
 
 
 #: MJCF attributes that hold numbers (Pinocchio skips some, e.g. a NaN ``<option gravity>``).
@@ -151,13 +154,7 @@ def _check_mjcf_numbers(path: Path) -> None:
     for el in root.iter():
         for attr in _MJCF_NUMBERS:
             text = el.get(attr)
-            if text is None:
-                continue
-            try:
-                vals = [float(x) for x in text.split()]
-            except ValueError:
-                vals = []
-            if not vals or not all(np.isfinite(vals)):
+            if text is not None and not _finite_numbers(text):
                 label = f"<{el.tag} name={el.get('name')!r}>" if el.get("name") else f"<{el.tag}>"
                 raise RobotDescriptionError(path, f"{label} {attr}", f"expected finite numbers, got {text!r}")
 
