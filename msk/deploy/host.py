@@ -46,6 +46,12 @@ from msk.model.robot import Robot
 
 #: A muscle whose sensor frames miss this many periods in a row is a fault.
 MISSED_PERIODS = 3
+#: Real time: a bus on which *no* ECU has sent a sensor frame for this long is a fault [s] (half the ECUs'
+#: heartbeat timeout).  One ECU silent while the others talk is judged by :data:`MISSED_PERIODS`; every ECU
+#: silent at once is what a stalled reader looks like as well (the host's receive path, the PC's bus
+#: adapter, and in emulation the ECU or broker process, which a virtual machine stops for up to 24 ms now
+#: and then: docs/can.md), so it is given until the ECUs' own watchdog would be halfway.
+BUS_SILENT = HEARTBEAT_TIMEOUT / 2
 #: The bus-garbage drill lasts this long [s] (a few bursts per period).
 GARBAGE_DURATION = 1.0
 #: Every stop: MuscleOff to every muscle, repeated to the ones that have not acknowledged, all within the
@@ -140,6 +146,12 @@ class CanBackend(Backend):
         self.voltage = np.full(m, np.nan)
         self._last_seen = np.full(m, -1, dtype=np.int64)
         self._seen_stamp = np.full(m, -np.inf)  # real time: the bus timestamp of each muscle's last sensor frame
+        # real time, the host's own stalls (see _own_stall): their total [s], its value when each muscle's last
+        # sensor frame was read, the frames read since the last judgement, when that judgement was made
+        self.stalled = 0.0
+        self._stalled_at_seen = np.zeros(m)
+        self._seen_fresh = np.zeros(m, dtype=bool)
+        self._judged: float | None = None
         self.clock = BusClock()
         self._latency: list[float] = []  # real time: each period's commands sent, after the period began [s]
         self._going = False
@@ -204,6 +216,7 @@ class CanBackend(Backend):
             self.force[i] = np.nan if f >= pr.FORCE_INVALID - 1e-9 else f
             self._last_seen[i] = self._period
             self._seen_stamp[i] = frame.timestamp
+            self._seen_fresh[i] = True
         elif d.name == "MuscleStatus":
             i = self._index.get(d.address)
             if i is None:
@@ -347,6 +360,8 @@ class CanBackend(Backend):
         self.link.go()
         self._wall0 = time.perf_counter()
         self._seen_stamp[:] = self.clock.now()  # silence is judged from here on
+        self._judged = None
+        self._stalled_at_seen[:] = self.stalled
 
     def _configure(self, mode: np.ndarray, gains: np.ndarray) -> None:
         self._load_law(mode, gains)
@@ -411,19 +426,18 @@ class CanBackend(Backend):
         self._drain()  # everything queued is read before the ECUs are judged
         self.link.check()
         if self.link.realtime:
-            # Fig. B.1's rule on the bus's clock: no sensor frame for 3 periods, by the frames' timestamps; a
-            # late host has just read the frames it had not read yet, so its own lateness never looks like silence
-            missed = np.nonzero(self.clock.now() - self._seen_stamp > MISSED_PERIODS * self.host_period)[0]
+            missed, quiet = silent_muscles(self._quiet(), self.host_period)
         else:
             missed = np.nonzero(self._period - self._last_seen >= MISSED_PERIODS)[0]
+            quiet = f"for {MISSED_PERIODS} periods"
         if missed.size:
             i = int(missed[0])
             if not self._heartbeat:
                 kind, why = "heartbeat-loss", "after the host's heartbeat stopped"
             else:
-                kind, why = "ecu-silent", "the ECU went silent"
+                kind, why = "ecu-silent", "the ECU went silent" if missed.size < self.m else "the bus went silent"
             self._raise_fault(kind, f"node {self.robot.muscles[i].ecu_node}",
-                              f"{self._who(i)} sent no sensor frame for {MISSED_PERIODS} periods ({why})",
+                              f"{self._who(i)} sent no sensor frame {quiet} ({why})",
                               motors_off=(self.t_last_heartbeat + HEARTBEAT_TIMEOUT + self.host_period
                                           if kind == "heartbeat-loss" and self.t_last_heartbeat is not None
                                           else None))
@@ -433,6 +447,20 @@ class CanBackend(Backend):
             self._raise_fault("sensor-nan", f"node {self.robot.muscles[i].ecu_node}",
                               f"{self._who(i)} reports an invalid sensor value")
         return self._measurement()
+
+    def _quiet(self) -> np.ndarray:
+        """Real time: how long each muscle has been quiet on the bus [s], by the frames' timestamps, less the
+        time the host itself was stalled since (:attr:`stalled`: a gap of more than two periods between two
+        of its judgements counts beyond one period).  A host that was not running could not read; the
+        frames it had not read are read first (a stall of the host alone), and when the whole machine
+        stopped, the ECUs' frames of that time come once it runs again."""
+        now = time.perf_counter()
+        if self._judged is not None and now - self._judged > 2 * self.host_period:
+            self.stalled += now - self._judged - self.host_period
+        self._judged = now
+        self._stalled_at_seen[self._seen_fresh] = self.stalled  # (read after the stall)
+        self._seen_fresh[:] = False
+        return self.clock.now() - self._seen_stamp - (self.stalled - self._stalled_at_seen)
 
     def _raise_fault(self, kind: str, source: str, what: str, motors_off: float | None = None) -> None:
         t = self._t
@@ -483,10 +511,27 @@ class CanBackend(Backend):
             out["step_latency"] = {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)),
                                    "max": float(lat.max())}
         out["overruns"] = int(np.sum(lat > self.host_period))
+        out["stalled"] = self.stalled
         report = getattr(self.link.emulator, "report", None)
         hb = np.asarray(getattr(report, "heartbeat_intervals", []) or [])
         out["jitter_p99"] = float(np.percentile(np.abs(hb - self.host_period), 99)) if hb.size else None
         return out
+
+
+def silent_muscles(quiet: np.ndarray, period: float) -> tuple[np.ndarray, str]:
+    """Real time: the muscles judged silent, from how long each has been quiet on the bus [s] (the bus's
+    clock, the host's own stalls taken out: :meth:`CanBackend._quiet`), and for how long, in words.
+
+    Fig. B.1's rule: a muscle is silent when it has sent nothing for :data:`MISSED_PERIODS` periods *while
+    another has talked* (the newest frame on the bus is at least two periods newer than its last one: a
+    reader stalled in the middle of one period's frames is not an ECU's silence).  When no muscle has sent
+    anything for :data:`BUS_SILENT`, all of them are."""
+    if not quiet.size:
+        return np.arange(0), ""
+    if quiet.min() > BUS_SILENT:
+        return np.arange(quiet.size), f"for {BUS_SILENT * 1e3:.0f} ms"
+    silent = (quiet > MISSED_PERIODS * period) & (quiet - quiet.min() >= 2 * period)
+    return np.nonzero(silent)[0], f"for {MISSED_PERIODS} periods"
 
 
 def ecu_figures(report: Any, t_last_heartbeat_wall: float | None) -> dict[str, Any]:

@@ -227,3 +227,99 @@ def test_the_leaked_bus_check_sees_an_open_handle():
         bus.shutdown()
     assert ch not in open_virtual_buses()
     close_virtual_buses()
+
+
+H = 5e-3
+
+
+def test_real_time_silence_one_ecu_quiet_while_the_others_talk():
+    """Fig. B.1 on the bus clock: a muscle whose last frame is 3 periods old while the others talk."""
+    from msk.deploy.host import silent_muscles
+
+    # muscle 2 sent its last frame 3 periods and a bit ago; the others have sent every period since
+    missed, quiet = silent_muscles(np.array([1e-4, 2e-3, 3 * H + 1e-4, H / 2]), H)
+    assert missed.tolist() == [2] and "3 periods" in quiet
+    assert silent_muscles(np.array([0.1 * H, 3 * H - 1e-4, 0.5 * H]), H)[0].size == 0
+
+
+def test_real_time_silence_a_stalled_reader_is_not_an_ecus_silence():
+    """Every muscle quiet at once (a reader stalled in the middle of one period's frames): not a fault
+    until the whole bus has been quiet for BUS_SILENT, then every muscle is."""
+    from msk.deploy.host import BUS_SILENT, silent_muscles
+
+    last = np.array([0, 0, H, H, H])  # half the muscles sent period k's frame, the others last sent k-1's
+    assert silent_muscles(last + 0.03, H)[0].size == 0       # a 30 ms stall: longer than 3 periods
+    assert silent_muscles(last + BUS_SILENT - 1e-3, H)[0].size == 0
+    missed, quiet = silent_muscles(last + BUS_SILENT + 1e-3, H)
+    assert missed.tolist() == [0, 1, 2, 3, 4] and f"{BUS_SILENT * 1e3:.0f} ms" in quiet
+
+
+def _stop_ecus_at(be, t_stop: float, ecus_stopped: float, host_stalled: float = 0.0, t_end: float = 1.2):
+    """A progress callback that, once robot time passes ``t_stop``, stops the ECU process (SIGSTOP) for
+    ``ecus_stopped`` [s] of wall time and stalls the host for ``host_stalled`` [s] beside it: the machine
+    stopping the emulated ECUs (a virtual CPU taken away), or everything at once; Ctrl-C at ``t_end``."""
+    import os
+    import signal
+    import threading
+    import time
+
+    done = []
+
+    def progress(t, total):
+        if t >= t_stop and not done:
+            done.append(t)
+            pid = be.link.proc.pid
+            os.kill(pid, signal.SIGSTOP)
+            threading.Timer(ecus_stopped, os.kill, (pid, signal.SIGCONT)).start()
+            time.sleep(host_stalled)
+        if t >= t_end:
+            raise KeyboardInterrupt
+
+    return progress
+
+
+def _realtime_backend(tmp_path, name):
+    res = {}
+
+    def run(make_progress):
+        holder = {}
+
+        def progress(t, total):
+            return holder["p"](t, total)
+
+        cfg = RunConfig(controller="dsc", robot="sphere5", jacobian="geometric", trajectory=SHORT, target="sim",
+                        output=str(tmp_path / f"{name}.parquet"))
+        run_ = prepare_run(cfg)
+        sim = run_.backend
+        sim.shutdown()
+        be = can_backend(run_.robot, CanOptions(channel=_channel(), emulate_ecus=True, realtime=True),
+                         sim.options, run_.params.host_period, 0, [])
+        holder["p"] = make_progress(be)
+        res["r"] = run_controller(run_.robot, run_.controller, be, run_.trajectory, run_.output, "can",
+                                  run_.observer, Guard(), run_.metadata, progress)
+        return res["r"], be
+
+    return run
+
+
+@pytest.mark.parametrize("ecus_stopped, host_stalled", [(0.03, 0.0), (0.15, 0.15)])
+def test_realtime_a_stopped_machine_is_not_an_ecus_silence(tmp_path, ecus_stopped, host_stalled):
+    """The ECU process stopped for 30 ms (six periods, as a virtual machine does to one of its CPUs), or
+    the ECUs and the host stopped together for 150 ms: the run goes on, every motor-off acknowledged."""
+    res, be = _realtime_backend(tmp_path, "stop")(lambda be: _stop_ecus_at(be, 0.4, ecus_stopped, host_stalled))
+    assert res.exit_reason == "interrupted", res.fault
+    assert len(be.off_acknowledged) == 5
+    assert be.stalled >= 0.9 * host_stalled
+
+
+def test_realtime_a_bus_silent_for_100ms_is_a_fault(tmp_path):
+    """The ECU process stopped for 400 ms while the host runs: every ECU silent, found after BUS_SILENT."""
+    from msk.deploy.host import BUS_SILENT
+
+    res, be = _realtime_backend(tmp_path, "silent")(lambda be: _stop_ecus_at(be, 0.4, 0.4))
+    assert res.exit_reason == "fault" and res.fault["kind"] == "ecu-silent", res.fault
+    assert "the bus went silent" in res.fault["message"] and f"{BUS_SILENT * 1e3:.0f} ms" in res.fault["message"]
+    import re
+
+    t_fault = float(re.search(r"fault at t = ([0-9.]+) s", res.fault["message"]).group(1))
+    assert 0.4 + BUS_SILENT <= t_fault < 0.4 + BUS_SILENT + 0.3
