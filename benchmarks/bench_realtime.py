@@ -57,7 +57,8 @@ def report(name: str, code: int, s: dict | None, err: str, ref: float, load: tup
     print(f"    motor-off acknowledged {c.get('off_acknowledged')} (not: {c.get('off_unacknowledged')}, "
           f"re-armed: {c.get('off_rearmed')}); ECU lag max {ms((c.get('ecus') or {}).get('lag_max'))} ms")
     print(f"    step latency p50 {ms(lat.get('p50'))} / p99 {ms(lat.get('p99'))} / max {ms(lat.get('max'))} ms; "
-          f"overruns {d.get('overruns')} of {d.get('periods')}; heartbeat jitter p99 {ms(d.get('jitter_p99'))} ms")
+          f"overruns {d.get('overruns')} of {d.get('periods')}; heartbeat jitter p99 {ms(d.get('jitter_p99'))} ms; "
+          f"host stalled {ms(d.get('stalled'))} ms in all")
 
 
 def main() -> None:
