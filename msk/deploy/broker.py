@@ -31,30 +31,73 @@ def _frame(msg: list[bytes]) -> bytes:
     return b"< frame %s %.6f %s >" % (msg[1], time.time(), data.hex().upper().encode())
 
 
+#: Frames queued for a client that is not reading, at most [bytes]; beyond it that client's frames are dropped
+#: (a CAN controller whose receive buffer overflows), never the bus stalled for the others.
+CLIENT_BACKLOG = 1 << 20
+
+
 def serve(server: socket.socket, stop: Connection) -> None:
-    """Broker the clients of ``server`` (a listening socket) until ``stop`` is readable (EOF or a message)."""
+    """Broker the clients of ``server`` (a listening socket) until ``stop`` is readable (EOF or a message).
+
+    Every socket is non-blocking: a frame is handed to each other client's queue and sent as far as its socket
+    takes it; a client that stops reading (the bus-garbage drill's handle only sends) keeps at most
+    :data:`CLIENT_BACKLOG` bytes queued, and the frames beyond that are dropped for it alone
+    (``dropped`` in its state), so that one slow reader never stalls the bus."""
     sel = selectors.DefaultSelector()
     server.setblocking(False)
     sel.register(server, selectors.EVENT_READ)
     sel.register(stop.fileno(), selectors.EVENT_READ)
     clients: dict[socket.socket, dict[str, Any]] = {}
+
+    def queue(c: socket.socket, data: bytes) -> None:
+        st = clients[c]
+        if len(st["out"]) + len(data) > CLIENT_BACKLOG:
+            st["dropped"] += 1
+            return
+        had = bool(st["out"])
+        st["out"] += data
+        if not had:
+            flush(c)
+
+    def flush(c: socket.socket) -> None:
+        st = clients[c]
+        try:
+            n = c.send(st["out"])
+        except BlockingIOError:
+            n = 0
+        except OSError:
+            return  # that client is gone: its EOF unregisters it
+        del st["out"][:n]
+        sel.modify(c, selectors.EVENT_READ | (selectors.EVENT_WRITE if st["out"] else 0))
+
     try:
         while True:
-            for key, _ in sel.select():
+            for key, events in sel.select():
                 s = key.fileobj
                 if s == stop.fileno():
                     return
                 if s is server:
-                    c, _ = server.accept()
-                    c.setblocking(True)
+                    try:
+                        c, _ = server.accept()
+                    except BlockingIOError:
+                        continue
+                    c.setblocking(False)
                     c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-                    c.sendall(b"< hi >")
-                    clients[c] = {"buf": b"", "ch": None, "raw": False}
+                    clients[c] = {"buf": b"", "ch": None, "raw": False, "out": bytearray(), "dropped": 0}
                     sel.register(c, selectors.EVENT_READ)
+                    queue(c, b"< hi >")
                     continue
                 assert isinstance(s, socket.socket)
+                if s not in clients:
+                    continue
+                if events & selectors.EVENT_WRITE:
+                    flush(s)
+                if not events & selectors.EVENT_READ:
+                    continue
                 try:
                     data = s.recv(65536)
+                except BlockingIOError:
+                    continue
                 except OSError:
                     data = b""
                 if not data:
@@ -75,10 +118,10 @@ def serve(server: socket.socket, stop: Connection) -> None:
                         continue
                     if msg[0] == b"open" and len(msg) > 1:
                         st["ch"] = msg[1]
-                        s.sendall(b"< ok >")
+                        queue(s, b"< ok >")
                     elif msg[0] == b"rawmode":
                         st["raw"] = True
-                        s.sendall(b"< ok >")
+                        queue(s, b"< ok >")
                     elif msg[0] == b"send" and len(msg) >= 3 and st["raw"]:
                         try:
                             out = _frame(msg)
@@ -86,10 +129,7 @@ def serve(server: socket.socket, stop: Connection) -> None:
                             continue
                         for o, ost in list(clients.items()):
                             if o is not s and ost["raw"] and ost["ch"] == st["ch"]:
-                                try:
-                                    o.sendall(out)
-                                except OSError:
-                                    pass  # that client is gone: its EOF unregisters it
+                                queue(o, out)
     finally:
         for c in clients:
             c.close()

@@ -59,3 +59,29 @@ def test_close_ends_the_broker_process():
 def test_a_socketcand_channel_needs_host_and_port():
     with pytest.raises(BusError, match="CHANNEL@HOST:PORT"):
         open_bus("socketcand", "can0")
+
+
+def test_a_client_that_never_reads_does_not_stall_the_bus(broker):
+    """The bus-garbage drill's handle only sends: once its backlog is full its frames are dropped, for it
+    alone, and the others keep hearing every frame (a blocking broker stalled the whole bus after ~2 MB)."""
+    from msk.deploy.broker import CLIENT_BACKLOG
+
+    deaf = open_bus("socketcand", broker.channel())
+    a = open_bus("socketcand", broker.channel())
+    b = open_bus("socketcand", broker.channel())
+    try:
+        frame = can.Message(arbitration_id=0x285, data=bytes(8), is_extended_id=False)
+        n = 4 * CLIENT_BACKLOG // 30 + 1000  # > 4 backlogs of ~37-byte frames
+        got = 0
+        for _ in range(n):
+            a.send(frame)
+            while b.recv(0.0) is not None:
+                got += 1
+        deadline = time.time() + 30.0
+        while got < n and time.time() < deadline:
+            if b.recv(0.5) is not None:
+                got += 1
+        assert got == n
+    finally:
+        for bus in (deaf, a, b):
+            bus.shutdown()
