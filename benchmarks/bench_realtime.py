@@ -67,23 +67,33 @@ def main() -> None:
     ap.add_argument("--controller", default="dsc")
     ap.add_argument("--robot", default="anthrob")
     ap.add_argument("--rep-seconds", type=float, default=15.0, help="one repetition of the trajectory [s]")
+    ap.add_argument("--keep", metavar="DIR", help="keep the run logs and CAN logs in DIR (default: a temporary "
+                    "directory, deleted)")
+    ap.add_argument("--only", choices=("idle", "loaded"), help="run only one of the two real-time runs")
     a = ap.parse_args()
     reps = max(1, math.ceil(a.minutes * 60.0 / a.rep_seconds))
     base = ["-c", a.controller, "-r", a.robot, "--target", "can", "--interface", "virtual", "--emulate-ecus"]
-    with tempfile.TemporaryDirectory() as d:
-        code, lock, err = run([*base, "--repeat", "2", "-o", str(Path(d) / "lockstep.parquet")])
+    with tempfile.TemporaryDirectory() as tmp:
+        d = a.keep or tmp
+        Path(d).mkdir(parents=True, exist_ok=True)
+        code, lock, err = run([*base, "--repeat", "2", "-o", str(Path(d) / "lockstep.parquet"), "--overwrite"])
         if lock is None or code != 0:
             raise SystemExit(f"the lockstep run failed: {err}")
         ref = tracking(lock)
         print(f"{a.controller} on {a.robot}, {reps} repetitions ({reps * a.rep_seconds / 60:.1f} min) in real time")
         print(f"  lockstep: mean ||dq|| {ref:.5f} rad")
-        rt = [*base, "--realtime", "--repeat", str(reps)]
-        load = os.getloadavg()
-        report("idle", *run([*rt, "-o", str(Path(d) / "idle.parquet")]), ref, load)
+        rt = [*base, "--realtime", "--repeat", str(reps), "--overwrite"]
+        if a.only != "loaded":
+            load = os.getloadavg()
+            report("idle", *run([*rt, "-o", str(Path(d) / "idle.parquet"), "--can-log", str(Path(d) / "idle.blf")]),
+                   ref, load)
+        if a.only == "idle":
+            return
         burner = subprocess.Popen([sys.executable, "-c", _BURN])
         try:
             load = os.getloadavg()
-            report("beside a CPU-bound process", *run([*rt, "-o", str(Path(d) / "loaded.parquet")]), ref, load)
+            report("beside a CPU-bound process", *run([*rt, "-o", str(Path(d) / "loaded.parquet"), "--can-log",
+                                                       str(Path(d) / "loaded.blf")]), ref, load)
         finally:
             burner.kill()
             burner.wait()

@@ -152,6 +152,7 @@ class CanBackend(Backend):
         self._stalled_at_seen = np.zeros(m)
         self._seen_fresh = np.zeros(m, dtype=bool)
         self._judged: float | None = None
+        self._quiet_last = np.zeros(m)
         self.clock = BusClock()
         self._latency: list[float] = []  # real time: each period's commands sent, after the period began [s]
         self._going = False
@@ -432,6 +433,12 @@ class CanBackend(Backend):
             quiet = f"for {MISSED_PERIODS} periods"
         if missed.size:
             i = int(missed[0])
+            if self.link.realtime:
+                q = self._quiet_last
+                quiet += f"; its last {q[i] * 1e3:.1f} ms ago on the bus, the newest {q.min() * 1e3:.1f} ms ago"
+                if self.stalled:
+                    quiet += f", the host stalled {self.stalled * 1e3:.0f} ms in all"
+
             if not self._heartbeat:
                 kind, why = "heartbeat-loss", "after the host's heartbeat stopped"
             else:
@@ -460,7 +467,8 @@ class CanBackend(Backend):
         self._judged = now
         self._stalled_at_seen[self._seen_fresh] = self.stalled  # (read after the stall)
         self._seen_fresh[:] = False
-        return self.clock.now() - self._seen_stamp - (self.stalled - self._stalled_at_seen)
+        self._quiet_last = self.clock.now() - self._seen_stamp - (self.stalled - self._stalled_at_seen)
+        return self._quiet_last
 
     def _raise_fault(self, kind: str, source: str, what: str, motors_off: float | None = None) -> None:
         t = self._t
