@@ -9,8 +9,9 @@ worker processes bound to 127.0.0.1, or an existing scheduler (``--address``).
 * A worker pays the imports, the numba caches and the robot's gain design once (:class:`SweepWarmup`, the
   module-level :data:`_ASSETS`), not once per run.
 * A run that faults is a row with its fault kind; an exception in a task is a row with exit_reason ``error``
-  and the message.  Rows are written as they finish (:class:`msk.io.sweep.SweepWriter`); Ctrl-C keeps them;
-  the file is sorted when the sweep ends; ``resume`` skips the rows already in the output.
+  and the message.  Rows are journalled (fsynced) as they finish (:class:`msk.io.sweep.SweepWriter`); the
+  file appears, whole and sorted, when the sweep ends (Ctrl-C and SIGTERM too); a SIGKILL leaves the
+  journal, whose rows ``resume`` keeps, with those of an earlier file, and skips.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ import numpy as np
 
 from msk.app.run import RunConfig
 from msk.core.errors import DataFileError, InputError
-from msk.io.sweep import FIGURES, SweepWriter, sort_rows, sweep_columns
+from msk.io.sweep import FIGURES, SweepWriter, sweep_columns
 
 #: The run options a sweep passes through to every run (and records, so that --resume can check them).
 RUN_OPTIONS = ("robot", "target", "jacobian", "gains", "control", "trajectory", "friction", "force_sensor",
@@ -213,8 +214,18 @@ def plan_sweep(cfg: SweepConfig) -> SweepPlan:
 
     inputs = [*robot_inputs(robot), ("--trajectory", cfg.run.trajectory), ("--control", cfg.run.control),
               ("--gains", cfg.run.gains), ("--plant", cfg.plant), ("--logs", cfg.logs)]
-    # an existing table is kept by --resume (its rows are the sweep's first) or replaced with --overwrite
-    check_outputs([("-o", out)], inputs, overwrite=cfg.overwrite or cfg.resume, recordings=("-o",))
+    # an existing table is kept by --resume (its rows are the sweep's first) or replaced with --overwrite;
+    # so is the journal of a killed sweep (OUTPUT.partial): --resume reads it, nothing else replaces it
+    if not cfg.resume:
+        from msk.io.parquet import journal_path, journal_rows
+
+        j = journal_path(out)
+        n = journal_rows(j) if j.exists() else 0
+        if n:
+            raise InputError(f"-o {out}: {j} holds {n} rows of an interrupted sweep; give --resume to keep them "
+                             f"and run the rest, or `msk recover {out}` to make them a file (or delete {j})")
+    check_outputs([("-o", out)], inputs, overwrite=cfg.overwrite or cfg.resume,
+                  recordings=() if cfg.resume else ("-o",))
     params = load_control_params(robot, cfg.run.control)
     base = list(cfg.run.overrides)
     points = gain_points(sets)
@@ -485,25 +496,54 @@ def listen_addresses(client: Any) -> list[str]:
     return addrs
 
 
-def _read_done(path: Path, meta: dict[str, Any]) -> tuple[list[dict[str, Any]], Path | None]:
-    """--resume: the rows of an earlier sweep into ``path`` (checked to be the same sweep) and where the old
-    file was moved."""
-    from msk.io.sweep import read_sweep
+def _read_done(path: Path, meta: dict[str, Any]) -> list[dict[str, Any]]:
+    """--resume: the rows of an earlier sweep into ``path``: those of the file ``path`` and those of its
+    journal ``path.partial`` (left by a killed sweep), each checked to be the same sweep.  A row of the
+    journal whose run is in the file already is the same run (tasks are seeded), kept once.  Neither file
+    is changed."""
+    from msk.io.parquet import journal_path, read_records_journal
+    from msk.io.sweep import SCHEMA, read_sweep
 
-    if not path.is_file():
-        return [], None
-    old = read_sweep(path)
-    for k in ("msk.robot", "msk.seed", "msk.sets", "msk.plant", "msk.run", "msk.repetitions"):
-        mine = json.loads(json.dumps(meta.get(k)))
-        if old.metadata.get(k) != mine:
-            raise InputError(f"--resume: {path} was written by a sweep with other options ({k.removeprefix('msk.')}"
-                             f": {old.metadata.get(k)!r}, now {mine!r}); give another -o or drop --resume")
-    frame = old.frame
-    frame = frame[frame["exit_reason"] != "interrupted"]
-    moved = path.with_name(path.name + ".resume")
-    os.replace(path, moved)
-    rows = [{k: (None if _isnan(v) else v) for k, v in r.items()} for r in frame.to_dict("records")]
-    return rows, moved
+    sources: list[tuple[Path, dict[str, Any], list[dict[str, Any]]]] = []
+    if path.is_file():
+        old = read_sweep(path)
+        sources.append((path, old.metadata, old.frame.to_dict("records")))
+    j = journal_path(path)
+    if j.is_file():
+        try:
+            jr = read_records_journal(j)
+        except DataFileError as e:
+            if "holds no intact header" not in e.problem:
+                raise
+            jr = None  # killed before the header was complete: nothing recorded
+        if jr is not None:
+            if jr.metadata.get("msk.schema") != SCHEMA:
+                raise DataFileError(j, f"the journal of a {jr.metadata.get('msk.schema')!r} file, not of a sweep")
+            sources.append((j, {k: _decode(v) for k, v in jr.metadata.items()}, jr.row_list))
+    rows: list[dict[str, Any]] = []
+    seen: set[tuple[int, str, int]] = set()
+    for src, md, src_rows in sources:
+        for k in ("msk.robot", "msk.seed", "msk.sets", "msk.plant", "msk.run", "msk.repetitions"):
+            mine = json.loads(json.dumps(meta.get(k)))
+            if md.get(k) != mine:
+                raise InputError(f"--resume: {src} was written by a sweep with other options "
+                                 f"({k.removeprefix('msk.')}: {md.get(k)!r}, now {mine!r}); give another -o or "
+                                 "drop --resume")
+        for r in src_rows:
+            if r.get("exit_reason") == "interrupted":
+                continue
+            key = (int(r["draw"]), str(r["controller"]), int(r["gain"]))
+            if key not in seen:
+                seen.add(key)
+                rows.append({k: (None if _isnan(v) else v) for k, v in r.items()})
+    return rows
+
+
+def _decode(v: str) -> Any:
+    try:
+        return json.loads(v)
+    except json.JSONDecodeError:
+        return v
 
 
 def _isnan(v: Any) -> bool:
@@ -523,14 +563,16 @@ def run_sweep(cfg: SweepConfig, on_row: Callable[[dict[str, Any], int, int], Non
     plan = plan_sweep(cfg)
     out = Path(cfg.output)
     done_rows: list[dict[str, Any]] = []
-    moved = None
     if cfg.resume:
-        done_rows, moved = _read_done(out, plan.metadata)
+        done_rows = _read_done(out, plan.metadata)
     names = {n for n, _ in plan.columns}
+    done_rows = [{k: v for k, v in r.items() if k in names} for r in done_rows]
     done_keys = {(int(r["draw"]), str(r["controller"]), int(r["gain"])) for r in done_rows}
     todo = [t for t in plan.tasks if t.key not in done_keys]
     wall0 = time.perf_counter()
-    writer = SweepWriter(out, plan.columns, plan.metadata)
+    # the journal starts with the rows kept (it replaces a killed sweep's journal atomically); the old
+    # file is untouched until close() moves the new, whole table over it
+    writer = SweepWriter(out, plan.columns, plan.metadata, rows=done_rows, replace_journal=cfg.resume)
     # SIGTERM (a service manager's stop, `kill PID`) ends the sweep as Ctrl-C does: the file keeps its rows
     import signal
     import threading
@@ -540,18 +582,12 @@ def run_sweep(cfg: SweepConfig, on_row: Callable[[dict[str, Any], int, int], Non
 
     old_term = signal.signal(signal.SIGTERM, _term) if threading.current_thread() is threading.main_thread() \
         else None
-    all_rows: list[dict[str, Any]] = []
+    all_rows: list[dict[str, Any]] = list(done_rows)
     interrupted = False
     workers = cfg.workers
     scheduler = ""
     cluster = client = None
     try:
-        for r in done_rows:
-            r = {k: v for k, v in r.items() if k in names}
-            writer.append(r)
-            all_rows.append(r)
-        if moved is not None:
-            moved.unlink()
         total = len(plan.tasks)
         if on_start is not None:
             on_start(total, len(all_rows))
@@ -600,8 +636,6 @@ def run_sweep(cfg: SweepConfig, on_row: Callable[[dict[str, Any], int, int], Non
                     closer.close()
                 except Exception:  # noqa: S110 - shutting down anyway
                     pass
-    if not interrupted:
-        _finalise(out, plan)
     from msk.io.sweep import read_sweep
     from msk.report.sweep import robustness
 
@@ -610,21 +644,6 @@ def run_sweep(cfg: SweepConfig, on_row: Callable[[dict[str, Any], int, int], Non
     failed = int((table.frame["exit_reason"] != "completed").sum())
     return SweepResult(str(out), workers, cfg.draws, list(cfg.controllers), len(all_rows), len(done_rows),
                        failed, wall, interrupted, summary, scheduler)
-
-
-def _finalise(out: Path, plan: SweepPlan) -> None:
-    """Rewrite the finished file sorted by (draw, controller, gain point): the same table for any W."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    t = pq.read_table(str(out))
-    md = {k: v for k, v in (pq.read_metadata(str(out)).metadata or {}).items() if not k.startswith(b"ARROW:")}
-    frame = sort_rows(t.to_pandas(), list(plan.metadata["msk.controllers"]))
-    sorted_t = pa.Table.from_pandas(frame, schema=t.schema.remove_metadata(), preserve_index=False)
-    sorted_t = sorted_t.replace_schema_metadata(md)
-    tmp = out.with_name(out.name + ".tmp")
-    pq.write_table(sorted_t, str(tmp), compression="zstd")
-    os.replace(tmp, out)
 
 
 __all__ = ["SweepConfig", "SweepResult", "SweepWarmup", "Task", "draw_seed", "flatten_drawn", "gain_points",

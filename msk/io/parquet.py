@@ -20,6 +20,9 @@ in the output's directory, fsynced, moved over ``OUTPUT`` with ``os.replace`` (a
 fsynced, then the journal deleted.  ``close`` runs from ``__exit__`` and from a SIGINT/SIGTERM/exception path
 alike, so Ctrl-C leaves a valid file; a crash leaves the journal, which ``msk recover OUTPUT``
 (:mod:`msk.io.recover`) turns into the file.  Until ``close`` returns, an existing ``OUTPUT`` is untouched.
+
+:class:`ParquetRecords` does the same for tables of typed records (the ``sweep/1`` table): its journal is a
+*records journal* of CRC-checked JSON lines, one fsynced line per row (:func:`read_records_journal`).
 """
 
 from __future__ import annotations
@@ -336,10 +339,7 @@ def check_no_journal(path: str | Path) -> None:
     j = journal_path(p)
     if not j.exists():
         return
-    try:
-        rows = read_journal(j).rows
-    except DataFileError:
-        rows = 0
+    rows = journal_rows(j)
     if rows:
         raise DataFileError(p, f"{j} holds {rows} rows of an interrupted recording; run `msk recover {p}` "
                                f"first (or delete {j} to discard them)")
@@ -372,24 +372,160 @@ def read_metadata(path: str | Path) -> dict[str, str]:
     return out
 
 
+#: First line of a records journal (the journal of :class:`ParquetRecords`): JSON with this key.
+RECORDS_JOURNAL = "msk.records-journal/1"
+
+
+def _line(doc: dict[str, Any]) -> bytes:
+    """One journal line: ``CRC32(json) json\n`` (CRC as 8 hex digits)."""
+    body = json.dumps(doc, separators=(",", ":"), allow_nan=True).encode("utf-8")
+    return b"%08x " % zlib.crc32(body) + body + b"\n"
+
+
+def is_records_journal(path: str | Path) -> bool:
+    """True if ``path`` starts like a records journal (JSON lines), False for an Arrow IPC stream (the journal
+    of :class:`ParquetLog`, which starts with the 0xFFFFFFFF continuation marker) or an unreadable file."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(10)
+    except OSError:
+        return False
+    return len(head) == 10 and head[8:10] == b" {" and all(c in b"0123456789abcdef" for c in head[:8])
+
+
+@dataclass
+class RecordsJournal:
+    """What :func:`read_records_journal` found: the columns, the metadata of creation, every intact row."""
+
+    path: Path
+    columns: list[tuple[str, str]]
+    metadata: dict[str, str]
+    row_list: list[dict[str, Any]]
+    dropped: str | None = None
+
+    @property
+    def rows(self) -> int:
+        return len(self.row_list)
+
+    @property
+    def batches(self) -> int:  # one row per line: the counterpart of Journal.batches
+        return len(self.row_list)
+
+    def table(self) -> Any:
+        """The rows as a pyarrow Table with the journal's typed columns and metadata."""
+        return records_table(self.columns, self.row_list, self.metadata)
+
+
+def read_records_journal(path: str | Path) -> RecordsJournal:
+    """Read a records journal, keeping every intact row and dropping the rest.
+
+    Lines are read in order until the data ends, a line has no newline (torn by a crash), its CRC-32 does
+    not match, it is not JSON, or its ``seq`` is out of order; that line and everything after it are dropped
+    (named in :attr:`RecordsJournal.dropped`).  DataFileError if the header line is not intact.
+    """
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except OSError as e:
+        raise DataFileError(p, f"cannot read the journal: {e}") from e
+    docs: list[dict[str, Any]] = []
+    dropped = None
+    pos = 0
+    while pos < len(data):
+        end = data.find(b"\n", pos)
+        if end < 0:
+            dropped = f"a torn line after row {max(0, len(docs) - 1)} ({len(data) - pos} bytes)"
+            break
+        line = data[pos:end]
+        pos = end + 1
+        try:
+            crc, body = int(line[:8], 16), line[9:]
+            ok = line[8:9] == b" " and zlib.crc32(body) == crc
+            doc = json.loads(body) if ok else None
+        except ValueError:
+            ok, doc = False, None
+        seq = len(docs) - 1  # the header is line -1
+        if not ok or not isinstance(doc, dict) or (docs and doc.get("seq") != seq):
+            dropped = (f"line {len(docs) + 1}: its checksum or sequence number does not match" if docs
+                       else "the header line is damaged")
+            break
+        docs.append(doc)
+    if not docs or docs[0].get("journal") != RECORDS_JOURNAL:
+        raise DataFileError(p, f"holds no intact header ({len(data)} bytes): nothing was recorded")
+    head = docs[0]
+    columns = [(str(n), str(t)) for n, t in head.get("columns", [])]
+    rows = [d.get("row", {}) for d in docs[1:]]
+    return RecordsJournal(p, columns, {str(k): str(v) for k, v in head.get("metadata", {}).items()}, rows,
+                          dropped)
+
+
+def _typed(columns: list[tuple[str, str]], row: dict[str, Any]) -> dict[str, Any]:
+    """``row`` with each value as its column's type (float, int, str; numpy scalars too); a missing or NaN
+    float is None (NaN in the table), a missing int or string is None (null)."""
+    out: dict[str, Any] = {}
+    for name, typ in columns:
+        v = row.get(name)
+        if v is None or (isinstance(v, float | np.floating) and v != v):
+            out[name] = None
+        elif typ == "float64":
+            out[name] = float(v)
+        elif typ == "int64":
+            out[name] = int(v)
+        else:
+            out[name] = str(v)
+    return out
+
+
+def records_table(columns: list[tuple[str, str]], rows: list[dict[str, Any]], metadata: dict[str, str]) -> Any:
+    """Rows of typed columns as a pyarrow Table (a missing float is NaN, a missing int or string null)."""
+    import pyarrow as pa
+
+    schema = pa.schema([pa.field(n, getattr(pa, t)()) for n, t in columns], metadata=metadata)
+    arrays = []
+    for name, typ in columns:
+        vals = [r.get(name) for r in rows]
+        if typ == "float64":
+            vals = [float("nan") if v is None else float(v) for v in vals]
+        arrays.append(pa.array(vals, type=getattr(pa, typ)()))
+    return pa.Table.from_arrays(arrays, schema=schema)
+
+
+def journal_rows(path: str | Path) -> int:
+    """The intact rows of the journal at ``path``, of either kind (0 if it holds none or is unreadable)."""
+    try:
+        if is_records_journal(path):
+            return read_records_journal(path).rows
+        return read_journal(path).rows
+    except DataFileError:
+        return 0
+
+
 class ParquetRecords:
-    """Append rows of typed columns (float64, int64, string) to a Parquet file in row groups: the writer of
-    tables whose rows are records rather than samples (``sweep/1``).  Unlike :class:`ParquetLog` it keeps no
-    journal: the rows go straight into row groups of the Parquet file, handed to the OS at each ``flush``, and
-    ``close`` (from ``__exit__``, Ctrl-C or SIGTERM paths alike) writes the footer; a process killed before
-    ``close`` leaves a file without a footer.
+    """Append rows of typed columns (float64, int64, string) for a Parquet file: the writer of tables whose
+    rows are records rather than samples (``sweep/1``), crash-safe through a journal as :class:`ParquetLog`.
+
+    While recording, the rows go to ``OUTPUT.partial``, a *records journal* of JSON lines, each
+    ``CRC32 JSON`` (CRC-32 of the JSON text as 8 hex digits): first the header ``{"journal":
+    "msk.records-journal/1", "columns": [[name, type], ...], "metadata": {...}}``, then one line per row,
+    ``{"seq": 0, 1, ..., "row": {column: value}}`` (floats exactly, as JSON numbers; NaN as null).  Every
+    append writes its line and fsyncs it before returning (a record costs seconds to make; a crash loses
+    none that was appended).  :meth:`close` writes the Parquet file from the journal atomically (hidden
+    temporary file, fsync, ``os.replace``, directory fsync) and deletes the journal; until then an existing
+    ``OUTPUT`` is untouched.  :meth:`abort` leaves the journal for ``msk recover`` (:mod:`msk.io.recover`).
 
     ``columns``: ordered ``(name, type)`` pairs, type one of ``"float64"``, ``"int64"``, ``"string"``; a row is
-    a dict; a missing float is NaN, a missing int or string is null.
+    a dict; a missing float is NaN, a missing int or string is null.  ``rows``: rows the new journal starts
+    with (a resumed table's).  A journal that holds rows already at the path stops the writer (DataFileError
+    naming ``msk recover``) unless ``replace_journal`` (its rows were read and are among ``rows``): the new
+    journal, with ``rows``, is then written to a temporary name, fsynced and moved over the old one, so
+    at every moment one of the two is complete on disk.
     """
 
     TYPES = ("float64", "int64", "string")
 
     def __init__(self, path: str | Path, columns: list[tuple[str, str]], metadata: dict[str, Any],
-                 rows_per_group: int = 1) -> None:
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-
+                 rows_per_group: int = 1, rows: list[dict[str, Any]] | tuple = (),
+                 replace_journal: bool = False) -> None:
         self.path = Path(path)
         self.columns = [(str(n), str(t)) for n, t in columns]
         names = [n for n, _ in self.columns]
@@ -398,61 +534,90 @@ class ParquetRecords:
         bad = [t for _, t in self.columns if t not in self.TYPES]
         if bad:
             raise ValueError(f"column type {bad[0]!r} is not one of {self.TYPES}")
+        self._names = set(names)
         self.rows_per_group = max(1, int(rows_per_group))
-        self._meta = {str(k): (v if isinstance(v, str) else json.dumps(v)) for k, v in metadata.items()}
-        self._schema = pa.schema([pa.field(n, getattr(pa, t)()) for n, t in self.columns], metadata=self._meta)
+        self._meta = _encode(metadata)
         if self.path.parent and not self.path.parent.exists():
             raise DataFileError(self.path, f"directory {self.path.parent} does not exist")
-        try:
-            self._writer = pq.ParquetWriter(str(self.path), self._schema, compression="zstd")
-        except OSError as e:
-            raise DataFileError(self.path, f"cannot write: {e}") from e
-        self._buf: list[dict[str, Any]] = []
+        self.journal = journal_path(self.path)
+        if not replace_journal:
+            check_no_journal(self.path)
         self.rows_written = 0
         self._closed = False
+        directory = self.path.parent if str(self.path.parent) else Path(".")
+        lines = [_line({"journal": RECORDS_JOURNAL, "columns": [list(c) for c in self.columns],
+                        "metadata": self._meta})]
+        for r in rows:
+            self._check(r)
+            lines.append(_line({"seq": len(lines) - 1, "row": _typed(self.columns, r)}))
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{self.journal.name}.", suffix=".tmp", dir=str(directory))
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(b"".join(lines))
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, self.journal)
+            _fsync_dir(directory)
+            self._fh = open(self.journal, "ab")  # noqa: SIM115 (closed by close/abort)
+        except OSError as e:
+            raise DataFileError(self.path, f"cannot write: {e}") from e
+        self.rows_written = len(lines) - 1
 
     @property
     def rows(self) -> int:
-        return self.rows_written + len(self._buf)
+        return self.rows_written
 
-    def append(self, row: dict[str, Any]) -> None:
-        """Append one row; keys not among the columns are an error (a typo would lose data silently)."""
-        extra = set(row) - {n for n, _ in self.columns}
+    def _check(self, row: dict[str, Any]) -> None:
+        extra = set(row) - self._names
         if extra:
             raise ValueError(f"unknown columns {sorted(extra)}")
-        self._buf.append(row)
-        if len(self._buf) >= self.rows_per_group:
-            self.flush()
+
+    def append(self, row: dict[str, Any]) -> None:
+        """Append one row, durable on return (written and fsynced); keys not among the columns are an error
+        (a typo would lose data silently)."""
+        if self._closed:
+            raise ValueError("append to a closed writer")
+        self._check(row)
+        self._fh.write(_line({"seq": self.rows_written, "row": _typed(self.columns, row)}))
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+        self.rows_written += 1
 
     def flush(self) -> None:
-        if not self._buf or self._closed:
-            return
-        import pyarrow as pa
-
-        arrays = []
-        for name, typ in self.columns:
-            vals = [r.get(name) for r in self._buf]
-            if typ == "float64":
-                vals = [float("nan") if v is None else float(v) for v in vals]
-            arrays.append(pa.array(vals, type=getattr(pa, typ)()))
-        self._writer.write_table(pa.Table.from_arrays(arrays, schema=self._schema))
-        self.rows_written += len(self._buf)
-        self._buf = []
+        """Nothing to do: every row is durable when :meth:`append` returns (kept for the writers' API)."""
 
     def update_metadata(self, extra: dict[str, Any]) -> None:
-        """Key-value metadata known only at the end, written into the footer at :meth:`close`."""
-        enc = {str(k): (v if isinstance(v, str) else json.dumps(v)) for k, v in extra.items()}
-        self._meta.update(enc)
-        self._writer.add_key_value_metadata(enc)
+        """Key-value metadata known only at the end, written into the Parquet file at :meth:`close`."""
+        self._meta.update(_encode(extra))
+
+    def finish_table(self, table: Any) -> Any:
+        """The table as the Parquet file holds it (a subclass sorts it); the journal's order by default."""
+        return table
 
     def close(self) -> None:
+        """Turn the journal into the Parquet file at ``path`` (atomically) and delete the journal.  Safe to
+        call twice."""
         if self._closed:
             return
-        try:
-            self.flush()
-        finally:
-            self._closed = True
-            self._writer.close()
+        self._closed = True
+        self._fh.close()
+        journal = read_records_journal(self.journal)
+        if journal.rows != self.rows_written:  # pragma: no cover - the journal is ours and fsynced
+            raise DataFileError(self.journal, f"holds {journal.rows} rows, {self.rows_written} were written "
+                                              f"({journal.dropped}); the journal is kept, see msk recover")
+        table = self.finish_table(records_table(self.columns, journal.row_list, self._meta))
+        write_parquet_atomic(self.path, table, self._meta, self.rows_per_group)
+        self.journal.unlink()
+
+    def abort(self) -> None:
+        """Stop without writing the Parquet file: leave the journal (for ``msk recover`` or ``--resume``), or
+        delete it if it holds no rows.  Safe to call twice and after :meth:`close`."""
+        if self._closed:
+            return
+        self._closed = True
+        self._fh.close()
+        if self.rows_written == 0:
+            self.journal.unlink(missing_ok=True)
 
     def __enter__(self) -> ParquetRecords:
         return self

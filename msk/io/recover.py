@@ -1,10 +1,13 @@
 """``msk recover FILE``: the journal a crashed recording left next to FILE (``FILE.partial``, see
-:mod:`msk.io.parquet`) turned into a valid session/run file at FILE, marked as interrupted.
+:mod:`msk.io.parquet`) turned into a valid session/run file at FILE, marked as interrupted; or the records
+journal a killed ``msk sweep`` left turned into its sweep/1 file, marked incomplete.
 
 The recovered file holds every complete batch of the journal (a torn or garbled last batch is dropped), with
 the metadata the recording was started with plus ``msk.exit_reason = "interrupted"`` (as after Ctrl-C),
 ``msk.rows`` and ``msk.recovered`` (JSON: the journal, the batches kept, what was dropped).  A run log also
-gets ``msk.fault = null``; the figures known only at a clean end (``msk.timing``) are absent.
+gets ``msk.fault = null``; the figures known only at a clean end (``msk.timing``) are absent.  A sweep file
+gets, instead of ``msk.exit_reason``, ``msk.complete = false`` (as after Ctrl-C), its rows sorted by (draw,
+controller, gain point); ``msk.engine``, ``msk.workers`` and ``msk.wall_time`` are absent.
 """
 
 from __future__ import annotations
@@ -16,10 +19,18 @@ from pathlib import Path
 import numpy as np
 
 from msk.core.errors import DataFileError
-from msk.io.parquet import JOURNAL_SUFFIX, journal_path, read_journal, read_metadata, write_parquet_atomic
+from msk.io.parquet import (
+    JOURNAL_SUFFIX,
+    is_records_journal,
+    journal_path,
+    read_journal,
+    read_metadata,
+    read_records_journal,
+    write_parquet_atomic,
+)
 
 #: Parquet row-group size of a recovered file, by schema family (as the writers use).
-_ROWS_PER_GROUP = {"session": 500, "run": 1000}
+_ROWS_PER_GROUP = {"session": 500, "run": 1000, "sweep": 1000}
 
 
 @dataclass
@@ -63,8 +74,9 @@ def recover(path: str | Path, overwrite: bool = False) -> Recovered:
             raise DataFileError(p, f"nothing to recover: there is no journal {j.name} next to it (the file was "
                                    "finalised, or was not written by msk)")
         raise DataFileError(p, f"nothing to recover: neither the file nor its journal {j.name} exists")
+    records = is_records_journal(j)
     try:
-        jr = read_journal(j)
+        jr = read_records_journal(j) if records else read_journal(j)
     except DataFileError as e:
         raise DataFileError(p, f"nothing to recover: {j} {e.problem}") from e
     if jr.rows == 0:
@@ -86,16 +98,23 @@ def recover(path: str | Path, overwrite: bool = False) -> Recovered:
                                f"recovered from {j.name}, or move it away first")
     schema = jr.metadata.get("msk.schema", "")
     meta = dict(jr.metadata)
-    meta["msk.exit_reason"] = "interrupted"
     meta["msk.rows"] = str(jr.rows)
     meta["msk.recovered"] = json.dumps({"journal": j.name, "batches": jr.batches, "dropped": jr.dropped})
+    if schema.startswith("sweep/"):  # a killed msk sweep: its rows sorted as a finished sweep's, incomplete
+        from msk.io.sweep import sorted_table
+
+        meta["msk.complete"] = "false"
+        table = sorted_table(jr.table(), list(json.loads(meta.get("msk.controllers", "[]"))))
+    else:
+        meta["msk.exit_reason"] = "interrupted"
+        table = jr.table
     if schema.startswith("run/"):
         meta.setdefault("msk.fault", "null")
     rpg = _ROWS_PER_GROUP.get(schema.split("/")[0], 1000)
-    write_parquet_atomic(p, jr.table, meta, rpg)
+    write_parquet_atomic(p, table, meta, rpg)
     j.unlink()
     t_first = t_last = float("nan")
-    if "t" in jr.table.column_names:
-        t = jr.table.column("t").to_numpy(zero_copy_only=False)
+    if "t" in table.column_names:
+        t = table.column("t").to_numpy(zero_copy_only=False)
         t_first, t_last = float(np.min(t)), float(np.max(t))
     return Recovered(p, j, schema, jr.rows, t_first, t_last, jr.batches, jr.dropped)

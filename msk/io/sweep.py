@@ -1,6 +1,6 @@
 """The ``sweep/1`` table of ``msk sweep`` (docs/contracts.md, "Sweep file"): one row per run of a robustness
-sweep, written row by row as the runs finish (:class:`SweepWriter`, interrupt-safe like the run and session
-writers) and sorted by (draw, controller, gain point) when the sweep ends.
+sweep, journalled row by row as the runs finish (:class:`SweepWriter`: crash-safe like the run and session
+writers, ``OUTPUT.partial``) and written, sorted by (draw, controller, gain point), when the sweep ends.
 
 Columns, in order:
 
@@ -39,6 +39,8 @@ OUTCOME_COLUMNS = [("exit_reason", "string"), ("fault_kind", "string"), ("messag
                    ("warnings", "int64"), ("duration", "float64"), ("wall_time", "float64"), ("reps", "int64")]
 #: Columns that depend on the machine, not on the sweep (dropped when two sweeps are compared).
 TIMING_COLUMNS = ("wall_time",)
+#: Rows per Parquet row group of a sweep file.
+ROWS_PER_GROUP = 1000
 
 
 def sweep_columns(set_columns: list[tuple[str, str]], plant_columns: list[str], repetitions: int
@@ -51,10 +53,28 @@ def sweep_columns(set_columns: list[tuple[str, str]], plant_columns: list[str], 
 
 
 class SweepWriter(ParquetRecords):
-    """Writes a sweep/1 file, one row group per row (a sweep's rows are few and each costs seconds)."""
+    """Writes a sweep/1 file through a records journal (``OUTPUT.partial``, one fsynced JSON line per row:
+    a sweep's rows are few and each costs seconds); at :meth:`close` the file appears whole, sorted by
+    (draw, controller in the sweep's order, gain point).  ``rows``/``replace_journal``: see
+    :class:`msk.io.parquet.ParquetRecords` (``msk sweep --resume``)."""
 
-    def __init__(self, path: str | Path, columns: list[tuple[str, str]], metadata: dict[str, Any]) -> None:
-        super().__init__(path, columns, {"msk.schema": SCHEMA, **metadata}, rows_per_group=1)
+    def __init__(self, path: str | Path, columns: list[tuple[str, str]], metadata: dict[str, Any],
+                 rows: list[dict[str, Any]] | tuple = (), replace_journal: bool = False) -> None:
+        super().__init__(path, columns, {"msk.schema": SCHEMA, **metadata}, rows_per_group=ROWS_PER_GROUP,
+                         rows=rows, replace_journal=replace_journal)
+        self._controllers = list(metadata.get("msk.controllers") or [])
+
+    def finish_table(self, table: Any) -> Any:
+        return sorted_table(table, self._controllers)
+
+
+def sorted_table(table: Any, controllers: list[str]) -> Any:
+    """A sweep table (pyarrow) sorted as :func:`sort_rows` sorts, its schema and metadata kept."""
+    import pandas as pd
+
+    keys = pd.DataFrame({c: table.column(c).to_pandas() for c in ("draw", "controller", "gain")})
+    order = sort_rows(keys.assign(_row=range(len(keys))), controllers)["_row"].to_numpy()
+    return table.take(order)
 
 
 @dataclass
@@ -125,4 +145,4 @@ def read_sweep(path: str | Path) -> SweepTable:
 
 
 __all__ = ["SCHEMA", "FIGURES", "TIMING_COLUMNS", "SweepTable", "SweepWriter", "is_sweep_file", "read_sweep",
-           "sort_rows", "sweep_columns"]
+           "sort_rows", "sorted_table", "sweep_columns"]

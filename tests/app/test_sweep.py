@@ -193,8 +193,10 @@ def test_ctrl_c_keeps_the_finished_rows_and_resume_completes(tmp_path: Path) -> 
             "--draws", "8", "--workers", "1", "--jacobian", "geometric", "--trajectory", TINY, "-o", str(out)]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 300
+    from msk.io.parquet import journal_path, journal_rows
+
     while time.monotonic() < deadline and proc.poll() is None:
-        if out.is_file() and out.stat().st_size > 4:  # the first row group is on disk ("PAR1" alone: none)
+        if journal_rows(journal_path(out)) >= 1:  # the first row is in the journal
             break
         time.sleep(0.1)
     assert proc.poll() is None, proc.communicate()
@@ -243,3 +245,52 @@ def test_plant_draws_per_draw_shared_by_the_controllers(tmp_path: Path) -> None:
     expect = flatten_drawn(drawn)
     assert {k: d1[k].iloc[0] for k in p} == pytest.approx(expect)
     assert (d0["dq_mean"].iloc[0] != d1["dq_mean"].iloc[0])  # another plant, another error
+
+
+@pytest.mark.slow
+def test_a_16_run_sweep_gives_the_same_table_on_1_and_2_workers_and_keeps_its_faults(tmp_path: Path) -> None:
+    """8 random plants (tests/data/sphere5_plants.toml) x DSC and CFC = 16 runs; --max-error 5 mrad faults
+    CFC's runs.  The tables of 1 and 2 workers are equal (wall_time aside), the faulted runs are rows with
+    their fault kind and are counted as failed."""
+    plants = str(Path(TINY).with_name("sphere5_plants.toml"))
+    tables, results = [], []
+    for w in (1, 2):
+        out = tmp_path / f"w{w}.parquet"
+        results.append(run_sweep(dataclasses.replace(_cfg(out, w, draws=8), plant=plants)))
+        tables.append(_table(out))
+    pd.testing.assert_frame_equal(tables[0], tables[1])
+    f = tables[0]
+    assert len(f) == 16 and list(f["draw"]) == [d for d in range(8) for _ in range(2)]
+    faults = f[f["exit_reason"] == "fault"]
+    assert len(faults) >= 1 and set(faults["fault_kind"]) == {"bound-exceeded"}
+    assert (f.loc[f["exit_reason"] == "completed", "reps"] == 2).all()
+    assert f[[c for c in f.columns if c.startswith("p.")]].drop_duplicates().shape[0] == 8  # 8 plants
+    for r in results:
+        assert r.rows == 16 and r.failed == len(faults)
+        by = {e["controller"]: e for e in r.summary}
+        assert by["dsc"]["failed"] + by["cfc"]["failed"] == len(faults)
+        assert by["cfc"]["failed"] == int((faults["controller"] == "cfc").sum())
+    assert results[1].workers == 2
+
+
+def test_resume_keeps_the_rows_of_a_killed_sweeps_journal(one_worker, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """A sweep killed after 2 rows left only its journal (no file): --resume keeps them, runs the other 2,
+    and the table is the uninterrupted one."""
+    from msk.io.parquet import journal_path
+
+    full = read_sweep(one_worker[0])
+    out = tmp_path / "sweep.parquet"
+    cfg = _cfg(out, 1)
+    plan = plan_sweep(cfg)
+    w = SweepWriter(out, plan.columns, plan.metadata)
+    for r in full.frame.iloc[[1, 2]].to_dict("records"):
+        w.append(r)
+    w._fh.close()  # SIGKILL: the journal stays, no file
+    assert not out.exists()
+    with pytest.raises(InputError, match="--resume"):  # without --resume the journal is not replaced
+        plan_sweep(dataclasses.replace(cfg, overwrite=True))
+    rows: list[dict] = []
+    result = run_sweep(dataclasses.replace(cfg, resume=True), on_row=lambda r, d, t: rows.append(r))
+    assert sorted((r["draw"], r["controller"]) for r in rows) == [(0, "dsc"), (1, "cfc")]
+    assert result.skipped == 2 and result.rows == 4 and not journal_path(out).exists()
+    pd.testing.assert_frame_equal(_table(out), _table(one_worker[0]))

@@ -145,3 +145,89 @@ def test_read_metadata_points_at_msk_recover(tmp_path):
 def test_a_missing_directory_is_refused(tmp_path):
     with pytest.raises(DataFileError, match="does not exist"):
         ParquetLog(tmp_path / "nodir" / "a.parquet", COLS, {})
+
+
+# ------------------------------------------------------------------ ParquetRecords: the records journal
+
+REC_COLS = [("k", "int64"), ("name", "string"), ("x", "float64")]
+
+
+def _rec(k: int) -> dict:
+    return {"k": k, "name": f"row {k}\nwith a newline", "x": k / 3.0}
+
+
+def test_records_are_journalled_durably_and_the_file_appears_whole_at_close(tmp_path):
+    from msk.io.parquet import ParquetRecords, is_records_journal, read_records_journal
+
+    out = tmp_path / "t.parquet"
+    out.write_bytes(b"the previous file")
+    w = ParquetRecords(out, REC_COLS, {"msk.schema": "sweep/1", "msk.list": [1, 2]})
+    for k in range(3):
+        w.append(_rec(k))
+    w.append({"k": np.int64(3), "name": None, "x": float("nan")})  # numpy scalars, a null, a NaN
+    assert out.read_bytes() == b"the previous file"  # untouched until close
+    assert is_records_journal(w.journal) and not is_records_journal(out)
+    j = read_records_journal(w.journal)  # every appended row is on disk already
+    assert j.rows == 4 and j.dropped is None and j.columns == REC_COLS
+    assert j.metadata["msk.list"] == "[1, 2]" and j.row_list[1] == _rec(1)
+    w.update_metadata({"msk.complete": True})
+    w.close()
+    assert not w.journal.exists()
+    t = pq.read_table(out)
+    assert t.column("k").to_pylist() == [0, 1, 2, 3] and t.column("name").to_pylist()[3] is None
+    assert t.column("x").to_pylist()[:3] == [0.0, 1 / 3.0, 2 / 3.0]  # exactly, through JSON
+    assert np.isnan(t.column("x").to_pylist()[3])
+    md = read_metadata(out)
+    assert md["msk.complete"] == "true" and md["msk.schema"] == "sweep/1"
+    w.close()  # twice is fine
+
+
+@pytest.mark.parametrize("damage", ["torn", "garbled"])
+def test_a_torn_or_garbled_record_line_is_dropped_with_all_after_it(tmp_path, damage):
+    from msk.io.parquet import ParquetRecords, read_records_journal
+
+    w = ParquetRecords(tmp_path / "t.parquet", REC_COLS, {})
+    for k in range(4):
+        w.append(_rec(k))
+    w._fh.close()  # killed: no close
+    data = w.journal.read_bytes()
+    lines = data.split(b"\n")
+    if damage == "torn":
+        data = data[: len(data) - len(lines[-2]) // 2 - 1]  # half of the last line, no newline
+        kept = 3
+    else:
+        lines[2] = lines[2].replace(b"row 1", b"row 7")  # the second row, its CRC now wrong
+        data = b"\n".join(lines)
+        kept = 1
+    w.journal.write_bytes(data)
+    j = read_records_journal(w.journal)
+    assert j.rows == kept and j.row_list == [_rec(k) for k in range(kept)] and j.dropped
+
+
+def test_a_records_journal_with_rows_blocks_a_new_writer_unless_replaced(tmp_path):
+    from msk.io.parquet import ParquetRecords, check_no_journal, read_records_journal
+
+    out = tmp_path / "t.parquet"
+    w = ParquetRecords(out, REC_COLS, {})
+    w.append(_rec(0))
+    w._fh.close()  # killed
+    with pytest.raises(DataFileError, match="msk recover"):
+        check_no_journal(out)
+    with pytest.raises(DataFileError, match="1 rows"):
+        ParquetRecords(out, REC_COLS, {})
+    # a resumed writer starts from the rows it read; the old journal is replaced whole
+    w2 = ParquetRecords(out, REC_COLS, {}, rows=read_records_journal(w.journal).row_list, replace_journal=True)
+    assert read_records_journal(w2.journal).row_list == [_rec(0)]
+    w2.append(_rec(1))
+    w2.abort()  # leaves the journal
+    assert read_records_journal(w2.journal).rows == 2 and not out.exists()
+
+
+def test_an_unknown_record_column_is_an_error(tmp_path):
+    from msk.io.parquet import ParquetRecords
+
+    w = ParquetRecords(tmp_path / "t.parquet", REC_COLS, {})
+    with pytest.raises(ValueError, match="unknown columns"):
+        w.append({"k": 1, "typo": 2})
+    w.abort()
+    assert not w.journal.exists()  # no row: nothing left

@@ -116,3 +116,28 @@ def test_killed_between_finalise_and_journal_delete(tmp_path):
     with pytest.raises(DataFileError, match="recording was finalised"):
         recover(out)
     assert out.read_bytes() == before
+
+
+def test_a_killed_sweep_journal_becomes_an_incomplete_sorted_sweep_file(tmp_path):
+    from msk.io.sweep import SweepWriter, read_sweep, sweep_columns
+
+    out = tmp_path / "sweep.parquet"
+    cols = sweep_columns([], [], 1)
+    w = SweepWriter(out, cols, {"msk.controllers": ["dsc", "cfc"], "msk.robot": "sphere5"})
+    rows = [{"draw": 1, "controller": "dsc", "gain": 0, "exit_reason": "completed", "dq_mean": 0.1},
+            {"draw": 0, "controller": "cfc", "gain": 0, "exit_reason": "fault", "fault_kind": "bound-exceeded"},
+            {"draw": 0, "controller": "dsc", "gain": 0, "exit_reason": "completed", "dq_mean": 0.2}]
+    for r in rows:
+        w.append(r)
+    w._fh.close()  # SIGKILL: the journal stays, no file
+    assert not out.exists()
+    res = recover(out)
+    assert res.rows == 3 and res.schema == "sweep/1" and res.dropped is None
+    t = read_sweep(out)
+    assert t.metadata["msk.complete"] is False and "msk.exit_reason" not in t.metadata
+    assert json.loads(read_metadata(out)["msk.recovered"])["journal"] == "sweep.parquet.partial"
+    raw = pq.read_table(out)  # sorted on disk too: draw, controller in the sweep's order
+    assert list(zip(raw.column("draw").to_pylist(), raw.column("controller").to_pylist(), strict=True)) == \
+        [(0, "dsc"), (0, "cfc"), (1, "dsc")]
+    assert raw.column("fault_kind").to_pylist()[1] == "bound-exceeded"
+    assert not journal_path(out).exists()
