@@ -501,7 +501,7 @@ def _read_done(path: Path, meta: dict[str, Any]) -> list[dict[str, Any]]:
     journal ``path.partial`` (left by a killed sweep), each checked to be the same sweep.  A row of the
     journal whose run is in the file already is the same run (tasks are seeded), kept once.  Neither file
     is changed."""
-    from msk.io.parquet import journal_path, read_records_journal
+    from msk.io.parquet import is_records_journal, journal_path, journal_rows, read_records_journal
     from msk.io.sweep import SCHEMA, read_sweep
 
     sources: list[tuple[Path, dict[str, Any], list[dict[str, Any]]]] = []
@@ -509,6 +509,9 @@ def _read_done(path: Path, meta: dict[str, Any]) -> list[dict[str, Any]]:
         old = read_sweep(path)
         sources.append((path, old.metadata, old.frame.to_dict("records")))
     j = journal_path(path)
+    if j.is_file() and not is_records_journal(j) and journal_rows(j):
+        raise DataFileError(j, "holds an interrupted recording that is not a sweep's (a run or session journal): "
+                               f"`msk recover {path}` it, or give another -o")
     if j.is_file():
         try:
             jr = read_records_journal(j)

@@ -294,3 +294,18 @@ def test_resume_keeps_the_rows_of_a_killed_sweeps_journal(one_worker, tmp_path: 
     assert sorted((r["draw"], r["controller"]) for r in rows) == [(0, "dsc"), (1, "cfc")]
     assert result.skipped == 2 and result.rows == 4 and not journal_path(out).exists()
     pd.testing.assert_frame_equal(_table(out), _table(one_worker[0]))
+
+
+def test_resume_does_not_replace_the_journal_of_another_recording(tmp_path: Path) -> None:
+    """A run log's journal (Arrow IPC) with rows where the sweep's would be: --resume refuses, keeps it."""
+    from msk.core.errors import DataFileError
+    from msk.io.parquet import ParquetLog, journal_path, read_journal
+
+    out = tmp_path / "sweep.parquet"
+    log = ParquetLog(out, ["t", "x"], {"msk.schema": "run/1"}, rows_per_group=1)
+    log.append([0.0, 1.0])
+    log._fh.close()  # killed
+    log._closed = True
+    with pytest.raises(DataFileError, match="not a sweep"):
+        run_sweep(_cfg(out, 1, resume=True))
+    assert read_journal(journal_path(out)).rows == 1
