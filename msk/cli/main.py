@@ -20,6 +20,7 @@ from msk.cli import robot as _robot
 from msk.cli import run as _run
 from msk.cli import sweep as _sweep
 from msk.cli import tune_force as _tune
+from msk.cli import view as _view
 
 _HELP = """msk: a toolchain for musculoskeletal robots, from identification to deployment.
 
@@ -40,6 +41,7 @@ The pipeline, in order (each output feeds the next):
 
   msk sweep           robustness sweep of controllers over random plants (Dask) -> sweep.parquet
   msk robot show|check ROBOT   print and validate a robot description (robot.toml)
+  msk view TARGET -o F.html    a robot, a session or a run in 3-D: one offline HTML page
   msk recover FILE             a session or run log after a crash (kill -9, power cut)
   msk deploy bus-load          CAN bus load of a controller's traffic (--target can runs on a CAN bus)
 
@@ -135,6 +137,7 @@ app.command("run")(_run.command)
 app.command("sweep")(_sweep.command)
 app.command("report")(_report.command)
 app.command("recover")(_recover.command)
+app.command("view")(_view.command)
 app.add_typer(_deploy.app, name="deploy")
 
 

@@ -151,6 +151,19 @@ class MusclePaths:
         local = path_polyline(path.kind, path.radius, rot.T @ (p - center), rot.T @ (q - center), n_arc)
         return local @ rot.T + center
 
+    def all_path_points(self, alpha: ArrayLike, n_arc: int = 24) -> list[Array]:
+        """:meth:`path_points` of every muscle from one kinematics pass, robot.toml order: per muscle the
+        polyline in world coordinates [m], (k, 3) (origin, the wrapped arc if wrapped, insertion)."""
+        self._kinematics(alpha, jacobian=False)
+        out = []
+        for path in self._paths:
+            rot, center = self._obstacle_pose(path)
+            p = self._world_point(path.origin_frame, path.origin_point)
+            q = self._world_point(path.insertion_frame, path.insertion_point)
+            local = path_polyline(path.kind, path.radius, rot.T @ (p - center), rot.T @ (q - center), n_arc)
+            out.append(local @ rot.T + center)
+        return out
+
     # ---- internals -----------------------------------------------------------------------------------
     def _config(self, alpha: ArrayLike) -> Array:
         a = np.array(alpha, dtype=float).reshape(-1)
