@@ -94,3 +94,26 @@ def build_view(vt: ViewTarget, fps: float | None = None, decimate: int | None = 
     if log.robot and log.robot != vt.robot.name:
         raise DataFileError(vt.path, f"a run of robot {log.robot!r}, not of {vt.robot.name!r} (--robot)")
     return run_page(log, vt.robot, fps, decimate)
+
+
+def write_run_views(runs: list[object], out_dir: Path) -> dict[str, str]:
+    """``msk report -o DIR``: the view of each run (a :class:`msk.report.artifacts.AnalysedRun`) written as
+    ``DIR/view-LABEL.html``.  Returns per run label the page's file name, or, where the run's robot is not
+    one msk can load by the name its log records, ``""`` (the report says there is no view)."""
+    import re
+
+    from msk.report.view import write_page
+
+    pages: dict[str, str] = {}
+    for run in runs:
+        log = run.log  # type: ignore[attr-defined]
+        label = run.label  # type: ignore[attr-defined]
+        try:
+            robot = load_robot(log.robot)
+        except MskError:
+            pages[label] = ""
+            continue
+        name = "view-" + (re.sub(r"[^A-Za-z0-9_-]+", "-", label).strip("-").lower() or "run") + ".html"
+        write_page(out_dir / name, run_page(log, robot))
+        pages[label] = name
+    return pages

@@ -18,12 +18,16 @@ _INPUTS = typer.Argument(
 _JSON = typer.Option(False, "--json", help="Print the figures as one JSON document on stdout (nothing else).")
 _OUT = typer.Option(None, "-o", "--output", metavar="DIR",
                     help="Write PNG plots, a self-contained report.html and report.json into DIR.")
+_VIEWS = typer.Option(True, "--views/--no-views",
+                      help="With -o: also write each run's 3-D page (msk view) into DIR, linked from "
+                           "report.html.")
 
 
 def command(
     inputs: list[Path] = _INPUTS,
     json_out: bool = _JSON,
     out_dir: Path | None = _OUT,
+    views: bool = _VIEWS,
 ) -> None:
     """Compare runs: tracking-error tables (Tables B.5-B.9), plots and an HTML page.
 
@@ -59,7 +63,7 @@ def command(
             console.print(to_rich(spec))
             console.print()
     if out_dir is not None:
-        _write_outputs(report, out_dir, json_out)
+        _write_outputs(report, out_dir, json_out, views)
 
 
 def _wide_console():  # type: ignore[no-untyped-def]
@@ -69,7 +73,7 @@ def _wide_console():  # type: ignore[no-untyped-def]
     return Console(highlight=False, width=max(out.width, 160))
 
 
-def _write_outputs(report, out_dir: Path, json_mode: bool) -> None:  # type: ignore[no-untyped-def]
+def _write_outputs(report, out_dir: Path, json_mode: bool, views: bool) -> None:  # type: ignore[no-untyped-def]
     from msk.core.errors import DataFileError
     from msk.core.jsonsafe import json_safe
     from msk.report.html import write_html
@@ -80,12 +84,20 @@ def _write_outputs(report, out_dir: Path, json_mode: bool) -> None:  # type: ign
             bar.update(completed=0.95 * done / max(n, 1), description=f"plotting {what}")
 
         plots = write_plots(report, out_dir, step)
+        pages: dict[str, str] = {}
+        if views and report.runs:
+            from msk.app.view import write_run_views
+
+            bar.update(completed=0.9, description="writing the 3-D views")
+            pages = write_run_views(report.ranked_runs(), out_dir)
         bar.update(completed=0.95, description="writing report.html")
-        page = write_html(out_dir / "report.html", report, plots)
+        page = write_html(out_dir / "report.html", report, plots, pages)
         try:
             (out_dir / "report.json").write_text(json.dumps(json_safe(report.to_json()), indent=2) + "\n")
         except OSError as e:
             raise DataFileError(out_dir / "report.json", f"cannot write: {e.strerror or e}") from e
         bar.update(completed=1.0, description="report written")
     if not json_mode:
-        out.print(f"wrote {len(plots)} plots, {page} and {out_dir / 'report.json'}")
+        n_views = sum(1 for v in pages.values() if v)
+        also = f", {n_views} 3-D view(s)" if n_views else ""
+        out.print(f"wrote {len(plots)} plots{also}, {page} and {out_dir / 'report.json'}")

@@ -14,18 +14,43 @@ ROBOT_ARG = typer.Argument(..., help="A shipped robot (anthrob, sphere5) or a pa
 
 
 @app.command("show")
-def show(robot: str = ROBOT_ARG, json_out: bool = typer.Option(False, "--json", help="Print JSON.")) -> None:
-    """Print a robot's joints, muscles and bodies as tables.
+def show(
+    robot: str = ROBOT_ARG,
+    json_out: bool = typer.Option(False, "--json", help="Print JSON."),
+    view: bool = typer.Option(False, "--view", help="Also write the robot's 3-D page (as msk view ROBOT)."),
+    output: Path | None = typer.Option(None, "-o", "--output",
+                                       help="The page --view writes (default: msk-view-NAME.html, never "
+                                            "replacing a file)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing -o file."),
+) -> None:
+    """Print a robot's joints, muscles and bodies as tables; with --view also write its 3-D page.
 
     \b
     Example: msk robot show anthrob
+    Example: msk robot show path/to/robot.toml --view -o robot.html
     """
     from msk.model.describe import describe_robot, rest_dynamics_lines, robot_tables
     from msk.model.robot import load_robot
 
     r = load_robot(robot)
+    if output is not None and not view:
+        from msk.core.errors import InputError
+
+        raise InputError("-o names the page of --view; give --view too")
+    if view:
+        from msk.app.view import ROBOT, ViewTarget, build_view
+        from msk.io.outputs import check_outputs, fresh_name
+        from msk.report.view import write_page
+
+        vt = ViewTarget(ROBOT, None, r)
+        target = output if output is not None else fresh_name(Path(f"msk-view-{r.name}.html"))
+        check_outputs([("-o", target)], vt.inputs(), overwrite, recordings=["-o"])
+        written = write_page(target, build_view(vt))
     if json_out:
-        print_json(describe_robot(r))
+        doc = describe_robot(r)
+        if view:
+            doc = dict(doc, view=str(written))
+        print_json(doc)
         return
     # In a pipe or a file there is no terminal width to respect: print the tables at their natural width
     # instead of rich's 80-column default, which cuts muscle, joint and actuator names short.
@@ -40,6 +65,8 @@ def show(robot: str = ROBOT_ARG, json_out: bool = typer.Option(False, "--json", 
         console.print(escape(line))
     for note in r.notes:
         out.print(f"[yellow]note:[/yellow] {escape(note)}")
+    if view:
+        out.print(f"wrote {escape(str(written))} (the 3-D view of {escape(r.name)})")
 
 
 @app.command("check")

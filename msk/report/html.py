@@ -177,10 +177,11 @@ def _anchor(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_-]+", "-", text).strip("-").lower() or "x"
 
 
-def render_html(report: Report, plots: list[Plot]) -> str:
+def render_html(report: Report, plots: list[Plot], views: dict[str, str] | None = None) -> str:
     """The whole page as a string: a one-line verdict, a table of contents, the inputs, run tables, plots
     (all runs on the same axes first), fitted models (their summaries and plots), force-controller designs
-    (tables and simulated steps)."""
+    (tables and simulated steps).  ``views``: per run label the file name of its 3-D page (msk view), next to
+    report.html, or "" where there is none."""
     from msk import __version__
     from msk.report.tables import run_tables, tuning_table
 
@@ -198,7 +199,8 @@ def render_html(report: Report, plots: list[Plot]) -> str:
         body.append(f"<li>run {r.rank}: <strong>{_e(r.label)}</strong> — {_e(s['log'])} "
                     f"(controller {_e(s['controller'] or '?')}, robot {_e(s['robot'] or '?')}, "
                     f"target {_e(s['target'] or '?')}, {s['duration']:.2f} s, {s['rows']} periods, "
-                    f"exit {_e(s.get('exit_reason') or 'not recorded')})</li>")
+                    f"exit {_e(s.get('exit_reason') or 'not recorded')})"
+                    + _view_link(views, r.label) + "</li>")
     for m in report.models:
         body.append(f"<li>fitted model: {_e(m.path)} (robot {_e(m.robot or '?')}, "
                     f"{len(m.metrics)} muscles)</li>")
@@ -257,6 +259,14 @@ def render_html(report: Report, plots: list[Plot]) -> str:
             + "\n".join(head + body) + "\n</body></html>\n")
 
 
+def _view_link(views: dict[str, str] | None, label: str) -> str:
+    if views is None or label not in views:
+        return ""
+    if not views[label]:
+        return " — no 3-D view (msk does not ship this run's robot: msk view RUN --robot ROBOT.toml)"
+    return f' — <a href="{_e(views[label])}">3-D view</a>'
+
+
 def _toc_html(toc: list[tuple[int, str, str]]) -> str:
     parts: list[str] = []
     open_sub = False
@@ -280,9 +290,9 @@ def _toc_html(toc: list[tuple[int, str, str]]) -> str:
     return "".join(parts)
 
 
-def write_html(path: Path, report: Report, plots: list[Plot]) -> Path:
+def write_html(path: Path, report: Report, plots: list[Plot], views: dict[str, str] | None = None) -> Path:
     """Write the page to ``path``; returns it."""
-    text = render_html(report, plots)
+    text = render_html(report, plots, views)
     try:
         Path(path).write_text(text, encoding="utf-8")
     except OSError as e:

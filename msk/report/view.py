@@ -401,7 +401,9 @@ def _viridis(n: int = 32) -> list[str]:
     from matplotlib import colormaps
 
     cmap = colormaps["viridis"]
-    return ["#%02x%02x%02x" % tuple(int(round(255 * c)) for c in cmap(i / (n - 1))[:3]) for i in range(n)]
+    from matplotlib.colors import to_hex
+
+    return [to_hex(cmap(i / (n - 1))) for i in range(n)]
 
 
 def _json_script(data: dict[str, Any]) -> str:
