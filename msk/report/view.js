@@ -128,8 +128,10 @@
   const cam = viewer.camera;
   viewer.scene.updateMatrixWorld(true);
   const holder = cam.parent;
-  cam.position.copy(holder.worldToLocal(new THREE.Vector3().fromArray(D.camera.eye)));
-  viewer.controls.target.copy(holder.worldToLocal(new THREE.Vector3().fromArray(D.camera.target)));
+  // msk's points are in the scene's frame (z up), which meshcat turns to three.js' y-up world
+  const world = (p) => viewer.scene.localToWorld(new THREE.Vector3().fromArray(p));
+  cam.position.copy(holder.worldToLocal(world(D.camera.eye)));
+  viewer.controls.target.copy(holder.worldToLocal(world(D.camera.target)));
   viewer.controls.update();
 
   // ---- the panels ---------------------------------------------------------------------------------------
@@ -308,6 +310,7 @@
     viewer: viewer,
     get frame() { return frame; },
     get time() { return state.time; },
+    get frameTime() { return times ? times[frame] : null; },
     get playing() { return state.playing; },
     get firstFrameMs() { return firstFrame; },
     setFrame: setFrame,
@@ -320,8 +323,11 @@
     camera: () => {
       cam.updateMatrixWorld(true);
       const r = viewer.renderer.domElement.getBoundingClientRect();
+      const root = viewer.scene_tree.find(["msk"]).object;
+      root.updateMatrixWorld(true);
+      // model: msk's root frame (z up) -> three.js world (meshcat turns its scene to three.js' y up)
       return { projection: cam.projectionMatrix.toArray(), view: cam.matrixWorldInverse.toArray(),
-               left: r.left, top: r.top, width: r.width, height: r.height };
+               model: root.matrixWorld.toArray(), left: r.left, top: r.top, width: r.width, height: r.height };
     },
   };
 })();
