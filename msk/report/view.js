@@ -28,9 +28,11 @@
   }
 
   const viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+  viewer.renderer.shadowMap.enabled = false;  // nothing casts a shadow; skips the shadow passes
   for (const c of D.commands) viewer.handle_command_bytearray(bytes(c));
-  // the floor grid under the robot
+  // meshcat's 20 m floor grid, under the robot and hidden (the Controls panel shows it again)
   viewer.scene_tree.find(["Grid"]).object.position.set(0, 0, D.camera.floor);
+  viewer.set_property(["Grid"], "visible", false);
   // a light background, so that every colour of the force map stands out
   viewer.set_property(["Background"], "top_color", [0.98, 0.98, 0.99]);
   viewer.set_property(["Background"], "bottom_color", [0.78, 0.8, 0.83]);

@@ -242,10 +242,10 @@ def _camera(scene: Scene, poses: Poses) -> dict[str, list[float]]:
     lo, hi = np.percentile(pts, 1, axis=0), np.percentile(pts, 99, axis=0)
     target = 0.5 * (lo + hi)
     size = max(float(np.max(hi - lo)), scene.scale, 0.05)
-    direction = np.array([1.0, -1.3, 0.55])
+    direction = np.array([1.0, -1.4, 0.8])
     direction /= np.linalg.norm(direction)
-    return {"target": target.tolist(), "eye": (target + 0.85 * size * direction).tolist(),
-            "floor": float(lo[2] - 0.05 * size), "axes": 0.2 * scene.scale}
+    return {"target": target.tolist(), "eye": (target + 1.0 * size * direction).tolist(),
+            "floor": float(pts[:, 2].min() - 0.05 * size), "axes": 0.2 * scene.scale}
 
 
 def _muscles(scene: Scene, colour: bool) -> list[dict[str, Any]]:

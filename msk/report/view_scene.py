@@ -199,7 +199,8 @@ def build_scene(robot: Robot, n_arc: int = N_ARC) -> Scene:
         else:
             a = np.array(rng.axis, float) / np.linalg.norm(rng.axis)
             u, v = _perpendicular(a)
-            ring = np.array([_rodrigues(np.cos(p) * u + np.sin(p) * v, rng.cone) @ a * reach
+            # where the bone's tip goes when the child frame swings by the cone angle (any direction)
+            ring = np.array([_rodrigues(np.cos(p) * u + np.sin(p) * v, rng.cone) @ tip
                              for p in np.linspace(0.0, 2 * np.pi, 49)])
             segs += list(zip(ring[:-1], ring[1:], strict=True))
             segs += [(np.zeros(3), ring[k]) for k in range(0, 48, 12)]
