@@ -5,8 +5,10 @@
 Opens the page ``--repeat`` times in a fresh tab of one headless Chromium (the OS package, software WebGL)
 and prints the file size and, per opening, the time from navigation start until meshcat's first frame is
 drawn (``mskView.firstFrameMs``: ``performance.now()`` when the first ``render()`` with msk's scene
-returned), then the median.  With ``--screenshot`` it also writes a PNG of the page paused at ``--at``
-seconds (``VIEW.html#t=SECONDS``), as docs/img/anthrob-dsc-view.png was made.
+returned) and until the page's script had built the scene (the ``msk-ready`` performance mark; the rest
+is the browser's first frame: layout, and WebGL compiling the shaders), then the medians.  With
+``--screenshot`` it also writes a PNG of the page paused at ``--at`` seconds (``VIEW.html#t=SECONDS``),
+as docs/img/anthrob-dsc-view.png was made.
 """
 
 from __future__ import annotations
@@ -32,7 +34,8 @@ def main() -> int:
 
     url = a.page.resolve().as_uri()
     print(f"{a.page}: {a.page.stat().st_size / 1e6:.2f} MB")
-    times = []
+    times: list[float] = []
+    readies: list[float] = []
     with sync_playwright() as p:
         b = p.chromium.launch(executable_path=a.chromium, args=ARGS)
         for i in range(a.repeat):
@@ -43,9 +46,11 @@ def main() -> int:
             page.goto(url + f"#t={a.at}")
             page.wait_for_function("window.mskView && window.mskView.firstFrameMs !== null", timeout=120_000)
             ms = float(page.evaluate("mskView.firstFrameMs"))
+            ready = float(page.evaluate("performance.getEntriesByName('msk-ready')[0].startTime"))
             times.append(ms)
-            print(f"  opening {i + 1}: first frame after {ms:.0f} ms" + (f"; console errors {errors}" if errors
-                                                                           else ""))
+            readies.append(ready)
+            print(f"  opening {i + 1}: scene built after {ready:.0f} ms, first frame after {ms:.0f} ms"
+                  + (f"; console errors {errors}" if errors else ""))
             page.close()
         if a.screenshot is not None:
             w, h = (int(x) for x in a.size.split("x"))
@@ -57,7 +62,7 @@ def main() -> int:
             print(f"wrote {a.screenshot}")
         b.close()
     print(f"median first frame {statistics.median(times):.0f} ms over {len(times)} openings "
-          f"(min {min(times):.0f}, max {max(times):.0f})")
+          f"(min {min(times):.0f}, max {max(times):.0f}); median scene built {statistics.median(readies):.0f} ms")
     return 0
 
 
