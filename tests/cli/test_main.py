@@ -82,7 +82,8 @@ def test_unknown_command_is_a_usage_error():
 
 
 @pytest.mark.parametrize("args", [["tune-force"], ["collect"], ["fit-jacobian"], ["run"], ["report"],
-                                  ["robot", "show"], ["robot", "check"], ["deploy", "bus-load"], ["deploy", "dbc"]])
+                                  ["robot", "show"], ["robot", "check"], ["deploy", "bus-load"], ["deploy", "dbc"],
+                                  ["view"]])
 def test_help_shows_plain_metavars_not_raw_type_names(run_msk, args):
     code, out, _ = run_msk(*args, "--help", columns="120")
     assert code == 0
