@@ -99,7 +99,8 @@ def build_view(vt: ViewTarget, fps: float | None = None, decimate: int | None = 
 def write_run_views(runs: list[object], out_dir: Path) -> dict[str, str]:
     """``msk report -o DIR``: the view of each run (a :class:`msk.report.artifacts.AnalysedRun`) written as
     ``DIR/view-LABEL.html``.  Returns per run label the page's file name, or, where the run's robot is not
-    one msk can load by the name its log records, ``""`` (the report says there is no view)."""
+    one msk can load by the name its log records (or the log does not fit the robot of that name), ``""``
+    (the report says there is no view)."""
     import re
 
     from msk.report.view import write_page
@@ -109,11 +110,11 @@ def write_run_views(runs: list[object], out_dir: Path) -> dict[str, str]:
         log = run.log  # type: ignore[attr-defined]
         label = run.label  # type: ignore[attr-defined]
         try:
-            robot = load_robot(log.robot)
-        except MskError:
+            page = run_page(log, load_robot(log.robot))
+        except (MskError, OSError):  # not a robot msk ships, or a copy of one with other joints or muscles
             pages[label] = ""
             continue
         name = "view-" + (re.sub(r"[^A-Za-z0-9_-]+", "-", label).strip("-").lower() or "run") + ".html"
-        write_page(out_dir / name, run_page(log, robot))
+        write_page(out_dir / name, page)
         pages[label] = name
     return pages

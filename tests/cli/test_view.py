@@ -100,3 +100,12 @@ def test_report_links_each_runs_view(run_msk, tmp_path: Path):
     code, _, stderr = run_msk("report", str(a), "-o", str(out2), "--no-views")
     assert code == 0, stderr
     assert not list(out2.glob("view-*.html")) and "3-D view" not in (out2 / "report.html").read_text()
+
+
+def test_report_notes_a_run_without_a_view(run_msk, tmp_path: Path):
+    log = make_run_log(tmp_path / "h.parquet", robot=str(HOPPER2 / "robot.toml"), n=40)
+    out = tmp_path / "rep"
+    code, _, stderr = run_msk("report", str(log), "-o", str(out))
+    assert code == 0, stderr
+    assert not list(out.glob("view-*.html"))
+    assert "no 3-D view" in (out / "report.html").read_text(encoding="utf-8")
