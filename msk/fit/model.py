@@ -48,6 +48,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from msk.core.errors import InputError
+from msk.fit import compiled
 from msk.fit.basis import legendre_to_monomial, monomial_form
 from msk.fit.domain import DomainGrid
 from msk.fit.features import FeatureMap, JointLayout, levi_civita
@@ -414,6 +415,10 @@ class MuscleModel:
         sph = iter(s_sph_ref)
         joints = [(0, j.idx_q, tuple(next(sph).ravel().tolist())) if j.is_spherical
                   else (1 if j.kind == "revolute" else 2, j.idx_q, ()) for j in self.joints]
+        stacks = [(st.activation, net.W0, [(w, b.reshape(st._G, -1)) for w, b in st._hidden], st._Wout, st.rows)
+                  for st, net in zip(self.mlps, s_nets, strict=True)]
+        self._packed = compiled.pack(joints, s_Ptan, s_center, s_iscale, z_lo, z_hi, s_pidx, dmax,
+                                     Cst.reshape(nc + 1, m, nmono), stacks, n_in, nv)
         self._plan = _SinglePosePlan(
             joints=joints, center=s_center, iscale=s_iscale, z_lo=z_lo, z_hi=z_hi, Eaug=s_Eaug, n_in=n_in,
             Ptan=s_Ptan, Etan=s_Etan, powbuf=s_powbuf, pidx=s_pidx, nets=s_nets, Cm=s_Cm, P0=s_P0, Cst=s_Cst,
@@ -431,6 +436,20 @@ class MuscleModel:
         return Wblk
 
     def _single(self, alpha: ArrayLike, jacobian: bool, lengths: bool = True) -> tuple[Array, Array]:
+        """Lengths and Jacobian at one pose: one call of the compiled kernel :func:`msk.fit.compiled.evaluate`
+        (``lengths`` is ignored: both come from the one pass)."""
+        a = np.asarray(alpha, dtype=float)
+        if a.shape != (self.nq,):
+            raise InputError(f"configuration alpha must have nq = {self.nq} entries for {self.robot_name}, "
+                             f"got shape {a.shape}")
+        l, L, outside = compiled.evaluate(a, *self._packed, jacobian)
+        if outside and not self._warned and self.domains:
+            self._check_domain(self.chart(a), force=True)
+        return l, L
+
+    def _single_numpy(self, alpha: ArrayLike, jacobian: bool, lengths: bool = True) -> tuple[Array, Array]:
+        """The same as :meth:`_single` with numpy calls (forward mode over the velocity directions): the
+        reference the compiled kernel is tested and benchmarked against."""
         a = np.asarray(alpha, dtype=float)
         if a.shape != (self.nq,):
             raise InputError(f"configuration alpha must have nq = {self.nq} entries for {self.robot_name}, "
