@@ -90,7 +90,9 @@ class Controller(ABC):
         self.f_min = np.array([mu.force_min for mu in ctx.robot.muscles])
         self.f_max = np.array([mu.force_max for mu in ctx.robot.muscles])
         self.options = self.options_type().parse(ctx.options, self.name or type(self).__name__)
-        self.distributor = ForceDistributor(self.f_min, self.f_max, weights=self.options.weights)
+        fd = ctx.params.force_distribution
+        self.distributor = ForceDistributor(self.f_min, self.f_max, weights=self.options.weights,
+                                            solver=fd.solver, warm_start=fd.warm_start)
         self._k = 0
 
     @classmethod

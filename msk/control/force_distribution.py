@@ -15,7 +15,12 @@ Find the muscle forces f [N] (m,) that produce the joint torques tau [Nm] (nv,) 
     distributor = ForceDistributor.from_robot(robot)        # the 200 Hz form: prebuilt, counts fallbacks
     solution = distributor.solve(L, tau)
 
-Solved with quadprog (the Goldfarb-Idnani dual method the thesis uses) through qpsolvers.  When the pose
+Solvers (``solver``, control.toml ``[force_distribution] solver``): ``quadprog`` (the Goldfarb-Idnani dual
+method the thesis uses) and ``proxsuite`` (ProxQP) through qpsolvers, ``daqp`` (a dual active-set method
+that takes the bounds natively) called directly in the 200 Hz form :class:`ForceDistributor`, on buffers
+built once (qpsolvers' own daqp interface, which :func:`solve_force_distribution` uses, re-stacks the
+constraints every call: 16 us against 6.6 us on the Anthrob).  ``warm_start``: daqp starts from the
+previous solve's active set, proxsuite from its forces; quadprog has no warm start.  When the pose
 makes the program infeasible (the torque cannot be produced within the force bounds) or the solver fails,
 the result is the **fallback**: the bounded least-squares force closest to the requested torque,
 
@@ -34,6 +39,7 @@ import warnings
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import daqp
 import numpy as np
 import qpsolvers
 from numpy.typing import ArrayLike, NDArray
@@ -121,10 +127,17 @@ class ForceSolution:
         return tuple(int(i) for i in np.flatnonzero(self.active_lower | self.active_upper))
 
 
-def _check_solver(solver: str) -> None:
-    if solver not in qpsolvers.available_solvers:
+#: control.toml's solver names -> qpsolvers' (proxsuite's QP solver is ProxQP)
+_QPSOLVERS_NAME = {"proxsuite": "proxqp"}
+
+
+def _check_solver(solver: str) -> str:
+    """qpsolvers' name of ``solver`` (``proxsuite`` -> ``proxqp``); InputError if it is not installed."""
+    name = _QPSOLVERS_NAME.get(solver, solver)
+    if name not in qpsolvers.available_solvers:
         raise InputError(f"QP solver {solver!r} is not available; installed: "
-                         f"{', '.join(qpsolvers.available_solvers)} (pip install qpsolvers[{solver}])")
+                         f"{', '.join(qpsolvers.available_solvers)} (pip install qpsolvers[{name}])")
+    return name
 
 
 def _weights(weights: ArrayLike | None, m: int) -> Array:
@@ -207,13 +220,14 @@ def _finish(problem: ForceProblem, f: Array, feasible: bool, fallback: bool, sol
     )
 
 
-def _solve(problem: ForceProblem, qp: qpsolvers.Problem, solver: str, t0: float) -> ForceSolution:
+def _solve(problem: ForceProblem, qp: qpsolvers.Problem, solver: str, t0: float,
+           initvals: Array | None = None) -> ForceSolution:
     reason = ""
     try:
         # qpsolvers turns unusual solver errors into a warning and found=False: record it as the reason.
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            sol = qpsolvers.solve_problem(qp, solver=solver)
+            sol = qpsolvers.solve_problem(qp, solver=solver, initvals=initvals)
         if sol.found and sol.x is not None:
             f = np.clip(np.asarray(sol.x, dtype=float), problem.lb, problem.ub)
             res = _norm(problem.A @ f - problem.b)
@@ -231,12 +245,12 @@ def _solve(problem: ForceProblem, qp: qpsolvers.Problem, solver: str, t0: float)
 
 
 def solve_force_distribution(problem: ForceProblem, solver: str = "quadprog") -> ForceSolution:
-    """Solve the force distribution QP of Eq. 5.28 with ``solver`` (qpsolvers name; quadprog's
-    Goldfarb-Idnani method by default); on infeasibility or solver failure, the bounded least-squares
-    fallback (see the module docstring), flagged in the returned :class:`ForceSolution`."""
-    _check_solver(solver)
+    """Solve the force distribution QP of Eq. 5.28 with ``solver`` (qpsolvers name, or ``proxsuite``;
+    quadprog's Goldfarb-Idnani method by default); on infeasibility or solver failure, the bounded
+    least-squares fallback (see the module docstring), flagged in the returned :class:`ForceSolution`."""
+    name = _check_solver(solver)
     t0 = time.perf_counter()
-    return _solve(problem, problem.to_qpsolvers(), solver, t0)
+    return _solve(problem, problem.to_qpsolvers(), name, t0)
 
 
 @dataclass
@@ -267,9 +281,10 @@ class ForceDistributor:
     """
 
     def __init__(self, f_min: ArrayLike, f_max: ArrayLike, weights: ArrayLike | None = None,
-                 solver: str = "quadprog", m: int | None = None) -> None:
-        _check_solver(solver)
+                 solver: str = "quadprog", m: int | None = None, warm_start: bool = True) -> None:
+        self._qpsolver = _check_solver(solver)
         self.solver = solver
+        self.warm_start = bool(warm_start)
         sizes = [int(np.size(x)) for x in (f_min, f_max, weights) if x is not None and np.ndim(x) > 0]
         n = m if m is not None else max(sizes, default=0)
         if n < 1:
@@ -288,13 +303,27 @@ class ForceDistributor:
         self._w = _ro(w)
         self.stats = DistributorStats()
         self._streak = 0
+        self._x0: Array | None = None          # the previous solve's forces (proxsuite's warm start)
+        self._nv = -1                          # daqp's buffers are built for this many torque rows
+
+    def _daqp_shape(self, nv: int) -> None:
+        """daqp's problem, built once per torque size: the bounds first (daqp's simple bounds), then the nv
+        equality rows of ``-L^T`` (filled in per solve), and the constraint senses (5: equality; 1 / 3: a
+        bound active at its upper / lower end, daqp's warm start)."""
+        m = self.m
+        self._nv = nv
+        self._daqp_A = np.zeros((nv, m))
+        self._daqp_bu = np.concatenate([self._ub, np.zeros(nv)])
+        self._daqp_bl = np.concatenate([self._lb, np.zeros(nv)])
+        self._daqp_sense = np.zeros(m + nv, dtype=np.intc)
+        self._daqp_sense[m:] = 5
 
     @classmethod
     def from_robot(cls, robot: Robot, weights: ArrayLike | None = None,
-                   solver: str = "quadprog") -> ForceDistributor:
+                   solver: str = "quadprog", warm_start: bool = True) -> ForceDistributor:
         """Bounds from each muscle's ``force_min``/``force_max`` of robot.toml, in robot.toml order."""
         return cls([m.force_min for m in robot.muscles], [m.force_max for m in robot.muscles], weights,
-                   solver)
+                   solver, warm_start=warm_start)
 
     @property
     def m(self) -> int:
@@ -326,9 +355,14 @@ class ForceDistributor:
         """Forces [N] for the muscle Jacobian ``L`` (m, nv) [m] and the torque ``tau`` (nv,) [Nm]
         (Eq. 5.28)."""
         t0 = time.perf_counter()
-        problem = self.build(L, tau)
-        qp = qpsolvers.Problem(self._P_work, self._q_work, G=self._G, h=self._h, A=problem.A, b=problem.b)
-        sol = _solve(problem, qp, self.solver, t0)
+        if self.solver == "daqp":
+            sol = self._solve_daqp(L, tau, t0)
+        else:
+            problem = self.build(L, tau)
+            qp = qpsolvers.Problem(self._P_work, self._q_work, G=self._G, h=self._h, A=problem.A, b=problem.b)
+            init = self._x0 if (self.warm_start and self.solver == "proxsuite") else None
+            sol = _solve(problem, qp, self._qpsolver, t0, init)
+            self._x0 = None if sol.fallback_used else np.array(sol.f)
         st = self.stats
         st.solves += 1
         st.total_time += sol.solve_time
@@ -346,6 +380,46 @@ class ForceDistributor:
         return sol
 
     __call__ = solve
+
+    def _solve_daqp(self, L: ArrayLike, tau: ArrayLike, t0: float) -> ForceSolution:
+        """Eq. 5.28 by daqp on the prebuilt buffers (no per-step stacking); the fallback as :func:`_solve`."""
+        LL, tt = _check_L_tau(L, tau, self.m)
+        nv = tt.shape[0]
+        if nv != self._nv:
+            self._daqp_shape(nv)
+        m = self.m
+        A, bu, bl, sense = self._daqp_A, self._daqp_bu, self._daqp_bl, self._daqp_sense
+        np.negative(LL.T, out=A)
+        bu[m:] = tt
+        bl[m:] = tt
+        if not self.warm_start:
+            sense[:m] = 0
+        reason = ""
+        try:
+            x, _, flag, info = daqp.solve(self._P_work, self._q_work, A, bu, bl, sense)
+        except (ValueError, ArithmeticError) as e:
+            x, flag, info, reason = None, 0, {}, f"daqp failed: {e}"
+        if flag > 0 and x is not None:
+            f = np.clip(np.asarray(x, dtype=float), self._lb, self._ub)
+            res = _norm(A @ f - tt)
+            if res <= TORQUE_TOL * (1.0 + _norm(tt)):  # False for NaN as well
+                if self.warm_start:                     # the active set for the next solve
+                    lam = info["lam"][:m]
+                    sense[:m] = 0
+                    sense[:m][lam > 0.0] = 1
+                    sense[:m][lam < 0.0] = 3
+                return ForceSolution(
+                    f=_ro(f), feasible=True, fallback_used=False, residual=res,
+                    active_lower=_ro(f <= self._lb + BOUND_TOL), active_upper=_ro(f >= self._ub - BOUND_TOL),
+                    solver="daqp", solve_time=time.perf_counter() - t0)
+            reason = f"daqp returned forces {res:.3g} Nm off the torque"
+        elif not reason:
+            reason = ("infeasible: the torque cannot be produced within the force bounds" if flag == -1
+                      else f"daqp failed: exit flag {flag}")
+        sense[:m] = 0
+        problem = self.build(LL, tt)
+        f = bounded_least_squares(problem)
+        return _finish(problem, f, False, True, "lsq_linear", t0, reason)
 
     def reset_stats(self) -> None:
         self.stats = DistributorStats()

@@ -21,7 +21,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import math
+
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from msk.core.errors import FaultError, InputError
@@ -84,6 +87,42 @@ def _per_net(x: ArrayLike, n: int, name: str) -> Array:
     return a.copy()
 
 
+@njit(cache=True, error_model="numpy")
+def _update_kernel(x: Array, e: Array, dt: float, mid: Array, inv_half: Array, c: Array, inv_w2: Array,
+                   theta: Array, gamma: Array, sigma: Array, lower: Array, upper: Array, y: Array) -> bool:
+    """:meth:`RbfBank.update` in one compiled pass (Eq. 7.10-7.13, 7.31): y = Theta Phi(x) before the step,
+    then Theta += dt (-Gamma Phi e - sigma Theta [y outside its bounds]).  Returns False (Theta untouched)
+    when an input, an error or an output is not finite."""
+    n, nl = theta.shape
+    phi = np.empty((n, nl))
+    finite = True
+    for j in range(n):
+        if math.isnan(x[j]):
+            finite = False
+        u = (x[j] - mid[j]) * inv_half[j]
+        u = min(max(u, -1.0), 1.0)
+        s = 0.0
+        for k in range(nl):
+            d = u - c[k]
+            p = math.exp(-(d * d) * inv_w2[k])
+            phi[j, k] = p
+            s += theta[j, k] * p
+        y[j] = s
+        if not (math.isfinite(s) and math.isfinite(e[j])):
+            finite = False
+    if not finite:
+        return False
+    for j in range(n):
+        ge = -(gamma[j] * e[j])
+        out = y[j] < lower[j] or y[j] > upper[j]
+        for k in range(nl):
+            g = ge * phi[j, k]
+            if out:
+                g -= sigma[j] * theta[j, k]
+            theta[j, k] += dt * g
+    return True
+
+
 @dataclass(frozen=True, eq=False)
 class RbfLayout:
     """Centres and widths of the Gaussians on the normalised input -1..+1 (Eq. 7.10), shared by a bank."""
@@ -142,6 +181,8 @@ class RbfBank:
             raise InputError("RBF output bounds need lower <= upper for every network")
         self._c = layout.centres[None, :]
         self._inv_w2 = 1.0 / layout.widths[None, :] ** 2
+        self._c1 = np.ascontiguousarray(layout.centres, dtype=float)
+        self._inv_w2_1 = np.ascontiguousarray(self._inv_w2[0])
         l = layout.size
         if weights is None:
             self._theta = np.zeros((n, l))
@@ -199,17 +240,15 @@ class RbfBank:
         its bounds: ``dTheta_j/dt = -Gamma_j Phi_j e_j - sigma_j Theta_j [F_hat_j < F_min_j or
         F_hat_j > F_max_j]``.  ``e`` (n,) is the error signal (``r`` or ``-L r``, Eq. 7.14-7.15).
         """
-        phi = self.features(x)
-        y = np.einsum("nl,nl->n", self._theta, phi)
+        xx = np.asarray(x, dtype=float)
         ee = np.asarray(e, dtype=float)
         if ee.shape != (self.n,):
             raise InputError(f"RBF error signal: expected {self.n} values, got shape {ee.shape}")
-        if not np.isfinite(ee.sum() + y.sum()):
+        if xx.shape != (self.n,):
+            xx = np.ascontiguousarray(np.broadcast_to(xx, (self.n,)))
+        y = np.empty(self.n)
+        if not _update_kernel(xx, ee, float(dt), self._mid, self._inv_half, self._c1, self._inv_w2_1,
+                              self._theta, self.gamma, self.sigma, self.lower, self.upper, y):
             raise FaultError("nonfinite", "RBF adaptation: the input or the error signal is not finite",
                              source="rbf")
-        grad = -(self.gamma * ee)[:, None] * phi
-        outside = (y < self.lower) | (y > self.upper)
-        if outside.any():
-            grad -= (self.sigma * outside)[:, None] * self._theta
-        self._theta += dt * grad
         return y

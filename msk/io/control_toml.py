@@ -14,7 +14,8 @@ friction).
 
 Sections: ``[periods]``, ``[trajectory]``, ``[cfc]``, ``[cmv]``, ``[backstepping]``, ``[dsc]``,
 ``[adaptive.joint_friction]``, ``[adaptive.muscle_friction]``, ``[observer]``, ``[force_control]`` (with its
-``[force_control.actuators.NAME]`` and ``[force_control.muscles.NAME]`` tables) and ``[collect]``.  An unknown
+``[force_control.actuators.NAME]`` and ``[force_control.muscles.NAME]`` tables), ``[collect]`` and
+``[force_distribution]`` (the QP solver of Eq. 5.28 and its warm start).  An unknown
 section or key at any level is an :class:`~msk.core.errors.InputError` naming the file, the dotted key, the
 valid names and the closest one (a typo such as ``[backsteping]`` is never silently ignored).  Every value
 is checked (finite, in range) where it is read, and every problem is reported with the file and the field.
@@ -128,6 +129,23 @@ class CollectSettings:
 
     force_omega: float = DEFAULT_COLLECT_OMEGA
     hand_speed: float = DEFAULT_HAND_SPEED
+
+
+#: QP solvers of the force distribution (``[force_distribution] solver``): quadprog is the thesis' reference
+#: (Goldfarb-Idnani), daqp and proxsuite take the force bounds natively and warm-start.
+FORCE_SOLVERS = ("daqp", "quadprog", "proxsuite")
+#: the default solver: daqp gives quadprog's forces (to 5e-14 N on the Anthrob's dsc-adaptive run) in less
+#: time (docs/controllers.md, "Where the host step's time goes")
+DEFAULT_FORCE_SOLVER = "daqp"
+
+
+@dataclass(frozen=True)
+class ForceDistributionSettings:
+    """``[force_distribution]`` (Eq. 5.28): ``solver`` one of :data:`FORCE_SOLVERS`, ``warm_start`` whether a
+    solve starts from the previous one (daqp: its active set; proxsuite: its forces; quadprog: cold)."""
+
+    solver: str = DEFAULT_FORCE_SOLVER
+    warm_start: bool = True
 
 
 @dataclass(frozen=True, eq=False)
@@ -249,6 +267,7 @@ class ControlParams:
     cmv: CmvGains | None = None
     force_control: Mapping[str, ForceControlSettings] = field(default_factory=dict)
     collect: CollectSettings = field(default_factory=CollectSettings)
+    force_distribution: ForceDistributionSettings = field(default_factory=ForceDistributionSettings)
     overrides: Mapping[str, Any] = field(default_factory=dict)
     _raw: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
     _ctx: _Context | None = field(default=None, repr=False, compare=False)
@@ -335,10 +354,11 @@ _SECTION_KEYS = {
                                  "spacing", "input", "mu_max", "rate_range", "rate_gamma"),
     "observer": ("h1", "h2", "joints", "mode", "latency"),
     "collect": ("force_omega", "hand_speed"),
+    "force_distribution": ("solver", "warm_start"),
 }
 #: Every top-level section of control.toml, in the order of docs/contracts.md.
 SECTIONS = ("periods", "trajectory", "cfc", "cmv", "backstepping", "dsc", "adaptive", "observer", "force_control",
-            "collect")
+            "collect", "force_distribution")
 _ADAPTIVE = ("joint_friction", "muscle_friction")
 _SHORT_KEYS = {
     "Kd": ("backstepping", "Kd"), "Lambda1": ("backstepping", "Lambda1"),
@@ -610,12 +630,21 @@ def _parse(raw: Mapping[str, Any], path: Path | None, ctx: _Context,
     collect = CollectSettings(
         force_omega=r.number(col.get("force_omega", DEFAULT_COLLECT_OMEGA), "collect.force_omega", positive=True),
         hand_speed=r.number(col.get("hand_speed", DEFAULT_HAND_SPEED), "collect.hand_speed", positive=True))
+    fdt = r.table(raw, "force_distribution") or {}
+    solver = fdt.get("solver", DEFAULT_FORCE_SOLVER)
+    if solver not in FORCE_SOLVERS:
+        raise r.fail("force_distribution.solver", f"expected one of {', '.join(FORCE_SOLVERS)}, got {solver!r}")
+    warm = fdt.get("warm_start", True)
+    if not isinstance(warm, bool):
+        raise r.fail("force_distribution.warm_start", f"expected true or false, got {warm!r}")
+    force_distribution = ForceDistributionSettings(solver=solver, warm_start=warm)
 
     return ControlParams(
         path=path, robot=ctx.robot_name, nv=ctx.nv, m=len(ctx.muscles), host_period=host, ecu_period=ecu,
         trajectory=pd("trajectory"), cfc=pd("cfc"), backstepping=backstepping, dsc=dsc,
         joint_friction=_joint_friction(r, raw), muscle_friction=_muscle_friction(r, raw),
         observer=_observer(r, raw), cmv=cmv, force_control=_force_control(r, raw), collect=collect,
+        force_distribution=force_distribution,
         overrides=overridden, _raw=MappingProxyType(copy.deepcopy(dict(raw))), _ctx=ctx, _created=created,
     )
 

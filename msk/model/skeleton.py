@@ -8,6 +8,7 @@ are the angular velocity in the joint's moving frame, as in Section 4.1.2).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -232,6 +233,11 @@ class Skeleton:
             joints.append(Joint(model.names[j], kind, j, jm.idx_q, jm.nq, jm.idx_v, jm.nv, axis, lo, hi))
         self.joints: tuple[Joint, ...] = tuple(joints)
         self._by_name = {j.name: j for j in joints}
+        # per-step helpers (the host loop's): the spherical joints' q offsets, (spherical, idx_q, idx_v) of
+        # every joint, the strictly lower triangle of H (CRBA fills the upper one)
+        self._sph_q = tuple(j.idx_q for j in joints if j.is_spherical)
+        self._jinfo = tuple((j.is_spherical, j.idx_q, j.idx_v) for j in joints)
+        self._lower = np.tril_indices(model.nv, -1)
 
     # ---- bookkeeping -------------------------------------------------------------------------------
     @property
@@ -270,12 +276,11 @@ class Skeleton:
     def normalize(self, alpha: ArrayLike) -> Array:
         """Normalise every spherical quaternion (Eq. A.44), put it on the hemisphere w >= 0 (Section 5.2)."""
         a = np.array(alpha, dtype=float)
-        for j in self.joints:
-            if j.is_spherical:
-                qv = a[j.idx_q:j.idx_q + 4]
-                qv /= np.linalg.norm(qv)
-                if qv[3] < 0:
-                    qv *= -1.0
+        for iq in self._sph_q:
+            qv = a[iq:iq + 4]
+            qv /= math.sqrt(qv.dot(qv))        # = np.linalg.norm(qv), without its overhead
+            if qv[3] < 0:
+                qv *= -1.0
         return a
 
     def total_mass(self) -> float:
@@ -284,8 +289,10 @@ class Skeleton:
     # ---- dynamics (Eq. 4.12-4.14) ----------------------------------------------------------------
     def mass_matrix(self, alpha: ArrayLike) -> Array:
         """Joint-space inertia H(alpha) of Eq. 4.14 [kg m^2], symmetric (nv x nv)."""
-        h = pin.crba(self.model, self.data, np.asarray(alpha, dtype=float))
-        return np.triu(h) + np.triu(h, 1).T
+        h = np.array(pin.crba(self.model, self.data, np.asarray(alpha, dtype=float)))
+        lo = self._lower
+        h[lo] = h.T[lo]                          # the upper triangle mirrored (CRBA fills only that)
+        return h
 
     def coriolis(self, alpha: ArrayLike, v: ArrayLike) -> Array:
         """Coriolis and centrifugal vector C(alpha, v) v of Eq. 4.14 [Nm]."""
@@ -344,25 +351,32 @@ class Skeleton:
         ``q_ref - q`` for 1-dof joints; for a spherical joint the moving-frame form of Eq. 5.19
         (:func:`msk.model.quaternion.error_moving`), consistent with ``v``.
         """
-        return self._error(alpha, alpha_ref, quat.error_moving)
+        return self._error(alpha, alpha_ref, 1.0)
 
     def error_fixed(self, alpha: ArrayLike, alpha_ref: ArrayLike) -> Array:
         """dq of Eq. 5.23 with Eq. 5.19 taken literally (fixed-frame form), as run logs record it."""
-        return self._error(alpha, alpha_ref, quat.error_fixed)
+        return self._error(alpha, alpha_ref, -1.0)
 
-    def _error(self, alpha: ArrayLike, alpha_ref: ArrayLike, qerr) -> Array:  # type: ignore[no-untyped-def]
-        a, r = np.asarray(alpha, dtype=float), np.asarray(alpha_ref, dtype=float)
+    def _error(self, alpha: ArrayLike, alpha_ref: ArrayLike, cross: float) -> Array:
+        """Eq. 5.23 with Eq. 5.19 for the spherical joints: ``cross`` +1 the moving-frame form
+        (:func:`msk.model.quaternion.error_moving`), -1 the fixed-frame one (:func:`~msk.model.quaternion.error_fixed`),
+        written out on Python floats (the same operations as those functions, without their array overhead)."""
+        a = np.asarray(alpha, dtype=float).tolist()
+        r = np.asarray(alpha_ref, dtype=float).tolist()
         out = np.empty(self.nv)
-        for j in self.joints:
-            if j.is_spherical:
-                # hemisphere representatives (eta >= 0) in the thesis' order, then Eq. 5.19 (``qerr``)
-                iq = j.idx_q
+        for sph, iq, iv in self._jinfo:
+            if sph:
+                # hemisphere representatives (eta >= 0) in the thesis' order, then Eq. 5.19
                 x, y, z, w = a[iq:iq + 4]
                 xr, yr, zr, wr = r[iq:iq + 4]
                 s, sr = (1.0 if w >= 0.0 else -1.0), (1.0 if wr >= 0.0 else -1.0)
-                out[j.idx_v:j.idx_v + 3] = qerr((s * w, s * x, s * y, s * z), (sr * wr, sr * xr, sr * yr, sr * zr))
+                w, x, y, z = s * w, s * x, s * y, s * z
+                wr, xr, yr, zr = sr * wr, sr * xr, sr * yr, sr * zr
+                out[iv] = w * xr - wr * x + cross * (yr * z - zr * y)
+                out[iv + 1] = w * yr - wr * y + cross * (zr * x - xr * z)
+                out[iv + 2] = w * zr - wr * z + cross * (xr * y - yr * x)
             else:
-                out[j.idx_v] = r[j.idx_q] - a[j.idx_q]
+                out[iv] = r[iq] - a[iq]
         return out
 
     def angle_errors(self, alpha: ArrayLike, alpha_ref: ArrayLike) -> dict[str, float]:
