@@ -196,3 +196,46 @@ def test_bad_input_raises_msk_errors():
         solve_force_distribution(build_force_problem(L, np.zeros(NV), 2.0, 50.0), solver="nonexistent")
     with pytest.raises(InputError):
         ForceDistributor(2.0, 50.0, m=M).solve(L[:5], np.zeros(NV))
+
+
+@pytest.mark.parametrize("warm", [True, False])
+def test_daqp_gives_quadprogs_forces_and_the_same_fallbacks(warm):
+    """The solvers agree on the same problems (a drifting pose, some infeasible), warm or cold start."""
+    rng = np.random.default_rng(30)
+    ref = ForceDistributor(2.0, 50.0, m=M, solver="quadprog")
+    fast = ForceDistributor(2.0, 50.0, m=M, solver="daqp", warm_start=warm)
+    L = random_jacobian(rng)
+    for k in range(80):
+        L = L + rng.normal(0, 1e-3, L.shape)
+        tau = rng.normal(0, 0.3, NV) * (30.0 if k % 17 == 5 else 1.0)     # every 17th pose infeasible
+        a, b = ref.solve(L, tau), fast.solve(L, tau)
+        assert a.fallback_used == b.fallback_used and a.feasible == b.feasible
+        np.testing.assert_allclose(b.f, a.f, rtol=0, atol=1e-9)
+        assert b.solver == ("lsq_linear" if b.fallback_used else "daqp")
+    assert fast.stats.fallbacks == ref.stats.fallbacks > 0 and fast.stats.solves == ref.stats.solves == 80
+
+
+def test_proxsuite_is_selectable_and_close():
+    rng = np.random.default_rng(31)
+    d = ForceDistributor(2.0, 50.0, m=M, solver="proxsuite")
+    q = ForceDistributor(2.0, 50.0, m=M, solver="quadprog")
+    for _ in range(5):
+        L, tau = random_jacobian(rng), rng.normal(0, 0.2, NV)
+        a, b = q.solve(L, tau), d.solve(L, tau)
+        assert not b.fallback_used
+        np.testing.assert_allclose(b.f, a.f, atol=1e-3)
+
+
+def test_unknown_solver_is_an_input_error():
+    with pytest.raises(InputError, match="not available"):
+        ForceDistributor(2.0, 50.0, m=M, solver="nosuchsolver")
+
+
+def test_controller_uses_the_control_toml_solver(anthrob):
+    from msk.control.controller import ControlContext, make_controller
+    from msk.io.control_toml import load_control_params
+    from msk.model.path import MusclePaths
+
+    params = load_control_params(anthrob)
+    ctl = make_controller("dsc", ControlContext(anthrob, params, MusclePaths(anthrob)))
+    assert ctl.distributor.solver == params.force_distribution.solver == "daqp"

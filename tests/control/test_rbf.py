@@ -193,3 +193,29 @@ def test_features_evaluate_and_update_by_hand():
     bank.weights = [[-2.0, -2.0, -2.0]]
     bank.update([3.0], [0.0], 0.01)
     np.testing.assert_allclose(bank.weights, [-2.0 + 0.01 * 0.5 * 2.0 * np.ones(3)], rtol=1e-12)
+
+
+def _numpy_update(bank, x, e, dt):
+    """Eq. 7.13 with Eq. 7.31 written with numpy (the former implementation of RbfBank.update)."""
+    phi = bank.features(x)
+    y = np.einsum("nl,nl->n", bank.weights, phi)
+    grad = -(bank.gamma * e)[:, None] * phi
+    outside = (y < bank.lower) | (y > bank.upper)
+    grad -= (bank.sigma * outside)[:, None] * bank.weights
+    return y, bank.weights + dt * grad
+
+
+def test_compiled_update_equals_the_numpy_formula():
+    rng = np.random.default_rng(40)
+    bank = RbfBank(RbfLayout.log(15), -2.0 * np.ones(4), 2.0, rng.uniform(0.5, 2, 4), 0.3, -0.05, 0.05,
+                   weights=rng.normal(0, 0.02, (4, 15)))
+    for _ in range(50):
+        x, e = rng.normal(0, 1.5, 4), rng.normal(0, 0.5, 4)
+        y_ref, theta_ref = _numpy_update(bank, x, e, 0.005)
+        y = bank.update(x, e, 0.005)
+        np.testing.assert_allclose(y, y_ref, rtol=1e-13, atol=1e-16)
+        np.testing.assert_allclose(bank.weights, theta_ref, rtol=1e-13, atol=1e-16)
+    before = bank.weights
+    with pytest.raises(FaultError):
+        bank.update(np.array([np.nan, 0, 0, 0]), np.zeros(4), 0.005)
+    np.testing.assert_array_equal(bank.weights, before)      # a refused step leaves the weights

@@ -267,3 +267,46 @@ def test_shipped_anthrob_model_against_torch_autograd(anthrob):
             assert np.allclose(mm.jacobian(a), L_torch.numpy(), rtol=1e-9, atol=1e-11 * scale)
             assert np.allclose(mm.lengths(a), l_torch, rtol=1e-12, atol=1e-12)
             assert np.allclose(mm.jacobian_batch(a[None])[0], L_torch.numpy(), rtol=1e-9, atol=1e-11 * scale)
+
+
+@pytest.mark.parametrize("name", list(STRUCTURES))
+def test_compiled_kernel_equals_the_numpy_single_pose_path(anthrob, name):
+    """msk.fit.compiled.evaluate (what lengths / jacobian call) against the former numpy evaluation."""
+    rng = np.random.default_rng(24)
+    mm = _structured_model(anthrob, rng, STRUCTURES[name], degree=6 if not STRUCTURES[name] else 3)
+    for a in random_poses(anthrob, 10, rng):
+        l, L = mm.lengths_and_jacobian(a)
+        l0, _ = mm._single_numpy(a, False)
+        _, L0 = mm._single_numpy(a, True, lengths=False)
+        np.testing.assert_allclose(l, l0, rtol=1e-12, atol=1e-14 * np.abs(l0).max())
+        np.testing.assert_allclose(L, L0, rtol=1e-12, atol=1e-14 * np.abs(L0).max())
+
+
+def test_shipped_model_compiled_equals_numpy_and_finite_differences(anthrob):
+    from msk.fit import load_muscle_model
+
+    mm = load_muscle_model(anthrob.file("model"))
+    rng = np.random.default_rng(25)
+    for a in random_poses(anthrob, 8, rng):
+        a = anthrob.skeleton.normalize(a)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", OutOfDomainWarning)
+            l, L = mm.lengths_and_jacobian(a)
+            l0, _ = mm._single_numpy(a, False)
+            _, L0 = mm._single_numpy(a, True, lengths=False)
+            fd = manifold_fd(mm, anthrob.skeleton, a)
+        assert np.max(np.abs(l - l0)) <= 1e-12 * np.max(np.abs(l0))
+        assert np.max(np.abs(L - L0)) <= 1e-12 * np.max(np.abs(L0))
+        np.testing.assert_allclose(L, fd, atol=1e-8 * np.abs(L).max() + 1e-10, rtol=1e-5)
+
+
+def test_compiled_tanh_within_two_ulp_of_numpy():
+    from msk.fit.compiled import _activate
+
+    x = np.concatenate([np.linspace(-25, 25, 4001), np.geomspace(1e-300, 1e-2, 200),
+                        -np.geomspace(1e-300, 1e-2, 200), [0.0, -0.0, 0.34657359, 0.6931471805599453]])
+    h, d = np.empty_like(x), np.empty_like(x)
+    _activate(0, x, h, d, x.size)
+    ref = np.tanh(x)
+    assert np.all(np.abs(h - ref) <= 2 * np.spacing(np.abs(ref)) + 1e-320)
+    np.testing.assert_allclose(d, 1 - ref * ref, rtol=0, atol=1e-15)

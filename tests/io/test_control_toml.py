@@ -176,6 +176,9 @@ def test_an_unknown_key_in_any_section_is_named(tmp_path, sphere5, text, key, ma
     ("[collect]\nhand_speed = true\n", "collect.hand_speed"),
     ("[cmv]\nP = -1.0\n", "cmv.P"),
     ("[cmv]\nD = 1.0\n", "cmv.D"),
+    ("[force_distribution]\nsolver = 'cvxopt'\n", "force_distribution.solver"),
+    ("[force_distribution]\nwarm_start = 1\n", "force_distribution.warm_start"),
+    ("[force_distribution]\nsolvr = 'daqp'\n", "force_distribution.solvr"),
 ])
 def test_new_sections_check_values(tmp_path, sphere5, text, field):
     f = write(tmp_path, text)
@@ -313,3 +316,12 @@ def test_msk_tune_force_and_collect_read_the_same_file(run_msk, tmp_path, sphere
     code, _, err = run_msk("collect", "--robot", str(robot_dir), "--duration", "0.1", "-o", str(tmp_path / "s.parquet"))
     msg = " ".join(err.split())
     assert code == 2 and "collect.hand_sped" in msg and "did you mean hand_speed?" in msg, err
+
+
+def test_force_distribution_solver_and_default(tmp_path, sphere5):
+    from msk.io.control_toml import DEFAULT_FORCE_SOLVER, ForceDistributionSettings
+
+    assert load_control_params(sphere5).force_distribution == ForceDistributionSettings(DEFAULT_FORCE_SOLVER, True)
+    for solver in ("quadprog", "daqp", "proxsuite"):
+        f = write(tmp_path, f"[force_distribution]\nsolver = '{solver}'\nwarm_start = false\n")
+        assert load_control_params(sphere5, f).force_distribution == ForceDistributionSettings(solver, False)

@@ -218,3 +218,22 @@ def test_joint_bookkeeping(anthrob, sphere5, hopper2):
     assert a.has_frame("base") and a.frame_id("base") == 0
     assert not a.has_frame("nope")
     np.testing.assert_array_equal(a.neutral(), [0.0, 0.0, 0.0, 1.0, 0.0])
+
+
+def test_error_and_mass_matrix_equal_their_reference_formulas(anthrob):
+    """The per-step forms of Skeleton.error / error_fixed / mass_matrix give the same bits as the formulas
+    they replaced (quaternion.error_moving / error_fixed per joint; triu(H) + triu(H, 1)^T)."""
+    import pinocchio as pin
+
+    sk = anthrob.skeleton
+    rng = np.random.default_rng(50)
+    for _ in range(20):
+        a, r = random_alpha(sk, rng), random_alpha(sk, rng)
+        r[:4] *= rng.choice([-1.0, 1.0])
+        for got, qerr in ((sk.error(a, r), quat.error_moving), (sk.error_fixed(a, r), quat.error_fixed)):
+            s, sr = (1.0 if a[3] >= 0 else -1.0), (1.0 if r[3] >= 0 else -1.0)
+            ref = qerr((s * a[3], s * a[0], s * a[1], s * a[2]), (sr * r[3], sr * r[0], sr * r[1], sr * r[2]))
+            np.testing.assert_array_equal(got[:3], ref)
+            assert got[3] == r[4] - a[4]
+        h = pin.crba(sk.model, sk.data, a)
+        np.testing.assert_array_equal(sk.mass_matrix(a), np.triu(h) + np.triu(h, 1).T)

@@ -1,0 +1,171 @@
+"""The host step against its physical floor (issue 18), measured in one run.  Prints figures and ratios;
+asserts nothing about time.
+
+    python benchmarks/bench_host.py [--robot anthrob] [--controller dsc-adaptive] [--jacobian DIR|geometric]
+                                    [--repeat 1] [--seed 0]
+
+1. The host step: ``msk run``'s own loop (:func:`msk.app.run.run_controller` on the simulator: the reference,
+   the state estimate with the observer, the controller's high-level step, the command), its step latency
+   p50 / p99 as the run summary reports it.
+2. The floor, at every pose of that run: Pinocchio's CRBA (H) and NLE (C v + tau_G) at the pose, and one
+   solve of the run's own bounded force-distribution QP (Eq. 5.28, the L and tau the controller solved),
+   called directly (no wrapper): quadprog (the thesis' solver, the issue's definition of the floor) and daqp
+   (the default solver).  The floor is the median over the poses of CRBA + NLE + QP.
+3. The fitted muscle model (when the run uses one): lengths and Jacobian together at the run's poses, the
+   compiled kernel (:func:`msk.fit.compiled.evaluate`) against the former numpy evaluation
+   (``MuscleModel._single_numpy``), interleaved, medians.
+
+``--robot`` takes any robot (a name or a robot.toml) with a control.toml for ``--controller``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+
+def _median_time(fn, args_list, reps: int = 3) -> np.ndarray:
+    """Per-item wall time [s] of ``fn(*args)``, the smallest of ``reps`` passes over ``args_list``."""
+    best = np.full(len(args_list), np.inf)
+    for _ in range(reps):
+        for i, a in enumerate(args_list):
+            t0 = time.perf_counter()
+            fn(*a)
+            best[i] = min(best[i], time.perf_counter() - t0)
+    return best
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--robot", default="anthrob")
+    ap.add_argument("--controller", default="dsc-adaptive")
+    ap.add_argument("--jacobian", default=None, help="model DIR or 'geometric' (default: the robot's shipped)")
+    ap.add_argument("--control", default=None, help="a control.toml instead of the robot's")
+    ap.add_argument("--repeat", type=int, default=1, help="repetitions of the trajectory (default 1)")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+
+    import daqp
+    import pinocchio as pin
+    import quadprog
+
+    from msk.app.run import Guard, RunConfig, prepare_run, run_controller
+
+    tmp = Path(tempfile.mkdtemp(prefix="msk-bench-host-"))
+    run = prepare_run(RunConfig(controller=args.controller, robot=args.robot, jacobian=args.jacobian,
+                                control=args.control, repeat=args.repeat, seed=args.seed,
+                                output=str(tmp / "run.parquet")))
+    ctl = run.controller
+    # record the QPs the controller solves (a reference to its arrays: no copy, no time to speak of)
+    problems: list[tuple[np.ndarray, np.ndarray]] = []
+    solve = ctl.distributor.solve
+
+    def recording_solve(L, tau):  # type: ignore[no-untyped-def]
+        problems.append((L, tau))
+        return solve(L, tau)
+    ctl.distributor.solve = recording_solve  # type: ignore[method-assign]
+    res = run_controller(run.robot, ctl, run.backend, run.trajectory, run.output, "sim", run.observer,
+                         Guard(), run.metadata)
+    run.backend.shutdown()
+    lat = res.step_latency
+    problems = problems[1:]          # the first is the start-up solve, outside the loop
+    print(f"{args.controller} on {run.robot.name} ({run.metadata['msk.kinematics']}, solver "
+          f"{ctl.distributor.solver}): {len(problems)} host steps, exit {res.exit_reason}")
+    print(f"  host step (msk run's step latency): p50 {lat['p50'] * 1e6:.1f} us, p99 {lat['p99'] * 1e6:.1f} us")
+    dq = [round(r["dq_mean"], 4) for r in res.metrics]
+    print(f"  tracking: mean ||dq|| per repetition {dq} rad, QP fallbacks "
+          f"{ctl.summary().get('qp_fallbacks')}")
+
+    # the poses of the run (the log: estimated configuration and velocity per period)
+    from msk.io.runlog import read_run_log
+
+    frame = read_run_log(run.output).frame
+    sk = run.robot.skeleton
+    qcols, vcols = [], []
+    for j in sk.joints:
+        if j.is_spherical:
+            qcols += [f"q.{j.name}.{c}" for c in "xyzw"]
+            vcols += [f"v.{j.name}.{c}" for c in "xyz"]
+        else:
+            qcols.append(f"q.{j.name}")
+            vcols.append(f"v.{j.name}")
+    Q = np.ascontiguousarray(frame[qcols].to_numpy(dtype=float))
+    V = np.ascontiguousarray(np.nan_to_num(frame[vcols].to_numpy(dtype=float)))
+    n = min(len(Q), len(problems))
+    Q, V, problems = Q[:n], V[:n], problems[:n]
+    model, data = sk.model, sk.data
+    crba = _median_time(lambda q: pin.crba(model, data, q), [(q,) for q in Q])
+    nle = _median_time(lambda q, v: pin.nonLinearEffects(model, data, q, v), list(zip(Q, V, strict=True)))
+    m = ctl.m
+    lo, hi = ctl.distributor.f_min, ctl.distributor.f_max
+    P = np.diag(np.asarray(2.0 * ctl.distributor.weights ** 2))
+    qv = np.zeros(m)
+    Cb = np.vstack([np.eye(m), -np.eye(m)]).T                     # bounds as quadprog inequalities
+    bb = np.concatenate([lo, -hi])
+    nv = problems[0][1].shape[0]
+    qp_args = []
+    for L, tau in problems:
+        qp_args.append((np.ascontiguousarray(np.hstack([-np.asarray(L), Cb])), np.concatenate([tau, bb])))
+
+    def quadprog_solve(C, b):  # type: ignore[no-untyped-def]
+        try:
+            return quadprog.solve_qp(P, qv, C, b, nv)
+        except ValueError:        # an infeasible pose: it took its time too
+            return None
+    t_qp = _median_time(quadprog_solve, qp_args)
+    bu = np.concatenate([hi, np.zeros(nv)])
+    bl = np.concatenate([lo, np.zeros(nv)])
+    sense = np.zeros(m + nv, dtype=np.intc)
+    sense[m:] = 5
+    d_args = []
+    for L, tau in problems:
+        u, lw = bu.copy(), bl.copy()
+        u[m:] = tau
+        lw[m:] = tau
+        d_args.append((np.ascontiguousarray(-np.asarray(L).T), u, lw))
+    t_daqp = _median_time(lambda A, u, lw: daqp.solve(P, qv, A, u, lw, sense), d_args)
+    floor_qp = float(np.median(crba + nle + t_qp))
+    floor_daqp = float(np.median(crba + nle + t_daqp))
+    print(f"  floor per pose (medians): CRBA {np.median(crba) * 1e6:.2f} us, NLE {np.median(nle) * 1e6:.2f} us, "
+          f"QP quadprog {np.median(t_qp) * 1e6:.2f} us, QP daqp {np.median(t_daqp) * 1e6:.2f} us")
+    for name, fl in (("quadprog", floor_qp), ("daqp", floor_daqp)):
+        print(f"  floor with {name:8s} {fl * 1e6:6.2f} us: p50 / floor {lat['p50'] / fl:5.1f} (target <= 6), "
+              f"p99 / floor {lat['p99'] / fl:5.1f} (target <= 15)")
+
+    kin = ctl.kin
+    if hasattr(kin, "_single_numpy"):
+        poses = [(q,) for q in Q]
+        t_new = _median_time(kin.lengths_and_jacobian, poses)
+
+        def old(q):  # type: ignore[no-untyped-def]
+            kin._single_numpy(q, False)
+            kin._single_numpy(q, True, lengths=False)
+        t_old = _median_time(old, poses)
+        t_old_j = _median_time(lambda q: kin._single_numpy(q, True, lengths=False), poses)
+        err_l = err_j = 0.0
+        for (q,) in poses[:: max(1, len(poses) // 200)]:
+            ln, Jn = kin.lengths_and_jacobian(q)
+            lo_, _ = kin._single_numpy(q, False)
+            _, Jo = kin._single_numpy(q, True, lengths=False)
+            err_l = max(err_l, float(np.max(np.abs(ln - lo_)) / np.max(np.abs(lo_))))
+            err_j = max(err_j, float(np.max(np.abs(Jn - Jo)) / np.max(np.abs(Jo))))
+        print(f"  fitted model, lengths + Jacobian ({kin.m} muscles): compiled {np.median(t_new) * 1e6:.2f} us "
+              f"(target <= 10), former numpy {np.median(t_old) * 1e6:.2f} us (Jacobian alone "
+              f"{np.median(t_old_j) * 1e6:.2f} us); ratio {np.median(t_old) / np.median(t_new):.1f}; "
+              f"max difference relative to the largest entry: lengths {err_l:.1e}, Jacobian {err_j:.1e}")
+    else:
+        t_j = _median_time(kin.jacobian, [(q,) for q in Q])
+        print(f"  muscle Jacobian ({type(kin).__name__}): {np.median(t_j) * 1e6:.2f} us")
+
+
+if __name__ == "__main__":
+    main()
