@@ -65,8 +65,8 @@ class DynamicSurfaceControl(Controller):
         r = v - ref.v - self.Lambda1 * dq
         H = sk.mass_matrix(a)
         C = sk.coriolis_matrix(a, v)
-        tau = H @ (ref.a + self.Lambda1 * (ref.v - v)) + C @ (ref.v + self.Lambda1 * dq) + sk.gravity(a) \
-            - self.Kd * r
+        vr = ref.v + self.Lambda1 * dq
+        tau = H @ (ref.a + self.Lambda1 * (ref.v - v)) + C @ vr + sk.gravity(a) - self.Kd * r
         L = self.kin.jacobian(a)
         tau_f, f_f = self.friction_terms(state, r, L)
         tau = tau + tau_f - L.T @ f_f
@@ -76,7 +76,7 @@ class DynamicSurfaceControl(Controller):
         kf = self.k0 + self.kb * np.maximum(state.force, 0.0)
         sp = np.zeros((self.m, ll.S))
         sp[:, ll.S_REF] = phi1
-        sp[:, S_LB] = L @ (ref.v + self.Lambda1 * dq)
+        sp[:, S_LB] = L @ vr
         sp[:, S_FFW] = L @ r - kf * ldot
         if self._phi1_prev is not None:
             sp[:, S_RATE] = (phi1 - self._phi1_prev) / self.host_period

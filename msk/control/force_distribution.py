@@ -131,6 +131,11 @@ class ForceSolution:
 _QPSOLVERS_NAME = {"proxsuite": "proxqp"}
 
 
+#: daqp's sense of a bound by the sign of its multiplier (index -1 lower active, 0 inactive, 1 upper active;
+#: numpy's negative index -1 is the last entry)
+_ACTIVE = np.array([0, 1, 3], dtype=np.intc)
+
+
 def _check_solver(solver: str) -> str:
     """qpsolvers' name of ``solver`` (``proxsuite`` -> ``proxqp``); InputError if it is not installed."""
     name = _QPSOLVERS_NAME.get(solver, solver)
@@ -305,6 +310,7 @@ class ForceDistributor:
         self._streak = 0
         self._x0: Array | None = None          # the previous solve's forces (proxsuite's warm start)
         self._nv = -1                          # daqp's buffers are built for this many torque rows
+        self._lb_tol, self._ub_tol = lo + BOUND_TOL, hi - BOUND_TOL
 
     def _daqp_shape(self, nv: int) -> None:
         """daqp's problem, built once per torque size: the bounds first (daqp's simple bounds), then the nv
@@ -400,17 +406,16 @@ class ForceDistributor:
         except (ValueError, ArithmeticError) as e:
             x, flag, info, reason = None, 0, {}, f"daqp failed: {e}"
         if flag > 0 and x is not None:
-            f = np.clip(np.asarray(x, dtype=float), self._lb, self._ub)
+            f = np.asarray(x, dtype=float)
+            np.minimum(np.maximum(f, self._lb, out=f), self._ub, out=f)        # = np.clip(f, lb, ub)
             res = _norm(A @ f - tt)
             if res <= TORQUE_TOL * (1.0 + _norm(tt)):  # False for NaN as well
                 if self.warm_start:                     # the active set for the next solve
                     lam = info["lam"][:m]
-                    sense[:m] = 0
-                    sense[:m][lam > 0.0] = 1
-                    sense[:m][lam < 0.0] = 3
+                    np.copyto(sense[:m], _ACTIVE[(lam > 0.0).view(np.int8) - (lam < 0.0).view(np.int8)])
                 return ForceSolution(
                     f=_ro(f), feasible=True, fallback_used=False, residual=res,
-                    active_lower=_ro(f <= self._lb + BOUND_TOL), active_upper=_ro(f >= self._ub - BOUND_TOL),
+                    active_lower=_ro(f <= self._lb_tol), active_upper=_ro(f >= self._ub_tol),
                     solver="daqp", solve_time=time.perf_counter() - t0)
             reason = f"daqp returned forces {res:.3g} Nm off the torque"
         elif not reason:

@@ -33,6 +33,7 @@ caller says so with ``new_sample``).  Two modes (control.toml ``[observer] mode`
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -100,6 +101,11 @@ class HighGainObserver:
                     raise InputError(f"observer latency of {j.name} must not be negative, got {lat}")
                 lat_v[j.idx_v:j.idx_v + j.nv] = lat
         self._latency = lat_v
+        # index forms of the masks (the per-tick code indexes with them; same entries as the masks)
+        self._q_obs_i = np.flatnonzero(self._q_obs)
+        self._q_pass_i = np.flatnonzero(~self._q_obs)
+        self._v_pass_i = np.flatnonzero(~self._v_obs)
+        self._v_obs_f = self._v_obs.astype(float)
         self.reset()
 
     @staticmethod
@@ -147,12 +153,12 @@ class HighGainObserver:
         yy = np.asarray(y, dtype=float)
         if yy.shape != (skel.nq,):
             raise InputError(f"observer measurement: expected {skel.nq} entries, got shape {yy.shape}")
-        if not np.all(np.isfinite(yy)):
+        if not math.isfinite(float(yy.sum())) and not np.all(np.isfinite(yy)):   # a finite sum: all finite
             raise FaultError("sensor-nan", "observer: the joint measurement is not finite", source="observer")
         yy = skel.normalize(yy)
+        qi = self._q_obs_i
         if new_sample is None:
-            new_sample = (self._y_last is None
-                          or not np.array_equal(yy[self._q_obs], self._y_last[self._q_obs]))
+            new_sample = self._y_last is None or yy[qi].tolist() != self._y_last[qi].tolist()
         if self._alpha is None:
             self._alpha = yy.copy()
             self._v = np.zeros(skel.nv)
@@ -173,16 +179,17 @@ class HighGainObserver:
         alpha = skel.normalize(skel.integrate(self._alpha, self.h1 * dq, dt))
         v = self._v + dt * self.h2 * dq
         # pass-through joints: the measurement, and the caller's velocity or a backward difference
-        alpha[~self._q_obs] = yy[~self._q_obs]
+        qp, vp = self._q_pass_i, self._v_pass_i
+        alpha[qp] = yy[qp]
         if v_meas is not None:
             vm = np.asarray(v_meas, dtype=float)
             if vm.shape != (skel.nv,):
                 raise InputError(f"observer v_meas: expected {skel.nv} entries, got shape {vm.shape}")
-            v[~self._v_obs] = vm[~self._v_obs]
+            v[vp] = vm[vp]
         elif self._y_prev_tick is not None:
-            v[~self._v_obs] = skel.difference(self._y_prev_tick, yy)[~self._v_obs] / dt
+            v[vp] = skel.difference(self._y_prev_tick, yy)[vp] / dt
         else:
-            v[~self._v_obs] = 0.0
+            v[vp] = 0.0
         self._y_prev_tick = yy
         self._alpha, self._v = alpha, v
         if gamma0 is not None:
