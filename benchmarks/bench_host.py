@@ -52,6 +52,8 @@ def main() -> None:
     ap.add_argument("--control", default=None, help="a control.toml instead of the robot's")
     ap.add_argument("--repeat", type=int, default=1, help="repetitions of the trajectory (default 1)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--components", action="store_true",
+                    help="also replay the parts of the controller's step on the run's states (where the time goes)")
     args = ap.parse_args()
 
     import daqp
@@ -73,9 +75,20 @@ def main() -> None:
         problems.append((L, tau))
         return solve(L, tau)
     ctl.distributor.solve = recording_solve  # type: ignore[method-assign]
+    states: list = []
+    step = ctl.step
+
+    def recording_step(state, ref):  # type: ignore[no-untyped-def]
+        states.append((state, ref))
+        return step(state, ref)
+    if args.components:
+        ctl.step = recording_step  # type: ignore[method-assign]
     res = run_controller(run.robot, ctl, run.backend, run.trajectory, run.output, "sim", run.observer,
                          Guard(), run.metadata)
     run.backend.shutdown()
+    del ctl.distributor.solve          # the recording wrappers off again (the class's methods)
+    if args.components:
+        del ctl.step
     lat = res.step_latency
     problems = problems[1:]          # the first is the start-up solve, outside the loop
     print(f"{args.controller} on {run.robot.name} ({run.metadata['msk.kinematics']}, solver "
@@ -165,6 +178,41 @@ def main() -> None:
     else:
         t_j = _median_time(kin.jacobian, [(q,) for q in Q])
         print(f"  muscle Jacobian ({type(kin).__name__}): {np.median(t_j) * 1e6:.2f} us")
+    if args.components:
+        components(ctl, sk, states, problems)
+
+
+def components(ctl, sk, states, problems) -> None:  # type: ignore[no-untyped-def]
+    """Median time per call of the parts of the controller's step, replayed on the run's states."""
+    import copy
+
+    from msk.control.force_distribution import ForceDistributor
+
+    print("  components of the controller's step, replayed on the run's states (median per call, best of 3):")
+    args = [(s,) for s, _ in states]
+    rows = [("fitted model / kinematics: jacobian", lambda s: ctl.kin.jacobian(s.alpha)),
+            ("fitted model / kinematics: lengths", lambda s: ctl.kin.lengths(s.alpha)),
+            ("mass matrix H", lambda s: sk.mass_matrix(s.alpha)),
+            ("Coriolis matrix C", lambda s: sk.coriolis_matrix(s.alpha, s.v)),
+            ("gravity torque", lambda s: sk.gravity(s.alpha))]
+    refs = [r for _, r in states]
+    it = iter(range(10 ** 9))
+    rows.append(("joint error dq (Eq. 5.23)", lambda s: sk.error(s.alpha, refs[next(it) % len(refs)].alpha)))
+    for name in ("jf", "mf"):
+        bank = getattr(ctl, name, None)
+        if bank is not None:
+            b = copy.deepcopy(bank)
+            x = (lambda s: s.v) if name == "jf" else (lambda s: s.force)
+            rows.append((f"RBF update ({name})", lambda s, b=b, x=x: b.update(x(s), np.zeros(b.n), ctl.host_period)))
+    for name, fn in rows:
+        print(f"    {name:40s} {np.median(_median_time(fn, args)) * 1e6:8.2f} us")
+    d = ForceDistributor(ctl.distributor.f_min, ctl.distributor.f_max, ctl.distributor.weights,
+                         ctl.distributor.solver, **({"warm_start": ctl.distributor.warm_start}
+                                                    if hasattr(ctl.distributor, "warm_start") else {}))
+    t = _median_time(lambda L, tau: d.solve(L, tau), problems)
+    print(f"    {'force distribution (' + d.solver + ')':40s} {np.median(t) * 1e6:8.2f} us")
+    t = _median_time(lambda s, r: ctl.step(s, r), states, reps=1)
+    print(f"    {'the whole controller.step':40s} {np.median(t) * 1e6:8.2f} us")
 
 
 if __name__ == "__main__":
