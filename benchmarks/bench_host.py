@@ -54,6 +54,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--components", action="store_true",
                     help="also replay the parts of the controller's step on the run's states (where the time goes)")
+    ap.add_argument("--solvers", action="store_true",
+                    help="also replay the run's QPs with every solver (time, forces against quadprog's)")
     args = ap.parse_args()
 
     import daqp
@@ -180,6 +182,32 @@ def main() -> None:
         print(f"  muscle Jacobian ({type(kin).__name__}): {np.median(t_j) * 1e6:.2f} us")
     if args.components:
         components(ctl, sk, states, problems)
+    if args.solvers:
+        solvers(ctl, problems)
+
+
+def solvers(ctl, problems) -> None:  # type: ignore[no-untyped-def]
+    """The run's QPs with each solver of [force_distribution]: time per solve, forces against quadprog's."""
+    from msk.control.force_distribution import ForceDistributor
+
+    print("  the run's QPs by solver (ForceDistributor.solve, median of the best of 3 passes):")
+    ref = None
+    for name, kw in (("quadprog", {"solver": "quadprog"}), ("daqp, warm start", {"solver": "daqp"}),
+                     ("daqp, cold", {"solver": "daqp", "warm_start": False}),
+                     ("proxsuite, warm start", {"solver": "proxsuite"})):
+        best = None
+        for _ in range(3):
+            d = ForceDistributor(ctl.distributor.f_min, ctl.distributor.f_max, ctl.distributor.weights, **kw)
+            t, f = [], []
+            for L, tau in problems:
+                t0 = time.perf_counter()
+                f.append(d.solve(L, tau).f)
+                t.append(time.perf_counter() - t0)
+            best = np.array(t) if best is None else np.minimum(best, t)
+        F = np.array(f)
+        ref = F if ref is None else ref
+        print(f"    {name:24s} {np.median(best) * 1e6:7.1f} us, max |f - f_quadprog| {np.abs(F - ref).max():.1e} N, "
+              f"fallbacks {d.stats.fallbacks}")
 
 
 def components(ctl, sk, states, problems) -> None:  # type: ignore[no-untyped-def]

@@ -286,7 +286,7 @@ class ForceDistributor:
     """
 
     def __init__(self, f_min: ArrayLike, f_max: ArrayLike, weights: ArrayLike | None = None,
-                 solver: str = "quadprog", m: int | None = None, warm_start: bool = True) -> None:
+                 solver: str = "quadprog", m: int | None = None, warm_start: bool = False) -> None:
         self._qpsolver = _check_solver(solver)
         self.solver = solver
         self.warm_start = bool(warm_start)
@@ -326,7 +326,7 @@ class ForceDistributor:
 
     @classmethod
     def from_robot(cls, robot: Robot, weights: ArrayLike | None = None,
-                   solver: str = "quadprog", warm_start: bool = True) -> ForceDistributor:
+                   solver: str = "quadprog", warm_start: bool = False) -> ForceDistributor:
         """Bounds from each muscle's ``force_min``/``force_max`` of robot.toml, in robot.toml order."""
         return cls([m.force_min for m in robot.muscles], [m.force_max for m in robot.muscles], weights,
                    solver, warm_start=warm_start)

@@ -142,10 +142,12 @@ DEFAULT_FORCE_SOLVER = "daqp"
 @dataclass(frozen=True)
 class ForceDistributionSettings:
     """``[force_distribution]`` (Eq. 5.28): ``solver`` one of :data:`FORCE_SOLVERS`, ``warm_start`` whether a
-    solve starts from the previous one (daqp: its active set; proxsuite: its forces; quadprog: cold)."""
+    solve starts from the previous one (daqp: its active set; proxsuite: its forces; quadprog: cold).  Off by
+    default: on the Anthrob's 11-muscle QPs daqp's warm start saves iterations but takes
+    3 us longer per solve (``benchmarks/bench_host.py --solvers``)."""
 
     solver: str = DEFAULT_FORCE_SOLVER
-    warm_start: bool = True
+    warm_start: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -634,7 +636,7 @@ def _parse(raw: Mapping[str, Any], path: Path | None, ctx: _Context,
     solver = fdt.get("solver", DEFAULT_FORCE_SOLVER)
     if solver not in FORCE_SOLVERS:
         raise r.fail("force_distribution.solver", f"expected one of {', '.join(FORCE_SOLVERS)}, got {solver!r}")
-    warm = fdt.get("warm_start", True)
+    warm = fdt.get("warm_start", False)
     if not isinstance(warm, bool):
         raise r.fail("force_distribution.warm_start", f"expected true or false, got {warm!r}")
     force_distribution = ForceDistributionSettings(solver=solver, warm_start=warm)

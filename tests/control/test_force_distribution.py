@@ -217,7 +217,7 @@ def test_daqp_gives_quadprogs_forces_and_the_same_fallbacks(warm):
 
 def test_proxsuite_is_selectable_and_close():
     rng = np.random.default_rng(31)
-    d = ForceDistributor(2.0, 50.0, m=M, solver="proxsuite")
+    d = ForceDistributor(2.0, 50.0, m=M, solver="proxsuite", warm_start=True)
     q = ForceDistributor(2.0, 50.0, m=M, solver="quadprog")
     for _ in range(5):
         L, tau = random_jacobian(rng), rng.normal(0, 0.2, NV)

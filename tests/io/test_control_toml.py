@@ -321,7 +321,7 @@ def test_msk_tune_force_and_collect_read_the_same_file(run_msk, tmp_path, sphere
 def test_force_distribution_solver_and_default(tmp_path, sphere5):
     from msk.io.control_toml import DEFAULT_FORCE_SOLVER, ForceDistributionSettings
 
-    assert load_control_params(sphere5).force_distribution == ForceDistributionSettings(DEFAULT_FORCE_SOLVER, True)
+    assert load_control_params(sphere5).force_distribution == ForceDistributionSettings(DEFAULT_FORCE_SOLVER, False)
     for solver in ("quadprog", "daqp", "proxsuite"):
-        f = write(tmp_path, f"[force_distribution]\nsolver = '{solver}'\nwarm_start = false\n")
-        assert load_control_params(sphere5, f).force_distribution == ForceDistributionSettings(solver, False)
+        f = write(tmp_path, f"[force_distribution]\nsolver = '{solver}'\nwarm_start = true\n")
+        assert load_control_params(sphere5, f).force_distribution == ForceDistributionSettings(solver, True)
