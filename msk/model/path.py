@@ -204,8 +204,15 @@ class MusclePaths:
             cache[frame] = np.asarray(pin.getFrameJacobian(self.model, self._data, frame,
                                                            pin.ReferenceFrame.LOCAL_WORLD_ALIGNED))
         j = cache[frame]
-        r = x - np.asarray(self._data.oMf[frame].translation)
-        return j[:3] - np.cross(r, j[3:].T).T
+        r = (x - np.asarray(self._data.oMf[frame].translation)).tolist()
+        w = j[3:]
+        # r x omega column by column, written out (the products and differences of np.cross, without its
+        # axis handling, which was most of the geometric Jacobian's time)
+        c = np.empty_like(w)
+        c[0] = r[1] * w[2] - r[2] * w[1]
+        c[1] = r[2] * w[0] - r[0] * w[2]
+        c[2] = r[0] * w[1] - r[1] * w[0]
+        return j[:3] - c
 
     def _evaluate(self, alpha: ArrayLike, jacobian: bool) -> tuple[Array, Array, NDArray[np.int64]]:
         self._kinematics(alpha, jacobian)

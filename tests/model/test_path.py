@@ -417,3 +417,18 @@ def test_bad_configuration_is_an_input_error(anthrob):
         paths.lengths(np.zeros(3))
     with pytest.raises(InputError, match="finite"):
         paths.jacobian(np.full(5, np.nan))
+
+
+def test_point_jacobian_equals_the_cross_product_form(anthrob):
+    """The written-out r x omega of MusclePaths._point_jacobian gives np.cross's bits."""
+    mp = MusclePaths(anthrob)
+    rng = np.random.default_rng(60)
+    a = anthrob.skeleton.normalize(pin.randomConfiguration(anthrob.skeleton.model,
+                                                           -np.ones(anthrob.skeleton.nq),
+                                                           np.ones(anthrob.skeleton.nq)))
+    mp._kinematics(a, True)
+    for frame in mp._frames:
+        x = rng.normal(0, 0.2, 3)
+        j = np.asarray(pin.getFrameJacobian(mp.model, mp._data, frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED))
+        r = x - np.asarray(mp._data.oMf[frame].translation)
+        np.testing.assert_array_equal(mp._point_jacobian(frame, x, {}), j[:3] - np.cross(r, j[3:].T).T)
