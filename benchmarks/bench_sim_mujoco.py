@@ -1,0 +1,100 @@
+"""msk's simulator against MuJoCo on the same robot (issue 18).  Prints figures; asserts nothing about time.
+
+    pip install -e '.[bench]'          # mujoco: a benchmark-only extra, never imported by msk
+    python benchmarks/bench_sim_mujoco.py [--robot benchmarks/robots/leg9] [--seconds 60] [--repeats 3]
+
+* msk: ``msk collect``'s recording loop (prepare_collect + execute_collect: the plant, the emulated ECUs'
+  force control at 1 kHz, the host at 200 Hz, the simulated hand, the joint sensors, the session writer at
+  50 Hz), startup excluded (the backend is built and numba's kernels are loaded by a 1 s warm-up session
+  first; the figure is the summary's robot time over its wall time);
+* MuJoCo: the same robot as MJCF (benchmarks/mjcf_tendons.py: the skeleton, every muscle a spatial tendon
+  through its anchors and around its sphere or cylinder wrap, a motor on each), mj_step at 1 ms from a
+  plain Python loop, the motors' controls set every 5 ms (the host period), each tendon pulling 2 N.
+
+MuJoCo has no motor, spring, ECU or sensor dynamics; msk runs all of them.  Each side runs ``--repeats``
+times, alternating, and the best of each counts (the machine is shared).  The ratio msk / MuJoCo is the
+figure of issue 18 (target >= 0.5).  The default robot is benchmarks/robots/leg9 (ball hip, hinged knee,
+nine muscles wrapping a sphere and a cylinder); ``--robot`` takes any robot msk loads (a name or a
+directory with robot.toml).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+LEG9 = str(Path(__file__).resolve().parent / "robots" / "leg9")
+
+
+def msk_collect_rtf(robot: str, seconds: float, tmp: str, seed: int = 0) -> float:
+    """Real-time factor of msk collect's recording loop (startup excluded)."""
+    from msk.app.collect import CollectConfig, execute_collect, prepare_collect
+
+    out = os.path.join(tmp, f"s{time.perf_counter_ns()}.parquet")
+    prep = prepare_collect(CollectConfig(output=out, robot=robot, duration=seconds, seed=seed))
+    s = execute_collect(prep)
+    os.remove(out)
+    return s.duration / s.wall_time
+
+
+def mujoco_rtf(model, seconds: float, force: float = 2.0) -> float:  # type: ignore[no-untyped-def]
+    """Real-time factor of mj_step at the model's timestep from a plain Python loop."""
+    import mujoco
+
+    data = mujoco.MjData(model)
+    mujoco.mj_resetData(model, data)
+    n = int(round(seconds / model.opt.timestep))
+    ctrl = np.full(model.nu, -force)   # a tendon motor pulls with a negative force
+    step = mujoco.mj_step
+    t0 = time.perf_counter()
+    for k in range(n):
+        if k % 5 == 0:
+            data.ctrl[:] = ctrl
+        step(model, data)
+    wall = time.perf_counter() - t0
+    return n * model.opt.timestep / wall
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--robot", default=LEG9, help="robot name or directory (default: benchmarks/robots/leg9)")
+    ap.add_argument("--seconds", type=float, default=60.0, help="simulated seconds per run")
+    ap.add_argument("--repeats", type=int, default=3)
+    a = ap.parse_args()
+
+    import mujoco
+
+    from mjcf_tendons import robot_to_mjcf
+    from msk import load_robot
+
+    robot = load_robot(a.robot)
+    model = mujoco.MjModel.from_xml_string(robot_to_mjcf(robot, timestep=1e-3))
+    with tempfile.TemporaryDirectory() as tmp:
+        msk_collect_rtf(a.robot, 1.0, tmp)       # warm-up: numba's kernels, the robot's caches
+        mujoco_rtf(model, 1.0)
+        ours, theirs = [], []
+        for _ in range(a.repeats):
+            ours.append(msk_collect_rtf(a.robot, a.seconds, tmp))
+            theirs.append(mujoco_rtf(model, a.seconds))
+    r_msk, r_mj = max(ours), max(theirs)
+    print(f"{robot.name}: {len(robot.muscles)} muscles, nq {robot.skeleton.nq}, nv {robot.skeleton.nv}; "
+          f"{a.seconds:g} s simulated, best of {a.repeats}")
+    print(f"  msk collect (plant + ECUs + hand + sensors + recorder), startup excluded: real-time factor "
+          f"{r_msk:.1f}x  (runs: {', '.join(f'{x:.1f}' for x in ours)})")
+    print(f"  MuJoCo mj_step at 1 ms, spatial tendons with wraps, Python loop:       real-time factor "
+          f"{r_mj:.1f}x  (runs: {', '.join(f'{x:.1f}' for x in theirs)})")
+    print(f"  ratio msk / MuJoCo: {r_msk / r_mj:.2f}  (issue 18 target >= 0.5)")
+
+
+if __name__ == "__main__":
+    main()
