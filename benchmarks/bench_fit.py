@@ -30,7 +30,10 @@ def main() -> None:
     ap.add_argument("--robot", default="anthrob")
     ap.add_argument("--session", type=Path, default=None, help="a session/1 file (default: synthetic)")
     ap.add_argument("--duration", type=float, default=1200.0, help="synthetic session length [s]")
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=None, help="torch threads (default: msk's MLPSettings)")
+    ap.add_argument("--batch", type=int, default=None, help="MLP minibatch (default: msk's MLPSettings)")
+    ap.add_argument("--lr", type=float, default=None, help="MLP peak learning rate (default: msk's MLPSettings)")
+    ap.add_argument("--epochs", type=int, default=None, help="MLP epochs (default: msk's MLPSettings)")
     ap.add_argument("--calls", type=int, default=5000)
     ap.add_argument("--repeats", type=int, default=7, help="timing runs (min and median reported)")
     ap.add_argument("--model", type=Path, default=None,
@@ -58,7 +61,9 @@ def main() -> None:
             write_synthetic_session(path, robot, duration=a.duration, seed=11)
             print(f"synthetic session: {a.duration:.0f} s at 50 Hz written in {time.perf_counter() - t0:.1f} s")
         session = read_session(path, robot)
-        settings = FitSettings(mlp=MLPSettings(threads=a.threads))
+        given = {k: getattr(a, k) for k in ("threads", "batch", "lr", "epochs") if getattr(a, k) is not None}
+        settings = FitSettings(mlp=MLPSettings(**given))
+        a.threads = settings.mlp.threads
         t0, c0 = time.perf_counter(), time.process_time()
         res = fit_muscle_model([session], robot, settings)
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0

@@ -33,7 +33,8 @@ def _perpendicular_basis(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def swing_twist(q_wxyz: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, float]:
     """Swing rotation vector (3,) [rad], perpendicular to ``axis``, and twist angle [rad] of a quaternion
     (thesis order) about ``axis`` (unit, child frame)."""
-    q = quat.hemisphere(q_wxyz)
+    q = np.asarray(q_wxyz, dtype=float)
+    q = -q if q[0] < 0.0 else q * 1.0   # quat.hemisphere (a sign flip is exact), without np.where
     a = np.asarray(axis, dtype=float)
     psi = 2.0 * np.arctan2(float(q[1:] @ a), float(q[0]))
     psi = (psi + np.pi) % (2 * np.pi) - np.pi
@@ -44,6 +45,16 @@ def swing_twist(q_wxyz: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, float
         return np.zeros(3), psi
     ang = 2.0 * np.arctan2(s, q_swing[0])
     return q_swing[1:] / s * ang, psi
+
+
+def _bin(x: float, n: int) -> int:
+    """int(np.clip(x, 0, n - 1)) for a number x, without numpy's scalar overhead (NaN raises as before)."""
+    x = float(x)
+    if x != x:
+        return int(x)
+    if x <= 0.0:
+        return 0
+    return int(x) if x < n - 1 else n - 1
 
 
 @dataclass
@@ -88,15 +99,16 @@ class Workspace:
         j = self.robot.skeleton.joints[k]
         if kind == "spherical":
             rng, n, nt, u, w = data  # type: ignore[misc]
-            q = quat.to_thesis(alpha[j.idx_q:j.idx_q + 4])
+            q = alpha[j.idx_q:j.idx_q + 4]
+            q = np.array([q[3], q[0], q[1], q[2]], dtype=float)   # quat.to_thesis
             sw, psi = swing_twist(q, np.asarray(rng.axis))
             x, y = float(sw @ u), float(sw @ w)
-            ix = int(np.clip((x + rng.cone) / (2 * rng.cone) * n, 0, n - 1))
-            iy = int(np.clip((y + rng.cone) / (2 * rng.cone) * n, 0, n - 1))
-            it = int(np.clip((psi - rng.twist_lower) / (rng.twist_upper - rng.twist_lower) * nt, 0, nt - 1))
+            ix = _bin((x + rng.cone) / (2 * rng.cone) * n, n)
+            iy = _bin((y + rng.cone) / (2 * rng.cone) * n, n)
+            it = _bin((psi - rng.twist_lower) / (rng.twist_upper - rng.twist_lower) * nt, nt)
             return (ix * n + iy) * nt + it
         rng, n = data  # type: ignore[misc]
-        return int(np.clip((alpha[j.idx_q] - rng.lower) / (rng.upper - rng.lower) * n, 0, n - 1))
+        return _bin((alpha[j.idx_q] - rng.lower) / (rng.upper - rng.lower) * n, n)
 
     def cell(self, alpha: np.ndarray) -> int:
         """Index of the product-grid cell that holds ``alpha`` (Pinocchio order)."""

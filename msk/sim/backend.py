@@ -12,6 +12,7 @@ import numpy as np
 from msk.backend.backend import Backend, Measurement
 from msk.backend.faults import Injection
 from msk.core.errors import FaultError, InputError
+from msk.ecu.state import EcuState
 from msk.model.robot import Robot
 from msk.sim.plant import PlantOptions
 from msk.sim.rig import SimRig
@@ -99,7 +100,10 @@ class SimBackend(Backend):
                 self.fsm[i].hardware_failure(t0, "force sensor reads NaN (injected)")
             self.rig.sync_motors()
         rec = self.rig.advance(self.ticks_per_period)
-        meas = self._measurement(rec.voltage.mean(axis=0))
+        # the period's mean voltage: numpy's mean (sum over the ticks, then / their count), without its wrapper
+        volt = np.add.reduce(rec.voltage, axis=0)
+        volt /= rec.voltage.shape[0]
+        meas = self._measurement(volt, copy=False)
         meas.extra["force_load"] = rec.f_load[-1].copy()
         meas.extra["force_drive"] = rec.f_drive[-1].copy()
         self._detect_faults(meas.t)
@@ -107,6 +111,12 @@ class SimBackend(Backend):
 
     def _detect_faults(self, t: float) -> None:
         """The host notices ECUs that stopped replying (fail-silent, Fig. B.1) and ends the job."""
+        error = EcuState.ERROR
+        for f in self.fsm:
+            if f.state is error:
+                break
+        else:
+            return
         silent = [(f, mu) for f, mu in zip(self.fsm, self.robot.muscles, strict=True) if not f.replies]
         if not silent:
             return
@@ -128,9 +138,9 @@ class SimBackend(Backend):
             f.off_msg(self.rig.t)
         self.plant.enabled[:] = False
 
-    def _measurement(self, voltage: np.ndarray) -> Measurement:
+    def _measurement(self, voltage: np.ndarray, copy: bool = True) -> Measurement:
         jr = self.rig.joints()
         theta, theta_dot, force, current = self.rig.muscle_readings()
         return Measurement(t=self.rig.t, alpha=jr.alpha, v=jr.v, joint_time=jr.sample_time, joint_fresh=jr.fresh,
                            theta=theta, theta_dot=theta_dot, force=force, current=current,
-                           voltage=np.asarray(voltage, dtype=float).copy())
+                           voltage=np.asarray(voltage, dtype=float).copy() if copy else voltage)

@@ -13,6 +13,13 @@ import numpy as np
 from scipy.spatial.transform import Slerp
 
 from msk.model import quaternion as quat
+
+try:  # scipy's compiled rotation kernels: the very operations Slerp.__call__ runs, without its array-API layer
+    from scipy.spatial.transform import _rotation_cy as _cy
+
+    _FAST = all(hasattr(_cy, f) for f in ("from_rotvec", "compose_quat", "from_quat", "as_quat"))
+except ImportError:  # pragma: no cover - another scipy layout: Slerp itself
+    _cy, _FAST = None, False
 from msk.model.robot import Robot
 from msk.model.workspace import Workspace
 
@@ -38,6 +45,9 @@ class WorkspaceHand:
         self._T = 0.0
         self._omega: list[np.ndarray] = []
         self._slerp: list[Slerp | None] = []
+        # per joint of the segment: (idx_q, idx_v, Slerp's key rotation (1, 4), its rotation vector (1, 3)) for a
+        # spherical joint, (idx_q, idx_v, a, b - a) for a 1-dof joint (target() reads these, not the objects)
+        self._seg: list[tuple] = []  # type: ignore[type-arg]
 
     def note_visit(self, alpha: np.ndarray) -> None:
         c = self.ws.cell(alpha)
@@ -70,6 +80,13 @@ class WorkspaceHand:
                 d = self._b[j.idx_q] - self._a[j.idx_q]
                 self._omega.append(np.array([d]))
                 dist = max(dist, abs(float(d)))
+        self._seg = []
+        for j, w, slerp in zip(sk.joints, self._omega, self._slerp, strict=True):
+            if slerp is not None:
+                self._seg.append((j.idx_q, j.idx_v, np.array(slerp.rotations.as_quat(), dtype=float).reshape(1, 4),
+                                  np.array(slerp.rotvecs, dtype=float).reshape(1, 3), w))
+            else:
+                self._seg.append((j.idx_q, j.idx_v, float(self._a[j.idx_q]), float(w[0]), None))
         # minimum-jerk peak speed is 1.875 x the mean speed
         self._T = max(0.8, 1.875 * dist / self.speed)
         self._t0 = t
@@ -81,9 +98,26 @@ class WorkspaceHand:
         tau = min(max((t - self._t0) / self._T, 0.0), 1.0)
         s = 10 * tau ** 3 - 15 * tau ** 4 + 6 * tau ** 5
         sd = (30 * tau ** 2 - 60 * tau ** 3 + 30 * tau ** 4) / self._T
-        sk = self.robot.skeleton
         alpha = self._a.copy()
-        v = np.zeros(sk.nv)
+        v = np.zeros(self.robot.skeleton.nv)
+        if not _FAST:  # pragma: no cover - see the import
+            return self._target_slerp(s, sd, alpha, v)
+        for iq, iv, qa, rv, w in self._seg:
+            if w is not None:
+                # Slerp(s) = Qa o exp(s w), computed as scipy's Slerp.__call__ does (bit for bit, tested):
+                # from_rotvec(w s), compose with the key rotation, normalise; Pinocchio order throughout
+                q = _cy.from_quat(_cy.compose_quat(qa, _cy.from_rotvec(rv * s, degrees=False)), normalize=True,
+                                  copy=False, scalar_first=False)
+                alpha[iq:iq + 4] = _cy.as_quat(q, canonical=False, scalar_first=False)[0]
+                v[iv:iv + 3] = sd * w
+            else:
+                alpha[iq] = qa + s * rv
+                v[iv] = sd * rv
+        return alpha, v
+
+    def _target_slerp(self, s: float, sd: float, alpha: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """target() through scipy's Slerp objects (the reference of the fast path)."""
+        sk = self.robot.skeleton
         for j, w, slerp in zip(sk.joints, self._omega, self._slerp, strict=True):
             if slerp is not None:
                 # Qa o exp(s w): scipy's Slerp keeps Qa's sign (w >= 0 of the relative rotation)

@@ -204,6 +204,12 @@ class Plant:
         self._f_max_bound = 20.0 * np.array([mu.force_max for mu in robot.muscles]) + 100.0
         self.state = PlantState(0.0, sk.neutral(), np.zeros(sk.nv), np.zeros(m), np.zeros(m), np.zeros(m))
         self._t0, self._ticks = 0.0, 0
+        # run_period's argument groups (_kernel_args), the hand's (set_hand) and zero noise per tick count
+        self._k_const: tuple | None = None  # type: ignore[type-arg]
+        self._k_state_of: PlantState | None = None
+        self._k_state: tuple = ()  # type: ignore[type-arg]
+        self._zero_noise: dict[int, np.ndarray] = {}
+        self._set_hand_args()
         self._update_geometry()
 
     # ---- construction ---------------------------------------------------------------------------------
@@ -338,11 +344,16 @@ class Plant:
         (dq the moving-frame Eq. 5.23 error, x2 for spherical joints); ``alpha=None`` lets go."""
         if alpha is None:
             self._hand_on = False
+            self._set_hand_args()
             return
         self._hand_on = True
         self._hand_q = np.asarray(alpha, dtype=float).copy()
         self._hand_v = np.zeros(self.nv) if v is None else np.asarray(v, dtype=float).copy()
         self._hand_k, self._hand_c = float(stiffness), float(damping)
+        self._set_hand_args()
+
+    def _set_hand_args(self) -> None:
+        self._k_hand = (self._hand_on, self._hand_q, self._hand_v, self._hand_k, self._hand_c)
 
     # ---- ECUs -----------------------------------------------------------------------------------------
     def configure_ecus(self, mode: int | np.ndarray, gains: np.ndarray | None = None) -> None:
@@ -365,9 +376,55 @@ class Plant:
         self.ecu_state[i] = 0.0
 
     # ---- stepping -------------------------------------------------------------------------------------
+    def _kernel_args(self) -> tuple[tuple, tuple]:  # type: ignore[type-arg]
+        """The argument groups of :func:`msk.sim.kernels.run_period` that live as long as the plant's
+        arrays: the constants (looked up once) and the state and ECU arrays (again after :meth:`reset`,
+        which replaces the state's arrays).  The hand's group is rebuilt by :meth:`set_hand`."""
+        s = self.state
+        if self._k_state_of is not s:
+            self._k_state_of = s
+            self._k_state = (self.tau_ext, s.alpha, s.v, s.current, s.theta, s.theta_dot, self.voltage, self.l,
+                             self.L, self._wstatus, self.f_drive, self.f_load, self._tau, self._damp, self.mode,
+                             self.gains, self.setpoint, self.ecu_state, self.enabled, self.meas, self._theta_prev)
+        if self._k_const is None:
+            opt, tree = self.options, self.tree
+            self._k_const = (opt.substeps, opt.ecu_period,
+                             self._full, opt.velocity_bound, self._f_max_bound, self.force_sensor == "load-end",
+                             self._tree_i, tree.axis, tree.rot0, tree.pos0, self._inertia, self._gravity,
+                             self._mus_i, self._mus_pts, self._w_rot, self._w_radius, self._mp, self._jf,
+                             opt.tendon_epsilon, self._lim, opt.limit_stiffness, opt.limit_damping)
+        return self._k_const, self._k_state
+
+    def _run_compiled(self, n: int, force_noise: np.ndarray | None) -> TickRecord:
+        """:meth:`run_ticks` with the compiled dynamics: the whole call is one :func:`kernels.run_period`."""
+        s = self.state
+        dt = self.options.ecu_period
+        m, nq, nv = self.m, self.nq, self.nv
+        rec = TickRecord(np.empty(n), np.empty((n, nq)), np.empty((n, nv)), np.empty((n, m)), np.empty((n, m)),
+                         np.empty((n, m)))
+        if force_noise is None:
+            noise = self._zero_noise.get(n)
+            if noise is None:
+                noise = self._zero_noise[n] = np.zeros((n, m))
+        else:
+            noise = force_noise
+        const, state = self._kernel_args()
+        status, done = kn.run_period(n, *const, *self._k_hand, *state, noise, rec.alpha, rec.v, rec.voltage,
+                                     rec.f_drive, rec.f_load)
+        self._ticks += done
+        rec.t[:] = self._t0 + (self._ticks - done + 1 + np.arange(n)) * dt
+        s.t = self._t0 + self._ticks * dt
+        if status != kn.OK:
+            what = "a non-finite state" if status == kn.NONFINITE else "a diverging state"
+            raise FaultError("diverged", f"simulation stopped at t = {s.t:.4f} s: {what} "
+                                         "(joint velocity or muscle force beyond its bound)", t=s.t, source="sim")
+        return rec
+
     def run_ticks(self, n: int, force_noise: np.ndarray | None = None) -> TickRecord:
         """Advance ``n`` ECU periods: each runs the ECUs' laws on their sensors, then integrates the plant
         over the period with the voltages held.  ``force_noise`` (n, m) [N] is added to the sensed force."""
+        if self.options.dynamics == "compiled":
+            return self._run_compiled(n, force_noise)
         s = self.state
         opt = self.options
         dt = opt.ecu_period
@@ -391,21 +448,6 @@ class Plant:
         l, L, wst, fd, fl, tau, damp = self.l, self.L, self._wstatus, self.f_drive, self.f_load, self._tau, self._damp
         mode, gains, sp, est, en, meas, volt, tprev = (self.mode, self.gains, self.setpoint, self.ecu_state,
                                                       self.enabled, self.meas, self.voltage, self._theta_prev)
-        if opt.dynamics == "compiled":
-            status, done = kn.run_period(n, nsub, dt, full, vb, fb, load_end, tree_i, axis, rot0, pos0,
-                                         self._inertia, self._gravity, mus_i, mus_pts, w_rot, w_rad, mp, jf, teps,
-                                         lim, lim_k, lim_c, hand_on, hand_q, hand_v, hand_k, hand_c, tau_ext,
-                                         alpha, v, cur, theta, thd, volt, l, L, wst, fd, fl, tau, damp,
-                                         mode, gains, sp, est, en, meas, tprev, noise,
-                                         rec.alpha, rec.v, rec.voltage, rec.f_drive, rec.f_load)
-            self._ticks += done
-            rec.t[:] = self._t0 + (self._ticks - done + 1 + np.arange(n)) * dt
-            s.t = self._t0 + self._ticks * dt
-            if status != kn.OK:
-                what = "a non-finite state" if status == kn.NONFINITE else "a diverging state"
-                raise FaultError("diverged", f"simulation stopped at t = {s.t:.4f} s: {what} "
-                                             "(joint velocity or muscle force beyond its bound)", t=s.t, source="sim")
-            return rec
         aba, minv_fn, substep, ecu_tick = pin.aba, pin.computeMinverse, kn.substep, kn.ecu_tick
         for k in range(n):
             ecu_tick(mode, gains, sp, est, en, mp, theta, cur, fd, fl, load_end, noise[k], tprev, dt, meas, volt)

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 
 from msk.model.robot import JointSensor, Robot
@@ -37,12 +39,12 @@ class JointSensors:
         self.robot = robot
         #: constant sensor offsets (nv) [rad], a calibration error: added to a revolute angle, a rotation
         #: vector applied in the moving frame of a spherical joint (like the noise); also on ideal sensors
-        self.offset = None if offset is None else np.asarray(offset, dtype=float)
+        self._offset = None if offset is None else np.asarray(offset, dtype=float)
         self.tick = tick
         self.rng = rng
         sk = robot.skeleton
         self.joints = sk.joints
-        self.specs: list[JointSensor] = [robot.sensors.joints.get(j.name, JointSensor()) for j in sk.joints]
+        self.specs = [robot.sensors.joints.get(j.name, JointSensor()) for j in sk.joints]
         if ideal:
             self.specs = [JointSensor(rate=1.0 / tick, latency=0.0, noise=0.0, velocity=True) for _ in sk.joints]
         n = max(int(np.ceil(history / tick)) + 2, 8)
@@ -53,6 +55,37 @@ class JointSensors:
         self._count = 0
         self._last_k = np.full(len(self.joints), -1, dtype=np.int64)
         self._held = [None] * len(self.joints)  # type: list[tuple[float, np.ndarray, np.ndarray] | None]
+        # per joint, what read() needs, looked up once: (index, idx_q, nq, idx_v, nv, spherical, rate, latency,
+        # noise, velocity, velocity noise, offset or None)
+        self._nq, self._nv = sk.nq, sk.nv
+
+    @property
+    def specs(self) -> list[JointSensor]:
+        """Each joint's sensor (rate, latency, noise); setting them re-plans :meth:`read`."""
+        return self._specs
+
+    @specs.setter
+    def specs(self, specs: list[JointSensor]) -> None:
+        self._specs = list(specs)
+        self._replan()
+
+    @property
+    def offset(self) -> np.ndarray | None:
+        return self._offset
+
+    @offset.setter
+    def offset(self, offset: np.ndarray | None) -> None:
+        self._offset = None if offset is None else np.asarray(offset, dtype=float)
+        self._replan()
+
+    def _replan(self) -> None:
+        specs, off = getattr(self, "_specs", None), getattr(self, "_offset", None)
+        if specs is None or not hasattr(self, "joints"):
+            return
+        self._plan = [(n, j.idx_q, j.nq, j.idx_v, j.nv, j.kind == "spherical", float(sp.rate), float(sp.latency),
+                       float(sp.noise), bool(sp.velocity), float(sp.velocity_noise),
+                       None if off is None else off[j.idx_v:j.idx_v + j.nv])
+                      for n, (j, sp) in enumerate(zip(self.joints, specs, strict=True))]
 
     def record(self, t: np.ndarray, alpha: np.ndarray, v: np.ndarray) -> None:
         """Record the true state at the end of each tick (rows of t, alpha, v)."""
@@ -74,38 +107,37 @@ class JointSensors:
         return self._q[i], self._v[i]
 
     def read(self, t: float) -> JointReading:
-        sk = self.robot.skeleton
-        alpha = np.empty(sk.nq)
-        v = np.full(sk.nv, np.nan)
-        times = np.empty(len(self.joints))
-        fresh = np.zeros(len(self.joints), dtype=bool)
-        for n, (j, spec) in enumerate(zip(self.joints, self.specs, strict=True)):
-            k = int(np.floor((t - spec.latency) * spec.rate + 1e-9))
-            ts = k / spec.rate
-            if k != self._last_k[n] or self._held[n] is None:
+        alpha = np.empty(self._nq)
+        v = np.full(self._nv, np.nan)
+        nj = len(self._plan)
+        times = np.empty(nj)
+        fresh = np.zeros(nj, dtype=bool)
+        last_k, held, rng = self._last_k, self._held, self.rng
+        for n, iq, nq, iv, nv, spherical, rate, latency, noise, velocity, vnoise, off in self._plan:
+            # floor of a float equals numpy's floor of it; the sample time k / rate as before
+            k = math.floor((t - latency) * rate + 1e-9)
+            hk = held[n]
+            if k != last_k[n] or hk is None:
+                ts = k / rate
                 q_true, v_true = self._true_at(ts)
-                qj = q_true[j.idx_q:j.idx_q + j.nq].copy()
-                vj = v_true[j.idx_v:j.idx_v + j.nv].copy()
-                if spec.noise > 0.0:
-                    if j.kind == "spherical":
-                        qj = _perturb_quaternion(qj, self.rng.normal(0.0, spec.noise, 3))
+                qj = q_true[iq:iq + nq].copy()
+                vj = v_true[iv:iv + nv].copy()
+                if noise > 0.0:
+                    if spherical:
+                        qj = _perturb_quaternion(qj, rng.normal(0.0, noise, 3))
                     else:
-                        qj = qj + self.rng.normal(0.0, spec.noise, j.nq)
-                if self.offset is not None:
-                    off = self.offset[j.idx_v:j.idx_v + j.nv]
-                    if j.kind == "spherical":
-                        qj = _perturb_quaternion(qj, off)
-                    else:
-                        qj = qj + off
-                if spec.velocity and spec.velocity_noise > 0.0:
-                    vj = vj + self.rng.normal(0.0, spec.velocity_noise, j.nv)
-                self._held[n] = (ts, qj, vj)
-                fresh[n] = k != self._last_k[n]
-                self._last_k[n] = k
-            ts, qj, vj = self._held[n]  # type: ignore[misc]
-            alpha[j.idx_q:j.idx_q + j.nq] = qj
-            if spec.velocity:
-                v[j.idx_v:j.idx_v + j.nv] = vj
+                        qj = qj + rng.normal(0.0, noise, nq)
+                if off is not None:
+                    qj = _perturb_quaternion(qj, off) if spherical else qj + off
+                if velocity and vnoise > 0.0:
+                    vj = vj + rng.normal(0.0, vnoise, nv)
+                hk = held[n] = (ts, qj, vj)
+                fresh[n] = k != last_k[n]
+                last_k[n] = k
+            ts, qj, vj = hk
+            alpha[iq:iq + nq] = qj
+            if velocity:
+                v[iv:iv + nv] = vj
             times[n] = ts
         return JointReading(alpha, v, times, fresh)
 

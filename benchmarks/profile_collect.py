@@ -1,0 +1,96 @@
+"""Where the time of ``msk collect`` goes (issue 18): one session under cProfile, grouped by part.
+
+    python benchmarks/profile_collect.py [--robot benchmarks/robots/leg9] [--seconds 30]
+
+Prints, per part, its wall time per simulated second [ms/s] and its share of the recording loop (startup
+excluded: a 1 s warm-up session loads numba's kernels first).  cProfile's own overhead inflates the Python
+parts (every profiled call costs about a microsecond), so the shares overstate them somewhat; the
+real-time factor without the profiler comes first, measured in the same run.  Asserts nothing about time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import os
+import pstats
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+LEG9 = str(Path(__file__).resolve().parent / "robots" / "leg9")
+
+
+def _session(robot: str, seconds: float, tmp: str, profile: cProfile.Profile | None = None) -> float:
+    from msk.app.collect import CollectConfig, execute_collect, prepare_collect
+
+    out = os.path.join(tmp, f"s{time.perf_counter_ns()}.parquet")
+    prep = prepare_collect(CollectConfig(output=out, robot=robot, duration=seconds))
+    if profile is not None:
+        profile.enable()
+    t0 = time.perf_counter()
+    execute_collect(prep)
+    wall = time.perf_counter() - t0
+    if profile is not None:
+        profile.disable()
+    return wall
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--robot", default=LEG9)
+    ap.add_argument("--seconds", type=float, default=30.0)
+    a = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        _session(a.robot, 1.0, tmp)
+        plain = _session(a.robot, a.seconds, tmp)
+        pr = cProfile.Profile()
+        total = _session(a.robot, a.seconds, tmp, pr)
+    st = pstats.Stats(pr).stats  # type: ignore[attr-defined]
+
+    def cum(file_end: str, func: str) -> float:
+        return sum(v[3] for (f, _, fn), v in st.items() if f.endswith(file_end) and fn == func)
+
+    def own(file_end: str, func: str) -> float:
+        return sum(v[2] for (f, _, fn), v in st.items() if f.endswith(file_end) and fn == func)
+
+    kernel = own("sim/kernels.py", "run_period")
+    run_ticks = cum("sim/plant.py", "run_ticks")
+    advance = cum("sim/rig.py", "advance")
+    read = cum("sim/sensors.py", "read")
+    meas = cum("sim/backend.py", "_measurement")
+    bstep = cum("sim/backend.py", "_step")
+    drive = cum("app/collect.py", "drive")
+    sample = cum("app/collect.py", "sample")
+    write = cum("io/session.py", "write")
+    close = cum("io/session.py", "close") + cum("io/session.py", "update_metadata")
+    step_all = cum("backend/backend.py", "step")
+    rows = [
+        ("physics: the compiled host period (kernels.run_period: ECU laws, muscles, paths, skeleton)", kernel),
+        ("plant: the Python around it (Plant.run_ticks: arguments, tick record)", run_ticks - kernel),
+        ("rig: force-sensor noise, joint-sensor ring buffer (SimRig.advance)", advance - run_ticks),
+        ("joint sensors: the host's reading (JointSensors.read)", read),
+        ("measurement: the rest of it (muscle readings, Measurement)", meas - read),
+        ("backend bookkeeping: ECU state machines, heartbeat, voltage mean, faults", bstep - advance - meas),
+        ("backend interface (Backend.step: injections, checks)", step_all - bstep),
+        ("the hand (target, gravity, coverage steering)", drive),
+        ("coverage and progress of the session rows", sample - write),
+        ("recorder: session rows (SessionWriter.write)", write),
+        ("recorder: closing the file (metadata, footer)", close),
+    ]
+    rows.append(("host loop, the rest", total - sum(r[1] for r in rows)))
+    print(f"{a.robot}: msk collect --duration {a.seconds:g}: real-time factor {a.seconds / plain:.1f}x without the "
+          f"profiler, {a.seconds / total:.1f}x under it")
+    print("| part | ms per simulated s | share |")
+    print("|---|---:|---:|")
+    for name, t in rows:
+        print(f"| {name} | {1e3 * t / a.seconds:.2f} | {100 * t / total:.0f}% |")
+    print(f"| total (under the profiler) | {1e3 * total / a.seconds:.2f} | 100% |")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
