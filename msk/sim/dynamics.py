@@ -68,9 +68,27 @@ def rnea(parent, kind, idx_v, axis, inertia, gravity, R, p, qd, qdd, use_gravity
     joint transforms R, p of :func:`joint_transforms`.  ``inertia`` from :func:`body_inertias`, ``gravity``
     the gravity vector (3) in the base frame [m/s^2]."""
     nj = parent.shape[0]
-    V = np.zeros((nj, 6))   # spatial velocity (omega, v) in each body frame
-    A = np.zeros((nj, 6))   # spatial acceleration
-    F = np.zeros((nj, 6))   # spatial force (n, f)
+    rnea_into(parent, kind, idx_v, axis, inertia, gravity, R, p, qd, qdd, use_gravity, tau, np.empty((nj, 6)),
+              np.empty((nj, 6)), np.empty((nj, 6)))
+
+
+@njit(cache=True, inline="always")
+def _io(ic, inertia, j, m, cc, a, b):  # type: ignore[no-untyped-def]
+    """Entry (a, b) of a body's rotational inertia about its frame origin (parallel axes)."""
+    return ic[3 * a + b] + m * ((cc if a == b else 0.0) - inertia[j, 1 + a] * inertia[j, 1 + b])
+
+
+@njit(cache=True)
+def rnea_into(parent, kind, idx_v, axis, inertia, gravity, R, p, qd, qdd, use_gravity, tau, V, A,
+              F):  # type: ignore[no-untyped-def]
+    """:func:`rnea` (Listing A.1, Eq. A.53) without allocating: V, A, F (nj, 6) are scratch arrays for the
+    spatial velocities (omega, v), accelerations and forces (n, f) of the bodies, in their own frames."""
+    nj = parent.shape[0]
+    for j in range(nj):
+        for r in range(6):
+            V[j, r] = 0.0
+            A[j, r] = 0.0
+            F[j, r] = 0.0
     if use_gravity:
         A[0, 3], A[0, 4], A[0, 5] = -gravity[0], -gravity[1], -gravity[2]
     for j in range(1, nj):
@@ -89,21 +107,16 @@ def rnea(parent, kind, idx_v, axis, inertia, gravity, R, p, qd, qdd, use_gravity
             A[j, r] = R[j, 0, r] * a0 + R[j, 1, r] * a1 + R[j, 2, r] * a2
             A[j, 3 + r] = R[j, 0, r] * b0 + R[j, 1, r] * b1 + R[j, 2, r] * b2
         # joint motion S qd, S qdd, and the velocity-product term v x (S qd)
-        s = np.zeros(6)
-        sa = np.zeros(6)
         k = kind[j]
         if k == 2:
-            for r in range(3):
-                s[r] = qd[iv + r]
-                sa[r] = qdd[iv + r]
+            s = (qd[iv], qd[iv + 1], qd[iv + 2], 0.0, 0.0, 0.0)
+            sa = (qdd[iv], qdd[iv + 1], qdd[iv + 2], 0.0, 0.0, 0.0)
         elif k == 0:
-            for r in range(3):
-                s[r] = axis[j, r] * qd[iv]
-                sa[r] = axis[j, r] * qdd[iv]
+            s = (axis[j, 0] * qd[iv], axis[j, 1] * qd[iv], axis[j, 2] * qd[iv], 0.0, 0.0, 0.0)
+            sa = (axis[j, 0] * qdd[iv], axis[j, 1] * qdd[iv], axis[j, 2] * qdd[iv], 0.0, 0.0, 0.0)
         else:
-            for r in range(3):
-                s[3 + r] = axis[j, r] * qd[iv]
-                sa[3 + r] = axis[j, r] * qdd[iv]
+            s = (0.0, 0.0, 0.0, axis[j, 0] * qd[iv], axis[j, 1] * qd[iv], axis[j, 2] * qd[iv])
+            sa = (0.0, 0.0, 0.0, axis[j, 0] * qdd[iv], axis[j, 1] * qdd[iv], axis[j, 2] * qdd[iv])
         # A += S qdd + V_parent' x (S qd), with V_parent' the parent velocity in this frame
         vp0, vp1, vp2 = V[j, 0], V[j, 1], V[j, 2]
         vp3, vp4, vp5 = V[j, 3], V[j, 4], V[j, 5]
@@ -120,10 +133,13 @@ def rnea(parent, kind, idx_v, axis, inertia, gravity, R, p, qd, qdd, use_gravity
         cx, cy, cz = inertia[j, 1], inertia[j, 2], inertia[j, 3]
         ic = inertia[j, 4:13]
         cc = cx * cx + cy * cy + cz * cz
-        io = np.empty((3, 3))   # inertia about the frame origin
-        for a in range(3):
-            for b in range(3):
-                io[a, b] = ic[3 * a + b] + m * ((cc if a == b else 0.0) - inertia[j, 1 + a] * inertia[j, 1 + b])
+        # inertia about the frame origin
+        io00, io01, io02 = _io(ic, inertia, j, m, cc, 0, 0), _io(ic, inertia, j, m, cc, 0, 1), \
+            _io(ic, inertia, j, m, cc, 0, 2)
+        io10, io11, io12 = _io(ic, inertia, j, m, cc, 1, 0), _io(ic, inertia, j, m, cc, 1, 1), \
+            _io(ic, inertia, j, m, cc, 1, 2)
+        io20, io21, io22 = _io(ic, inertia, j, m, cc, 2, 0), _io(ic, inertia, j, m, cc, 2, 1), \
+            _io(ic, inertia, j, m, cc, 2, 2)
         w0, w1, w2 = V[j, 0], V[j, 1], V[j, 2]
         v0, v1, v2 = V[j, 3], V[j, 4], V[j, 5]
         al0, al1, al2 = A[j, 0], A[j, 1], A[j, 2]
@@ -131,16 +147,16 @@ def rnea(parent, kind, idx_v, axis, inertia, gravity, R, p, qd, qdd, use_gravity
         # momentum: n_h = Io w + m c x v, f_h = m (v + w x c)
         cxv = _cross(cx, cy, cz, v0, v1, v2)
         wxc = _cross(w0, w1, w2, cx, cy, cz)
-        nh0 = io[0, 0] * w0 + io[0, 1] * w1 + io[0, 2] * w2 + m * cxv[0]
-        nh1 = io[1, 0] * w0 + io[1, 1] * w1 + io[1, 2] * w2 + m * cxv[1]
-        nh2 = io[2, 0] * w0 + io[2, 1] * w1 + io[2, 2] * w2 + m * cxv[2]
+        nh0 = io00 * w0 + io01 * w1 + io02 * w2 + m * cxv[0]
+        nh1 = io10 * w0 + io11 * w1 + io12 * w2 + m * cxv[1]
+        nh2 = io20 * w0 + io21 * w1 + io22 * w2 + m * cxv[2]
         fh0, fh1, fh2 = m * (v0 + wxc[0]), m * (v1 + wxc[1]), m * (v2 + wxc[2])
         # I A = (Io al + m c x ac, m (ac + al x c))
         cxa = _cross(cx, cy, cz, ac0, ac1, ac2)
         alxc = _cross(al0, al1, al2, cx, cy, cz)
-        ia0 = io[0, 0] * al0 + io[0, 1] * al1 + io[0, 2] * al2 + m * cxa[0]
-        ia1 = io[1, 0] * al0 + io[1, 1] * al1 + io[1, 2] * al2 + m * cxa[1]
-        ia2 = io[2, 0] * al0 + io[2, 1] * al1 + io[2, 2] * al2 + m * cxa[2]
+        ia0 = io00 * al0 + io01 * al1 + io02 * al2 + m * cxa[0]
+        ia1 = io10 * al0 + io11 * al1 + io12 * al2 + m * cxa[1]
+        ia2 = io20 * al0 + io21 * al1 + io22 * al2 + m * cxa[2]
         # V x* h = (w x n_h + v x f_h, w x f_h)
         t1 = _cross(w0, w1, w2, nh0, nh1, nh2)
         t2 = _cross(v0, v1, v2, fh0, fh1, fh2)
@@ -186,16 +202,25 @@ def mass_matrix_and_bias(parent, kind, idx_q, idx_v, axis, rot0, pos0, inertia, 
     bias = C(alpha, v) v + tau_G(alpha) by one pass with qdd = 0 (Section A.4, Eq. 4.14)."""
     nj = parent.shape[0]
     nv = qd.shape[0]
-    R = np.empty((nj, 3, 3))
-    p = np.empty((nj, 3))
+    mass_matrix_and_bias_into(parent, kind, idx_q, idx_v, axis, rot0, pos0, inertia, gravity, q, qd, H, bias,
+                              np.empty((nj, 3, 3)), np.empty((nj, 3)), np.empty(nv), np.empty(nv), np.empty(nv),
+                              np.empty((nj, 6)), np.empty((nj, 6)), np.empty((nj, 6)))
+
+
+@njit(cache=True)
+def mass_matrix_and_bias_into(parent, kind, idx_q, idx_v, axis, rot0, pos0, inertia, gravity, q, qd, H, bias,
+                              R, p, zero, e, col, V, A, F):  # type: ignore[no-untyped-def]
+    """:func:`mass_matrix_and_bias` without allocating: R (nj, 3, 3), p (nj, 3), zero, e, col (nv,) and
+    V, A, F (nj, 6) are scratch arrays."""
+    nv = qd.shape[0]
     joint_transforms(parent, kind, idx_q, axis, rot0, pos0, q, R, p)
-    zero = np.zeros(nv)
-    rnea(parent, kind, idx_v, axis, inertia, gravity, R, p, qd, zero, True, bias)
-    e = np.zeros(nv)
-    col = np.empty(nv)
+    for c in range(nv):
+        zero[c] = 0.0
+        e[c] = 0.0
+    rnea_into(parent, kind, idx_v, axis, inertia, gravity, R, p, qd, zero, True, bias, V, A, F)
     for c in range(nv):
         e[c] = 1.0
-        rnea(parent, kind, idx_v, axis, inertia, gravity, R, p, zero, e, False, col)
+        rnea_into(parent, kind, idx_v, axis, inertia, gravity, R, p, zero, e, False, col, V, A, F)
         for r in range(nv):
             H[r, c] = col[r]
         e[c] = 0.0

@@ -14,8 +14,8 @@ from msk.ecu.low_level import M_CURRENT, M_FORCE, M_THETA, M_THETA_DOT, ecu_law
 from msk.model.actuator_dynamics import actuator_step
 from msk.model.spring import series_spring_force
 from msk.model.wrapping import jacobian_row_into
-from msk.sim.dynamics import mass_matrix_and_bias
-from msk.sim.tree import forward_kinematics, integrate_config, point_jacobian
+from msk.sim.dynamics import mass_matrix_and_bias_into
+from msk.sim.tree import forward_kinematics_into, integrate_config, point_jacobian
 
 # muscle parameter columns (MP[:, k])
 (MP_RA, MP_LA, MP_CM, MP_JT, MP_RG, MP_CFF, MP_MUV, MP_RS, MP_K0, MP_B, MP_L0, MP_MUC, MP_VLIM, MP_QUANT,
@@ -42,12 +42,20 @@ def muscle_geometry(parent, kind, idx_q, idx_v, axis, rot0, pos0,
     The end points' Jacobians are taken relative to the obstacle's body (see
     :func:`msk.model.wrapping.jacobian_row_into`); for a straight line the base is used.
     """
-    forward_kinematics(parent, kind, idx_q, axis, rot0, pos0, q, rot, pos)
+    muscle_geometry_into(parent, kind, idx_q, idx_v, axis, rot0, pos0, o_joint, o_point, i_joint, i_point, w_kind,
+                         w_joint, w_center, w_rot, w_radius, q, rot, pos, jp, jq, jo, l_out, L_out, status_out,
+                         np.empty(3), np.empty(3), np.empty(3), np.empty((3, 3)), np.empty((3, 3)),
+                         np.empty((3, 3)))
+
+
+@njit(cache=True)
+def muscle_geometry_into(parent, kind, idx_q, idx_v, axis, rot0, pos0,
+                         o_joint, o_point, i_joint, i_point, w_kind, w_joint, w_center, w_rot, w_radius,
+                         q, rot, pos, jp, jq, jo, l_out, L_out, status_out, p, x, c_obs, r_obs, rj,
+                         tmp):  # type: ignore[no-untyped-def]
+    """:func:`muscle_geometry` without allocating: p, x, c_obs (3,), r_obs, rj, tmp (3, 3) are scratch."""
+    forward_kinematics_into(parent, kind, idx_q, axis, rot0, pos0, q, rot, pos, rj, tmp)
     m = l_out.shape[0]
-    p = np.empty(3)
-    x = np.empty(3)
-    c_obs = np.empty(3)
-    r_obs = np.empty((3, 3))
     for i in range(m):
         oj, ij, wj = o_joint[i], i_joint[i], w_joint[i]
         _point_world(rot, pos, oj, o_point[i], p)
@@ -316,14 +324,28 @@ def _advance(h, full_model, v_bound, f_bound, kind, idx_q, idx_v, parent, axis, 
              rot, pos, jp, jq, jo):  # type: ignore[no-untyped-def]
     """The common part of a substep once dv is known: the actuators over h, v += dv, alpha (+) h v, then the
     geometry and forces at the new state; returns the state check's status."""
+    return _advance_into(h, full_model, v_bound, f_bound, kind, idx_q, idx_v, parent, axis, rot0, pos0, mus_i,
+                         mus_pts, w_rot, w_radius, mp, jf, tendon_eps, lim, lim_k, lim_c, hand_on, hand_q, hand_v,
+                         hand_k, hand_c, tau_ext, q, v, dv, i_a, theta, theta_dot, voltage, l, L, wstatus, f_drive,
+                         f_load, tau, damp, qnew, rot, pos, jp, jq, jo, np.empty(3), np.empty(3), np.empty(3),
+                         np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)))
+
+
+@njit(cache=True)
+def _advance_into(h, full_model, v_bound, f_bound, kind, idx_q, idx_v, parent, axis, rot0, pos0, mus_i, mus_pts,
+                  w_rot, w_radius, mp, jf, tendon_eps, lim, lim_k, lim_c, hand_on, hand_q, hand_v, hand_k, hand_c,
+                  tau_ext, q, v, dv, i_a, theta, theta_dot, voltage, l, L, wstatus, f_drive, f_load, tau, damp, qnew,
+                  rot, pos, jp, jq, jo, g_p, g_x, g_c, g_r, g_rj, g_tmp):  # type: ignore[no-untyped-def]
+    """:func:`_advance` with the geometry's scratch arrays given (g_p, g_x, g_c (3,), g_r, g_rj, g_tmp (3, 3))."""
     actuators_step(mp, full_model, i_a, theta, theta_dot, voltage, f_drive, h)
     for a in range(v.shape[0]):
         v[a] += dv[a]
     integrate_config(kind, idx_q, idx_v, q, v, h, qnew)
     q[:] = qnew
-    muscle_geometry(parent, kind, idx_q, idx_v, axis, rot0, pos0,
-                    mus_i[0], mus_pts[0], mus_i[1], mus_pts[1], mus_i[3], mus_i[2],
-                    mus_pts[2], w_rot, w_radius, q, rot, pos, jp, jq, jo, l, L, wstatus)
+    muscle_geometry_into(parent, kind, idx_q, idx_v, axis, rot0, pos0,
+                         mus_i[0], mus_pts[0], mus_i[1], mus_pts[1], mus_i[3], mus_i[2],
+                         mus_pts[2], w_rot, w_radius, q, rot, pos, jp, jq, jo, l, L, wstatus,
+                         g_p, g_x, g_c, g_r, g_rj, g_tmp)
     plant_forces(mp, theta, l, L, v, q, kind, idx_q, idx_v, jf, tendon_eps, lim[:, 0], lim[:, 1],
                  lim[:, 2:7], lim_k, lim_c, hand_on, hand_q, hand_v, hand_k, hand_c, tau_ext,
                  f_drive, f_load, tau, damp)
@@ -399,20 +421,37 @@ def run_period(n, nsub, dt, full_model, v_bound, f_bound, load_end, tree_i, axis
     jp = np.empty((3, nv))
     jq = np.empty((3, nv))
     jo = np.empty((3, nv))
+    # scratch of the dynamics (mass_matrix_and_bias_into), allocated once per call
+    s_R = np.empty((nj, 3, 3))
+    s_p = np.empty((nj, 3))
+    s_zero = np.empty(nv)
+    s_e = np.empty(nv)
+    s_col = np.empty(nv)
+    s_V = np.empty((nj, 6))
+    s_A = np.empty((nj, 6))
+    s_F = np.empty((nj, 6))
+    g_p = np.empty(3)
+    g_x = np.empty(3)
+    g_c = np.empty(3)
+    g_r = np.empty((3, 3))
+    g_rj = np.empty((3, 3))
+    g_tmp = np.empty((3, 3))
     for k in range(n):
         ecu_tick(mode, gains, setpoint, ecu_state, enabled, mp, theta, i_a, f_drive, f_load, load_end, noise[k],
                  theta_prev, dt, meas, voltage)
         for _s in range(nsub):
-            mass_matrix_and_bias(parent, kind, idx_q, idx_v, axis, rot0, pos0, inertia, gravity, q, v, H, bias)
+            mass_matrix_and_bias_into(parent, kind, idx_q, idx_v, axis, rot0, pos0, inertia, gravity, q, v, H, bias,
+                                      s_R, s_p, s_zero, s_e, s_col, s_V, s_A, s_F)
             for a in range(nv):
                 rhs[a] = h * (tau[a] - bias[a])
                 for b in range(nv):
                     H[a, b] += h * damp[a, b]
             _solve_inplace(H, rhs, dv)
-            st = _advance(h, full_model, v_bound, f_bound, kind, idx_q, idx_v, parent, axis, rot0, pos0, mus_i,
-                          mus_pts, w_rot, w_radius, mp, jf, tendon_eps, lim, lim_k, lim_c, hand_on, hand_q,
-                          hand_v, hand_k, hand_c, tau_ext, q, v, dv, i_a, theta, theta_dot, voltage, l, L,
-                          wstatus, f_drive, f_load, tau, damp, qnew, rot, pos, jp, jq, jo)
+            st = _advance_into(h, full_model, v_bound, f_bound, kind, idx_q, idx_v, parent, axis, rot0, pos0,
+                               mus_i, mus_pts, w_rot, w_radius, mp, jf, tendon_eps, lim, lim_k, lim_c, hand_on,
+                               hand_q, hand_v, hand_k, hand_c, tau_ext, q, v, dv, i_a, theta, theta_dot, voltage, l,
+                               L, wstatus, f_drive, f_load, tau, damp, qnew, rot, pos, jp, jq, jo, g_p, g_x, g_c,
+                               g_r, g_rj, g_tmp)
             if st != OK:
                 return st, k
         rec_q[k] = q

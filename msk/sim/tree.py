@@ -99,13 +99,17 @@ def quat_matrix_into(x: float, y: float, z: float, w: float, out: np.ndarray) ->
 @njit(cache=True)
 def forward_kinematics(parent, kind, idx_q, axis, rot0, pos0, q, rot, pos):  # type: ignore[no-untyped-def]
     """World placement (rot[j], pos[j]) of every joint's moving frame at configuration q (written in place)."""
+    forward_kinematics_into(parent, kind, idx_q, axis, rot0, pos0, q, rot, pos, np.empty((3, 3)), np.empty((3, 3)))
+
+
+@njit(cache=True)
+def forward_kinematics_into(parent, kind, idx_q, axis, rot0, pos0, q, rot, pos, rj, tmp):  # type: ignore[no-untyped-def]
+    """:func:`forward_kinematics` without allocating (rj, tmp: (3, 3) scratch arrays)."""
     nj = parent.shape[0]
     for a in range(3):
         pos[0, a] = 0.0
         for b in range(3):
             rot[0, a, b] = 1.0 if a == b else 0.0
-    rj = np.empty((3, 3))
-    tmp = np.empty((3, 3))
     for j in range(1, nj):
         p = parent[j]
         k = kind[j]
