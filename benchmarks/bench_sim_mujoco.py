@@ -73,8 +73,8 @@ def main() -> None:
     a = ap.parse_args()
 
     import mujoco
-
     from mjcf_tendons import robot_to_mjcf
+
     from msk import load_robot
 
     robot = load_robot(a.robot)

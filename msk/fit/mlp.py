@@ -32,7 +32,8 @@ class MLPSettings:
     """MLP training settings: ``hidden`` neurons per hidden layer, ``layers`` hidden layers, ``activation``,
     ``epochs`` (upper bound; early stopping ends a network earlier), minibatch ``batch`` size, peak
     learning rate ``lr``, ``weight_decay``, ``patience`` (epochs without a validation improvement before
-    training stops), ``seed`` and torch ``threads``."""
+    training stops), ``seed`` and torch ``threads`` (0: :func:`auto_threads`, the cores the machine's load
+    leaves idle; the trained weights do not depend on it, tests/fit/test_mlp.py)."""
 
     hidden: int = 32
     layers: int = 2
@@ -44,16 +45,36 @@ class MLPSettings:
     patience: int = 80
     eval_every: int = 2
     seed: int = 0
-    threads: int = 2
+    threads: int = 0
 
     def validate(self) -> None:
         if self.activation not in ACTIVATIONS:
             raise InputError(f"unknown activation {self.activation!r}; valid: {', '.join(ACTIVATIONS)}")
-        for name in ("hidden", "layers", "epochs", "batch", "threads"):
+        for name in ("hidden", "layers", "epochs", "batch"):
             if int(getattr(self, name)) < 1:
                 raise InputError(f"MLP setting {name} must be at least 1, got {getattr(self, name)}")
+        if int(self.threads) < 0:
+            raise InputError(f"--threads must be 0 (automatic) or a positive count, got {self.threads}")
         if not self.lr > 0:
             raise InputError(f"MLP learning rate must be positive, got {self.lr}")
+
+
+def auto_threads(cores: int | None = None, load: float | None = None) -> int:
+    """Torch threads for training: the cores that the 1-minute load average leaves idle, at least 1.
+
+    Measured on the 2-core machine of issue 18 (benchmarks/bench_fit.py, docs/fit-jacobian.md): with other
+    jobs running, a second torch thread that has no idle core to run on made each training step 2.6 times
+    slower, not faster; on an idle machine both cores are used.
+    """
+    import os
+
+    n = int(cores if cores is not None else (os.cpu_count() or 1))
+    if load is None:
+        try:
+            load = os.getloadavg()[0]
+        except (OSError, AttributeError):  # pragma: no cover - no load average (Windows)
+            load = 0.0
+    return max(1, min(n, int(n - float(load) + 0.5)))
 
 
 @dataclass
@@ -90,7 +111,8 @@ def train_mlp_stack(F: Array, targets: Array, train: NDArray[np.bool_], val: NDA
     _, G, o = targets.shape
     H, nl = int(settings.hidden), int(settings.layers)
     old_threads = torch.get_num_threads()
-    torch.set_num_threads(int(settings.threads))
+    threads = int(settings.threads) if int(settings.threads) > 0 else auto_threads()
+    torch.set_num_threads(threads)
     t0 = time.perf_counter()
     try:
         rows_tr = np.flatnonzero(train.any(axis=(1, 2)))

@@ -11,9 +11,8 @@ the simulator passes in (one seed, one result).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import math
+from dataclasses import dataclass
 
 import numpy as np
 

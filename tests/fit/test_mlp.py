@@ -55,3 +55,30 @@ def test_invalid_settings():
         MLPSettings(activation="relu").validate()
     with pytest.raises(InputError):
         MLPSettings(hidden=0).validate()
+
+
+def test_auto_threads_leaves_busy_cores_alone():
+    from msk.fit.mlp import auto_threads
+
+    assert auto_threads(cores=2, load=0.0) == 2
+    assert auto_threads(cores=2, load=0.8) == 1
+    assert auto_threads(cores=2, load=9.0) == 1
+    assert auto_threads(cores=8, load=2.2) == 6
+    assert auto_threads() >= 1
+    with pytest.raises(InputError, match="threads"):
+        MLPSettings(threads=-1).validate()
+
+
+def test_weights_do_not_depend_on_the_thread_count():
+    rng = np.random.default_rng(1)
+    N = 1500
+    F = rng.uniform(-1, 1, size=(N, 3))
+    targets = (0.01 * np.sin(F @ rng.normal(size=(3, 3))))[:, :, None]
+    val = (np.arange(N) // 100) % 5 == 0
+    tr = np.repeat(~val[:, None, None], 3, axis=1)
+    va = np.repeat(val[:, None, None], 3, axis=1)
+    fmask = np.ones((3, 3), dtype=bool)
+    res = [train_mlp_stack(F, targets, tr, va, fmask, MLPSettings(hidden=8, epochs=4, batch=256, threads=n))
+           for n in (1, 2)]
+    for a, b in zip(res[0].weights + res[0].biases, res[1].weights + res[1].biases, strict=True):
+        assert np.array_equal(a, b)

@@ -33,3 +33,17 @@ def test_samples_lie_in_the_workspace_and_cells_are_in_range():
     # the shoulder's tilt stays within its cone: quaternions stay far from w = 0 (hemisphere flip)
     w = poses[:, 3]
     assert np.all(w >= np.cos(0.5 * (1.1 + 0.6)) - 1e-9)
+
+
+def test_bin_is_numpy_clip_then_int():
+    """Workspace cells bin with int(np.clip(x, 0, n - 1)) written without numpy scalars: same integers."""
+    import pytest
+
+    from msk.model.workspace import _bin
+
+    xs = [-3.2, -0.0, 0.0, 1e-300, 0.49, 1.0, 2.999999, 3.0, 3.5, 11.0, 1e9]
+    for n in (1, 4, 12):
+        for x in xs:
+            assert _bin(x, n) == int(np.clip(x, 0, n - 1))
+    with pytest.raises(ValueError):
+        _bin(float("nan"), 4)

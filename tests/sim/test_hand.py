@@ -29,3 +29,23 @@ def test_target_follows_the_explicit_slerp_formula(anthrob):
         assert np.allclose(got, want, atol=1e-12)
         sd = (30 * frac ** 2 - 60 * frac ** 3 + 30 * frac ** 4) / hand._T
         assert np.allclose(np.linalg.norm(v[j.idx_v:j.idx_v + 3]), sd * 2.0 * W, atol=1e-12)
+
+
+def test_fast_target_equals_scipys_slerp_bit_for_bit(anthrob, sphere5):
+    """target() calls scipy's compiled rotation kernels directly; the reference path through the Slerp
+    objects gives the very same bits over several segments (so a session does not change)."""
+    import msk.sim.hand as hand_mod
+
+    assert hand_mod._FAST
+    for robot in (anthrob, sphere5):
+        fast = WorkspaceHand(robot, Workspace(robot), np.random.default_rng(5))
+        ref = WorkspaceHand(robot, Workspace(robot), np.random.default_rng(5))
+        for k in range(400):
+            t = 0.01 * k
+            a, v = fast.target(t)
+            hand_mod._FAST = False
+            try:
+                b, w = ref.target(t)
+            finally:
+                hand_mod._FAST = True
+            assert a.tobytes() == b.tobytes() and v.tobytes() == w.tobytes()

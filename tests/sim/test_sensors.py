@@ -105,3 +105,23 @@ def test_recording_in_several_calls_keeps_every_tick(hopper2):
         s.record(t, np.array(q), np.array(v))
     for k in range(1, 10):
         assert s.read(k * TICK).alpha[4] == pytest.approx(k * TICK)
+
+
+def test_changing_specs_or_offset_replans_the_reading(hopper2):
+    """read() works from a per-joint plan; setting specs or the offset after construction re-plans it."""
+    rng = np.random.default_rng(0)
+    s = JointSensors(hopper2, 1e-3, rng)
+    t = np.arange(1, 301) * 1e-3
+    alpha = np.tile(hopper2.skeleton.neutral(), (300, 1))
+    s.record(t, alpha, np.zeros((300, hopper2.skeleton.nv)))
+    s.specs = [JointSensor(rate=1000.0), JointSensor(rate=100.0, latency=0.02)]
+    r = s.read(0.3)
+    assert r.sample_time[0] == pytest.approx(0.3) and r.sample_time[1] == pytest.approx(0.28)
+    s.offset = np.array([0.0, 0.0, 0.0, 0.05])
+    s2 = JointSensors(hopper2, 1e-3, np.random.default_rng(0), offset=np.array([0.0, 0.0, 0.0, 0.05]))
+    s2.record(t, alpha, np.zeros((300, hopper2.skeleton.nv)))
+    s2.specs = [JointSensor(rate=1000.0), JointSensor(rate=100.0, latency=0.02)]
+    knee = hopper2.skeleton.joints[1].idx_q
+    assert s2.read(0.3).alpha[knee] == pytest.approx(0.05)
+    s._held = [None, None]
+    assert s.read(0.3).alpha[knee] == pytest.approx(0.05)
