@@ -11,7 +11,9 @@
   through its anchors and around its sphere or cylinder wrap, a motor on each), mj_step at 1 ms from a
   plain Python loop, the motors' controls set every 5 ms (the host period), each tendon pulling 2 N.
 
-MuJoCo has no motor, spring, ECU or sensor dynamics; msk runs all of them.  Each side runs ``--repeats``
+MuJoCo has no motor, spring, ECU or sensor dynamics; msk runs all of them.  The last line compares the
+compiled physics alone (CPU time per ECU tick of one long Plant.run_ticks call, no Python per host period)
+with mj_step: the ratio msk's recording loop could reach with no Python at all.  Each side runs ``--repeats``
 times, alternating, and the best of each counts (the machine is shared).  The ratio msk / MuJoCo is the
 figure of issue 18 (target >= 0.5).  The default robot is benchmarks/robots/leg9 (ball hip, hinged knee,
 nine muscles wrapping a sphere and a cylinder); ``--robot`` takes any robot msk loads (a name or a
@@ -65,6 +67,35 @@ def mujoco_rtf(model, seconds: float, force: float = 2.0) -> float:  # type: ign
     return n * model.opt.timestep / wall
 
 
+def physics_only(robot, model, ticks: int = 2000, repeats: int = 5) -> tuple[float, float]:  # type: ignore[no-untyped-def]
+    """CPU time [s] per ECU tick of msk's compiled physics alone (one Plant.run_ticks call: ECU laws, muscles,
+    paths, skeleton; no Python per tick) and per mj_step of MuJoCo, best of ``repeats``, alternating."""
+    import mujoco
+
+    from msk.control.gains import default_ecu_gains
+    from msk.ecu import low_level as ll
+    from msk.sim.backend import SimBackend
+
+    be = SimBackend(robot, seed=0)
+    be.start(forces=2.0)
+    be.configure(ll.MODE_FORCE_SS, default_ecu_gains(robot))
+    be.command(np.full(len(robot.muscles), 2.0))
+    plant = be.plant
+    data = mujoco.MjData(model)
+    data.ctrl[:] = -2.0
+    plant.run_ticks(100)
+    ours = theirs = np.inf
+    for _ in range(repeats):
+        t0 = time.process_time()
+        plant.run_ticks(ticks)
+        ours = min(ours, (time.process_time() - t0) / ticks)
+        t0 = time.process_time()
+        for _ in range(ticks):
+            mujoco.mj_step(model, data)
+        theirs = min(theirs, (time.process_time() - t0) / ticks)
+    return ours, theirs
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--robot", default=LEG9, help="robot name or directory (default: benchmarks/robots/leg9)")
@@ -86,6 +117,7 @@ def main() -> None:
         for _ in range(a.repeats):
             ours.append(msk_collect_rtf(a.robot, a.seconds, tmp))
             theirs.append(mujoco_rtf(model, a.seconds))
+        phys, mj_step = physics_only(robot, model)
     r_msk, r_mj = max(ours), max(theirs)
     print(f"{robot.name}: {len(robot.muscles)} muscles, nq {robot.skeleton.nq}, nv {robot.skeleton.nv}; "
           f"{a.seconds:g} s simulated, best of {a.repeats}")
@@ -94,6 +126,8 @@ def main() -> None:
     print(f"  MuJoCo mj_step at 1 ms, spatial tendons with wraps, Python loop:       real-time factor "
           f"{r_mj:.1f}x  (runs: {', '.join(f'{x:.1f}' for x in theirs)})")
     print(f"  ratio msk / MuJoCo: {r_msk / r_mj:.2f}  (issue 18 target >= 0.5)")
+    print(f"  the compiled physics alone (one Plant.run_ticks call, CPU time): {phys * 1e6:.2f} us per ECU tick, "
+          f"MuJoCo {mj_step * 1e6:.2f} us per step: ratio of rates {mj_step / phys:.2f} (msk's floor)")
 
 
 if __name__ == "__main__":
