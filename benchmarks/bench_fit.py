@@ -5,8 +5,9 @@
     python benchmarks/bench_fit.py --model robots/anthrob/model --session s.parquet
                                                        # only the call times of a fitted model (no fit)
 
-Prints the fit wall and CPU time with torch threads = 2 (target: <= 180 s for 60 000 samples of 11
-muscles on 2 cores), the per-call time of ``jacobian(alpha)`` and ``lengths(alpha)`` (target: <= 50 us),
+Prints the fit wall and CPU time (torch threads: --threads, default msk's automatic choice; issue 18's target:
+<= 45 s for 60 000 samples of 11 muscles on 2 cores), also as a multiple of a reference training step measured
+in the same run, the per-call time of ``jacobian(alpha)`` and ``lengths(alpha)`` (target: <= 50 us),
 and the accuracy against the exact path model (validation RMSE, Jacobian MAE on covered poses).
 Call times are the minimum over --repeats runs of --calls calls each (the machine is shared) and their
 median.  Asserts nothing about time.
@@ -64,9 +65,17 @@ def main() -> None:
         given = {k: getattr(a, k) for k in ("threads", "batch", "lr", "epochs") if getattr(a, k) is not None}
         settings = FitSettings(mlp=MLPSettings(**given))
         a.threads = settings.mlp.threads
+        from msk.fit.mlp import auto_threads
+
+        threads = settings.mlp.threads or auto_threads()
+        ref0 = reference_step(threads)
         t0, c0 = time.perf_counter(), time.process_time()
         res = fit_muscle_model([session], robot, settings)
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        ref = min(ref0, reference_step(threads))
+        print(f"reference (same run, before and after the fit): one Adam step of 19 stacked 2x32 tanh networks on "
+              f"2048 samples, torch threads {threads}: {ref * 1e3:.1f} ms; the fit took {wall / ref:.0f} of them "
+              f"(wall), the MLP stage {res.timings.get('mlp', float('nan')) / ref:.0f}")
     print(f"fit: {len(session)} samples x {len(robot.muscles)} muscles: wall {wall:.1f} s, CPU {cpu:.1f} s "
           f"(torch threads {a.threads}); stages: "
           + ", ".join(f"{k} {v:.1f} s" for k, v in res.timings.items()))
@@ -87,6 +96,43 @@ def main() -> None:
                                                                                   strict=True)))
 
     time_calls(res.model, d.alpha[np.linspace(0, d.n - 1, 100).astype(int)], a.calls, a.repeats)
+
+
+def reference_step(threads: int, steps: int = 20) -> float:
+    """Wall time [s] of one training step of a fixed stacked network (19 networks of 2 x 32 tanh, 16 inputs,
+    a batch of 2048, Adam) with ``threads`` torch threads: the reference the fit time is divided by, measured
+    in the same run (the machine's load moves absolute times)."""
+    import torch
+
+    old = torch.get_num_threads()
+    torch.set_num_threads(int(threads))
+    try:
+        g = torch.Generator().manual_seed(0)
+        G, nf, H, B = 19, 16, 32, 2048
+        x, y = torch.randn(B, nf, generator=g), torch.randn(B, G, 1, generator=g)
+        P = [(torch.randn(*s, generator=g) * 0.1).requires_grad_()
+             for s in ((G, nf, H), (G, 1, H), (G, H, H), (G, 1, H), (G, H, 1), (G, 1, 1))]
+        opt = torch.optim.Adam(P, lr=1e-3)
+
+        def step() -> None:
+            h = torch.tanh(torch.baddbmm(P[1], x.unsqueeze(0).expand(G, -1, -1), P[0]))
+            h = torch.tanh(torch.baddbmm(P[3], h, P[2]))
+            loss = ((torch.baddbmm(P[5], h, P[4]).permute(1, 0, 2) - y) ** 2).sum()
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+
+        for _ in range(3):
+            step()
+        best = np.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                step()
+            best = min(best, (time.perf_counter() - t0) / steps)
+        return float(best)
+    finally:
+        torch.set_num_threads(old)
 
 
 def time_calls(mm, poses: np.ndarray, calls: int, repeats: int) -> None:  # type: ignore[no-untyped-def]
