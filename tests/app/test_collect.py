@@ -69,10 +69,11 @@ def test_sigint_keeps_every_row_written(tmp_path):
     out = tmp_path / "long.parquet"
     proc = subprocess.Popen(MSK + ["collect", "--robot", "sphere5", "--duration", "3000", "-o", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    journal = out.parent / (out.name + ".partial")   # rows go to the journal; the file appears at the end
     deadline = time.time() + 120
-    while time.time() < deadline:  # wait until the first row groups are on disk
+    while time.time() < deadline:  # wait until the first row groups are on disk (not for the session's end)
         time.sleep(0.5)
-        if out.exists() and out.stat().st_size > 20000:
+        if journal.exists() and journal.stat().st_size > 20000:
             break
     proc.send_signal(signal.SIGINT)
     _, stderr = proc.communicate(timeout=60)
