@@ -91,6 +91,7 @@ def load_skeleton_model(path: str | Path) -> pin.Model:
         elif "<mujoco" in head:
             _check_mjcf_numbers(path)
             model = pin.buildModelFromMJCF(str(path))
+            model.gravity.linear = _mjcf_gravity(path)
     except RobotDescriptionError:
         raise
     except Exception as e:  # Pinocchio raises ValueError/RuntimeError with C++ text
@@ -142,6 +143,22 @@ def _finite_numbers(text: str) -> bool:
 _MJCF_NUMBERS = ("pos", "quat", "euler", "axisangle", "xyaxes", "zaxis", "axis", "range", "mass", "diaginertia",
                  "fullinertia", "gravity", "size", "fromto", "armature", "damping", "stiffness", "ref",
                  "springref", "timestep")
+
+
+def _mjcf_gravity(path: Path) -> np.ndarray:
+    """An MJCF file's ``<option gravity>`` [m/s^2], MuJoCo's default (0, 0, -9.81) without one.  Pinocchio's
+    MJCF parser ignores the attribute (Pinocchio 4.1.0 loads ``gravity="0 0 9.81"`` as -9.81 z), so msk
+    reads it itself."""
+    import xml.etree.ElementTree as ET
+
+    g = np.array([0.0, 0.0, -9.81])
+    for opt in ET.parse(path).getroot().iter("option"):
+        if opt.get("gravity") is not None:
+            vals = [float(x) for x in opt.get("gravity", "").split()]
+            if len(vals) != 3:
+                raise RobotDescriptionError(path, "<option> gravity", f"expected 3 numbers, got {len(vals)}")
+            g = np.array(vals)
+    return g
 
 
 def _check_mjcf_numbers(path: Path) -> None:

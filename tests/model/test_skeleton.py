@@ -237,3 +237,22 @@ def test_error_and_mass_matrix_equal_their_reference_formulas(anthrob):
             assert got[3] == r[4] - a[4]
         h = pin.crba(sk.model, sk.data, a)
         np.testing.assert_array_equal(sk.mass_matrix(a), np.triu(h) + np.triu(h, 1).T)
+
+
+@pytest.mark.parametrize("option, g", [(' <option gravity="0 0 9.81"/>', [0, 0, 9.81]),
+                                       (' <option gravity="1.5 0 -3"/>', [1.5, 0, -3]), ("", [0, 0, -9.81])])
+def test_mjcf_gravity_is_the_files(tmp_path, option, g):
+    """An MJCF file's <option gravity> reaches the dynamics (Pinocchio's parser alone drops it); without one,
+    MuJoCo's default: tau_G of a point mass at 1 m on a hinge about y is m * (g x r)_y."""
+    from msk.model.skeleton import Skeleton, load_skeleton_model
+
+    xml = tmp_path / "pend.xml"
+    xml.write_text(f"""<mujoco model="pend">{option}
+  <worldbody><body name="arm"><joint name="hinge" type="hinge" axis="0 1 0"/>
+    <inertial pos="1 0 0" mass="2" diaginertia="0.01 0.01 0.01"/></body></worldbody></mujoco>""")
+    sk = Skeleton(load_skeleton_model(xml), xml)
+    assert np.allclose(sk.model.gravity.linear, g)
+    # the torque gravity applies about +y at the neutral pose: (r x m g)_y with r = (1, 0, 0); tau_G opposes it
+    r = np.array([1.0, 0, 0])
+    applied = np.cross(r, 2.0 * np.asarray(g, dtype=float))[1]
+    assert np.isclose(sk.gravity(sk.neutral())[0], -applied, atol=1e-9)
