@@ -16,7 +16,7 @@ The loop (:func:`msk.app.loop.host_loop`), once per high-level period (5 ms):
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,6 +25,7 @@ import numpy as np
 
 from msk.app.loop import host_loop
 from msk.backend.backend import Backend, Measurement
+from msk.backend.events import EventLog, Monitor, shifted
 from msk.control.controller import Controller, HostState
 from msk.core.errors import FaultError, InputError
 from msk.core.interrupt import DeferredInterrupt
@@ -58,6 +59,7 @@ class RunResult:
     can_log: str | None
     metrics: list[dict[str, Any]]
     extra: dict[str, Any] = field(default_factory=dict)
+    events: list[dict[str, Any]] = field(default_factory=list)   # msk.backend.events.Event.to_dict of each
 
     @property
     def real_time_factor(self) -> float:
@@ -68,7 +70,7 @@ class RunResult:
                 "exit_reason": self.exit_reason, "fault": self.fault, "duration": self.duration,
                 "wall_time": self.wall_time, "real_time_factor": self.real_time_factor,
                 "step_latency": self.step_latency, "log": self.log, "can_log": self.can_log,
-                "metrics": self.metrics, **self.extra}
+                "metrics": self.metrics, "events": self.events, **self.extra}
 
 
 class StateEstimator:
@@ -112,8 +114,11 @@ def _load_force(meas: Measurement, backend: Backend, m: int) -> np.ndarray:
 def run_controller(robot: Robot, controller: Controller, backend: Backend, trajectory: Any, log_path: Path,
                    target: str, observer: Any = None, guard: Guard | None = None,
                    metadata: dict[str, Any] | None = None,
-                   progress: Callable[[float, float], None] | None = None) -> RunResult:
-    """Run ``controller`` on ``backend`` along ``trajectory`` and write the run/1 log to ``log_path``."""
+                   progress: Callable[[float, float], None] | None = None,
+                   monitors: Sequence[Monitor] = ()) -> RunResult:
+    """Run ``controller`` on ``backend`` along ``trajectory`` and write the run/1 log to ``log_path``.
+    ``monitors`` (:class:`msk.backend.events.Monitor`) see every period's measurement and add the tendon
+    events they detect to the run's :class:`~msk.backend.events.EventLog` (the summary's ``events``)."""
     guard = guard or Guard()
     sk = robot.skeleton
     host_period = backend.host_period
@@ -133,10 +138,14 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
     t0 = 0.0
     # what the period's step computed, for its log row and the guard
     cur: dict[str, Any] = {}
+    # the tendon events; the injections (robot time) are known before start and counted from t0 after it
+    injections = backend.pending_injections
+    events = EventLog()
 
     def start() -> Measurement:
-        nonlocal t0
+        nonlocal t0, events
         meas = backend.start(alpha0, forces=f0)
+        events = EventLog(shifted(injections, meas.t))
         backend.configure(controller.low_level_mode, controller.ecu_gains())
         t0 = meas.t
         # the first measurement is estimated once: the same estimate starts the controller and its first step
@@ -177,6 +186,8 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
                              source="guard")
 
     def after(k: int, meas: Measurement) -> None:
+        for monitor in monitors:
+            monitor(meas.t - t0, meas, cur["cmd"].force_ref, events)
         if progress is not None:
             progress(meas.t - t0, n * host_period)
 
@@ -196,7 +207,8 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
         fault = out.fault.to_dict() if out.fault is not None else None
         try:
             log.update_metadata({"msk.timing": json.dumps(timing), "msk.exit_reason": out.exit_reason,
-                                 "msk.fault": json.dumps(fault), "msk.controller_summary": json.dumps(ctl_summary)})
+                                 "msk.fault": json.dumps(fault), "msk.controller_summary": json.dumps(ctl_summary),
+                                 "msk.events": json.dumps(json_safe(events.to_list()))})
         finally:
             log.close()
     from msk.io.runlog import read_run_log
@@ -210,7 +222,7 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
         extra["can"] = bus.to_dict()
     return RunResult(controller.name, robot.name, target, out.exit_reason, fault, duration, wall,
                      {"p50": lat["p50"], "p99": lat["p99"], "max": lat["max"]}, str(log_path),
-                     backend.can_log, metrics, extra)
+                     backend.can_log, metrics, extra, json_safe(events.to_list()))
 
 
 @dataclass

@@ -15,7 +15,9 @@ One row per high-level control period.  Columns (all float64):
 Metadata: ``msk.schema = "run/1"``, ``msk.robot``, ``msk.controller``, ``msk.target``, ``msk.plant`` (JSON of
 the plant options), ``msk.joints`` (JSON list of {name, kind, nv}), ``msk.muscles`` (JSON list of names),
 ``msk.host_period``, ``msk.ecu_period``, ``msk.trajectory``, ``msk.created``; at the end ``msk.timing``
-(JSON: step latency p50/p99/max, overruns, wall_time, real_time_factor), ``msk.exit_reason``, ``msk.fault``.
+(JSON: step latency p50/p99/max, overruns, wall_time, real_time_factor), ``msk.exit_reason``, ``msk.fault``,
+``msk.events`` (JSON list of the tendon events, ``{kind, muscle, t, t_detected, action}``,
+msk.backend.events).
 """
 
 from __future__ import annotations
@@ -188,6 +190,12 @@ class RunLog:
     def muscles(self) -> list[str]:
         return list(self.meta_json("msk.muscles", []))
 
+    @property
+    def events(self) -> list[dict[str, Any]]:
+        """The run's tendon events (``msk.events``: ``{kind, muscle, t, t_detected, action}``, run time [s]);
+        empty for a log written before events existed or still running."""
+        return list(self.meta_json("msk.events", None) or [])
+
 
 def read_run_log(path: str | Path) -> RunLog:
     """Read a run/1 log; DataFileError naming the file and what it is if it is not one."""
@@ -280,3 +288,9 @@ def _check(p: Path, frame: Any, md: dict[str, str]) -> None:
     inj = meta("msk.injections")
     if inj is not None and not isinstance(inj, list):
         raise DataFileError(p, "metadata msk.injections must be a JSON list")
+    events = meta("msk.events")
+    # the record of msk.backend.events.Event (a layer above: checked here by its fields)
+    if events is not None and not (isinstance(events, list) and all(
+            isinstance(e, dict) and {"kind", "muscle", "t", "t_detected", "action"} <= set(e) for e in events)):
+        raise DataFileError(p, "metadata msk.events must be a JSON list of {kind, muscle, t, t_detected, action}, "
+                               f"got {md['msk.events'][:60]!r}")

@@ -418,8 +418,9 @@ def summarize_run(log: RunLog) -> dict[str, Any]:
 
     Keys: ``log`` (path), ``controller``, ``robot``, ``target``, ``exit_reason``, ``rows``, ``duration``
     [s], ``nonfinite_rows``, ``metrics`` (:func:`run_metrics`), ``joints`` (:func:`joint_metrics`),
-    ``muscles`` (:func:`muscle_metrics`), ``qp_fallback`` (:func:`qp_fallbacks`) and ``timing``
-    (:func:`timing`).  Raises :class:`DataFileError` naming the log when columns are missing.
+    ``muscles`` (:func:`muscle_metrics`), ``qp_fallback`` (:func:`qp_fallbacks`), ``timing``
+    (:func:`timing`) and ``events`` (the log's ``msk.events``: the tendon events, run time [s]).  Raises
+    :class:`DataFileError` naming the log when columns are missing.
     """
     frame = log.frame
     joints = log.joints
@@ -446,6 +447,7 @@ def summarize_run(log: RunLog) -> dict[str, Any]:
         "muscles": muscle_metrics(frame, log.muscles),
         "qp_fallback": qp_fallbacks(frame),
         "timing": timing(frame, md),
+        "events": log.events,
     }
 
 

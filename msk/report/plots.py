@@ -9,6 +9,9 @@ Per run:
 * ``forces`` — measured forces against their references (dashed), one panel per joint with the muscles
   spanning it, and the motor voltages (Fig. 6.6).
 
+The three time plots mark the run's tendon events (``msk.events``: rupture, slip) with labelled vertical
+lines at their detection times, and dotted ones at their injection times.
+
 Over all runs: ``comparison`` — bars of the mean and max errors per run and repetition (Fig. 7.4, 8.3), on
 a log axis when the largest bar is more than ten times the smallest; ``overlay`` — the error norms of every
 run over time on the same axes.  Per gains file (``msk tune-force -o gains.toml``): ``steps`` — its step
@@ -107,6 +110,45 @@ def _rep_lines(ax: Axes, t: Array, rep: Array) -> None:
         ax.axvline(t[i], color="0.6", lw=0.8, ls=":", zorder=0)
 
 
+_EVENT_COLORS = {"rupture": "tab:red", "slip": "tab:orange"}
+
+
+def _event_lines(axes: list[Axes], events: list[dict[str, Any]]) -> None:
+    """A vertical line at each tendon event's detection time on every panel (dashed red: rupture, orange:
+    slip), labelled ``KIND MUSCLE (ACTION)`` on the top panel; a thin dotted line of the same colour at its
+    injection time when there was one."""
+    if not events:
+        return
+    from matplotlib.transforms import blended_transform_factory
+
+    for ev in events:
+        col = _EVENT_COLORS.get(str(ev.get("kind")), "tab:purple")
+        td, ti = ev.get("t_detected"), ev.get("t")
+        for ax in axes:
+            if td is not None:
+                ax.axvline(float(td), color=col, lw=1.1, ls="--", zorder=1)
+            if ti is not None and td is not None and abs(float(td) - float(ti)) > 0:
+                ax.axvline(float(ti), color=col, lw=0.8, ls=":", zorder=1)
+        if td is not None:
+            top = axes[0]
+            top.text(float(td), 1.0, f" {ev.get('kind')} {ev.get('muscle')} ({ev.get('action')})",
+                     transform=blended_transform_factory(top.transData, top.transAxes), color=col,
+                     fontsize="x-small", ha="left", va="bottom", rotation=0, clip_on=False)
+
+
+def events_caption(events: list[dict[str, Any]]) -> str:
+    """The sentence a time plot's caption gets for its tendon events (empty without any)."""
+    if not events:
+        return ""
+    parts = []
+    for ev in events:
+        inj = "" if ev.get("t") is None else f", injected at {float(ev['t']):.3f} s"
+        parts.append(f"{ev.get('kind')} of {ev.get('muscle')} detected at {float(ev['t_detected']):.3f} s{inj} "
+                     f"({ev.get('action')})")
+    return (" Dashed vertical lines mark the tendon events (red: rupture, orange: slip) where detected, dotted "
+            "ones of the same colour where injected: " + "; ".join(parts) + ".")
+
+
 def _finish(ax: Axes, ylabel: str, legend: bool = True, ncol: int = 1) -> None:
     ax.set_ylabel(ylabel)
     ax.grid(True, lw=0.4, alpha=0.5)
@@ -160,6 +202,7 @@ def plot_trajectory(run: AnalysedRun, path: Path) -> Plot:
             _line(ax, t, _col(frame, f"q_ref.{j['name']}"), color=col, lw=1.0, ls="--")
         _rep_lines(ax, t, rep)
         _finish(ax, "revolute\nangle [rad]")
+    _event_lines(axes, run.log.events)
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(f"{run.label}: joint trajectories, reference dashed")
     _save(fig, path)
@@ -174,7 +217,8 @@ def plot_trajectory(run: AnalysedRun, path: Path) -> Plot:
                 f"{run.summary['robot']}): "
                 f"reference (dashed) and measured (solid) {' and '.join(parts)} over time; dotted "
                 "vertical lines "
-                "mark the start of each repetition of the trajectory (as Fig. 6.7 and 8.4-8.8, top).")
+                "mark the start of each repetition of the trajectory (as Fig. 6.7 and 8.4-8.8, top)."
+                + events_caption(run.log.events))
 
 
 def plot_errors(run: AnalysedRun, path: Path) -> Plot:
@@ -207,6 +251,7 @@ def plot_errors(run: AnalysedRun, path: Path) -> Plot:
         ax.set_ylim(bottom=0.0)
         _rep_lines(ax, t, rep)
         _finish(ax, "angle error\n[rad]")
+    _event_lines(axes, run.log.events)
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(f"{run.label}: tracking errors")
     _save(fig, path)
@@ -217,7 +262,7 @@ def plot_errors(run: AnalysedRun, path: Path) -> Plot:
                 "(centre), each component in colour and its norm in black"
                 + (", and the geodesic angle error 2 atan2(|ε|, |η|) of each spherical joint (bottom)" if sph
                    else "")
-                + f", over time (as Fig. 6.7 and 8.4-8.8). {means}.")
+                + f", over time (as Fig. 6.7 and 8.4-8.8). {means}." + events_caption(run.log.events))
 
 
 def muscle_joints(run: AnalysedRun) -> dict[str, list[str]] | None:
@@ -272,6 +317,7 @@ def plot_forces(run: AnalysedRun, path: Path) -> Plot | None:
                 _line(ax, t, _col(frame, f"force_ref.{name}"), color=colors[name], lw=1.0, ls="--")
         _rep_lines(ax, t, rep)
         _finish(ax, label, ncol=ncol)
+    _event_lines(axes, run.log.events)
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(f"{run.label}: muscle forces (solid) and their references (dashed)")
     _save(fig, path)
@@ -286,7 +332,7 @@ def plot_forces(run: AnalysedRun, path: Path) -> Plot | None:
                 + (", ".join(inactive) or "none")
                 + ") hold the floor. Dotted vertical lines mark the start of each repetition."
                 + (f" Largest force-tracking RMSE: {worst['muscle']}, {worst['rmse']:.3f} N." if worst
-                   else ""))
+                   else "") + events_caption(run.log.events))
 
 
 def _log_axis(ax: Axes) -> None:

@@ -25,12 +25,13 @@ def test_run_summary_equals_report(tmp_path):
     assert res.returncode == 0, res.stderr
     summary = json.loads(res.stdout)
     for key in ("controller", "robot", "target", "exit_reason", "fault", "duration", "wall_time",
-                "real_time_factor", "step_latency", "log", "can_log", "metrics"):
+                "real_time_factor", "step_latency", "log", "can_log", "metrics", "events"):
         assert key in summary
     assert summary["exit_reason"] == "completed" and summary["fault"] is None and summary["can_log"] is None
+    assert summary["events"] == []  # a nominal run: no tendon event
     assert set(summary["step_latency"]) >= {"p50", "p99", "max"}
     md = pq.read_metadata(log).metadata
-    assert md[b"msk.schema"] == b"run/1"
+    assert md[b"msk.schema"] == b"run/1" and json.loads(md[b"msk.events"]) == []
     # the summary's figures, recomputed from the log's q / q_ref / v / v_ref columns without msk: sphere5 is one
     # spherical joint, where ||dq|| of Eq. 5.23 (Eq. 5.19, a hemisphere representative) is sin(angle / 2)
     # of the geodesic angle between the measured and the reference rotation
@@ -54,7 +55,7 @@ def test_run_summary_equals_report(tmp_path):
     assert rep.returncode == 0, rep.stderr
     (run,) = json.loads(rep.stdout)["runs"]
     assert run["metrics"] == summary["metrics"]
-    assert run["controller"] == "dsc" and run["robot"] == "sphere5"
+    assert run["controller"] == "dsc" and run["robot"] == "sphere5" and run["events"] == []
 
 
 def test_injected_heartbeat_loss_is_a_fault_with_the_log_kept(tmp_path):

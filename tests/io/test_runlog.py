@@ -77,3 +77,24 @@ def test_the_reader_refuses_a_session(sphere5, tmp_path):
     with pytest.raises(DataFileError, match="sampling session"):
         read_run_log(p)
     assert pq.read_metadata(p).num_rows == 1
+
+
+def test_the_events_metadata_is_read_and_checked(sphere5, tmp_path):
+    import json
+
+    ev = [{"kind": "rupture", "muscle": sphere5.muscle_names[0], "t": 1.0, "t_detected": 1.01,
+           "action": "degraded"}]
+    good = tmp_path / "good.parquet"
+    with RunWriter(good, sphere5, "dsc", "sim", 5e-3, 1e-3, "", {"msk.events": json.dumps(ev)}) as w:
+        w.write(_row(sphere5, 0))
+        w.write(_row(sphere5, 1))
+    assert read_run_log(good).events == ev
+    none = tmp_path / "none.parquet"
+    with RunWriter(none, sphere5, "dsc", "sim", 5e-3, 1e-3) as w:
+        w.write(_row(sphere5, 0))
+    assert read_run_log(none).events == []
+    bad = tmp_path / "bad.parquet"
+    with RunWriter(bad, sphere5, "dsc", "sim", 5e-3, 1e-3, "", {"msk.events": json.dumps([{"kind": "slip"}])}) as w:
+        w.write(_row(sphere5, 0))
+    with pytest.raises(DataFileError, match="msk.events must be a JSON list"):
+        read_run_log(bad)

@@ -142,3 +142,37 @@ def test_forces_grouped_by_joint_and_runs_overlaid(written):
     overlay = [p for p in plots if p.path.name == "overlay.png"]
     assert len(overlay) == 1 and overlay[0].path.stat().st_size > 10_000
     assert "of every run over time" in overlay[0].caption
+
+
+def test_tendon_events_are_marked_on_the_time_plots(tmp_path):
+    from matplotlib.figure import Figure
+
+    from msk.io.runlog import read_run_log
+    from msk.report.artifacts import AnalysedRun
+    from msk.report.metrics import summarize_run
+    from msk.report.plots import _event_lines, plot_errors, plot_forces, plot_trajectory
+
+    events = [{"kind": "rupture", "muscle": "m1", "t": 0.5, "t_detected": 0.515, "action": "degraded"},
+              {"kind": "slip", "muscle": "m0", "t": None, "t_detected": 1.2, "action": "relearned"}]
+    p = make_run_log(tmp_path / "ev.parquet", metadata={"msk.events": json.dumps(events)})
+    log = read_run_log(p)
+    summary = summarize_run(log)
+    assert summary["events"] == events
+    run = AnalysedRun(log, summary, "ev")
+    for fn in (plot_trajectory, plot_errors, plot_forces):
+        plot = fn(run, tmp_path / f"{fn.__name__}.png")
+        assert "rupture of m1 detected at 0.515 s, injected at 0.500 s (degraded)" in plot.caption
+        assert "slip of m0 detected at 1.200 s (relearned)" in plot.caption
+    # the lines themselves: on every panel the detection times (dashed) and the one injection time (dotted)
+    fig = Figure()
+    axes = list(fig.subplots(2, 1)[:])
+    _event_lines(axes, events)
+    for ax in axes:
+        xs = sorted((float(ln.get_xdata()[0]), ln.get_linestyle()) for ln in ax.get_lines())
+        assert xs == [(0.5, ":"), (0.515, "--"), (1.2, "--")]
+    labels = [t.get_text().strip() for t in axes[0].texts]
+    assert labels == ["rupture m1 (degraded)", "slip m0 (relearned)"] and not axes[1].texts
+    # a nominal run: no markers, nothing in the caption
+    plain = make_run_log(tmp_path / "plain.parquet")
+    lg = read_run_log(plain)
+    assert "tendon events" not in plot_errors(AnalysedRun(lg, summarize_run(lg), "p"), tmp_path / "p.png").caption
