@@ -118,7 +118,12 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
                    monitors: Sequence[Monitor] = ()) -> RunResult:
     """Run ``controller`` on ``backend`` along ``trajectory`` and write the run/1 log to ``log_path``.
     ``monitors`` (:class:`msk.backend.events.Monitor`) see every period's measurement and add the tendon
-    events they detect to the run's :class:`~msk.backend.events.EventLog` (the summary's ``events``)."""
+    events they detect to the run's :class:`~msk.backend.events.EventLog` (the summary's ``events``); the
+    rupture watch (:class:`msk.control.rupture.RuptureWatch`) always runs first."""
+    from msk.control.rupture import RuptureWatch
+
+    watch = RuptureWatch(controller, backend)
+    monitors = [watch, *monitors]
     guard = guard or Guard()
     sk = robot.skeleton
     host_period = backend.host_period
@@ -216,7 +221,7 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
 
     frame = read_run_log(log_path).frame
     metrics = run_metrics(frame, joints_metadata(robot)) if len(frame) else []
-    extra: dict[str, Any] = {"controller_summary": ctl_summary}
+    extra: dict[str, Any] = {"controller_summary": ctl_summary, "tendons": watch.summary()}
     bus = backend.summary()
     if bus is not None:
         extra["can"] = bus.to_dict()

@@ -64,7 +64,9 @@ class BusSummary:
     (garbage frames ignored, values saturated; msk.deploy.protocol.Counters), the garbage the emulated ECUs
     ignored (None on a robot), how many muscles acknowledged the final MuscleOff, which did not (after every
     retry), which did only once re-armed out of their fail-silent Error state, the real-time deadline figures
-    (None in lockstep) and the emulated ECUs' own figures in real time (docs/contracts.md, run summary)."""
+    (None in lockstep), the emulated ECUs' own figures in real time and the muscles switched off during the
+    run (:meth:`Backend.switch_off`, a rupture: name -> robot time [s] of the acknowledged MuscleOff)
+    (docs/contracts.md, run summary)."""
 
     can_log: str | None
     frames: int | None
@@ -75,6 +77,8 @@ class BusSummary:
     off_rearmed: list[str] = field(default_factory=list)
     deadline: dict[str, Any] | None = None
     ecus: dict[str, Any] | None = None
+    switched_off: dict[str, float] = field(default_factory=dict)
+
 
     def to_dict(self) -> dict[str, Any]:
         c: dict[str, Any] = dict(self.counters)
@@ -82,7 +86,7 @@ class BusSummary:
             c["ecu_garbage"] = self.ecu_garbage
         out = {"can_log": self.can_log, "frames": self.frames, **c, "off_acknowledged": self.off_acknowledged,
                "off_unacknowledged": list(self.off_unacknowledged), "off_rearmed": list(self.off_rearmed),
-               "deadline": self.deadline}
+               "deadline": self.deadline, "switched_off": dict(self.switched_off)}
         if self.ecus is not None:
             out["ecus"] = self.ecus
         return out
@@ -172,6 +176,19 @@ class Backend(ABC):
         for inj in items:
             self._schedule.add(inj)
 
+    def switch_off(self, muscle: int) -> None:
+        """Switch muscle index ``muscle`` off for the rest of the run (its motor unpowered: MuscleOff on CAN,
+        the ECU's Off state on the simulator) and send it no more commands; the others run on.  Used when
+        its tendon ruptured (msk.control.rupture).  Safe twice."""
+        self._check_open()
+        if not 0 <= int(muscle) < self.m:
+            raise InputError(f"switch_off: no muscle index {muscle} (the robot has {self.m})")
+        try:
+            self._switch_off(int(muscle))
+        except FaultError as e:
+            self._fault = Fault.from_error(e)
+            raise
+
     @property
     def pending_injections(self) -> tuple[Injection, ...]:
         """The injections that have not fired yet, in time order."""
@@ -231,6 +248,10 @@ class Backend(ABC):
             self._nan_sensor(self.robot.muscle_names.index(inj.arg or ""), inj.t)
         elif inj.kind == "bus-garbage":
             self._bus_garbage(inj.t)
+        elif inj.kind == "rupture":
+            self._rupture_tendon(self.robot.muscle_names.index(inj.muscle or ""), inj.t)
+        elif inj.kind == "slip":
+            self._slip_tendon(self.robot.muscle_names.index(inj.muscle or ""), inj.slip_m, inj.t)
 
     def _check_injection(self, inj: Injection) -> None:
         """Refuse (InputError) an injection this backend cannot stage (beyond validate_injection)."""
@@ -252,6 +273,18 @@ class Backend(ABC):
     @abstractmethod
     def _bus_garbage(self, t: float) -> None:
         """bus-garbage: malformed frames on the bus from ``t`` [s]."""
+
+    def _rupture_tendon(self, muscle: int, t: float) -> None:
+        """rupture: muscle index ``muscle``'s tendon breaks at ``t`` [s] (a backend with a plant behind it)."""
+        raise InputError(f"--inject rupture: {type(self).__name__} has no plant to stage it")
+
+    def _slip_tendon(self, muscle: int, slip: float, t: float) -> None:
+        """slip: muscle index ``muscle``'s tendon slips ``slip`` [m] on its spindle at ``t`` [s]."""
+        raise InputError(f"--inject slip: {type(self).__name__} has no plant to stage it")
+
+    def _switch_off(self, muscle: int) -> None:
+        """Muscle index ``muscle``'s motor off for good, no more commands to it (see :meth:`switch_off`)."""
+        raise InputError(f"{type(self).__name__} cannot switch one muscle off")
 
     # ---- to implement ---------------------------------------------------------------------------------
     @abstractmethod

@@ -70,10 +70,8 @@ class Event:
 
 def injection_muscle(inj: Injection) -> str | None:
     """The muscle an injection names: ``rupture:MUSCLE`` and ``sensor-nan:MUSCLE`` name it, ``slip:MUSCLE:MM``
-    names it before the millimetres; None for the others."""
-    if inj.arg is None or inj.kind not in ("rupture", "slip", "sensor-nan"):
-        return None
-    return inj.arg.partition(":")[0]
+    names it before the millimetres; None for the others (:attr:`Injection.muscle`)."""
+    return inj.muscle
 
 
 class EventLog:

@@ -6,7 +6,12 @@
   switch every muscle off;
 * ``sensor-nan:MUSCLE``: that muscle's force sensor reads NaN; a fault, and no NaN may reach a command;
 * ``bus-garbage``: malformed frames on the bus (unknown identifiers, wrong lengths); counted and ignored by
-  the host and the ECUs, the run completes (CAN target only: the simulator has no bus).
+  the host and the ECUs, the run completes (CAN target only: the simulator has no bus);
+* ``rupture:MUSCLE``: that muscle's tendon breaks: it pulls nothing at either end and the motor spins free
+  against its own friction (the plant of the simulator or of the emulated ECUs); the host must detect it
+  within 20 ms, switch the muscle off and go on without it, or stop safely (msk.control.rupture);
+* ``slip:MUSCLE:MM``: that muscle's tendon slips MM millimetres on its spindle: its rest length l0 grows by
+  MM mm at once (negative: shorter); the force loop re-tensions it.
 """
 
 from __future__ import annotations
@@ -20,7 +25,11 @@ from typing import Any
 from msk.core.errors import FaultError, InputError
 from msk.model.robot import Robot
 
-INJECTION_KINDS = ("heartbeat-loss", "ecu-silent", "sensor-nan", "bus-garbage")
+INJECTION_KINDS = ("heartbeat-loss", "ecu-silent", "sensor-nan", "bus-garbage", "rupture", "slip")
+#: the drills that act on a tendon of the plant (staged by the simulator or the emulated ECUs)
+TENDON_KINDS = ("rupture", "slip")
+#: the largest slip [mm] ``slip:MUSCLE:MM`` accepts (a tendon is a few hundred millimetres long)
+MAX_SLIP_MM = 100.0
 
 
 @dataclass(frozen=True)
@@ -33,7 +42,8 @@ class Injection:
 
     @staticmethod
     def parse(spec: str) -> Injection:
-        """``KIND[:ARG]@T``, e.g. ``heartbeat-loss@2.0``, ``ecu-silent:3@1.5``, ``sensor-nan:biceps@4``."""
+        """``KIND[:ARG]@T``, e.g. ``heartbeat-loss@2.0``, ``ecu-silent:3@1.5``, ``sensor-nan:biceps@4``,
+        ``rupture:biceps@12``, ``slip:triceps:10@8`` (10 mm)."""
         if "@" not in spec:
             raise InputError(f"--inject {spec!r}: expected KIND[:ARG]@T, e.g. heartbeat-loss@2.0")
         what, _, t_s = spec.rpartition("@")
@@ -46,9 +56,32 @@ class Injection:
             raise InputError(f"--inject {spec!r}: {t_s!r} is not a time in seconds") from None
         if not math.isfinite(t) or t < 0:
             raise InputError(f"--inject {spec!r}: the time must be a finite number of seconds >= 0, got {t_s!r}")
-        if kind in ("ecu-silent", "sensor-nan") and not arg:
+        if kind in ("ecu-silent", "sensor-nan", "rupture") and not arg:
             raise InputError(f"--inject {spec!r}: {kind} needs an argument ({kind}:NODE@T or {kind}:MUSCLE@T)")
+        if kind == "slip":
+            muscle, _, mm_s = arg.partition(":")
+            try:
+                mm = float(mm_s)
+            except ValueError:
+                mm = float("nan")
+            if not muscle or not math.isfinite(mm) or mm == 0 or abs(mm) > MAX_SLIP_MM:
+                raise InputError(f"--inject {spec!r}: slip needs a muscle and a slip in millimetres, "
+                                 f"0 < |MM| <= {MAX_SLIP_MM:g}: slip:MUSCLE:MM@T, e.g. slip:triceps:10@8")
         return Injection(kind, t, arg or None)
+
+    @property
+    def muscle(self) -> str | None:
+        """The muscle a ``sensor-nan``, ``rupture`` or ``slip`` injection names (None for the others)."""
+        if self.arg is None or self.kind not in ("sensor-nan", "rupture", "slip"):
+            return None
+        return self.arg.partition(":")[0]
+
+    @property
+    def slip_m(self) -> float:
+        """The slip of a ``slip:MUSCLE:MM`` injection [m] (0 for the other kinds)."""
+        if self.kind != "slip" or self.arg is None:
+            return 0.0
+        return float(self.arg.partition(":")[2]) * 1e-3
 
 
 def validate_injection(robot: Robot, inj: Injection, target: str) -> None:
@@ -59,8 +92,8 @@ def validate_injection(robot: Robot, inj: Injection, target: str) -> None:
         if not (inj.arg or "").isdigit() or int(inj.arg or -1) not in nodes:
             raise InputError(f"--inject ecu-silent:{inj.arg}: no ECU node {inj.arg!r}; nodes: "
                              f"{', '.join(str(n) for n in sorted(nodes))}")
-    if inj.kind == "sensor-nan" and inj.arg not in robot.muscle_names:
-        raise InputError(f"--inject sensor-nan:{inj.arg}: unknown muscle; muscles: "
+    if inj.kind in ("sensor-nan", "rupture", "slip") and inj.muscle not in robot.muscle_names:
+        raise InputError(f"--inject {inj.kind}:{inj.arg}: unknown muscle {inj.muscle!r}; muscles: "
                          f"{', '.join(robot.muscle_names)}")
     if inj.kind == "bus-garbage" and target != "can":
         raise InputError("--inject bus-garbage: the simulator has no bus; use --target can "

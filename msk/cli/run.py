@@ -62,7 +62,8 @@ def command(
                                                            "controller, e.g. --set extrapolate=false "
                                                            f"(repeatable). Options: {options_help()}."),
     inject: list[str] = typer.Option([], "--inject", help="Inject a fault KIND[:ARG]@T: heartbeat-loss, "
-                                                          "ecu-silent:NODE, sensor-nan:MUSCLE, bus-garbage."),
+                                                          "ecu-silent:NODE, sensor-nan:MUSCLE, bus-garbage, "
+                                                          "rupture:MUSCLE, slip:MUSCLE:MM (millimetres)."),
     observer: bool | None = typer.Option(None, "--observer/--no-observer",
                                          help="High-gain observer of Eq. 8.1-8.2 (default: on where control.toml "
                                               "has [observer])."),

@@ -283,6 +283,12 @@ class ForceDistributor:
     Counts solves and fallbacks (:attr:`stats`) and logs (``logging``, logger
     ``msk.control.force_distribution``) a warning when a run of infeasible poses begins, and the count
     when it ends.
+
+    A mask of active muscles (:meth:`set_active`; all by default) takes a muscle out of the distribution:
+    a ruptured, slack or switched-off tendon, which transmits nothing.  The QP is solved over the active
+    muscles alone (Eq. 5.28 with the inactive columns of -L^T removed: an inactive muscle adds no torque),
+    and an inactive muscle's force is its ``hold`` [N] (default 0; its bounds become [hold, hold]): what its
+    ECU is still commanded, e.g. a small tension to take up a slack tendon.
     """
 
     def __init__(self, f_min: ArrayLike, f_max: ArrayLike, weights: ArrayLike | None = None,
@@ -303,9 +309,13 @@ class ForceDistributor:
         # The bounds as prebuilt inequalities G f <= h, so that qpsolvers need not stack them every call.
         self._G = np.vstack([np.eye(n), -np.eye(n)])
         self._h = np.concatenate([hi, -lo])
+        self._lo_all, self._hi_all = lo, hi
         self._lb = _ro(lo)
         self._ub = _ro(hi)
         self._w = _ro(w)
+        self._active = np.ones(n, dtype=bool)
+        self._hold = np.zeros(n)
+        self._reduced: tuple[Array, Array, Array, Array] | None = None   # P, q, G, h over the active muscles
         self.stats = DistributorStats()
         self._streak = 0
         self._x0: Array | None = None          # the previous solve's forces (proxsuite's warm start)
@@ -337,6 +347,35 @@ class ForceDistributor:
         return int(self._lb.shape[0])
 
     @property
+    def active(self) -> BoolArray:
+        """The active muscles (m,) bool: those the distribution may use (a copy)."""
+        return self._active.copy()
+
+    def set_active(self, active: ArrayLike, hold: ArrayLike = 0.0) -> None:
+        """Use only the muscles where ``active`` (m,) is true; the others get the force ``hold`` [N] (scalar
+        or (m,), within [0, f_max]) and add no torque.  InputError for a mask of the wrong length, without any
+        active muscle, or a bad hold."""
+        a = np.asarray(active, dtype=bool)
+        if a.shape != (self.m,):
+            raise InputError(f"force distribution: the active mask needs {self.m} entries, got shape {a.shape}")
+        if not a.any():
+            raise InputError("force distribution: no active muscle left")
+        h = np.broadcast_to(np.asarray(hold, dtype=float), (self.m,)).copy()
+        if not np.all(np.isfinite(h)) or np.any(h < 0) or np.any(h > self._hi_all):
+            raise InputError("force distribution: the hold force of an inactive muscle must lie in [0, f_max]")
+        self._active = a.copy()
+        self._hold = np.where(a, 0.0, h)
+        self._lb = _ro(np.where(a, self._lo_all, self._hold))
+        self._ub = _ro(np.where(a, self._hi_all, self._hold))
+        if a.all():
+            self._reduced = None
+            return
+        k = int(a.sum())
+        w = self._w[a]
+        self._reduced = (np.diag(2.0 * w * w), np.zeros(k), np.vstack([np.eye(k), -np.eye(k)]),
+                         np.concatenate([self._hi_all[a], -self._lo_all[a]]))
+
+    @property
     def f_min(self) -> Array:
         return self._lb
 
@@ -349,9 +388,12 @@ class ForceDistributor:
         return self._w
 
     def build(self, L: ArrayLike, tau: ArrayLike) -> ForceProblem:
-        """The :class:`ForceProblem` for this pose (shares the prebuilt P, q, lb, ub)."""
+        """The :class:`ForceProblem` for this pose (shares the prebuilt P, q, lb, ub; the columns of the
+        inactive muscles are zero)."""
         LL, tt = _check_L_tau(L, tau, self.m)
         A = -LL.T
+        if self._reduced is not None:  # an inactive muscle transmits nothing (set_active)
+            A[:, ~self._active] = 0.0
         A.setflags(write=False)
         b = np.array(tt)
         b.setflags(write=False)
@@ -361,7 +403,9 @@ class ForceDistributor:
         """Forces [N] for the muscle Jacobian ``L`` (m, nv) [m] and the torque ``tau`` (nv,) [Nm]
         (Eq. 5.28)."""
         t0 = time.perf_counter()
-        if self.solver == "daqp":
+        if self._reduced is not None:  # a mask of active muscles (set_active)
+            sol = self._solve_reduced(self.build(L, tau), t0)
+        elif self.solver == "daqp":
             sol = self._solve_daqp(L, tau, t0)
         else:
             problem = self.build(L, tau)
@@ -384,6 +428,23 @@ class ForceDistributor:
             log.info("force distribution feasible again after %d fallback solve(s)", self._streak)
             self._streak = 0
         return sol
+
+    def _solve_reduced(self, problem: ForceProblem, t0: float) -> ForceSolution:
+        """The QP over the active muscles only; the inactive ones at their hold force (their bounds), which
+        adds no torque (their columns of ``problem.A`` are zero).  The fallback works on the whole problem."""
+        assert self._reduced is not None
+        a = self._active
+        P, q, G, h = self._reduced
+        A = np.ascontiguousarray(problem.A[:, a])
+        sub = ForceProblem(P=P, q=q, A=A, b=problem.b, lb=problem.lb[a], ub=problem.ub[a], weights=self._w[a])
+        qp = qpsolvers.Problem(P.copy(), q.copy(), G=G.copy(), h=h.copy(), A=A, b=np.array(problem.b))
+        part = _solve(sub, qp, self._qpsolver, t0)
+        if part.fallback_used:
+            f = bounded_least_squares(problem)
+            return _finish(problem, f, False, True, "lsq_linear", t0, part.message)
+        f = self._hold.copy()
+        f[a] = part.f
+        return _finish(problem, f, True, False, part.solver, t0, residual=part.residual)
 
     __call__ = solve
 

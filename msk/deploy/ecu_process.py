@@ -56,6 +56,8 @@ ECU_NICENESS = -10
 ECU_RT_PRIORITY = 10
 #: The real-time host's SCHED_RR priority where permitted (below the ECUs').
 HOST_RT_PRIORITY = 5
+#: The drills the ECU process stages itself, on its own clock.
+STAGED_BY_ECUS = ("ecu-silent", "sensor-nan", "rupture", "slip")
 
 
 @dataclass
@@ -95,8 +97,8 @@ class RealtimeEcus(EmulatedEcus):
                  host_period: float = 5e-3, injections: list[Injection] | tuple[Injection, ...] = ()) -> None:
         super().__init__(robot, bus, options, seed, host_period)
         # the drills the ECUs stage themselves, on their own robot clock (the host's schedule cannot reach
-        # into this process): ecu-silent and sensor-nan
-        self._drills = InjectionSchedule(i for i in injections if i.kind in ("ecu-silent", "sensor-nan"))
+        # into this process): ecu-silent, sensor-nan and the tendon drills (rupture, slip)
+        self._drills = InjectionSchedule(i for i in injections if i.kind in STAGED_BY_ECUS)
         self.motor_off_wall: list[float | None] = [None] * self.m
         self._enabled_before = np.zeros(self.m, dtype=bool)
         self.hb_stamps: list[float] = []
@@ -107,8 +109,12 @@ class RealtimeEcus(EmulatedEcus):
         for inj in self._drills.due(self.rig.t + self.host_period):
             if inj.kind == "ecu-silent":
                 self.silence_node(int(inj.arg or 0), inj.t)
+            elif inj.kind == "rupture":
+                self.rupture_tendon(self.robot.muscle_names.index(inj.muscle or ""))
+            elif inj.kind == "slip":
+                self.slip_tendon(self.robot.muscle_names.index(inj.muscle or ""), inj.slip_m)
             else:
-                self.nan_sensor(self.robot.muscle_names.index(inj.arg or ""))
+                self.nan_sensor(self.robot.muscle_names.index(inj.muscle or ""))
         super()._period_step()
 
     def _clock(self) -> float:
@@ -380,6 +386,12 @@ class RemoteEcus:
 
     def nan_sensor(self, muscle: int) -> None:
         """sensor-nan: staged by the ECU process itself, on its own clock (given at its start)."""
+
+    def rupture_tendon(self, muscle: int) -> None:
+        """rupture: staged by the ECU process itself, on its own clock (given at its start)."""
+
+    def slip_tendon(self, muscle: int, slip: float) -> None:
+        """slip: staged by the ECU process itself, on its own clock (given at its start)."""
 
     @property
     def counters(self) -> Any:

@@ -187,6 +187,18 @@ class EmulatedEcus:
         with self._lock:
             self.rig.nan_muscles.add(muscle)
 
+    def rupture_tendon(self, muscle: int) -> None:
+        """rupture: muscle index ``muscle``'s tendon breaks now (:meth:`msk.sim.plant.Plant.rupture`: no force
+        at either end, the motor spins free); its ECU runs on, as a real one would, until told MuscleOff."""
+        with self._lock:
+            self.plant.rupture(muscle)
+
+    def slip_tendon(self, muscle: int, slip: float) -> None:
+        """slip: muscle index ``muscle``'s tendon slips ``slip`` [m] on its spindle now
+        (:meth:`msk.sim.plant.Plant.slip`)."""
+        with self._lock:
+            self.plant.slip(muscle, slip)
+
     # ---- time -------------------------------------------------------------------------------------------
 
     def advance_to(self, t_end: float) -> None:

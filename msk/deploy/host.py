@@ -163,6 +163,9 @@ class CanBackend(Backend):
         self._joint_seen = np.zeros(len(self.joints), dtype=bool)
         self._acks: dict[int, set[int]] = {pr.ACK_INIT: set(), pr.ACK_ON: set(), pr.ACK_OFF: set()}
         self._ctype = np.zeros(m, dtype=np.int64)
+        self._switched_off: set[int] = set()   # muscles switched off during the run (switch_off: a rupture)
+        #: muscle name -> robot time [s] its MuscleOff was acknowledged (switch_off)
+        self.switched_off_t: dict[str, float] = {}
         self._t = 0.0
         self._period = 0
         self._seq = 0
@@ -388,6 +391,9 @@ class CanBackend(Backend):
         if inj.kind in ("ecu-silent", "sensor-nan") and self.link.emulator is None:  # (real time: the ECU process)
             raise InputError(f"--inject {inj.kind}: staged by the emulated ECUs (--emulate-ecus); on a robot, "
                              "unplug the ECU or the sensor instead")
+        if inj.kind in ("rupture", "slip") and self.link.emulator is None:
+            raise InputError(f"--inject {inj.kind}: staged by the emulated ECUs' plant (--emulate-ecus); a robot's "
+                             "tendons are not the host's to break")
         if inj.kind == "bus-garbage" and self._garbage is None:
             raise InputError("--inject bus-garbage: needs a bus handle of its own for the garbage "
                              "(give the injection to msk.deploy.target.can_backend)")
@@ -404,6 +410,27 @@ class CanBackend(Backend):
 
     def _bus_garbage(self, t: float) -> None:
         self._garbage_until = t + GARBAGE_DURATION
+
+    def _rupture_tendon(self, muscle: int, t: float) -> None:
+        self.link.emulator.rupture_tendon(muscle)
+
+    def _slip_tendon(self, muscle: int, slip: float, t: float) -> None:
+        self.link.emulator.slip_tendon(muscle, slip)
+
+    def _switch_off(self, muscle: int) -> None:
+        """MuscleOff to one muscle (retried once), its acknowledgement awaited; no MuscleCommand to it from
+        now on.  An ECU that does not acknowledge ends the job (kind ``bus``): its motor may still run."""
+        self._ctype[muscle] = 0
+        if muscle in self._switched_off:
+            return
+        for _attempt in range(2):
+            self._acks[pr.ACK_OFF].discard(muscle)
+            self._send(self.proto.encode("MuscleOff", self.addresses[muscle], {"Confirm": pr.CONFIRM}))
+            if not self._await(pr.ACK_OFF, [muscle], OFF_ROUND):
+                self._switched_off.add(muscle)
+                self.switched_off_t[self.robot.muscle_names[muscle]] = self._t
+                return
+        self._raise_fault("bus", self._who(muscle), f"{self._who(muscle)} did not acknowledge MuscleOff")
 
     def _step(self) -> Measurement:
         if not self._going:
@@ -504,7 +531,8 @@ class CanBackend(Backend):
         return BusSummary(self.can_log, self.recorder.frames if self.recorder else None, self.counters.to_dict(),
                           em.counters.garbage if em is not None else None, len(self.off_acknowledged),
                           list(self.off_unacknowledged), list(self.off_rearmed), self.deadline(),
-                          ecu_figures(report, self.t_heartbeat_stopped_wall) if report is not None else None)
+                          ecu_figures(report, self.t_heartbeat_stopped_wall) if report is not None else None,
+                          dict(self.switched_off_t))
 
     def deadline(self) -> dict[str, Any] | None:
         """Real time: the host's deadline figures [s]: each period's commands sent, after the period began

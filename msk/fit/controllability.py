@@ -25,6 +25,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+# the one-pose test lives in the model layer (the controllers use it too); re-exported here
+from msk.model.controllability import positive_nullspace_margin
+
+__all__ = ["ControllabilityResult", "positive_nullspace_margin", "tendon_controllability"]
+
 Array = NDArray[np.float64]
 
 
@@ -61,29 +66,6 @@ class ControllabilityResult:
         if self.notes:
             out["notes"] = list(self.notes)
         return out
-
-
-def positive_nullspace_margin(L: Array) -> float:
-    """Normalised optimum ``m t*`` of the LP above for one Jacobian ``L`` (m, n); 0 if infeasible."""
-    from scipy.optimize import linprog
-
-    m, n = L.shape
-    # variables [f_1..f_m, t]; minimise -t
-    c = np.zeros(m + 1)
-    c[-1] = -1.0
-    scale = np.abs(L).max() or 1.0
-    A_eq = np.zeros((n + 1, m + 1))
-    A_eq[:n, :m] = (L / scale).T
-    A_eq[n, :m] = 1.0
-    b_eq = np.zeros(n + 1)
-    b_eq[n] = 1.0
-    A_ub = np.hstack([-np.eye(m), np.ones((m, 1))])      # t - f_i <= 0
-    b_ub = np.zeros(m)
-    bounds = [(0.0, None)] * m + [(None, 1.0)]
-    res = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs")
-    if res.status != 0:
-        return 0.0
-    return float(max(res.x[-1], 0.0) * m)
 
 
 def tendon_controllability(jacobians: Array, alphas: Array, rank_tol: float = 1e-3,

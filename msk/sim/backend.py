@@ -81,6 +81,16 @@ class SimBackend(Backend):
     def _nan_sensor(self, muscle: int, t: float) -> None:
         self.rig.nan_muscles.add(muscle)
 
+    def _rupture_tendon(self, muscle: int, t: float) -> None:
+        self.plant.rupture(muscle)
+
+    def _slip_tendon(self, muscle: int, slip: float, t: float) -> None:
+        self.plant.slip(muscle, slip)
+
+    def _switch_off(self, muscle: int) -> None:
+        self.fsm[muscle].off_msg(self.rig.t)
+        self.rig.sync_motors()
+
     def _bus_garbage(self, t: float) -> None:  # pragma: no cover - refused by validate_injection
         raise InputError("--inject bus-garbage: the simulator has no bus; use --target can")
 

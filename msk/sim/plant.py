@@ -202,6 +202,8 @@ class Plant:
         self.meas = np.zeros((m, ll.M))
         self._theta_prev = np.full(m, np.nan)
         self._f_max_bound = 20.0 * np.array([mu.force_max for mu in robot.muscles]) + 100.0
+        #: muscles whose tendon ruptured (:meth:`rupture`)
+        self.ruptured = np.zeros(m, dtype=bool)
         self.state = PlantState(0.0, sk.neutral(), np.zeros(sk.nv), np.zeros(m), np.zeros(m), np.zeros(m))
         self._t0, self._ticks = 0.0, 0
         # run_period's argument groups (_kernel_args), the hand's (set_hand) and zero noise per tick count
@@ -305,6 +307,25 @@ class Plant:
                         self.options.limit_stiffness, self.options.limit_damping,
                         self._hand_on, self._hand_q, self._hand_v, self._hand_k, self._hand_c, self.tau_ext,
                         self.f_drive, self.f_load, self._tau, self._damp)
+
+    # ---- tendon faults (--inject rupture / slip) ----------------------------------------------------------
+    def rupture(self, i: int) -> None:
+        """Muscle ``i``'s tendon breaks: the elastic element and the cable carry no force from now on
+        (f_drive = f_load = 0, Eq. 4.29-4.30 with g = 0), so nothing loads the spindle (tau_act = R_S f = 0,
+        Eq. 4.28) and the motor spins free against its own friction (viscous mu_V and the gearbox, Eq.
+        4.18-4.27).  For good: :meth:`reset` does not mend it."""
+        self._mp[i, kn.MP_K0] = 0.0
+        self._mp[i, kn.MP_B] = 0.0
+        self._mp[i, kn.MP_CT] = 0.0
+        self.ruptured[i] = True
+        self._forces()
+
+    def slip(self, i: int, dl: float) -> None:
+        """Muscle ``i``'s tendon slips ``dl`` [m] on its spindle at once: l0 of Eq. 4.30 grows by ``dl``
+        (positive: more cable off the spindle, a slacker tendon; f = g(R_S theta + l - l0) drops by about
+        K dl until the force loop winds it back)."""
+        self._mp[i, kn.MP_L0] += float(dl)
+        self._forces()
 
     @property
     def l0(self) -> np.ndarray:

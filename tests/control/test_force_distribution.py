@@ -239,3 +239,45 @@ def test_controller_uses_the_control_toml_solver(anthrob):
     params = load_control_params(anthrob)
     ctl = make_controller("dsc", ControlContext(anthrob, params, MusclePaths(anthrob)))
     assert ctl.distributor.solver == params.force_distribution.solver == "daqp"
+
+
+def test_an_inactive_muscle_is_out_of_the_distribution():
+    rng = np.random.default_rng(11)
+    L, tau = random_jacobian(rng), rng.normal(0, 0.2, NV)
+    mask = np.ones(M, dtype=bool)
+    mask[[3, 8]] = False
+    # with bounds that never bind, the answer is the minimum-norm force of the active muscles alone:
+    # f_a = -pinv(L_a^T) tau, worked out independently of the QP
+    d = ForceDistributor(-1e4, 1e4, m=M)
+    d.set_active(mask)
+    sol = d.solve(L, tau)
+    want = np.zeros(M)
+    want[mask] = -np.linalg.pinv(L[mask].T) @ tau
+    np.testing.assert_allclose(sol.f, want, atol=1e-9)
+    assert sol.feasible and not sol.fallback_used
+    np.testing.assert_array_equal(d.active, mask)
+    np.testing.assert_array_equal(d.f_min[~mask], 0.0)
+    # with the robot's bounds: the inactive muscles pull nothing, the torque is still met
+    d2 = ForceDistributor(2.0, 50.0, m=M)
+    d2.set_active(mask)
+    s2 = d2.solve(L, tau)
+    if s2.feasible:
+        np.testing.assert_allclose(-L.T @ s2.f, tau, atol=1e-8)
+    assert np.all(s2.f[~mask] == 0.0) and np.all(s2.f[mask] >= 2.0 - 1e-9)
+    # an infeasible torque: the fallback keeps the inactive muscles at 0 as well
+    s3 = d2.solve(L, 100.0 * np.ones(NV))
+    assert s3.fallback_used and np.all(s3.f[~mask] == 0.0)
+    # a hold force: the inactive muscles are commanded it, and it adds no torque
+    d2.set_active(mask, hold=3.0)
+    s4 = d2.solve(L, tau)
+    np.testing.assert_array_equal(s4.f[~mask], 3.0)
+    np.testing.assert_allclose(s4.f[mask], s2.f[mask], atol=1e-9)
+    with pytest.raises(InputError, match="hold force"):
+        d2.set_active(mask, hold=-1.0)
+    # all active again: the same as a distributor that never had a mask
+    d2.set_active(np.ones(M, dtype=bool))
+    np.testing.assert_allclose(d2.solve(L, tau).f, ForceDistributor(2.0, 50.0, m=M).solve(L, tau).f, atol=1e-12)
+    with pytest.raises(InputError, match="no active muscle"):
+        d2.set_active(np.zeros(M, dtype=bool))
+    with pytest.raises(InputError, match="needs 11 entries"):
+        d2.set_active(np.ones(3, dtype=bool))
