@@ -103,7 +103,8 @@ class EventLog:
         hit = self._injected(kind, muscle, t_detected)
         if hit is not None:
             self._claimed.add(hit[0])
-        ev = Event(kind, muscle, None if hit is None else hit[1], float(t_detected), action)
+        # (times to the nanosecond: a host clock that adds up periods carries float dust)
+        ev = Event(kind, muscle, None if hit is None else round(hit[1], 9), round(float(t_detected), 9), action)
         self._events.append(ev)
         return ev
 

@@ -93,7 +93,7 @@ def validate_injection(robot: Robot, inj: Injection, target: str) -> None:
             raise InputError(f"--inject ecu-silent:{inj.arg}: no ECU node {inj.arg!r}; nodes: "
                              f"{', '.join(str(n) for n in sorted(nodes))}")
     if inj.kind in ("sensor-nan", "rupture", "slip") and inj.muscle not in robot.muscle_names:
-        raise InputError(f"--inject {inj.kind}:{inj.arg}: unknown muscle {inj.muscle!r}; muscles: "
+        raise InputError(f"--inject {inj.kind}:{inj.arg}: unknown muscle; muscles: "
                          f"{', '.join(robot.muscle_names)}")
     if inj.kind == "bus-garbage" and target != "can":
         raise InputError("--inject bus-garbage: the simulator has no bus; use --target can "

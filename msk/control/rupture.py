@@ -3,14 +3,18 @@ force distribution; the run goes on degraded, or stops safely when the others ca
 
 Every high-level period :class:`RuptureWatch` (a :class:`msk.backend.events.Monitor` of the run loop) looks at
 each muscle's measured force f, its commanded force f_ref and its spindle speed theta_dot.  A tendon that
-carries nothing while its force loop asks for tension has the signature
+breaks (or slips by more than its stretch g^-1(f), Eq. 4.29) loses its whole tension within one ECU tick,
+and the motor, unloaded (tau_act = R_S f = 0, Eq. 4.28) while its force loop still pulls, accelerates.  The
+signature, for :data:`PERIODS` periods in a row (10 ms at 5 ms), is
 
-    f < f_low   and   f_ref >= f_on   and   theta_dot > omega_min   (the spindle winds, Eq. 4.30: +theta tightens)
+    f < f_low,   f_ref >= f_on,   theta_dot rising   (Eq. 4.30: +theta winds the tendon in),
 
-for :data:`PERIODS` periods in a row (10 ms at 5 ms): with the motor unloaded (tau_act = R_S f = 0, Eq.
-4.28) the force loop drives it towards its no-load speed.  ``f_low`` = max(f_min / 4, 6 sigma of the force
-noise, 0.2 N); nominal forces stay near or above f_min (the force distribution's floor), so the threshold
-sits far below any tension the controllers command.
+starting with an abrupt collapse: the period before, the tendon was taut, f >= f_taut.  ``f_low`` =
+max(f_min / 4, 6 sigma of the force noise, 0.2 N), ``f_taut`` = ``f_on`` = 3/4 f_min.  The collapse is what
+tells a rupture from the slack spells of a nominal run: a tendon that goes slack because its path shortens
+faster than the motor winds loses its tension gradually, over several periods (measured on the Anthrob with
+every controller: the force is at most 0.93 N the period before it falls below f_low; a rupture falls from the
+force loop's floor f_min = 2 N or more within one period; docs/adaptation.md "Rupture and slip").
 
 A rupture and a large slip (``slip:MUSCLE:MM`` of more than the tendon's stretch g^-1(f)) look the same at
 first: the tendon is slack and the spindle winds freely.  They differ in how much the spindle takes up before
@@ -51,8 +55,6 @@ PERIODS = 2
 #: tendon take-up [m] after which a lost tendon counts as ruptured (a slip of up to about this much, plus
 #: the tendon's stretch, re-tensions first)
 TAKE_UP = 0.015
-#: the spindle winds faster than this [rad/s] when its force loop pulls on nothing
-OMEGA_MIN = 0.5
 
 NORMAL, LOST, OFF = 0, 1, 2
 
@@ -68,14 +70,15 @@ class TendonState:
     theta_lost: float = 0.0
     l_lost: float = 0.0
     masked: bool = False
+    f_prev: float = float("nan")
+    thd_prev: float = float("nan")
 
 
 class RuptureWatch:
     """The rupture detector and its response (module docstring), for one run of ``controller`` on
     ``backend``."""
 
-    def __init__(self, controller: Any, backend: Backend, periods: int = PERIODS, take_up: float = TAKE_UP,
-                 omega_min: float = OMEGA_MIN) -> None:
+    def __init__(self, controller: Any, backend: Backend, periods: int = PERIODS, take_up: float = TAKE_UP) -> None:
         self.controller = controller
         self.backend = backend
         robot = controller.robot
@@ -84,17 +87,20 @@ class RuptureWatch:
         self.m = len(robot.muscles)
         self.periods = int(periods)
         self.take_up = float(take_up)
-        self.omega_min = float(omega_min)
         f_min = np.array([mu.force_min for mu in robot.muscles], dtype=float)
         noise = float(getattr(robot.sensors, "force_noise", 0.0) or 0.0)
         self.f_low = np.maximum.reduce([0.25 * f_min, np.full(self.m, 6.0 * noise), np.full(self.m, 0.2)])
         self.f_on = np.maximum(0.75 * f_min, 2.0 * self.f_low)
+        self.f_taut = self.f_on
         self.f_hold = np.maximum(f_min, 2.0 * self.f_low)
         self.rs = np.array([mu.spindle_radius for mu in robot.muscles], dtype=float)
         self.tendons = [TendonState() for _ in range(self.m)]
         #: how often a tendon was seen lost (every one, ruptured or re-tensioned): 0 in a nominal run
         self.lost_count = 0
         self.retensioned = 0
+        #: muscle name -> run time [s] it was switched off as ruptured
+        self.off: dict[str, float] = {}
+        self._t = 0.0
 
     # ---- the pieces -------------------------------------------------------------------------------------
     def _alpha(self, meas: Measurement) -> np.ndarray:
@@ -122,16 +128,20 @@ class RuptureWatch:
 
     # ---- the monitor ------------------------------------------------------------------------------------
     def __call__(self, t: float, meas: Measurement, force_ref: np.ndarray, events: EventLog) -> None:
+        self._t = float(t)
         f = np.asarray(meas.force, dtype=float)
         fr = np.asarray(force_ref, dtype=float)
         thd = np.asarray(meas.theta_dot, dtype=float)
         for i, ts in enumerate(self.tendons):
+            f_prev, thd_prev = ts.f_prev, ts.thd_prev
+            ts.f_prev, ts.thd_prev = float(f[i]), float(thd[i])
             if ts.state == OFF:
                 continue
             if ts.state == NORMAL:
-                sig = bool(np.isfinite(fr[i]) and f[i] < self.f_low[i] and fr[i] >= self.f_on[i]
-                           and thd[i] > self.omega_min)
-                ts.count = ts.count + 1 if sig else 0
+                pulling = bool(np.isfinite(fr[i]) and fr[i] >= self.f_on[i] and f[i] < self.f_low[i]
+                               and thd[i] > thd_prev)
+                start = ts.count > 0 or f_prev >= self.f_taut[i]   # (NaN before the first period: False)
+                ts.count = ts.count + 1 if pulling and start else 0
                 if ts.count >= self.periods:
                     self._lost(i, t, meas)
                 continue
@@ -169,6 +179,7 @@ class RuptureWatch:
         ts = self.tendons[i]
         ts.state, ts.masked = OFF, False
         self.backend.switch_off(i)
+        self.off[self.names[i]] = round(self._t, 9)
         keep = self.usable(i)
         ok, why = self.controllable(alpha, keep) if keep.any() else (False, "no muscle left")
         name = self.names[i]
@@ -180,6 +191,5 @@ class RuptureWatch:
         self._apply_mask()
 
     def summary(self) -> dict[str, Any]:
-        """For the run summary: tendons lost, re-tensioned, switched off."""
-        return {"lost": self.lost_count, "retensioned": self.retensioned,
-                "off": [self.names[i] for i, t in enumerate(self.tendons) if t.state == OFF]}
+        """For the run summary: tendons lost, re-tensioned, switched off (name -> run time [s])."""
+        return {"lost": self.lost_count, "retensioned": self.retensioned, "off": dict(self.off)}

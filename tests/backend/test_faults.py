@@ -52,6 +52,28 @@ def test_parse_and_bad_specs():
             Injection.parse(bad)
 
 
+def test_the_tendon_drills_parse():
+    r = Injection.parse("rupture:biceps@12")
+    assert r == Injection("rupture", 12.0, "biceps") and r.muscle == "biceps" and r.slip_m == 0.0
+    s = Injection.parse("slip:triceps:10@8")
+    assert s == Injection("slip", 8.0, "triceps:10") and s.muscle == "triceps"
+    assert s.slip_m == pytest.approx(0.010)
+    assert Injection.parse("slip:triceps:-2.5@1").slip_m == pytest.approx(-0.0025)
+    assert Injection.parse("sensor-nan:m1@1").muscle == "m1" and Injection.parse("ecu-silent:3@1").muscle is None
+    for bad in ("rupture@3", "slip:triceps@8", "slip:triceps:x@8", "slip:triceps:0@8", "slip::3@8",
+                "slip:triceps:500@8", "slip:triceps:nan@8"):
+        with pytest.raises(InputError, match="needs"):
+            Injection.parse(bad)
+
+
+def test_validate_names_the_tendon_drills_muscle(sphere5):
+    for spec in ("rupture:biceps@1", "slip:biceps:3@1"):
+        with pytest.raises(InputError, match="unknown muscle; muscles: m1"):
+            validate_injection(sphere5, Injection.parse(spec), "sim")
+    validate_injection(sphere5, Injection.parse("slip:m2:3@1"), "can")
+    validate_injection(sphere5, Injection.parse("rupture:m2@1"), "sim")
+
+
 def test_validate_names_the_nodes_and_muscles(sphere5):
     with pytest.raises(InputError, match="no ECU node '9'"):
         validate_injection(sphere5, Injection.parse("ecu-silent:9@1"), "sim")

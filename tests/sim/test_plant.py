@@ -170,3 +170,49 @@ def test_progressive_spring_force_and_steady_state(tmp_path):
     p.enabled[:] = True
     p.run_ticks(3000)
     np.testing.assert_allclose(p.f_drive[0], 20.0, rtol=2e-3)
+
+
+def test_a_slip_lengthens_the_tendon_at_once(anthrob):
+    """slip: l0 grows by dl, so a taut linear tendon loses K dl of its force (Eq. 4.29-4.30), nothing else."""
+    p = Plant(anthrob, PlantOptions(sensor_noise=False))
+    p.reset(anthrob.skeleton.neutral(), forces=20.0)
+    i = anthrob.muscle_names.index("triceps")
+    K = anthrob.muscles[i].spring.stiffness
+    l0 = p.l0
+    p.slip(i, 0.004)
+    np.testing.assert_allclose(p.f_drive[i], 20.0 - K * 0.004, rtol=1e-12)
+    assert p.l0[i] == pytest.approx(l0[i] + 0.004, abs=1e-15)
+    others = np.arange(p.m) != i
+    np.testing.assert_allclose(p.f_drive[others], 20.0, rtol=1e-12)
+    p.slip(i, 0.010)  # more than the stretch f/K: slack, no force
+    assert p.f_drive[i] == 0.0 and p.f_load[i] == 0.0
+
+
+def test_a_ruptured_tendon_pulls_nothing_and_its_motor_spins_free(anthrob):
+    """rupture: no force at either end, for good; under a held voltage V the unloaded motor runs up to its
+    no-load speed, the steady state of Eq. 4.25-4.28 with f = 0 worked out by hand: i_A = (V - c_M r_G w) / R_A
+    and c_F c_M i_A = mu_V w give the spindle speed w = c_F c_M V / (mu_V R_A + c_F c_M^2 r_G)."""
+    p = Plant(anthrob, PlantOptions(sensor_noise=False, friction="none"))
+    a = anthrob.skeleton.neutral()
+    p.reset(a, forces=10.0)
+    p.set_hand(a, stiffness=2000.0, damping=20.0)
+    i = anthrob.muscle_names.index("biceps")
+    p.rupture(i)
+    assert p.ruptured[i] and p.f_drive[i] == 0.0 and p.f_load[i] == 0.0
+    assert p.f_drive[np.arange(p.m) != i].min() > 9.0
+    V = 6.0
+    p.configure_ecus(ll.MODE_VOLTAGE)
+    p.setpoint[:, 0] = 0.0
+    p.setpoint[i, 0] = V
+    p.enabled[:] = False
+    p.enabled[i] = True
+    p.run_ticks(2000)
+    act = anthrob.muscles[i].actuator
+    cF, cM, rG, RA, muV = act.gear_efficiency, act.torque_constant, act.gear_ratio, act.resistance, \
+        act.viscous_friction
+    w = cF * cM * V / (muV * RA + cF * cM * cM * rG)
+    assert p.state.theta_dot[i] == pytest.approx(w, rel=1e-6)
+    assert p.f_drive[i] == 0.0 and p.f_load[i] == 0.0
+    # a reset keeps it broken
+    p.reset(a, forces=10.0)
+    assert p.f_drive[i] == 0.0
