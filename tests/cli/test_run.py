@@ -157,3 +157,21 @@ def test_run_with_a_plant_file_records_the_drawn_plant(tmp_path):
     assert json.loads(md[b"msk.plant.deviation"]) == s1["plant"]
     assert md[b"msk.plant.file"] == str(plant).encode() and b"msk.plant.file" not in runs["nominal"][1]
     assert s1["metrics"][0]["dq_mean"] != s0["metrics"][0]["dq_mean"]
+
+
+def test_a_rupture_the_others_cannot_replace_is_a_safe_stop_and_report_shows_it(tmp_path):
+    """sphere5 without m3 is not tendon controllable: the rupture is detected two periods after it, the run
+    stops (exit 1, fault kind rupture, motors off) with the event in the summary, the log and msk report."""
+    log = tmp_path / "run.parquet"
+    res = _run("run", "-c", "dsc", "-r", "sphere5", "--jacobian", "geometric", "-t", SHORT, "-o", str(log),
+               "--inject", "rupture:m3@1", "--json")
+    assert res.returncode == 1, res.stderr
+    s = json.loads(res.stdout)
+    assert s["exit_reason"] == "fault" and s["fault"]["kind"] == "rupture" and "m3" in s["fault"]["message"]
+    assert s["events"] == [{"kind": "rupture", "muscle": "m3", "t": 1.0, "t_detected": 1.01, "action": "stopped"}]
+    assert json.loads(pq.read_metadata(log).metadata[b"msk.events"]) == s["events"]
+    rep = _run("report", str(log), "--json", "-o", str(tmp_path / "rep"))
+    assert rep.returncode == 0, rep.stderr
+    (run,) = json.loads(rep.stdout)["runs"]
+    assert run["events"] == s["events"]
+    assert (tmp_path / "rep" / "report.html").is_file()

@@ -165,3 +165,35 @@ def test_a_muscle_the_others_cannot_replace_stops_the_run(rig):
     assert e.value.kind == "rupture" and be.off == [i]
     (ev,) = events.events
     assert ev.action == "stopped" and ev.muscle == "triceps" and ev.t is None
+
+
+CONTROLLERS = ("cmv", "cfc", "cmp", "backstepping", "dsc", "dsc-jf", "dsc-mf", "dsc-adaptive")
+
+
+def _nominal(tmp_path, controller, robot, plant=None, trajectory=None, jacobian=None):
+    from msk.app.run import RunConfig, execute_run
+
+    res = execute_run(RunConfig(controller=controller, robot=robot, plant=plant, trajectory=trajectory,
+                                jacobian=jacobian, output=str(tmp_path / f"{controller}-{robot}-{plant}.parquet")))
+    return res.to_dict()
+
+
+@pytest.mark.parametrize("controller", ["cfc", "dsc", "dsc-adaptive"])
+def test_no_false_alarm_on_sphere5(tmp_path, controller):
+    """A nominal run under the shipped sensor noise: no tendon is ever lost, no event."""
+    from pathlib import Path
+
+    short = str(Path(__file__).parents[1] / "data" / "sphere5_short.toml")
+    d = _nominal(tmp_path, controller, "sphere5", trajectory=short, jacobian="geometric")
+    assert d["events"] == [] and d["tendons"] == {"lost": 0, "retensioned": 0, "off": {}}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("robot,plant", [("anthrob", None), ("anthrob", "real"), ("sphere5", None)])
+@pytest.mark.parametrize("controller", CONTROLLERS)
+def test_no_false_alarm_in_any_nominal_run(tmp_path, controller, robot, plant):
+    """Every controller along the robot's whole default trajectory, with the shipped sensor noise, on the
+    nominal and (Anthrob) the realistic plant of robots/anthrob/plants/real.toml: no tendon lost, no event
+    (measured: docs/adaptation.md "Rupture and slip")."""
+    d = _nominal(tmp_path, controller, robot, plant)
+    assert d["events"] == [] and d["tendons"]["lost"] == 0 and d["tendons"]["off"] == {}

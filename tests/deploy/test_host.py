@@ -323,3 +323,28 @@ def test_realtime_a_bus_silent_for_100ms_is_a_fault(tmp_path):
 
     t_fault = float(re.search(r"fault at t = ([0-9.]+) s", res.fault["message"]).group(1))
     assert 0.4 + BUS_SILENT <= t_fault < 0.4 + BUS_SILENT + 0.3
+
+def test_a_ruptured_tendon_is_sent_muscle_off_and_the_run_goes_on(tmp_path):
+    """rupture:m1 in the emulated ECUs' plant: the host loses the tendon two periods later, sends its ECU a
+    MuscleOff once the spindle took up 15 mm, and the others finish the trajectory (lockstep)."""
+    from msk.deploy import protocol as pr
+
+    res, be = _run(tmp_path, ["rupture:m1@1.0"])
+    assert res.exit_reason == "completed"
+    (ev,) = res.events
+    assert ev["kind"] == "rupture" and ev["muscle"] == "m1" and ev["action"] == "degraded"
+    assert ev["t"] == 1.0 and ev["t_detected"] == pytest.approx(1.0 + 2 * be.host_period)
+    t_off = be.switched_off_t["m1"]
+    assert res.extra["can"]["switched_off"] == {"m1": t_off} and 1.01 < t_off < 2.0
+    # the CAN log holds that MuscleOff (robot time, offset by the wall clock at its start: the first frame, the
+    # bring-up's HeartBeat, is at robot time 0), to m1's address only, before the end of the run
+    proto = pr.Protocol()
+    address = pr.robot_addresses(be.robot)[0]
+    frames = list(can.LogReader(res.can_log))
+    t0 = frames[0].timestamp
+    offs = [(f.timestamp - t0, d.address) for f in frames if not f.is_rx
+            for d in [proto.decode(f)] if d is not None and d.name == "MuscleOff" and f.timestamp - t0 < 1.99]
+    assert offs and {a for _, a in offs} == {address}
+    assert 1.01 < offs[0][0] <= t_off + 1e-9
+    # the tendon broke in the emulated ECUs' plant, m1's only
+    assert be.link.emulator.plant.ruptured[0] and not be.link.emulator.plant.ruptured[1:].any()
