@@ -428,7 +428,7 @@ class CanBackend(Backend):
             self._send(self.proto.encode("MuscleOff", self.addresses[muscle], {"Confirm": pr.CONFIRM}))
             if not self._await(pr.ACK_OFF, [muscle], OFF_ROUND):
                 self._switched_off.add(muscle)
-                self.switched_off_t[self.robot.muscle_names[muscle]] = self._t
+                self.switched_off_t[self.robot.muscle_names[muscle]] = round(self._t, 9)
                 return
         self._raise_fault("bus", self._who(muscle), f"{self._who(muscle)} did not acknowledge MuscleOff")
 

@@ -49,8 +49,9 @@ def positive_nullspace_margin(L: Array) -> float:
 
 
 def pose_controllable(L: Array, rank_tol: float = RANK_TOL, margin_tol: float = MARGIN_TOL) -> tuple[bool, str]:
-    """Section 4.4's two conditions for one muscle Jacobian ``L`` (m, n) [m]: (controllable, the reason
-    when not: rank deficiency and/or no all-positive force in the null space of L^T)."""
+    """Section 4.4's two conditions for one muscle Jacobian ``L`` (m, n) [m] (tau = -L^T f with f > 0, Eq.
+    4.52-4.55): (controllable, the reason when not: rank deficiency and/or no all-positive force in the null
+    space of L^T)."""
     LL = np.asarray(L, dtype=float)
     m, n = LL.shape
     reasons = []
