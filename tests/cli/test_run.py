@@ -25,12 +25,13 @@ def test_run_summary_equals_report(tmp_path):
     assert res.returncode == 0, res.stderr
     summary = json.loads(res.stdout)
     for key in ("controller", "robot", "target", "exit_reason", "fault", "duration", "wall_time",
-                "real_time_factor", "step_latency", "log", "can_log", "metrics"):
+                "real_time_factor", "step_latency", "log", "can_log", "metrics", "events"):
         assert key in summary
     assert summary["exit_reason"] == "completed" and summary["fault"] is None and summary["can_log"] is None
+    assert summary["events"] == []  # a nominal run: no tendon event
     assert set(summary["step_latency"]) >= {"p50", "p99", "max"}
     md = pq.read_metadata(log).metadata
-    assert md[b"msk.schema"] == b"run/1"
+    assert md[b"msk.schema"] == b"run/1" and json.loads(md[b"msk.events"]) == []
     # the summary's figures, recomputed from the log's q / q_ref / v / v_ref columns without msk: sphere5 is one
     # spherical joint, where ||dq|| of Eq. 5.23 (Eq. 5.19, a hemisphere representative) is sin(angle / 2)
     # of the geodesic angle between the measured and the reference rotation
@@ -54,7 +55,7 @@ def test_run_summary_equals_report(tmp_path):
     assert rep.returncode == 0, rep.stderr
     (run,) = json.loads(rep.stdout)["runs"]
     assert run["metrics"] == summary["metrics"]
-    assert run["controller"] == "dsc" and run["robot"] == "sphere5"
+    assert run["controller"] == "dsc" and run["robot"] == "sphere5" and run["events"] == []
 
 
 def test_injected_heartbeat_loss_is_a_fault_with_the_log_kept(tmp_path):
@@ -156,3 +157,21 @@ def test_run_with_a_plant_file_records_the_drawn_plant(tmp_path):
     assert json.loads(md[b"msk.plant.deviation"]) == s1["plant"]
     assert md[b"msk.plant.file"] == str(plant).encode() and b"msk.plant.file" not in runs["nominal"][1]
     assert s1["metrics"][0]["dq_mean"] != s0["metrics"][0]["dq_mean"]
+
+
+def test_a_rupture_the_others_cannot_replace_is_a_safe_stop_and_report_shows_it(tmp_path):
+    """sphere5 without m3 is not tendon controllable: the rupture is detected two periods after it, the run
+    stops (exit 1, fault kind rupture, motors off) with the event in the summary, the log and msk report."""
+    log = tmp_path / "run.parquet"
+    res = _run("run", "-c", "dsc", "-r", "sphere5", "--jacobian", "geometric", "-t", SHORT, "-o", str(log),
+               "--inject", "rupture:m3@1", "--json")
+    assert res.returncode == 1, res.stderr
+    s = json.loads(res.stdout)
+    assert s["exit_reason"] == "fault" and s["fault"]["kind"] == "rupture" and "m3" in s["fault"]["message"]
+    assert s["events"] == [{"kind": "rupture", "muscle": "m3", "t": 1.0, "t_detected": 1.01, "action": "stopped"}]
+    assert json.loads(pq.read_metadata(log).metadata[b"msk.events"]) == s["events"]
+    rep = _run("report", str(log), "--json", "-o", str(tmp_path / "rep"))
+    assert rep.returncode == 0, rep.stderr
+    (run,) = json.loads(rep.stdout)["runs"]
+    assert run["events"] == s["events"]
+    assert (tmp_path / "rep" / "report.html").is_file()
