@@ -115,11 +115,14 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
                    target: str, observer: Any = None, guard: Guard | None = None,
                    metadata: dict[str, Any] | None = None,
                    progress: Callable[[float, float], None] | None = None,
-                   monitors: Sequence[Monitor] = ()) -> RunResult:
+                   monitors: Sequence[Monitor] = (), lengths: Any = None) -> RunResult:
     """Run ``controller`` on ``backend`` along ``trajectory`` and write the run/1 log to ``log_path``.
     ``monitors`` (:class:`msk.backend.events.Monitor`) see every period's measurement and add the tendon
     events they detect to the run's :class:`~msk.backend.events.EventLog` (the summary's ``events``); the
-    rupture watch (:class:`msk.control.rupture.RuptureWatch`) always runs first."""
+    rupture watch (:class:`msk.control.rupture.RuptureWatch`) always runs first.  ``lengths``
+    (:class:`msk.control.adaptation.LengthMonitor`, optional) sees every period's estimated pose, spindle
+    angles and forces before the controller's step (the correction the controller may use is updated there,
+    inside the step latency) and adds the slips it detects."""
     from msk.control.rupture import RuptureWatch
 
     watch = RuptureWatch(controller, backend)
@@ -167,6 +170,10 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
         if not (np.all(np.isfinite(alpha)) and np.all(np.isfinite(meas.force))):
             raise FaultError("sensor-nan", f"non-finite sensor reading at t = {meas.t - t0:.3f} s", t=meas.t,
                              source="sensors")
+        if lengths is not None:
+            active = np.array([ts.state == 0 for ts in watch.tendons])   # not lost, not off (rupture.NORMAL)
+            for d in lengths.observe(meas.t - t0, alpha, meas.theta, meas.force, ref.rep, active):
+                events.add("slip", robot.muscle_names[d.muscle], d.t, "relearned" if lengths.applied else "degraded")
         cmd = controller.step(HostState(meas.t - t0, alpha, v, meas.theta, meas.theta_dot, meas.force), ref)
         cur["ref"], cur["alpha"], cur["v"], cur["cmd"] = ref, alpha, v, cmd
         return cmd.setpoint
@@ -206,6 +213,7 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
             raise
         lat = latency_stats(out.latencies) if out.periods else {"p50": 0.0, "p99": 0.0, "max": 0.0, "mean": 0.0}
         ctl_summary = json_safe(controller.summary())
+        adaptation = json_safe(lengths.summary()) if lengths is not None and lengths.applied else None
         wall, duration = out.wall_time, out.duration
         timing = {**lat, "overruns": int(np.sum(out.latencies > host_period)), "wall_time": wall,
                   "real_time_factor": duration / wall if wall > 0 else None}
@@ -213,7 +221,8 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
         try:
             log.update_metadata({"msk.timing": json.dumps(timing), "msk.exit_reason": out.exit_reason,
                                  "msk.fault": json.dumps(fault), "msk.controller_summary": json.dumps(ctl_summary),
-                                 "msk.events": json.dumps(json_safe(events.to_list()))})
+                                 "msk.events": json.dumps(json_safe(events.to_list())),
+                                 "msk.adaptation": json.dumps(adaptation)})
         finally:
             log.close()
     from msk.io.runlog import read_run_log
@@ -222,6 +231,8 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
     frame = read_run_log(log_path).frame
     metrics = run_metrics(frame, joints_metadata(robot)) if len(frame) else []
     extra: dict[str, Any] = {"controller_summary": ctl_summary, "tendons": watch.summary()}
+    if adaptation is not None:
+        extra["adaptation"] = adaptation
     bus = backend.summary()
     if bus is not None:
         extra["can"] = bus.to_dict()
@@ -255,6 +266,10 @@ class RunConfig:
     can: Any = None                     # msk.deploy.target.CanOptions for target "can" (None: the defaults)
     yes: bool = False                   # run even when the run log's size estimate is absurd (--yes)
     plant: str | None = None            # --plant: a plant-deviation file or a name under the robot's plants/
+    adapt_model: bool = False           # --adapt-model: the controller's muscle model is re-fitted online
+    save_model: str | None = None       # --save-model DIR: the adapted model, written when the run ends
+    monitor: bool = True                # the length monitor (slip events) on the fitted or geometric model
+    overwrite: bool = False             # --overwrite: --save-model may replace an existing directory
 
 
 def resolve_kinematics(robot: Robot, spec: str | None) -> tuple[Any, str]:
@@ -326,6 +341,8 @@ class PreparedRun:
     output: Path
     metadata: dict[str, Any]
     plant: dict[str, Any] | None = None   # --plant: the drawn plant deviation
+    monitor: Any = None                   # msk.control.adaptation.LengthMonitor (None: off)
+    model: Any = None                     # the muscle model (before any adaptation)
 
 
 def split_settings(controller: str, settings: dict[str, str],
@@ -359,6 +376,78 @@ def split_settings(controller: str, settings: dict[str, str],
     return params, opts
 
 
+def build_monitor(robot: Robot, kin: Any, host_period: float, adapt: bool, degree: int = 3,
+                  n_poses: int = 150, seed: int = 0) -> Any:
+    """The length monitor of a run (:class:`msk.control.adaptation.LengthMonitor`).
+
+    The correction lives in the fitted model's own chart (its Qref, centre and scale: it folds into the
+    model's polynomial); under ``--adapt-model`` it is the moved-anchor subspace of robot.toml's path model
+    (:func:`msk.control.adaptation.anchor_subspace`, on ``n_poses`` poses of the model's domain), else (the
+    monitor only watches for slips) the plain polynomial of degree 1.  The domain guard is the model's coverage
+    grids."""
+    from msk.control.adaptation import ChartBasis, LengthMonitor, anchor_subspace, domain_poses
+
+    domain = None
+    if hasattr(kin, "poly_center"):
+        basis = ChartBasis.for_skeleton(robot.skeleton, degree if adapt else 1, kin.ref_quats, kin.poly_center,
+                                        kin.poly_scale)
+        domain = _chart_domain(kin)
+    else:
+        basis = ChartBasis.for_skeleton(robot.skeleton, degree if adapt else 1)
+    # the host's pose estimate (the observer on the slow joints) is paired with the same period's lengths:
+    # measured on the Anthrob, pairing it with the lengths of the fit's pose delay (3 periods) before is worse
+    # (docs/adaptation.md)
+    per = [0] * len(robot.muscles)
+    subspace = None
+    if adapt:
+        def pose_in_domain(a: np.ndarray) -> bool:
+            basis.features(a, jacobian=False)
+            return domain is None or domain(basis.last_chart)
+
+        poses = domain_poses(basis, n_poses, np.random.default_rng(seed), pose_in_domain, robot.skeleton.nq)
+        subspace = anchor_subspace(robot, basis, poses)
+    rmse = None
+    metrics = getattr(kin, "metadata", {}).get("metrics")
+    if isinstance(metrics, list):
+        by_name = {str(mu.get("name")): mu.get("rmse") for mu in metrics if isinstance(mu, dict)}
+        rmse = [float(by_name.get(n) or 0.0) for n in robot.muscle_names]
+    return LengthMonitor(robot, kin, basis, host_period, delays=per, applied=adapt, domain=domain,
+                         subspace=subspace, model_rmse=rmse)
+
+
+def _chart_domain(model: Any) -> Callable[[np.ndarray], bool]:
+    """The fitted model's domain guard (``in_domain``: every group of joints within one grid cell of sampled
+    poses, msk.fit.domain) on a chart point, without re-evaluating the features."""
+    import math
+
+    grids = [(list(zip(g.vars.tolist(), g.lower.tolist(), g.cell.tolist(), g.shape.tolist(), g._strides.tolist(),
+                       strict=True)), g._inside) for g in model.domains]
+
+    def inside(c: np.ndarray) -> bool:
+        cl = c.tolist()
+        for dims, keys in grids:
+            key = 0
+            for v, lo, ce, n, stride in dims:
+                k = math.floor((cl[v] - lo) / ce)
+                if k < 0 or k >= n:
+                    return False
+                key += k * stride
+            if key not in keys:
+                return False
+        return True
+    return inside
+
+
+def _controller_kinematics(kin: Any, monitor: Any) -> Any:
+    """What the controller evaluates: the adapted model under ``--adapt-model``, else the model itself (through
+    the monitor's cache when it watches: one evaluation per pose for both)."""
+    if monitor is not None:
+        from msk.control.adaptation import AdaptedKinematics
+
+        return AdaptedKinematics(monitor)
+    return kin
+
+
 def prepare_run(cfg: RunConfig) -> PreparedRun:
     """Build robot, parameters, kinematics, controller, backend, trajectory and observer from a config."""
     from msk.app.backends import TARGETS, make_backend
@@ -388,7 +477,18 @@ def prepare_run(cfg: RunConfig) -> PreparedRun:
     kin, kin_source = resolve_kinematics(robot, cfg.jacobian)
     gains, gains_source = resolve_gains(robot, cfg.gains)
     check_gains_period(gains, params.ecu_period, gains_source)
-    ctx = ControlContext(robot, params, kin, gains, options)
+    if cfg.save_model is not None and not cfg.adapt_model:
+        raise InputError("--save-model needs --adapt-model (it writes the model adapted during the run)")
+    if cfg.save_model is not None and not hasattr(kin, "poly_coef"):
+        raise InputError(f"--save-model needs a fitted muscle model (--jacobian DIR or the robot's shipped "
+                         f"model/), not {kin_source}")
+    if cfg.save_model is not None:
+        from msk.fit.adapted import check_model_output
+
+        check_model_output(cfg.save_model, cfg.overwrite)
+    monitor = build_monitor(robot, kin, params.host_period, cfg.adapt_model) if cfg.monitor or cfg.adapt_model \
+        else None
+    ctx = ControlContext(robot, params, _controller_kinematics(kin, monitor), gains, options)
     controller = cls(ctx)
     if cfg.target not in TARGETS:
         raise InputError(f"--target must be sim or can, got {cfg.target!r}")
@@ -432,7 +532,10 @@ def prepare_run(cfg: RunConfig) -> PreparedRun:
             "msk.control": str(params.path) if params.path else "", "msk.overrides": list(cfg.overrides),
             "msk.observer": observer is not None, "msk.injections": list(cfg.injections),
             "msk.can_log": built.backend.can_log or "", **built.log_metadata()}
-    return PreparedRun(robot, params, traj, controller, built.backend, observer, output, meta, built.deviation)
+    if monitor is not None:
+        meta["msk.adapt_model"] = bool(cfg.adapt_model)
+    return PreparedRun(robot, params, traj, controller, built.backend, observer, output, meta, built.deviation,
+                       monitor, kin)
 
 
 def execute_run(cfg: RunConfig, progress: Callable[[float, float], None] | None = None) -> RunResult:
@@ -440,8 +543,15 @@ def execute_run(cfg: RunConfig, progress: Callable[[float, float], None] | None 
     run = prepare_run(cfg)
     try:
         result = run_controller(run.robot, run.controller, run.backend, run.trajectory, run.output, cfg.target,
-                                run.observer, Guard(max_error=cfg.max_error), run.metadata, progress)
+                                run.observer, Guard(max_error=cfg.max_error), run.metadata, progress,
+                                lengths=run.monitor)
         result.extra["plant"] = run.plant
+        if cfg.save_model is not None and run.monitor is not None:
+            from msk.fit.adapted import save_adapted_model
+
+            save_adapted_model(run.model, run.monitor, cfg.save_model, run_log=str(run.output),
+                               overwrite=cfg.overwrite)
+            result.extra["saved_model"] = str(cfg.save_model)
         return result
     finally:
         run.backend.shutdown()  # already done when the run started; safe twice

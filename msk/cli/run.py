@@ -71,6 +71,13 @@ def command(
                                      help="Plant-deviation file, or a NAME under the robot's plants/ (e.g. real): "
                                           "the simulated plant differs from robot.toml as the file says; the "
                                           "controller, model and gains keep the description (docs/reality-gap.md)."),
+    adapt_model: bool = typer.Option(False, "--adapt-model",
+                                     help="Re-fit the muscle model online from the measured lengths (Eq. 4.30) "
+                                          "and the joint sensors; the controller uses the adapted model "
+                                          "(docs/adaptation.md)."),
+    save_model: Path | None = typer.Option(None, "--save-model",
+                                           help="With --adapt-model: write the adapted model to DIR when the run "
+                                                "ends (a model directory for --jacobian DIR and msk report)."),
     max_error: float = typer.Option(1.0, "--max-error", help="Tracking error bound [rad] that ends the run as a "
                                                              "fault."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing -o (and --can-log) file (it is "
@@ -112,7 +119,7 @@ def command(
         copts = dataclasses.replace(copts, can_log=default_log)
     traj_file = Path(trajectory) if trajectory and Path(trajectory).is_file() else None
     model_dir = Path(jacobian) if jacobian and jacobian != "geometric" else None
-    check_outputs([("-o", output), ("--can-log", can_log), ("the CAN log", default_log)],
+    check_outputs([("-o", output), ("--can-log", can_log), ("the CAN log", default_log), ("--save-model", save_model)],
                   robot_inputs(r) + [("--gains", gains), ("--control", control), ("--trajectory", traj_file),
                                      ("--jacobian", model_dir)],
                   overwrite=overwrite, recordings=("-o", "--can-log"))
@@ -121,7 +128,8 @@ def command(
                     trajectory=trajectory, friction=friction, force_sensor=force_sensor,
                     muscle_model=muscle_model, repeat=repeat, seed=seed, output=str(output),
                     overrides=list(overrides), injections=list(inject), observer=observer, max_error=max_error,
-                    yes=yes, plant=plant, can=copts)
+                    yes=yes, plant=plant, can=copts, adapt_model=adapt_model,
+                    save_model=str(save_model) if save_model else None, overwrite=overwrite)
     enabled = show_progress(json_out)
     with progress_bar(enabled, f"run {controller}", 1.0) as bar:
         def on_progress(t: float, total: float) -> None:

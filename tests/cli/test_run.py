@@ -175,3 +175,49 @@ def test_a_rupture_the_others_cannot_replace_is_a_safe_stop_and_report_shows_it(
     (run,) = json.loads(rep.stdout)["runs"]
     assert run["events"] == s["events"]
     assert (tmp_path / "rep" / "report.html").is_file()
+
+ANTHROB_SHORT = """name = "anthrob-short"
+duration = 1.0
+repetitions = 2
+
+[start]
+shoulder = { axis = [0.0, 0.0, 1.0], angle = 0.0 }
+elbow = 0.2
+
+[[poses]]
+t = 0.0
+shoulder = { axis = [-1.0, 0.0, 0.0], angle = 0.3 }
+elbow = 0.5
+"""
+
+
+def test_run_adapt_model_saves_a_model_that_loads(tmp_path):
+    from msk.fit import load_muscle_model
+    from msk.report.artifacts import load_model_dir
+
+    traj = tmp_path / "short.toml"
+    traj.write_text(ANTHROB_SHORT)
+    model = tmp_path / "adapted"
+    args = ["run", "-c", "dsc", "-t", str(traj), "--adapt-model", "--save-model", str(model), "--json"]
+    res = _run(*args, "-o", str(tmp_path / "a.parquet"))
+    assert res.returncode == 0, res.stderr
+    s = json.loads(res.stdout)
+    assert s["events"] == []
+    ad = s["adaptation"]
+    assert [mu["name"] for mu in ad["muscles"]][-1] == "triceps" and ad["kind"] == "anchors"
+    assert all(mu["updates"] > 0 and mu["rms_adapted_last_mm"] >= 0.0 for mu in ad["muscles"])
+    mm = load_muscle_model(model)
+    assert mm.metadata["adaptation"]["run_log"].endswith("a.parquet")
+    assert load_model_dir(model).robot == "anthrob"
+    # the saved model drives a run; the directory is never replaced unasked
+    res = _run("run", "-c", "dsc", "-t", str(traj), "--jacobian", str(model), "-o", str(tmp_path / "b.parquet"),
+               "--json")
+    assert res.returncode == 0, res.stderr
+    res = _run(*args, "-o", str(tmp_path / "c.parquet"))
+    assert res.returncode == 2 and "--overwrite" in res.stderr and res.stderr.count("\n") <= 2
+
+
+def test_run_save_model_needs_adapt_model(tmp_path):
+    res = _run("run", "-r", "sphere5", "--jacobian", "geometric", "-t", SHORT, "--save-model", str(tmp_path / "m"),
+               "-o", str(tmp_path / "x.parquet"))
+    assert res.returncode == 2 and "--adapt-model" in res.stderr
