@@ -97,6 +97,8 @@ def test_fit_jacobian_under_a_pty(session: Path, workdir: Path) -> None:
     (["sweep", "-r", "sphere5", "-c", "dsc", "--draws", "2", "--workers", "1", "--jacobian", "geometric",
       "--trajectory", str(Path(__file__).resolve().parents[1] / "data" / "sphere5_tiny.toml"), "-o",
       "sweep.parquet"], "sweep.parquet"),
+    (["view", "sphere5", "-o", "sphere5-view.html"], "sphere5-view.html"),
+    (["robot", "show", "sphere5", "--view", "-o", "sphere5-show.html"], "sphere5-show.html"),
     (["deploy", "bus-load", "--robot", "anthrob"], None),
     (["deploy", "dbc", "--robot", "sphere5", "-o", "sphere5.dbc"], "sphere5.dbc"),
     (["--help"], None),
@@ -117,3 +119,7 @@ def test_report_under_a_pty(workdir: Path) -> None:
     code, text = run_in_pty(args, workdir)
     _ok(code, text, args)
     assert (workdir / "report" / "report.html").exists()
+    args = ["view", "cfc.parquet", "-o", "cfc-view.html"]
+    code, text = run_in_pty(args, workdir)
+    _ok(code, text, args)
+    assert (workdir / "cfc-view.html").stat().st_size > 0
