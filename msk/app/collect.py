@@ -325,6 +325,9 @@ def prepare_collect(cfg: CollectConfig) -> PreparedCollect:
 
         gain_set = load_gains(cfg.gains, r)
         check_gains_period(gain_set, load_control_params(r).ecu_period, str(cfg.gains))
+        from msk.control.gains import check_force_loops
+
+        check_force_loops(gain_set, r, str(cfg.gains))
     g, notes = collect_gains(r, gain_set)
     speed = cfg.speed
     if speed is None:

@@ -477,6 +477,9 @@ def prepare_run(cfg: RunConfig) -> PreparedRun:
     kin, kin_source = resolve_kinematics(robot, cfg.jacobian)
     gains, gains_source = resolve_gains(robot, cfg.gains)
     check_gains_period(gains, params.ecu_period, gains_source)
+    from msk.control.gains import check_force_loops
+
+    check_force_loops(gains, robot, gains_source)
     if cfg.save_model is not None and not cfg.adapt_model:
         raise InputError("--save-model needs --adapt-model (it writes the model adapted during the run)")
     if cfg.save_model is not None and not hasattr(kin, "poly_coef"):

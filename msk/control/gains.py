@@ -199,6 +199,30 @@ def design_dict(design: Any) -> dict[str, Any]:
     return out
 
 
+def force_loop_radius(gains: MuscleGains, muscle: Muscle, period: float) -> float:
+    """The spectral radius of one muscle's closed force loop ``Ad - bd k^T`` (Eq. 5.10-5.13: the model of
+    Eq. 4.33 at the gains' operating force, zero-order hold over ``period`` [s], ``v_A = -k . x + V f_ref``);
+    below 1 the loop is stable."""
+    from msk.control.force_design import build_muscle_model, discretize_zoh
+
+    f_op = float(gains.operating_force) if np.isfinite(gains.operating_force) else None
+    model = build_muscle_model(muscle, f_op)
+    ad, bd = discretize_zoh(model.A, model.b, period)
+    return float(np.max(np.abs(np.linalg.eigvals(ad - np.outer(bd, np.asarray(gains.k, dtype=float))))))
+
+
+def check_force_loops(gain_set: GainSet, robot: Robot, source: str) -> None:
+    """Refuse a gains file whose state feedback makes a muscle's force loop unstable (a closed-loop pole
+    outside the unit circle, :func:`force_loop_radius`): the ECU would drive the motor into its voltage
+    limits.  The message names the muscle and the fix."""
+    for mg in gain_set.muscles:
+        rho = force_loop_radius(mg, robot.muscle(mg.name), gain_set.period)
+        if not rho < 1.0:
+            raise InputError(f"{source}: muscle {mg.name}: k = {list(mg.k)} makes its force loop unstable "
+                             f"(a closed-loop pole of modulus {rho:.4g} >= 1); re-run `msk tune-force "
+                             f"--robot {robot.name} -o FILE` or correct k")
+
+
 def designs_document(designs: list[Any]) -> dict[str, Any]:
     """The ``msk tune-force --json`` document ``{"period": T, "muscles": [...]}`` (:func:`design_dict`)."""
     period = designs[0].period if designs else None
