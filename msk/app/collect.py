@@ -320,14 +320,11 @@ def prepare_collect(cfg: CollectConfig) -> PreparedCollect:
 
     gain_set = None
     if cfg.gains is not None:
-        from msk.app.run import check_gains_period
+        from msk.app.run import check_gains
         from msk.io.control_toml import load_control_params
 
         gain_set = load_gains(cfg.gains, r)
-        check_gains_period(gain_set, load_control_params(r).ecu_period, str(cfg.gains))
-        from msk.control.gains import check_force_loops
-
-        check_force_loops(gain_set, r, str(cfg.gains))
+        check_gains(gain_set, r, load_control_params(r).ecu_period, str(cfg.gains))
     g, notes = collect_gains(r, gain_set)
     speed = cfg.speed
     if speed is None:

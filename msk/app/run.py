@@ -303,13 +303,17 @@ def resolve_kinematics(robot: Robot, spec: str | None) -> tuple[Any, str]:
     return mm, str(spec)
 
 
-def check_gains_period(gains: Any, ecu_period: float, source: str) -> None:
-    """Gains designed for another ECU period are other gains (the discrete design of Eq. 5.9-5.13 depends
-    on it): refuse them, naming both periods."""
+def check_gains(gains: Any, robot: Robot, ecu_period: float, source: str) -> None:
+    """Refuse gains designed for another ECU period (they are other gains: the discrete design of
+    Eq. 5.9-5.13 depends on it; the message names both periods), and gains whose state feedback makes a
+    force loop unstable (:func:`msk.control.gains.check_force_loops`)."""
+    from msk.control.gains import check_force_loops
+
     period = float(getattr(gains, "period", ecu_period))
     if abs(period - ecu_period) > 1e-9 * max(abs(ecu_period), 1e-12):
         raise InputError(f"{source}: the gains were designed for an ECU period of {period:g} s, but control.toml "
                          f"[periods] ecu is {ecu_period:g} s; re-run msk tune-force for this period")
+    check_force_loops(gains, robot, source)
 
 
 def resolve_gains(robot: Robot, spec: str | None) -> tuple[Any, str]:
@@ -476,10 +480,7 @@ def prepare_run(cfg: RunConfig) -> PreparedRun:
         traj = dataclasses.replace(traj, repetitions=int(cfg.repeat))
     kin, kin_source = resolve_kinematics(robot, cfg.jacobian)
     gains, gains_source = resolve_gains(robot, cfg.gains)
-    check_gains_period(gains, params.ecu_period, gains_source)
-    from msk.control.gains import check_force_loops
-
-    check_force_loops(gains, robot, gains_source)
+    check_gains(gains, robot, params.ecu_period, gains_source)
     if cfg.save_model is not None and not cfg.adapt_model:
         raise InputError("--save-model needs --adapt-model (it writes the model adapted during the run)")
     if cfg.save_model is not None and not hasattr(kin, "poly_coef"):

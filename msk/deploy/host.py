@@ -577,7 +577,7 @@ def ecu_figures(report: Any, t_last_heartbeat_wall: float | None) -> dict[str, A
     offs = [t for t in report.motor_off_wall if t is not None]
     reasons = getattr(report, "error_reasons", None) or []
     return {"states": list(report.states), "motors_on": int(sum(report.motors_enabled)),
-            "error_reasons": [r for r in reasons],
+            "error_reasons": list(reasons),
             "lag_max": report.lag_max, "garbage": report.garbage, "commands": report.commands,
             "motors_off_after_last_heartbeat": (max(offs) - t_last_heartbeat_wall
                                                 if offs and t_last_heartbeat_wall is not None else None)}

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -89,9 +90,9 @@ def load_skeleton_model(path: str | Path) -> pin.Model:
             _check_urdf_numbers(path)
             model = pin.buildModelFromUrdf(str(path))
         elif "<mujoco" in head:
-            _check_mjcf_numbers(path)
+            root = _check_mjcf_numbers(path)
             model = pin.buildModelFromMJCF(str(path))
-            model.gravity.linear = _mjcf_gravity(path)
+            model.gravity.linear = _mjcf_gravity(root, path)
     except RobotDescriptionError:
         raise
     except Exception as e:  # Pinocchio raises ValueError/RuntimeError with C++ text
@@ -145,14 +146,12 @@ _MJCF_NUMBERS = ("pos", "quat", "euler", "axisangle", "xyaxes", "zaxis", "axis",
                  "springref", "timestep")
 
 
-def _mjcf_gravity(path: Path) -> np.ndarray:
-    """An MJCF file's ``<option gravity>`` [m/s^2], MuJoCo's default (0, 0, -9.81) without one.  Pinocchio's
-    MJCF parser ignores the attribute (Pinocchio 4.1.0 loads ``gravity="0 0 9.81"`` as -9.81 z), so msk
-    reads it itself."""
-    import xml.etree.ElementTree as ET
-
+def _mjcf_gravity(root: Any, path: Path) -> np.ndarray:
+    """An MJCF file's ``<option gravity>`` [m/s^2] (``root``: its parsed XML), MuJoCo's default (0, 0, -9.81)
+    without one.  Pinocchio's MJCF parser ignores the attribute (Pinocchio 4.1.0 loads ``gravity="0 0 9.81"``
+    as -9.81 z), so msk reads it itself."""
     g = np.array([0.0, 0.0, -9.81])
-    for opt in ET.parse(path).getroot().iter("option"):
+    for opt in root.iter("option"):
         if opt.get("gravity") is not None:
             vals = [float(x) for x in opt.get("gravity", "").split()]
             if len(vals) != 3:
@@ -161,8 +160,8 @@ def _mjcf_gravity(path: Path) -> np.ndarray:
     return g
 
 
-def _check_mjcf_numbers(path: Path) -> None:
-    """Every numeric attribute of an MJCF file parses and is finite."""
+def _check_mjcf_numbers(path: Path) -> Any:
+    """Every numeric attribute of an MJCF file parses and is finite; returns the parsed XML root."""
     import xml.etree.ElementTree as ET
 
     try:
@@ -175,6 +174,7 @@ def _check_mjcf_numbers(path: Path) -> None:
             if text is not None and not _finite_numbers(text):
                 label = f"<{el.tag} name={el.get('name')!r}>" if el.get("name") else f"<{el.tag}>"
                 raise RobotDescriptionError(path, f"{label} {attr}", f"expected finite numbers, got {text!r}")
+    return root
 
 
 def check_model(model: pin.Model, path: str | Path) -> pin.Model:

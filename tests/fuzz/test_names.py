@@ -64,18 +64,22 @@ def _names(run_msk, monkeypatch, sphere5_gains, names):  # type: ignore[no-untyp
         db = cantools.database.load_file(str(tmp / "r.dbc"))
         msg_names = [m.name for m in db.messages]
         assert len(msg_names) == len(set(msg_names)), msg_names
-        robot = load_robot(d / "robot.toml")
-        gains = dataclasses.replace(sphere5_gains, muscles=tuple(
-            dataclasses.replace(g, name=n) for g, n in zip(sphere5_gains.muscles, robot.muscle_names, strict=True)))
-        header = tmp / "gains.h"
-        header.write_text(_c_header(gains, robot))
-        if _CC is not None:
-            res = subprocess.run([_CC, "-fsyntax-only", "-Werror", "-x", "c", str(header)], capture_output=True,
-                                 text=True)
-            assert res.returncode == 0, res.stderr + header.read_text()
+        _check_c_header(load_robot(d / "robot.toml"), sphere5_gains, tmp)
 
 
 test_names, test_names_slow = _names
+
+
+def _check_c_header(robot, sphere5_gains, tmp):  # type: ignore[no-untyped-def]
+    """The C header of sphere5's gains under ``robot``'s muscle names compiles (where a C compiler is)."""
+    gains = dataclasses.replace(sphere5_gains, muscles=tuple(
+        dataclasses.replace(g, name=n) for g, n in zip(sphere5_gains.muscles, robot.muscle_names, strict=True)))
+    header = tmp / "gains.h"
+    header.write_text(_c_header(gains, robot))
+    if _CC is not None:
+        res = subprocess.run([_CC, "-fsyntax-only", "-Werror", "-x", "c", str(header)], capture_output=True,
+                             text=True)
+        assert res.returncode == 0, res.stderr + header.read_text()
 
 
 def test_legal_odd_names_compile(run_msk, tmp_path, sphere5_gains):  # type: ignore[no-untyped-def]
@@ -89,11 +93,4 @@ def test_legal_odd_names_compile(run_msk, tmp_path, sphere5_gains):  # type: ign
     assert code == 0, err
     from msk.model.robot import load_robot
 
-    robot = load_robot(d / "robot.toml")
-    gains = dataclasses.replace(sphere5_gains, muscles=tuple(
-        dataclasses.replace(g, name=n) for g, n in zip(sphere5_gains.muscles, robot.muscle_names, strict=True)))
-    header = tmp_path / "gains.h"
-    header.write_text(_c_header(gains, robot))
-    if _CC is not None:
-        res = subprocess.run([_CC, "-fsyntax-only", "-Werror", "-x", "c", str(header)], capture_output=True, text=True)
-        assert res.returncode == 0, res.stderr
+    _check_c_header(load_robot(d / "robot.toml"), sphere5_gains, tmp_path)
