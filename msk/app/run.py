@@ -172,7 +172,7 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
                              source="sensors")
         if lengths is not None:
             active = np.array([ts.state == 0 for ts in watch.tendons])   # not lost, not off (rupture.NORMAL)
-            for d in lengths.observe(meas.t - t0, alpha, meas.theta, meas.force, ref.rep, active):
+            for d in lengths.observe(meas.t - t0, alpha, meas.theta, meas.force, ref.rep, active, v):
                 events.add("slip", robot.muscle_names[d.muscle], d.t, "relearned" if lengths.applied else "degraded")
         cmd = controller.step(HostState(meas.t - t0, alpha, v, meas.theta, meas.theta_dot, meas.force), ref)
         cur["ref"], cur["alpha"], cur["v"], cur["cmd"] = ref, alpha, v, cmd
@@ -389,7 +389,8 @@ def build_monitor(robot: Robot, kin: Any, host_period: float, adapt: bool, degre
     (:func:`msk.control.adaptation.anchor_subspace`, on ``n_poses`` poses of the model's domain), else (the
     monitor only watches for slips) the plain polynomial of degree 1.  The domain guard is the model's coverage
     grids."""
-    from msk.control.adaptation import ChartBasis, LengthMonitor, anchor_subspace, domain_poses
+    from msk.control.adaptation import AdaptationSettings, ChartBasis, LengthMonitor, anchor_subspace, domain_poses
+    from msk.control.torque_balance import TorqueBalance
 
     domain = None
     if hasattr(kin, "poly_center"):
@@ -415,8 +416,14 @@ def build_monitor(robot: Robot, kin: Any, host_period: float, adapt: bool, degre
     if isinstance(metrics, list):
         by_name = {str(mu.get("name")): mu.get("rmse") for mu in metrics if isinstance(mu, dict)}
         rmse = [float(by_name.get(n) or 0.0) for n in robot.muscle_names]
-    return LengthMonitor(robot, kin, basis, host_period, delays=per, applied=adapt, domain=domain,
-                         subspace=subspace, model_rmse=rmse)
+    settings = AdaptationSettings()
+    torque = None
+    if adapt and settings.torque:
+        # the momentum balance: the torques L^T f the muscles produced (docs/adaptation.md)
+        torque = TorqueBalance(robot.skeleton, len(robot.muscles) * subspace.shape[1], host_period,
+                               settings.torque_time_constant)
+    return LengthMonitor(robot, kin, basis, host_period, settings, delays=per, applied=adapt, domain=domain,
+                         subspace=subspace, model_rmse=rmse, torque=torque)
 
 
 def _chart_domain(model: Any) -> Callable[[np.ndarray], bool]:

@@ -402,6 +402,13 @@ class AdaptationSettings:
     regate: int = 200               # a muscle refused this many valid samples in a row: the gate reopens
     significant: float = 3.0        # the shape is learned only while the frozen model's residual spread exceeds
     significant_min: float = 0.25e-3  # max(significant_min, significant x the fit's RMSE) [m]; else the offset
+    torque: bool = True             # the anchor subspace also learns from the momentum balance (torque_balance)
+    torque_time_constant: float = 0.05  # its low pass [s]
+    length_sigma: float = 1e-4      # the weights of the two kinds of sample: 1 / sigma^2 (length [m],
+    torque_sigma: float = 0.02      # torque [Nm])
+    torque_gate: float = 0.1        # a torque sample counts when its innovation is within max(this, 6 sigma) [Nm]
+    rho_friction: float = 1e-6      # ridge on the joint friction's coefficients (length-sample units)
+    torque_min: int = 200           # torque samples before they take part in the solve
 
 
 @dataclass
@@ -436,7 +443,8 @@ class LengthMonitor:
     def __init__(self, robot: Robot, base: Any, basis: ChartBasis, host_period: float,
                  settings: AdaptationSettings | None = None, delays: Sequence[int] | None = None,
                  domain: Callable[[Array], bool] | None = None, applied: bool = False,
-                 subspace: Array | None = None, model_rmse: ArrayLike | None = None) -> None:
+                 subspace: Array | None = None, model_rmse: ArrayLike | None = None,
+                 torque: Any = None) -> None:
         self.robot = robot
         self.applied = bool(applied)
         self.base = base
@@ -503,6 +511,21 @@ class LengthMonitor:
         self._cache_alpha = np.full(0, np.nan)
         self._cache: tuple[Array, Array] | None = None
         self._phi: tuple[Array, Array] | None = None
+        # the momentum balance (msk.control.torque_balance.TorqueBalance, anchor subspace only): its samples
+        # y = X x, x = (w (m q), friction (2 nv)), in information form with the same forgetting
+        self.torque = torque if self.kind == "anchors" else None
+        if self.torque is not None:
+            nv, nx = self.torque.nv, self.torque.nx
+            self._At = np.zeros((nx, nx))
+            self._bt = np.zeros(nx)
+            self._xt = np.zeros(nx)
+            self._Yb = np.zeros((N, nv))
+            self._Xb = np.zeros((N, nv, nx))
+            self._Tb = np.zeros(N, dtype=bool)
+            self.t_used = 0
+            self.t_refused = 0
+            self.t_sigma = self.s.torque_gate / 6.0
+            self._t_rms = np.zeros(3)         # forgetting sums: weight, frozen y^2, adapted innovation^2
 
     # ---- the correction (used by AdaptedKinematics) ----------------------------------------------------
     def base_lengths_and_jacobian(self, alpha: Array) -> tuple[Array, Array]:
@@ -532,15 +555,16 @@ class LengthMonitor:
 
     # ---- the samples -------------------------------------------------------------------------------------
     def observe(self, t: float, alpha: Array, theta: Array, force: Array, rep: int = 0,
-                active: NDArray[np.bool_] | None = None) -> list[SlipDetection]:
+                active: NDArray[np.bool_] | None = None, v: Array | None = None) -> list[SlipDetection]:
         """One period: the pose alpha, the spindle angles and forces as the ECUs report them; ``active``
-        the muscles not in fault (default all).  Returns the slips detected in this period.
+        the muscles not in fault (default all); ``v`` the joint velocity estimate [rad/s] (the momentum
+        balance's samples, when it is on).  Returns the slips detected in this period.
 
         Per period only the residuals, the gate and the slip windows are computed; the samples are added to
         the least squares, the figures and the residual spread every ``solve_every`` periods (:meth:`_flush`).
         """
-        l_base, _ = self.base_lengths_and_jacobian(alpha)
-        phi, _ = self.features(alpha)
+        l_base, L_base = self.base_lengths_and_jacobian(alpha)
+        phi, dphi = self.features(alpha)
         lm = self.sensor(theta, force)
         ok = (force >= self.f_min) & (force <= self.f_max)
         D = self._lbuf.shape[0]
@@ -560,12 +584,23 @@ class LengthMonitor:
         e = r - self.W @ phi                                   # the adapted model's a-priori innovation
         found = self._detect(t, r, ok)
         use = ok & (np.abs(e) <= self._gate)
-        if self.domain is not None and not self.domain(self.basis.last_chart):
+        inside = self.domain is None or self.domain(self.basis.last_chart)
+        if not inside:
             self.outside += 1
             use = np.zeros(self.m, dtype=bool)
         for d in found:
             use[d.muscle] = False
         nb = self._nb
+        if self.torque is not None:
+            tuse = False
+            if v is not None:
+                # the regressor of the correction's torque: -(B_i dphi/dv)^T f_i per muscle, (nv, m q)
+                BD = self.B @ dphi
+                Y = (BD * -force[:, None, None]).transpose(2, 0, 1).reshape(self.torque.nv, -1)
+                ready = self.torque.observe(alpha, np.asarray(v, dtype=float), force, L_base, Y)
+                tuse = ready and inside and not found and (active is None or bool(np.all(active)))
+                self._Yb[nb], self._Xb[nb] = self.torque.y, self.torque.X
+            self._Tb[nb] = tuse
         np.dot(self._B2, phi, out=self._Pb[nb].reshape(-1))
         self._Rb[nb], self._Eb[nb], self._Ub[nb], self._Ob[nb], self._repb[nb] = r, e, use, ok, rep
         self._nb = nb + 1
@@ -600,6 +635,8 @@ class LengthMonitor:
         spread = np.sqrt(np.maximum(self._r2 / nw - (self._r1 / nw) ** 2, 0.0))
         self.spread = spread
         self.shaped = np.where(self.shaped, spread > 0.7 * self.shape_on, spread > self.shape_on)
+        if self.torque is not None:
+            self._flush_torque(n)
         reps = self._repb[:n]
         for rep in np.unique(reps).tolist():
             rows = reps == rep
@@ -624,14 +661,91 @@ class LengthMonitor:
                               np.maximum(s.gate, s.gate_sigmas * self.sigma))
         self._nb = 0
 
+    def _flush_torque(self, n: int) -> None:
+        """Add the buffered momentum-balance samples that pass the gate (their innovation within
+        ``max(torque_gate, 6 sigma)`` of the current solution, no gate before ``torque_min`` samples)."""
+        s = self.s
+        T, Y, X = self._Tb[:n], self._Yb[:n], self._Xb[:n]
+        if not T.any():
+            return
+        E = Y - X @ self._xt                                           # (n, nv) a-priori innovations
+        big = np.abs(E).max(axis=1)
+        gate = np.inf if self.t_used < s.torque_min else max(s.torque_gate, 6.0 * self.t_sigma)
+        use = T & (big <= gate)
+        self.t_refused += int((T & ~use).sum())
+        k = int(use.sum())
+        if k == 0:
+            return
+        lam = self.ls.lam
+        after = np.cumsum(use[::-1])[::-1] - use                       # used samples after j
+        wgt = np.where(use, lam ** after, 0.0)
+        keep = lam ** k
+        self._At *= keep
+        self._bt *= keep
+        self._At += np.einsum("n,nvi,nvj->ij", wgt, X, X)
+        self._bt += np.einsum("n,nvi,nv->i", wgt, X, Y)
+        msq = float((E[use] ** 2).mean())
+        if self.t_used >= s.torque_min:
+            kk = 0.999 ** k
+            self.t_sigma = math.sqrt(kk * self.t_sigma ** 2 + (1.0 - kk) * msq)
+        self._t_rms = keep * self._t_rms + np.array([k, float((Y[use] ** 2).sum()) / self.torque.nv,
+                                                     float((E[use] ** 2).sum()) / self.torque.nv])
+        self.t_used += k
+
+    def _solve_joint(self, free: NDArray[np.bool_]) -> Array:
+        """The anchor weights from the length samples and the momentum balance together: the normal equations
+        ``(blockdiag(A_i + R_i) / sl^2 + At / st^2) x = b / sl^2 + bt / st^2`` (sl, st: ``length_sigma``,
+        ``torque_sigma``) over x = (w, friction), with the trust region of
+        :meth:`ForgettingLeastSquares.solve_within` (a muscle whose anchor coordinates leave ``max_anchor`` is
+        solved again with its ridge 10x larger, up to 8 times, then clipped).  ``free`` (m,): the muscles
+        whose shape is learned; the others keep theirs at 0.  Returns w (m, q); the whole solution goes to
+        ``self._xt``."""
+        s, ls = self.s, self.ls
+        m, q = self.m, self.q
+        nw = m * q
+        nx = self._At.shape[0]
+        kappa = (s.length_sigma / s.torque_sigma) ** 2
+        G0 = kappa * self._At
+        g = kappa * self._bt
+        g[:nw] += ls.b.ravel()
+        fix = ~ls.masks.copy()
+        fix[~free, 1:] = True
+        fixed = np.concatenate([fix.ravel(), np.zeros(nx - nw, dtype=bool)])
+        ridge = np.ones(m)
+        idx = np.arange(1, q)
+        dfr = np.arange(nw, nx)
+        for _ in range(9):
+            G = G0.copy()
+            for i in range(m):
+                B = ls.A[i] + ls.R[i]
+                B[idx, idx] += (ridge[i] - 1.0) * ls.R[i, idx, idx]
+                G[i * q:(i + 1) * q, i * q:(i + 1) * q] += B
+            G[dfr, dfr] += s.rho_friction
+            G[fixed, :] = 0.0
+            G[:, fixed] = 0.0
+            G[fixed, fixed] = 1.0
+            x = np.linalg.solve(G, np.where(fixed, 0.0, g))
+            w = x[:nw].reshape(m, q).copy()
+            out = np.any(np.abs(w[:, 1:]) > s.max_anchor, axis=1)
+            if not out.any():
+                break
+            ridge[out] *= 10.0
+        w[:, 1:] = np.clip(w[:, 1:], -s.max_anchor, s.max_anchor)
+        x[:nw] = w.ravel()
+        self._xt = x
+        return w
+
     def _solve(self) -> None:
         """The weights (:meth:`ForgettingLeastSquares.solve`) in the trust region: the constant within
         ``max_offset``, each anchor coordinate within ``max_anchor``, the shape (sum of |W| over the
         non-constant monomials, its bound on |z| <= 1) within ``max_shape``."""
-        w = (self.ls.solve_within(self.s.max_anchor) if self.kind == "anchors" else self.ls.solve()).copy()
+        flat = ~self.shaped
+        if self.torque is not None and self.t_used >= self.s.torque_min:
+            w = self._solve_joint(~flat)
+        else:
+            w = (self.ls.solve_within(self.s.max_anchor) if self.kind == "anchors" else self.ls.solve()).copy()
         # a muscle whose frozen residual is within the fit's own accuracy keeps the model's shape: only its
         # offset (the residual's forgetting mean) is learned
-        flat = ~self.shaped
         if flat.any():
             w[flat, 1:] = 0.0
             w[flat, 0] = self._r1[flat] / np.maximum(self._rw[flat], 1e-12)
@@ -721,6 +835,16 @@ class LengthMonitor:
                 mu["insertion_offset_mm"] = [float(x * 1e3) for x in self.w[i, 4:7]]
             out["muscles"].append(mu)
         out["repetitions"] = {"first": reps[0], "last": reps[-1]}
+        if self.torque is not None:
+            wt = max(float(self._t_rms[0]), 1e-12)
+            nw = self.m * self.q
+            fr = self._xt[nw:]
+            nv = self.torque.nv
+            out["torque"] = {"samples": int(self.t_used), "refused": int(self.t_refused),
+                             "rms_frozen_nm": math.sqrt(self._t_rms[1] / wt),
+                             "rms_adapted_nm": math.sqrt(self._t_rms[2] / wt),
+                             "friction_viscous_nms": [float(x) for x in fr[:nv]],
+                             "friction_coulomb_nm": [float(x) for x in fr[nv:]]}
         return out
 
 
