@@ -6,8 +6,9 @@
 ``identify``: on the poses and forces of RUN (a frozen-model run on PLANT), the torque error
 ``mean |(L - L_true)^T f|`` [Nm] of the shipped model, of the moved-anchor correction learned by batch least
 squares on the first repetition (on the exact geometric length change and on the measured lengths, several
-ridges and pose pairings), of the online monitor replayed over the whole log (anchor subspace and the plain
-polynomial), and of the true anchor displacements (oracle).  ``L_true`` is robot.toml's path model with
+ridges and pose pairings), of the online monitor replayed over the whole log (as ``msk run --adapt-model``
+builds it, from lengths and the momentum balance; from the lengths alone in the anchor subspace and in the
+plain polynomial), and of the true anchor displacements (oracle).  ``L_true`` is robot.toml's path model with
 PLANT's anchors.
 
 ``cost``: per period, the model's Jacobian (the frozen DSC's model call) against the monitor's observe plus
@@ -30,7 +31,8 @@ def _log(path):
     A = fr[[c for c in fr.columns if c.startswith("q.")]].to_numpy()[:, [1, 2, 3, 0, 4]]   # Pinocchio order
     TH = fr[[c for c in fr.columns if c.startswith("theta.")]].to_numpy()
     F = fr[[c for c in fr.columns if c.startswith("force.")]].to_numpy()
-    return fr["t"].to_numpy(), fr["rep"].to_numpy().astype(int), A, TH, F
+    V = fr[[c for c in fr.columns if c.startswith("v.")]].to_numpy()
+    return fr["t"].to_numpy(), fr["rep"].to_numpy().astype(int), A, TH, F, V
 
 
 def identify(plant: str, run: str) -> None:
@@ -45,7 +47,7 @@ def identify(plant: str, run: str) -> None:
     mm = load_muscle_model(robot.file("model"))
     prob, _, drawn = plant_from_spec(robot, plant, None)
     true, nom = MusclePaths(prob), MusclePaths(robot)
-    t, rep, A, TH, F = _log(run)
+    t, rep, A, TH, F, V = _log(run)
     sk = robot.skeleton
     check = np.arange(10, len(t), 60)
 
@@ -93,8 +95,13 @@ def identify(plant: str, run: str) -> None:
         print(f"batch, exact geometric length change, ridge {rho:g}: {with_w(batch(Rg, rho)):.4f} Nm")
     print(f"batch, measured lengths, same period: {with_w(batch(Rm, 1e-6)):.4f} Nm")
     print(f"batch, measured lengths 3 periods before the pose: {with_w(batch(Rd, 1e-6)):.4f} Nm")
-    # the online monitor replayed over the whole log
-    for name, kw in (("anchors, the defaults", {}), ("anchors, rho 1e-3", {"rho": 1e-3}),
+    # the online monitor replayed over the whole log: as msk run builds it (lengths and the momentum balance),
+    # then from the lengths alone
+    m1 = build_monitor(robot, mm, 0.005, True)
+    for i in range(len(t)):
+        m1.observe(t[i], A[i], TH[i], F[i], rep[i], v=V[i])
+    print(f"online replay, lengths and torques (msk run --adapt-model): {torque_error(AdaptedKinematics(m1)):.4f} Nm")
+    for name, kw in (("anchors, lengths alone", {}), ("anchors, rho 1e-3", {"rho": 1e-3}),
                      ("anchors, rho 20", {"rho": 20.0}), ("anchors, rho 2000", {"rho": 2000.0})):
         m2 = build_monitor(robot, mm, 0.005, True)
         for k, v in kw.items():
@@ -120,7 +127,7 @@ def cost(run: str) -> None:
 
     robot = load_robot("anthrob")
     mm = load_muscle_model(robot.file("model"))
-    t, rep, A, TH, F = _log(run)
+    t, rep, A, TH, F, V = _log(run)
     mon = build_monitor(robot, mm, 0.005, True, n_poses=30)
     adk = AdaptedKinematics(mon)
     watch = build_monitor(robot, mm, 0.005, False)
@@ -133,7 +140,7 @@ def cost(run: str) -> None:
         t0 = time.perf_counter()
         mm.jacobian(a)
         t1 = time.perf_counter()
-        mon.observe(k * 0.005, a, TH[k], F[k])
+        mon.observe(k * 0.005, a, TH[k], F[k], v=V[k])
         adk.jacobian(a)
         t2 = time.perf_counter()
         watch.observe(k * 0.005, a, TH[k], F[k])

@@ -524,6 +524,8 @@ class LengthMonitor:
             self._Tb = np.zeros(N, dtype=bool)
             self.t_used = 0
             self.t_refused = 0
+            self.t_reopened = 0
+            self._t_run = 0                   # torque samples refused in a row
             self.t_sigma = self.s.torque_gate / 6.0
             self._t_rms = np.zeros(3)         # forgetting sums: weight, frozen y^2, adapted innovation^2
 
@@ -670,10 +672,18 @@ class LengthMonitor:
             return
         E = Y - X @ self._xt                                           # (n, nv) a-priori innovations
         big = np.abs(E).max(axis=1)
-        gate = np.inf if self.t_used < s.torque_min else max(s.torque_gate, 6.0 * self.t_sigma)
+        # no gate while warming up, nor after regate samples refused in a row: then the prediction is wrong,
+        # not the samples (as for the lengths), and sigma restarts from these innovations
+        reopen = self._t_run >= s.regate
+        gate = np.inf if self.t_used < s.torque_min or reopen else max(s.torque_gate, 6.0 * self.t_sigma)
         use = T & (big <= gate)
-        self.t_refused += int((T & ~use).sum())
+        refused = int((T & ~use).sum())
+        self.t_refused += refused
         k = int(use.sum())
+        self._t_run = self._t_run + refused if k == 0 else 0
+        if reopen:
+            self.t_reopened += 1
+            self.t_sigma = max(self.t_sigma, math.sqrt(float((E[use] ** 2).mean())))
         if k == 0:
             return
         lam = self.ls.lam
@@ -841,6 +851,7 @@ class LengthMonitor:
             fr = self._xt[nw:]
             nv = self.torque.nv
             out["torque"] = {"samples": int(self.t_used), "refused": int(self.t_refused),
+                             "gate_reopened": int(self.t_reopened),
                              "rms_frozen_nm": math.sqrt(self._t_rms[1] / wt),
                              "rms_adapted_nm": math.sqrt(self._t_rms[2] / wt),
                              "friction_viscous_nms": [float(x) for x in fr[:nv]],

@@ -167,3 +167,46 @@ def test_joint_solve_is_the_stacked_weighted_least_squares(anthrob):
     ref = np.linalg.lstsq(np.array(rows), np.array(rhs), rcond=None)[0]
     np.testing.assert_allclose(mon._xt, ref, rtol=1e-6, atol=1e-10)
     np.testing.assert_allclose(w, ref[:m * q].reshape(m, q), rtol=1e-6, atol=1e-10)
+
+
+def _feed(mon, X, Y):
+    """Feed torque samples through the monitor's buffers (no length samples), one block at a time."""
+    N = mon.s.solve_every
+    for s0 in range(0, len(X), N):
+        mon._Ub[:] = False
+        mon._Ob[:] = False
+        mon._Xb[:], mon._Yb[:], mon._Tb[:] = X[s0:s0 + N], Y[s0:s0 + N], True
+        mon._nb = N
+        mon._flush()
+        mon._solve()
+
+
+def test_torque_gate_refuses_outliers_and_reopens_when_the_plant_changed(anthrob):
+    sk = anthrob.skeleton
+    m, nv = len(anthrob.muscles), sk.nv
+    basis = ChartBasis.for_skeleton(sk, 1)
+    q = 3
+    rng = np.random.default_rng(4)
+    B = rng.normal(size=(m, q, basis.p)) * 0.5
+    settings = AdaptationSettings(memory=1.0, significant_min=0.0, torque_min=50, regate=200)
+    tb = TorqueBalance(sk, m * q, DT, T_FILTER)
+    mon = LengthMonitor(anthrob, _Zero(m, nv), basis, DT, settings, subspace=B, applied=True, torque=tb)
+    mon.shaped[:] = True
+    x1 = np.zeros(tb.nx)
+    x1[-2 * nv:] = [-0.02] * nv + [-0.01] * nv                # a joint friction only
+    X = rng.normal(size=(400, nv, tb.nx)) * 0.1
+    _feed(mon, X[:200], X[:200] @ x1)
+    np.testing.assert_allclose(mon._xt[-2 * nv:], x1[-2 * nv:], atol=1e-3)
+    # single outliers are refused and change nothing
+    Y = X[200:220] @ x1
+    Y[::5] += 1.0
+    _feed(mon, X[200:220], Y)
+    assert mon.t_refused == 4 and mon.t_reopened == 0
+    np.testing.assert_allclose(mon._xt[-2 * nv:], x1[-2 * nv:], atol=1e-3)
+    # the friction changed for good: refused until regate samples in a row, then learned
+    x2 = x1.copy()
+    x2[-2 * nv:] *= 200.0
+    Xn = rng.normal(size=(2000, nv, tb.nx)) * 0.1
+    _feed(mon, Xn, Xn @ x2)
+    assert mon.t_reopened >= 1
+    np.testing.assert_allclose(mon._xt[-2 * nv:], x2[-2 * nv:], rtol=0.05)
