@@ -35,6 +35,10 @@ the tension comes back.  So the watch works in two steps:
    slack spell), the muscle rejoins the distribution and no rupture is recorded (flagging the slip is the
    length-residual detector's job).
 
+A tendon that tears while it is already slack shows no collapse; it is found by the take-up alone: slack
+while its force loop pulls, and more than :data:`TAKE_UP` taken up since it went slack (an intact slack
+tendon is taut again first), detected then (:meth:`RuptureWatch._watch_slack`).
+
 Controllers without a force reference (CMV, NaN) are not watched.
 """
 
@@ -72,6 +76,10 @@ class TendonState:
     masked: bool = False
     f_prev: float = float("nan")
     thd_prev: float = float("nan")
+    slack: bool = False             # slack while its force loop pulls (since t_slack, theta_slack, l_slack)
+    t_slack: float = 0.0
+    theta_slack: float = 0.0
+    l_slack: float = 0.0
 
 
 class RuptureWatch:
@@ -143,7 +151,11 @@ class RuptureWatch:
                 start = ts.count > 0 or f_prev >= self.f_taut[i]   # (NaN before the first period: False)
                 ts.count = ts.count + 1 if pulling and start else 0
                 if ts.count >= self.periods:
+                    ts.slack = False
                     self._lost(i, t, meas)
+                    continue
+                self._watch_slack(i, t, meas, bool(np.isfinite(fr[i]) and fr[i] >= self.f_on[i]
+                                                   and f[i] < self.f_low[i]), events)
                 continue
             # lost: re-tensioned (a slip), or taken up too much (a rupture)?
             back = bool(f[i] >= 2.0 * self.f_low[i])
@@ -155,6 +167,25 @@ class RuptureWatch:
             take = self.rs[i] * (float(meas.theta[i]) - ts.theta_lost) + (float(self._lengths(alpha)[i]) - ts.l_lost)
             if take > self.take_up:
                 self._ruptured(i, alpha, events)
+
+    def _watch_slack(self, i: int, t: float, meas: Measurement, slack: bool, events: EventLog) -> None:
+        """A tendon that tears while it is already slack shows no collapse.  While its force loop pulls on
+        it and it stays slack, the take-up since the spell began is watched: a slack tendon that is intact
+        is taut again before the take-up exceeds the slack it had (about 0 when the spell begins), a torn
+        one never is.  More than :data:`TAKE_UP` is a rupture (detected then, not within 2 periods)."""
+        ts = self.tendons[i]
+        if not slack:
+            ts.slack = False
+            return
+        alpha = self._alpha(meas)
+        l = float(self._lengths(alpha)[i])
+        if not ts.slack:
+            ts.slack, ts.t_slack, ts.theta_slack, ts.l_slack = True, float(t), float(meas.theta[i]), l
+            return
+        if self.rs[i] * (float(meas.theta[i]) - ts.theta_slack) + (l - ts.l_slack) > self.take_up:
+            ts.slack = False
+            self._lost(i, t, meas)
+            self._ruptured(i, alpha, events)
 
     def _lost(self, i: int, t: float, meas: Measurement) -> None:
         ts = self.tendons[i]

@@ -197,3 +197,52 @@ def test_no_false_alarm_in_any_nominal_run(tmp_path, controller, robot, plant):
     (measured: docs/adaptation.md "Rupture and slip")."""
     d = _nominal(tmp_path, controller, robot, plant)
     assert d["events"] == [] and d["tendons"]["lost"] == 0 and d["tendons"]["off"] == {}
+
+
+def test_a_tendon_torn_while_slack_is_found_by_its_take_up(rig):
+    """No collapse to see (the force was already 0): slack while its loop pulls, the spindle winding; a
+    rupture once it has taken up 15 mm since the spell began (worked out here), not before."""
+    robot, ctl, be, watch = rig
+    m = len(robot.muscles)
+    i = robot.muscle_names.index("biceps")
+    events = EventLog([Injection("rupture", 3.0, "biceps")])
+    f_ref = np.full(m, 5.0)
+    theta = np.zeros(m)
+    ts, th = [], []
+    for k in range(400):
+        t = 3.0 + k * DT
+        thd = np.zeros(m)
+        thd[i] = 2.0                          # winding steadily: no speed-up signature either
+        theta[i] += thd[i] * DT
+        f = f_ref.copy()
+        f[i] = 0.0
+        watch(t, _meas(robot, t, f, theta, thd), f_ref, events)
+        ts.append(t)
+        th.append(theta[i])
+        if be.off:
+            break
+    take = robot.muscles[i].spindle_radius * (np.array(th) - th[0])
+    k_off = int(np.argmax(take > TAKE_UP))
+    assert be.off == [i] and len(ts) == k_off + 1
+    (ev,) = events.events
+    assert (ev.kind, ev.muscle, ev.action) == ("rupture", "biceps", "degraded")
+    assert ev.t_detected == pytest.approx(ts[k_off])
+
+
+def test_a_slack_tendon_that_is_taut_again_is_no_rupture(rig):
+    robot, ctl, be, watch = rig
+    m = len(robot.muscles)
+    i = robot.muscle_names.index("biceps")
+    events = EventLog()
+    f_ref = np.full(m, 5.0)
+    theta = np.zeros(m)
+    for rep in range(20):                     # spells of 13.5 mm take-up each (R_S 6 mm), taut again between
+        for k in range(60):
+            t = rep + k * DT
+            thd = np.zeros(m)
+            thd[i] = 9.0
+            theta[i] += thd[i] * DT
+            f = f_ref.copy()
+            f[i] = 0.0 if k < 50 else 3.0
+            watch(t, _meas(robot, t, f, theta, thd), f_ref, events)
+    assert be.off == [] and len(events) == 0 and watch.lost_count == 0
