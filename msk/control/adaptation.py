@@ -692,8 +692,10 @@ class LengthMonitor:
         keep = lam ** k
         self._At *= keep
         self._bt *= keep
-        self._At += np.einsum("n,nvi,nvj->ij", wgt, X, X)
-        self._bt += np.einsum("n,nvi,nv->i", wgt, X, Y)
+        sw = np.sqrt(wgt)[:, None, None]
+        Xw = (X * sw).reshape(-1, X.shape[2])                          # (n nv, nx), rows weighted by sqrt(wgt)
+        self._At += Xw.T @ Xw
+        self._bt += Xw.T @ (Y * sw[:, :, 0]).reshape(-1)
         msq = float((E[use] ** 2).mean())
         if self.t_used >= s.torque_min:
             kk = 0.999 ** k
@@ -720,21 +722,22 @@ class LengthMonitor:
         g[:nw] += ls.b.ravel()
         fix = ~ls.masks.copy()
         fix[~free, 1:] = True
-        fixed = np.concatenate([fix.ravel(), np.zeros(nx - nw, dtype=bool)])
-        ridge = np.ones(m)
-        idx = np.arange(1, q)
+        keep = np.flatnonzero(~np.concatenate([fix.ravel(), np.zeros(nx - nw, dtype=bool)]))
+        blk = np.arange(nw).reshape(m, q)
+        G0[blk[:, :, None], blk[:, None, :]] += ls.A + ls.R               # the length samples: block diagonal
         dfr = np.arange(nw, nx)
+        G0[dfr, dfr] += s.rho_friction
+        idx = np.arange(1, q)
+        shape_ridge = ls.R[:, idx, idx]                                   # (m, q - 1)
+        ridge = np.ones(m)
+        x = np.zeros(nx)
         for _ in range(9):
-            G = G0.copy()
-            for i in range(m):
-                B = ls.A[i] + ls.R[i]
-                B[idx, idx] += (ridge[i] - 1.0) * ls.R[i, idx, idx]
-                G[i * q:(i + 1) * q, i * q:(i + 1) * q] += B
-            G[dfr, dfr] += s.rho_friction
-            G[fixed, :] = 0.0
-            G[:, fixed] = 0.0
-            G[fixed, fixed] = 1.0
-            x = np.linalg.solve(G, np.where(fixed, 0.0, g))
+            G = G0
+            if (ridge > 1.0).any():                                       # the trust region's larger ridges
+                G = G0.copy()
+                G[blk[:, 1:], blk[:, 1:]] += (ridge[:, None] - 1.0) * shape_ridge
+            x[:] = 0.0
+            x[keep] = np.linalg.solve(G[np.ix_(keep, keep)], g[keep])
             w = x[:nw].reshape(m, q).copy()
             out = np.any(np.abs(w[:, 1:]) > s.max_anchor, axis=1)
             if not out.any():
