@@ -564,11 +564,15 @@ class LengthMonitor:
 
         Per period only the residuals, the gate and the slip windows are computed; the samples are added to
         the least squares, the figures and the residual spread every ``solve_every`` periods (:meth:`_flush`).
+        When the monitor only watches (``applied`` False: every run without ``--adapt-model``), nothing is
+        learned and only the slip windows see the frozen residual.
         """
         l_base, L_base = self.base_lengths_and_jacobian(alpha)
-        phi, dphi = self.features(alpha)
         lm = self.sensor(theta, force)
         ok = (force >= self.f_min) & (force <= self.f_max)
+        if not self.applied and self._lbuf.shape[0] == 1:
+            return self._watch(t, lm - l_base, ok, active)
+        phi, dphi = self.features(alpha)
         D = self._lbuf.shape[0]
         if D > 1:   # the pose is delays[i] periods old: pair it with the length sample of delays[i] periods ago
             slot = self._k % D
@@ -609,6 +613,16 @@ class LengthMonitor:
         if self._nb == self.s.solve_every:
             self._flush()
             self._solve()
+        return found
+
+    def _watch(self, t: float, r: Array, ok: NDArray[np.bool_], active: NDArray[np.bool_] | None
+               ) -> list[SlipDetection]:
+        """The watching monitor's period: the slip windows on the frozen residual ``r`` [m] of the taut,
+        active muscles (no pose delays: the host's estimate is paired with the same period's lengths)."""
+        if active is not None:
+            ok = ok & active
+        self._k += 1
+        found = self._detect(t, r, ok)
         return found
 
     def _flush(self) -> None:
