@@ -16,6 +16,7 @@ The loop (:func:`msk.app.loop.host_loop`), once per high-level period (5 ms):
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +33,7 @@ from msk.core.interrupt import DeferredInterrupt
 from msk.core.jsonsafe import json_safe
 from msk.io.runlog import RunRow, RunWriter, joints_metadata
 from msk.model.robot import Robot
+from msk.model.skeleton import normalize_into
 from msk.report.metrics import latency_stats
 
 
@@ -82,18 +84,31 @@ class StateEstimator:
         self.dt = host_period
         self.observer = observer
         self._prev: np.ndarray | None = None
+        self._jt = self.sk.joint_table
 
     def estimate(self, meas: Measurement, accel_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        alpha = self.sk.normalize(meas.alpha)
+        obs = self.observer
+        nq, nv = self.sk.nq, self.sk.nv
+        if obs is not None:
+            y = np.asarray(meas.alpha, dtype=float)
+            vm = np.asarray(meas.v, dtype=float)
+            g = np.asarray(accel_ref, dtype=float)
+            if y.shape == (nq,) and vm.shape == (nv,) and g.shape == (nv,):
+                # = observer.step(normalize(alpha), gamma0, v_meas=v with NaN where not finite), its estimate
+                # normalised again: one compiled call
+                a_est, v_est, _, _ = obs.advance(y, g, vm, n_normalize=2, out_norm=1, vm_nan=True)
+                return a_est, v_est
+        alpha = np.array(meas.alpha, dtype=float)
+        normalize_into(self._jt, alpha)                       # = self.sk.normalize(meas.alpha)
         v = np.array(meas.v, dtype=float)
         missing = ~np.isfinite(v)
+        if obs is not None:                                   # (shapes the observer refuses, with its message)
+            est = obs.step(alpha, gamma0=accel_ref, v_meas=np.where(missing, np.nan, v))
+            return self.sk.normalize(est.alpha), np.array(est.v)
         if missing.any():
             diff = self.sk.difference(self._prev, alpha) / self.dt if self._prev is not None else np.zeros_like(v)
             v[missing] = diff[missing]
         self._prev = alpha
-        if self.observer is not None:
-            est = self.observer.step(alpha, gamma0=accel_ref, v_meas=np.where(missing, np.nan, v))
-            return self.sk.normalize(est.alpha), np.array(est.v)
         return alpha, v
 
 
@@ -167,7 +182,8 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
         ref = gen.at(k)
         first = cur.pop("first", None)
         alpha, v = first if first is not None else estimator.estimate(meas, ref.a)
-        if not (np.all(np.isfinite(alpha)) and np.all(np.isfinite(meas.force))):
+        if not math.isfinite(float(alpha.sum()) + float(meas.force.sum())) and not (  # a finite sum: all finite
+                np.all(np.isfinite(alpha)) and np.all(np.isfinite(meas.force))):
             raise FaultError("sensor-nan", f"non-finite sensor reading at t = {meas.t - t0:.3f} s", t=meas.t,
                              source="sensors")
         if lengths is not None:

@@ -30,11 +30,78 @@ from __future__ import annotations
 from typing import Any, cast
 
 import numpy as np
+from numba import njit
+from numpy.typing import NDArray
 
 from msk.control.controller import ControlContext, HostState
 from msk.control.dsc import DynamicSurfaceControl
 from msk.control.options import JointFrictionOptions, MuscleFrictionOptions
-from msk.control.rbf import RbfBank
+from msk.control.rbf import RbfBank, _update_kernel
+from msk.core.errors import FaultError
+
+Array = NDArray[np.float64]
+_EMPTY = np.zeros(0)
+_EMPTY2 = np.zeros((0, 0))
+
+
+@njit(cache=True, error_model="numpy")
+def _friction_kernel(L: Array, r: Array, v: Array, force: Array, dt: float, length_rate: bool,
+                     jf_on: bool, jmid: Array, jih: Array, jc: Array, jiw: Array, jth: Array, jg: Array, js: Array,
+                     jlo: Array, jhi: Array,
+                     mf_on: bool, mmid: Array, mih: Array, mc: Array, miw: Array, mth: Array, mg: Array, ms: Array,
+                     mlo: Array, mhi: Array,
+                     tau_f: Array, f_f: Array, tau: Array) -> int:
+    """The friction terms of phi_1 (Eq. 7.9-7.15, 7.31) in one pass: the joint-friction networks on v with
+    r_JF = r (Eq. 7.14) -> tau_f [Nm]; the muscle-friction networks with r_MF = -L r (Eq. 7.15), on the force
+    f [N] (the thesis' input) or, with ``length_rate``, f_F = max(f, 0) mu_hat(L v) with the error
+    max(f, 0) (-L r) -> f_f [N]; each bank adapted by one Euler step of Eq. 7.13/7.31 of length dt [s]
+    (:func:`msk.control.rbf._update_kernel`).  Then tau += tau_f - L^T f_f [Nm].  Returns 0, or 1 / 2 when
+    the joint / muscle networks' input or error is not finite (nothing adapted from there on)."""
+    m, n = L.shape
+    if jf_on:
+        if not _update_kernel(v, r, dt, jmid, jih, jc, jiw, jth, jg, js, jlo, jhi, tau_f):
+            return 1
+    else:
+        tau_f[:] = 0.0
+    if mf_on:
+        e = np.empty(m)
+        x = np.empty(m)
+        fp = np.empty(m)
+        for i in range(m):
+            lr = 0.0
+            lv = 0.0
+            for j in range(n):
+                lr += L[i, j] * r[j]
+                lv += L[i, j] * v[j]
+            f = force[i]
+            fp[i] = 0.0 if f < 0.0 else f                  # np.maximum(f, 0): NaN stays NaN
+            if length_rate:
+                e[i] = -lr * fp[i]
+                x[i] = lv
+            else:
+                e[i] = -lr
+                x[i] = f
+        if not _update_kernel(x, e, dt, mmid, mih, mc, miw, mth, mg, ms, mlo, mhi, f_f):
+            return 2
+        if length_rate:
+            for i in range(m):
+                f_f[i] = fp[i] * f_f[i]
+    else:
+        f_f[:] = 0.0
+    for j in range(n):
+        s = 0.0
+        for i in range(m):
+            s += L[i, j] * f_f[i]
+        tau[j] = tau[j] + tau_f[j] - s
+    return 0
+
+
+def _bank_args(bank: RbfBank | None) -> tuple[Any, ...]:
+    """The arrays of :func:`msk.control.rbf._update_kernel` for ``bank`` (on), or empty ones (off)."""
+    if bank is None:
+        return (False, _EMPTY, _EMPTY, _EMPTY, _EMPTY, _EMPTY2, _EMPTY, _EMPTY, _EMPTY, _EMPTY)
+    return (True, bank._mid, bank._inv_half, bank._c1, bank._inv_w2_1, bank._theta, bank.gamma, bank.sigma,
+            bank.lower, bank.upper)
 
 
 def _or(value: float | None, default: float) -> float:
@@ -77,20 +144,24 @@ class AdaptiveDsc(DynamicSurfaceControl):
         self._last: dict[str, np.ndarray] = {}
 
     def friction_terms(self, state: HostState, r: np.ndarray, L: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        dt = self.host_period
-        tau_f = np.zeros(self.nv)
-        f_f = np.zeros(self.m)
-        if self.jf is not None:
-            tau_f = self.jf.update(state.v, r, dt)               # r_JF = r        (Eq. 7.14)
-        if self.mf is not None:
-            e = -(L @ r)                                          # r_MF = -L r     (Eq. 7.15)
-            if self.mf_input == "force":
-                f_f = self.mf.update(state.force, e, dt)
-            else:
-                f = np.maximum(state.force, 0.0)
-                f_f = f * self.mf.update(L @ state.v, e * f, dt)
+        """The estimates of Eq. 7.9 (adapting the networks one step, Eq. 7.13-7.15, 7.31): the joint-friction
+        torque tau_F_hat (nv,) [Nm] and the muscle-friction force f_F_hat (m,) [N]."""
+        tau = np.zeros(self.nv)
+        self.add_friction(state, r, L, tau)
+        return self._last["tau_f"], self._last["f_f"]
+
+    def add_friction(self, state: HostState, r: np.ndarray, L: np.ndarray, tau: np.ndarray) -> None:
+        """tau += tau_F_hat - L^T f_F_hat (Eq. 7.9) in place [Nm]; the networks adapted one step
+        (:func:`_friction_kernel`).  FaultError when a network's input or error is not finite."""
+        tau_f, f_f = np.empty(self.nv), np.empty(self.m)
+        status = _friction_kernel(np.asarray(L, dtype=float), r, np.asarray(state.v, dtype=float),
+                                  np.asarray(state.force, dtype=float), float(self.host_period),
+                                  self.mf_input != "force", *_bank_args(self.jf), *_bank_args(self.mf),
+                                  tau_f, f_f, tau)
+        if status:
+            raise FaultError("nonfinite", "RBF adaptation: the input or the error signal is not finite",
+                             source="rbf")
         self._last = {"tau_f": tau_f, "f_f": f_f}
-        return tau_f, f_f
 
     def summary(self) -> dict[str, Any]:
         s = super().summary()

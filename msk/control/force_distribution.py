@@ -42,6 +42,7 @@ from typing import TYPE_CHECKING
 import daqp
 import numpy as np
 import qpsolvers
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import lsq_linear
 
@@ -134,6 +135,59 @@ _QPSOLVERS_NAME = {"proxsuite": "proxqp"}
 #: daqp's sense of a bound by the sign of its multiplier (index -1 lower active, 0 inactive, 1 upper active;
 #: numpy's negative index -1 is the last entry)
 _ACTIVE = np.array([0, 1, 3], dtype=np.intc)
+
+
+@njit(cache=True)
+def _daqp_fill(L: Array, tau: Array, A: Array, bu: Array, bl: Array, sense: NDArray[np.intc], cold: bool) -> bool:
+    """daqp's per-solve data of Eq. 5.28: ``A = -L^T`` [m], the equality rows' bounds ``tau`` [Nm] (after the m
+    simple bounds), with ``cold`` no active bound in ``sense``.  False (nothing used) when L or tau is not
+    finite."""
+    m, nv = L.shape
+    s = 0.0
+    for i in range(m):
+        for j in range(nv):
+            s += L[i, j]
+    for j in range(nv):
+        s += tau[j]
+    if not math.isfinite(s):
+        return False
+    for j in range(nv):
+        for i in range(m):
+            A[j, i] = -L[i, j]
+        bu[m + j] = tau[j]
+        bl[m + j] = tau[j]
+    if cold:
+        for i in range(m):
+            sense[i] = 0
+    return True
+
+
+@njit(cache=True)
+def _daqp_finish(f: Array, lb: Array, ub: Array, A: Array, tau: Array, lb_tol: Array, ub_tol: Array,
+                 act_lo: NDArray[np.bool_], act_hi: NDArray[np.bool_], tol: float) -> tuple[float, bool]:
+    """The forces of Eq. 5.28 clipped to [lb, ub] in place [N], the muscles at a bound, the residual torque
+    ||A f - tau|| [Nm] and whether it meets ``tol`` (1 + ||tau||) (False for NaN)."""
+    m = f.shape[0]
+    for i in range(m):
+        x = f[i]
+        if x < lb[i]:                       # = np.minimum(np.maximum(f, lb), ub): NaN stays NaN
+            x = lb[i]
+        if x > ub[i]:
+            x = ub[i]
+        f[i] = x
+        act_lo[i] = x <= lb_tol[i]
+        act_hi[i] = x >= ub_tol[i]
+    r2 = 0.0
+    t2 = 0.0
+    for j in range(tau.shape[0]):
+        s = 0.0
+        for i in range(m):
+            s += A[j, i] * f[i]
+        d = s - tau[j]
+        r2 += d * d
+        t2 += tau[j] * tau[j]
+    res = math.sqrt(r2)
+    return res, res <= tol * (1.0 + math.sqrt(t2))
 
 
 def _check_solver(solver: str) -> str:
@@ -450,17 +504,17 @@ class ForceDistributor:
 
     def _solve_daqp(self, L: ArrayLike, tau: ArrayLike, t0: float) -> ForceSolution:
         """Eq. 5.28 by daqp on the prebuilt buffers (no per-step stacking); the fallback as :func:`_solve`."""
-        LL, tt = _check_L_tau(L, tau, self.m)
+        LL = np.asarray(L, dtype=float)
+        tt = np.asarray(tau, dtype=float)
+        m = self.m
+        if LL.ndim != 2 or tt.ndim != 1 or LL.shape != (m, tt.shape[0]):
+            _check_L_tau(L, tau, m)                    # raises, naming the shapes
         nv = tt.shape[0]
         if nv != self._nv:
             self._daqp_shape(nv)
-        m = self.m
         A, bu, bl, sense = self._daqp_A, self._daqp_bu, self._daqp_bl, self._daqp_sense
-        np.negative(LL.T, out=A)
-        bu[m:] = tt
-        bl[m:] = tt
-        if not self.warm_start:
-            sense[:m] = 0
+        if not _daqp_fill(LL, tt, A, bu, bl, sense, not self.warm_start):   # (a cold start: no active set)
+            _check_L_tau(LL, tt, m)                    # raises the FaultError of a non-finite L or tau
         reason = ""
         try:
             x, _, flag, info = daqp.solve(self._P_work, self._q_work, A, bu, bl, sense)
@@ -468,16 +522,15 @@ class ForceDistributor:
             x, flag, info, reason = None, 0, {}, f"daqp failed: {e}"
         if flag > 0 and x is not None:
             f = np.asarray(x, dtype=float)
-            np.minimum(np.maximum(f, self._lb, out=f), self._ub, out=f)        # = np.clip(f, lb, ub)
-            res = _norm(A @ f - tt)
-            if res <= TORQUE_TOL * (1.0 + _norm(tt)):  # False for NaN as well
+            act_lo, act_hi = np.empty(m, dtype=bool), np.empty(m, dtype=bool)
+            res, ok = _daqp_finish(f, self._lb, self._ub, A, tt, self._lb_tol, self._ub_tol, act_lo, act_hi,
+                                   TORQUE_TOL)
+            if ok:
                 if self.warm_start:                     # the active set for the next solve
                     lam = info["lam"][:m]
                     np.copyto(sense[:m], _ACTIVE[(lam > 0.0).view(np.int8) - (lam < 0.0).view(np.int8)])
-                return ForceSolution(
-                    f=_ro(f), feasible=True, fallback_used=False, residual=res,
-                    active_lower=_ro(f <= self._lb_tol), active_upper=_ro(f >= self._ub_tol),
-                    solver="daqp", solve_time=time.perf_counter() - t0)
+                return ForceSolution(_ro(f), True, False, res, _ro(act_lo), _ro(act_hi), "daqp",
+                                     time.perf_counter() - t0)
             reason = f"daqp returned forces {res:.3g} Nm off the torque"
         elif not reason:
             reason = ("infeasible: the torque cannot be produced within the force bounds" if flag == -1

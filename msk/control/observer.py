@@ -38,10 +38,12 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from msk.core.arrays import frozen as _ro
 from msk.core.errors import FaultError, InputError
+from msk.model.skeleton import difference_into, error_into, integrate_into, normalize_into
 
 if TYPE_CHECKING:
     from msk.io.control_toml import ObserverParams
@@ -60,6 +62,103 @@ class ObserverEstimate:
     v: Array
     dq: Array
     new_sample: bool
+
+
+#: :func:`_observer_tick`'s flags: an estimate exists, a held sample exists, the previous tick's measurement exists
+_HAS_ALPHA, _HAS_SAMPLE, _HAS_PREV = 0, 1, 2
+
+
+@njit(cache=True)
+def _observer_tick(jt: NDArray[np.int64], q_obs: NDArray[np.int64], q_pass: NDArray[np.int64],
+                   v_pass: NDArray[np.int64], v_obs: Array, latency: Array, h1: Array, h2: Array, dt: float,
+                   predict: bool, y_raw: Array, n_normalize: int, g: Array, has_g: bool, vm: Array, vm_mode: int,
+                   new_in: int, age_in: float, alpha: Array, v: Array, gamma0: Array, y_last: Array, y_prev: Array,
+                   age: Array, flags: NDArray[np.int64], out_alpha: Array, out_norm: int, out_v: Array, dq: Array,
+                   yy: Array, work: Array) -> int:
+    """One period of the high-gain observer, Eq. 8.2, on the configuration manifold (module docstring), on the
+    observer's state arrays (alpha [rad], v [rad/s], gamma0 [rad/s^2], the held sample, the previous tick's
+    measurement, the sample's age [s] (nv), ``flags``), updated in place.
+
+    The measurement ``y_raw`` (nq), normalised ``n_normalize`` times (``yy``); a new sample when ``new_in`` is
+    1, or (-1) when there is none held yet or its observed entries differ from the held one's.  Propagation
+    (from the second tick): alpha <- alpha (+) v dt, v <- v + dt gamma0.  Correction with the held sample,
+    predicted forward over its age (``latency + dt/2`` when it arrives, or ``age_in`` unless NaN; ``+ dt``
+    per tick after) in predict mode: dq = the Eq. 5.23 error (moving frame) of the estimate to it on the
+    observed joints (``v_obs`` 1.0, else 0) [rad]; alpha <- normalize(alpha (+) h1 dq dt), v <- v + dt h2 dq
+    (h1 [1/s], h2 [1/s^2]).  Pass-through joints: alpha the measurement, v the caller's ``vm`` (``vm_mode`` 1;
+    2: its non-finite entries NaN), else the backward difference of consecutive measurements over dt, else
+    zero.  gamma0 <- g on the observed joints (zero elsewhere, and without ``has_g``).  Outputs: ``out_alpha``
+    (the estimate, normalised ``out_norm`` more times), ``out_v``, ``dq``.  Returns -1 (nothing changed) for a
+    non-finite measurement, else whether a new sample arrived (1 / 0)."""
+    nq, nv = y_raw.shape[0], v.shape[0]
+    for i in range(nq):
+        if not math.isfinite(y_raw[i]):
+            return -1
+        yy[i] = y_raw[i]
+    for _ in range(n_normalize):
+        normalize_into(jt, yy)
+    new = new_in == 1
+    if new_in == -1:
+        new = flags[_HAS_SAMPLE] == 0
+        for i in q_obs:
+            if yy[i] != y_last[i]:
+                new = True
+    if flags[_HAS_ALPHA] == 0:
+        alpha[:] = yy
+        v[:] = 0.0
+        flags[_HAS_ALPHA] = 1
+    else:
+        # propagate the previous estimate over one period (Eq. 8.2 without the correction)
+        integrate_into(jt, alpha, v, dt, alpha)
+        for i in range(nv):
+            v[i] = v[i] + dt * gamma0[i]
+    if new:
+        y_last[:] = yy
+        flags[_HAS_SAMPLE] = 1
+        for i in range(nv):
+            age[i] = latency[i] + 0.5 * dt if math.isnan(age_in) else age_in
+    else:
+        for i in range(nv):
+            age[i] += dt
+    meas = y_last if flags[_HAS_SAMPLE] != 0 else yy     # (no sample held: new_sample=False on the first tick)
+    if predict:
+        for i in range(nv):
+            dq[i] = v[i] * age[i] if v_obs[i] != 0.0 else 0.0
+        integrate_into(jt, meas, dq, 1.0, work)
+    else:
+        work[:] = meas
+    error_into(jt, alpha, work, 1.0, dq)
+    for i in range(nv):
+        if v_obs[i] == 0.0:
+            dq[i] = 0.0
+        out_v[i] = h1[i] * dq[i]
+    integrate_into(jt, alpha, out_v, dt, out_alpha)
+    normalize_into(jt, out_alpha)
+    for i in range(nv):
+        out_v[i] = v[i] + dt * h2[i] * dq[i]
+    # pass-through joints: the measurement, and the caller's velocity or a backward difference
+    for i in q_pass:
+        out_alpha[i] = yy[i]
+    if vm_mode != 0:
+        for i in v_pass:
+            x = vm[i]
+            out_v[i] = x if (vm_mode == 1 or math.isfinite(x)) else np.nan
+    elif flags[_HAS_PREV] != 0:
+        difference_into(jt, y_prev, yy, work[:nv])
+        for i in v_pass:
+            out_v[i] = work[i] / dt
+    else:
+        for i in v_pass:
+            out_v[i] = 0.0
+    y_prev[:] = yy
+    flags[_HAS_PREV] = 1
+    alpha[:] = out_alpha
+    v[:] = out_v
+    for i in range(nv):
+        gamma0[i] = g[i] if (has_g and v_obs[i] != 0.0) else 0.0
+    for _ in range(out_norm):
+        normalize_into(jt, out_alpha)
+    return 1 if new else 0
 
 
 class HighGainObserver:
@@ -106,6 +205,7 @@ class HighGainObserver:
         self._q_pass_i = np.flatnonzero(~self._q_obs)
         self._v_pass_i = np.flatnonzero(~self._v_obs)
         self._v_obs_f = self._v_obs.astype(float)
+        self._work = np.empty(skeleton.nq)
         self.reset()
 
     @staticmethod
@@ -123,21 +223,29 @@ class HighGainObserver:
 
     @property
     def initialized(self) -> bool:
-        return self._alpha is not None
+        return bool(self._flags[_HAS_ALPHA])
 
     def reset(self, alpha: ArrayLike | None = None, v: ArrayLike | None = None) -> None:
         """Forget the state; with ``alpha`` (and ``v``, default zero) start from that estimate, else the
         first measurement initialises it (at zero velocity)."""
-        self._alpha: Array | None = None
-        self._v = np.zeros(self.skeleton.nv)
-        self._gamma0 = np.zeros(self.skeleton.nv)
-        self._y_last: Array | None = None
-        self._y_prev_tick: Array | None = None
-        self._age = np.zeros(self.skeleton.nv)
+        nq, nv = self.skeleton.nq, self.skeleton.nv
+        # the state, updated in place by _observer_tick: estimate, gamma0, held sample, previous measurement
+        self._alpha = np.zeros(nq)
+        self._v = np.zeros(nv)
+        self._gamma0 = np.zeros(nv)
+        self._y_last = np.zeros(nq)
+        self._y_prev_tick = np.zeros(nq)
+        self._age = np.zeros(nv)
+        self._flags = np.zeros(3, dtype=np.int64)
+        self._yy = np.empty(nq)
         if alpha is not None:
-            self._alpha = self.skeleton.normalize(alpha)
+            a = self.skeleton.normalize(alpha)
+            if a.shape != (nq,):
+                raise InputError(f"observer reset: expected {nq} entries, got shape {a.shape}")
+            self._alpha[:] = a
+            self._flags[_HAS_ALPHA] = 1
             if v is not None:
-                self._v = np.array(v, dtype=float)
+                self._v[:] = np.asarray(v, dtype=float)
 
     def step(self, y: ArrayLike, gamma0: ArrayLike | None = None, *, v_meas: ArrayLike | None = None,
              new_sample: bool | None = None, age: float | None = None) -> ObserverEstimate:
@@ -149,63 +257,48 @@ class HighGainObserver:
         ``new_sample`` whether ``y`` is a new sample (default: detected as a change of the observed joints'
         entries); ``age`` [s] the age of a new sample at this tick (default: the configured latency + dt/2).
         """
-        skel, dt = self.skeleton, self.dt
+        skel = self.skeleton
         yy = np.asarray(y, dtype=float)
         if yy.shape != (skel.nq,):
             raise InputError(f"observer measurement: expected {skel.nq} entries, got shape {yy.shape}")
-        if not math.isfinite(float(yy.sum())) and not np.all(np.isfinite(yy)):   # a finite sum: all finite
-            raise FaultError("sensor-nan", "observer: the joint measurement is not finite", source="observer")
-        yy = skel.normalize(yy)
-        qi = self._q_obs_i
-        if new_sample is None:
-            new_sample = self._y_last is None or yy[qi].tolist() != self._y_last[qi].tolist()
-        if self._alpha is None:
-            self._alpha = yy.copy()
-            self._v = np.zeros(skel.nv)
-        else:
-            # propagate the previous estimate over one period (Eq. 8.2 without the correction)
-            self._alpha = skel.integrate(self._alpha, self._v, dt)
-            self._v = self._v + dt * self._gamma0
-        if new_sample:
-            self._y_last = yy.copy()
-            # on average a sample arrived half a period before the tick that reads it
-            self._age[:] = self._latency + 0.5 * dt if age is None else float(age)
-        else:
-            self._age += dt
-        meas = self._y_last if self._y_last is not None else yy
-        if self.mode == "predict":
-            meas = skel.integrate(meas, np.where(self._v_obs, self._v * self._age, 0.0))
-        dq = np.where(self._v_obs, skel.error(self._alpha, meas), 0.0)
-        alpha = skel.normalize(skel.integrate(self._alpha, self.h1 * dq, dt))
-        v = self._v + dt * self.h2 * dq
-        # pass-through joints: the measurement, and the caller's velocity or a backward difference
-        qp, vp = self._q_pass_i, self._v_pass_i
-        alpha[qp] = yy[qp]
+        vm = None
         if v_meas is not None:
             vm = np.asarray(v_meas, dtype=float)
             if vm.shape != (skel.nv,):
                 raise InputError(f"observer v_meas: expected {skel.nv} entries, got shape {vm.shape}")
-            v[vp] = vm[vp]
-        elif self._y_prev_tick is not None:
-            v[vp] = skel.difference(self._y_prev_tick, yy)[vp] / dt
-        else:
-            v[vp] = 0.0
-        self._y_prev_tick = yy
-        self._alpha, self._v = alpha, v
+        g = None
         if gamma0 is not None:
             g = np.asarray(gamma0, dtype=float)
             if g.shape != (skel.nv,):
                 raise InputError(f"observer gamma0: expected {skel.nv} entries, got shape {g.shape}")
-            self._gamma0 = np.where(self._v_obs, g, 0.0)
-        else:
-            self._gamma0 = np.zeros(skel.nv)
-        return ObserverEstimate(alpha=_ro(alpha.copy()), v=_ro(v.copy()), dq=_ro(dq),
-                                new_sample=bool(new_sample))
+        alpha, v, dq, new = self.advance(yy, g, vm, 1, 0, new_sample, age)
+        return ObserverEstimate(alpha=_ro(alpha), v=_ro(v), dq=_ro(dq), new_sample=new)
+
+    def advance(self, y: Array, g: Array | None, vm: Array | None, n_normalize: int = 1, out_norm: int = 0,
+                new_sample: bool | None = None, age: float | None = None,
+                vm_nan: bool = False) -> tuple[Array, Array, Array, bool]:
+        """:meth:`step` on float arrays of the right shapes (``y`` (nq,), ``g`` = gamma0 and ``vm`` = v_meas
+        (nv,) or None), in one compiled call (:func:`_observer_tick`): ``y`` normalised ``n_normalize`` times
+        first, the returned estimate ``out_norm`` times more (new arrays: alpha (nq,) [rad], v (nv,) [rad/s],
+        dq (nv,) [rad], whether a new sample arrived).  ``vm_nan``: ``vm``'s non-finite entries count as NaN."""
+        nq, nv = self._alpha.shape[0], self._v.shape[0]
+        alpha, v, dq = np.empty(nq), np.empty(nv), np.empty(nv)
+        new_in = -1 if new_sample is None else int(bool(new_sample))
+        vm_mode = 0 if vm is None else (2 if vm_nan else 1)
+        st = _observer_tick(self.skeleton.joint_table, self._q_obs_i, self._q_pass_i, self._v_pass_i, self._v_obs_f,
+                            self._latency, self.h1, self.h2, self.dt, self.mode == "predict", y, n_normalize,
+                            self._v if g is None else g, g is not None, self._v if vm is None else vm, vm_mode,
+                            new_in, math.nan if age is None else float(age), self._alpha, self._v, self._gamma0,
+                            self._y_last, self._y_prev_tick, self._age, self._flags, alpha, out_norm, v, dq, self._yy,
+                            self._work)
+        if st < 0:
+            raise FaultError("sensor-nan", "observer: the joint measurement is not finite", source="observer")
+        return alpha, v, dq, st == 1
 
     @property
     def alpha(self) -> Array:
         """Copy of the current angle estimate (nq,)."""
-        if self._alpha is None:
+        if not self._flags[_HAS_ALPHA]:
             raise InputError("the observer has no estimate yet: call step() with a measurement first")
         return self._alpha.copy()
 

@@ -38,6 +38,7 @@ end of the run the last target is held.
 
 from __future__ import annotations
 
+import bisect
 import math
 import tomllib
 from dataclasses import dataclass
@@ -45,11 +46,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from msk.core.arrays import frozen as _ro
 from msk.core.errors import DataFileError, InputError
 from msk.model import quaternion as quat
+from msk.model.skeleton import error_into, integrate_into, normalize_into
 
 if TYPE_CHECKING:
     from msk.io.control_toml import ControlParams
@@ -176,6 +179,20 @@ def _check_dt(dt: float) -> float:
     return float(dt)
 
 
+@njit(cache=True)
+def _reference_step(jt: NDArray[np.int64], alpha: Array, v: Array, target: Array, P: Array, D: Array, dt: float,
+                    a: Array, v_next: Array, alpha_next: Array) -> None:
+    """One tick of the reference filter, Eq. 5.37-5.39: ``a = P dq(alpha, target) - D v`` [rad/s^2] (dq of
+    Eq. 5.23, moving frame), ``v_next = v + dt a`` [rad/s], ``alpha_next = alpha (+) v_next dt`` normalised
+    (the quaternions unit, on w >= 0)."""
+    error_into(jt, alpha, target, 1.0, a)
+    for i in range(a.shape[0]):
+        a[i] = P[i] * a[i] - D[i] * v[i]
+        v_next[i] = v[i] + dt * a[i]
+    integrate_into(jt, alpha, v_next, dt, alpha_next)
+    normalize_into(jt, alpha_next)
+
+
 class ReferenceGenerator:
     """Steps Eq. 5.37-5.39 at period ``dt`` [s] from the trajectory's start (zero velocity).
 
@@ -192,8 +209,13 @@ class ReferenceGenerator:
         self._skel = trajectory.skeleton
         self._ticks_rep = trajectory.ticks_per_repetition(self.dt)
         self._switch = np.array([round(p.t / self.dt) for p in trajectory.poses])
+        self._switch_list = self._switch.tolist()      # for bisect (the per-tick lookup of the target)
         self._P = np.asarray(trajectory.P, dtype=float)
         self._D = np.asarray(trajectory.D, dtype=float)
+        nv = self._skel.nv
+        self._P_v = np.ascontiguousarray(np.broadcast_to(self._P, (nv,)), dtype=float)
+        self._D_v = np.ascontiguousarray(np.broadcast_to(self._D, (nv,)), dtype=float)
+        self._jt = self._skel.joint_table
         self.reset()
 
     @property
@@ -223,20 +245,21 @@ class ReferenceGenerator:
         rep = k // self._ticks_rep
         if rep >= traj.repetitions:
             return traj.poses[-1].alpha
-        i = int(np.searchsorted(self._switch, k - rep * self._ticks_rep, side="right")) - 1
+        i = bisect.bisect_right(self._switch_list, k - rep * self._ticks_rep) - 1   # = searchsorted(side="right")
         if i >= 0:
             return traj.poses[i].alpha
         return traj.start if rep == 0 else traj.poses[-1].alpha
 
     def step(self) -> Reference:
         """The reference at tick :attr:`k`, then advance one tick (Eq. 5.37-5.39)."""
-        k, dt, skel = self._k, self.dt, self._skel
+        k, dt = self._k, self.dt
         target = self.target(k)
-        a = self._P * skel.error(self._alpha, target) - self._D * self._v
-        ref = Reference(k=k, t=k * dt, rep=self.repetition(k), alpha=_ro(self._alpha), v=_ro(self._v),
-                        a=_ro(a), target=target)
-        self._v = self._v + dt * a
-        self._alpha = skel.normalize(skel.integrate(self._alpha, self._v, dt))
+        nv = self._v.shape[0]
+        a, v_next, alpha_next = np.empty(nv), np.empty(nv), np.empty(self._alpha.shape[0])
+        _reference_step(self._jt, self._alpha, self._v, target, self._P_v, self._D_v, dt, a, v_next, alpha_next)
+        ref = Reference(k, k * dt, self.repetition(k), _ro(self._alpha), _ro(self._v), _ro(a), target)
+        self._v = v_next
+        self._alpha = alpha_next
         self._k = k + 1
         self._last = ref
         return ref

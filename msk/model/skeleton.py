@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from msk.core.errors import RobotDescriptionError
@@ -223,6 +224,112 @@ def check_model(model: pin.Model, path: str | Path) -> pin.Model:
     return model
 
 
+# ---- compiled per-step forms (the host loop's: one call per operation, no array overhead) -----------------
+# ``jt`` is a skeleton's joint table (:attr:`Skeleton.joint_table`): one row (spherical 0/1, idx_q, idx_v) per
+# joint.  A 1-dof joint is a vector space (q + v dt, q1 - q0); a spherical joint's quaternion (x, y, z, w)
+# follows Pinocchio's SO(3) operations (exp3 / log3 of pinocchio/spatial/explog-quaternion.hxx, the product
+# of Eigen's quaternions, first-order renormalisation), so the results equal ``pin.integrate`` /
+# ``pin.difference`` to rounding.
+
+_EPS = float(np.finfo(float).eps)
+_EXP3_PREC = _EPS ** 0.25          # Pinocchio's TaylorSeriesExpansion<double>::precision<3>()
+_LOG3_PREC = _EPS ** (1.0 / 3.0)   # precision<2>()
+
+
+@njit(cache=True)
+def normalize_into(jt: NDArray[np.int64], a: Array) -> None:
+    """:meth:`Skeleton.normalize` in place: every spherical quaternion to unit norm (Eq. A.44), on the
+    hemisphere w >= 0 (Section 5.2)."""
+    for j in range(jt.shape[0]):
+        if jt[j, 0]:
+            iq = jt[j, 1]
+            n = math.sqrt(a[iq] * a[iq] + a[iq + 1] * a[iq + 1] + a[iq + 2] * a[iq + 2] + a[iq + 3] * a[iq + 3])
+            for i in range(4):
+                a[iq + i] /= n
+            if a[iq + 3] < 0:
+                for i in range(4):
+                    a[iq + i] *= -1.0
+
+
+@njit(cache=True)
+def integrate_into(jt: NDArray[np.int64], q: Array, v: Array, dt: float, out: Array) -> None:
+    """:meth:`Skeleton.integrate`: out = q (+) v dt on the configuration manifold [rad] (the exact exponential
+    map, Pinocchio's ``integrate``; ``out`` may be ``q``)."""
+    for j in range(jt.shape[0]):
+        iq, iv = jt[j, 1], jt[j, 2]
+        if jt[j, 0]:
+            wx, wy, wz = v[iv] * dt, v[iv + 1] * dt, v[iv + 2] * dt
+            t2 = wx * wx + wy * wy + wz * wz
+            if t2 > _EXP3_PREC:
+                t = math.sqrt(t2 + _EPS * _EPS)
+                ha = 0.5 * t
+                s = math.sin(ha)
+                pw, px, py, pz = math.cos(ha), s * (wx / t), s * (wy / t), s * (wz / t)
+            else:
+                h = t2 / 4
+                c = 0.5 * (1.0 - h / 6.0 + h * h / 120.0)
+                pw, px, py, pz = 1.0 - h / 2 + h * h / 24, c * wx, c * wy, c * wz
+            x, y, z, w = q[iq], q[iq + 1], q[iq + 2], q[iq + 3]
+            rw = w * pw - x * px - y * py - z * pz
+            rx = w * px + x * pw + y * pz - z * py
+            ry = w * py + y * pw + z * px - x * pz
+            rz = w * pz + z * pw + x * py - y * px
+            k = (3.0 - (rx * rx + ry * ry + rz * rz + rw * rw)) / 2.0
+            out[iq], out[iq + 1], out[iq + 2], out[iq + 3] = rx * k, ry * k, rz * k, rw * k
+        else:
+            out[iq] = q[iq] + v[iv] * dt
+
+
+@njit(cache=True)
+def difference_into(jt: NDArray[np.int64], q0: Array, q1: Array, out: Array) -> None:
+    """:meth:`Skeleton.difference`: the tangent vector out with q1 = q0 (+) out (moving frame) [rad]."""
+    for j in range(jt.shape[0]):
+        iq, iv = jt[j, 1], jt[j, 2]
+        if jt[j, 0]:
+            # conj(q0) * q1, then Pinocchio's log3
+            x0, y0, z0, w0 = -q0[iq], -q0[iq + 1], -q0[iq + 2], q0[iq + 3]
+            x1, y1, z1, w1 = q1[iq], q1[iq + 1], q1[iq + 2], q1[iq + 3]
+            w = w0 * w1 - x0 * x1 - y0 * y1 - z0 * z1
+            x = w0 * x1 + x0 * w1 + y0 * z1 - z0 * y1
+            y = w0 * y1 + y0 * w1 + z0 * x1 - x0 * z1
+            z = w0 * z1 + z0 * w1 + x0 * y1 - y0 * x1
+            n2 = x * x + y * y + z * z
+            n = math.sqrt(n2 + _EPS * _EPS)
+            s = 1.0 if w >= 0.0 else -1.0
+            w, x, y, z = s * w, s * x, s * y, s * z
+            if n2 < _LOG3_PREC:
+                yx = n / w
+                th = 2.0 * (1.0 - n2 / (w * w) / 3.0) * yx
+                h = th * th / 4.0
+                inv_sinc = 2.0 * (1.0 + h / 6.0 + 7.0 / 360.0 * h * h)
+            else:
+                th2 = math.atan2(n, w)
+                inv_sinc = 2.0 * th2 / math.sin(th2)
+            out[iv], out[iv + 1], out[iv + 2] = inv_sinc * x, inv_sinc * y, inv_sinc * z
+        else:
+            out[iv] = q1[iq] - q0[iq]
+
+
+@njit(cache=True)
+def error_into(jt: NDArray[np.int64], a: Array, r: Array, cross: float, out: Array) -> None:
+    """:meth:`Skeleton.error` (``cross`` +1, moving frame) or :meth:`Skeleton.error_fixed` (-1): dq of Eq. 5.23
+    with Eq. 5.19 for the spherical joints [rad] (the same operations as :meth:`Skeleton._error`)."""
+    for j in range(jt.shape[0]):
+        iq, iv = jt[j, 1], jt[j, 2]
+        if jt[j, 0]:
+            x, y, z, w = a[iq], a[iq + 1], a[iq + 2], a[iq + 3]
+            xr, yr, zr, wr = r[iq], r[iq + 1], r[iq + 2], r[iq + 3]
+            s = 1.0 if w >= 0.0 else -1.0
+            sr = 1.0 if wr >= 0.0 else -1.0
+            w, x, y, z = s * w, s * x, s * y, s * z
+            wr, xr, yr, zr = sr * wr, sr * xr, sr * yr, sr * zr
+            out[iv] = w * xr - wr * x + cross * (yr * z - zr * y)
+            out[iv + 1] = w * yr - wr * y + cross * (zr * x - xr * z)
+            out[iv + 2] = w * zr - wr * z + cross * (xr * y - yr * x)
+        else:
+            out[iv] = r[iq] - a[iq]
+
+
 class Skeleton:
     """A fixed-base tree of revolute, prismatic and spherical joints, with its dynamics (Eq. 4.12-4.17)."""
 
@@ -254,6 +361,9 @@ class Skeleton:
         # every joint, the strictly lower triangle of H (CRBA fills the upper one)
         self._sph_q = tuple(j.idx_q for j in joints if j.is_spherical)
         self._jinfo = tuple((j.is_spherical, j.idx_q, j.idx_v) for j in joints)
+        #: the joint table of the compiled per-step forms (:func:`integrate_into` ...): (spherical, idx_q, idx_v)
+        self.joint_table = np.array([(int(j.is_spherical), j.idx_q, j.idx_v) for j in joints],
+                                    dtype=np.int64).reshape(-1, 3)
         self._lower = np.tril_indices(model.nv, -1)
 
     # ---- bookkeeping -------------------------------------------------------------------------------
