@@ -4,9 +4,12 @@ asserts nothing about time.
     python benchmarks/bench_host.py [--robot anthrob] [--controller dsc-adaptive] [--jacobian DIR|geometric]
                                     [--repeat 1] [--seed 0]
 
-1. The host step: ``msk run``'s own loop (:func:`msk.app.run.run_controller` on the simulator: the reference,
-   the state estimate with the observer, the controller's high-level step, the command), its step latency
-   p50 / p99 as the run summary reports it.
+1. The host step: ``msk run``'s own loop (:func:`msk.app.run.run_controller` on the simulator with the length
+   monitor, as :func:`msk.app.run.execute_run` calls it: the reference, the state estimate with the observer,
+   the length monitor's period (slip watch, msk.control.adaptation), the controller's high-level step, the
+   command), its step latency p50 / p99 as the run summary reports it (``msk.app.loop.host_loop``: from the
+   call of the period's step to the backend's command).  Then the same run without the length monitor
+   (``RunConfig(monitor=False)``: the controller's part alone).
 2. The floor, at every pose of that run: Pinocchio's CRBA (H) and NLE (C v + tau_G) at the pose, and one
    solve of the run's own bounded force-distribution QP (Eq. 5.28, the L and tau the controller solved),
    called directly (no wrapper): quadprog (the thesis' solver, the issue's definition of the floor) and daqp
@@ -86,7 +89,7 @@ def main() -> None:
     if args.components:
         ctl.step = recording_step  # type: ignore[method-assign]
     res = run_controller(run.robot, ctl, run.backend, run.trajectory, run.output, "sim", run.observer,
-                         Guard(), run.metadata)
+                         Guard(), run.metadata, lengths=run.monitor)
     run.backend.shutdown()
     del ctl.distributor.solve          # the recording wrappers off again (the class's methods)
     if args.components:
@@ -94,11 +97,24 @@ def main() -> None:
     lat = res.step_latency
     problems = problems[1:]          # the first is the start-up solve, outside the loop
     print(f"{args.controller} on {run.robot.name} ({run.metadata['msk.kinematics']}, solver "
-          f"{ctl.distributor.solver}): {len(problems)} host steps, exit {res.exit_reason}")
-    print(f"  host step (msk run's step latency): p50 {lat['p50'] * 1e6:.1f} us, p99 {lat['p99'] * 1e6:.1f} us")
+          f"{ctl.distributor.solver}): {len(problems)} host steps, exit {res.exit_reason}; load average "
+          f"{os.getloadavg()[0]:.2f} at the end")
+    print(f"  host step (msk run's step latency, with the length monitor): p50 {lat['p50'] * 1e6:.1f} us, "
+          f"p99 {lat['p99'] * 1e6:.1f} us")
     dq = [round(r["dq_mean"], 4) for r in res.metrics]
     print(f"  tracking: mean ||dq|| per repetition {dq} rad, QP fallbacks "
           f"{ctl.summary().get('qp_fallbacks')}")
+    # the same run without the length monitor: the controller's part of the step alone
+    run2 = prepare_run(RunConfig(controller=args.controller, robot=args.robot, jacobian=args.jacobian,
+                                 control=args.control, repeat=args.repeat, seed=args.seed,
+                                 output=str(tmp / "run2.parquet"), monitor=False))
+    res2 = run_controller(run2.robot, run2.controller, run2.backend, run2.trajectory, run2.output, "sim",
+                          run2.observer, Guard(), run2.metadata)
+    run2.backend.shutdown()
+    lat2 = res2.step_latency
+    dq2 = [round(r["dq_mean"], 4) for r in res2.metrics]
+    print(f"  host step without the length monitor: p50 {lat2['p50'] * 1e6:.1f} us, p99 {lat2['p99'] * 1e6:.1f} us "
+          f"(tracking {dq2} rad); load average {os.getloadavg()[0]:.2f} at the end")
 
     # the poses of the run (the log: estimated configuration and velocity per period)
     from msk.io.runlog import read_run_log
@@ -152,9 +168,10 @@ def main() -> None:
     floor_daqp = float(np.median(crba + nle + t_daqp))
     print(f"  floor per pose (medians): CRBA {np.median(crba) * 1e6:.2f} us, NLE {np.median(nle) * 1e6:.2f} us, "
           f"QP quadprog {np.median(t_qp) * 1e6:.2f} us, QP daqp {np.median(t_daqp) * 1e6:.2f} us")
-    for name, fl in (("quadprog", floor_qp), ("daqp", floor_daqp)):
-        print(f"  floor with {name:8s} {fl * 1e6:6.2f} us: p50 / floor {lat['p50'] / fl:5.1f} (target <= 6), "
-              f"p99 / floor {lat['p99'] / fl:5.1f} (target <= 15)")
+    for what, lt in (("msk run", lat), ("without the monitor", lat2)):
+        for name, fl in (("quadprog", floor_qp), ("daqp", floor_daqp)):
+            print(f"  {what:19s} floor with {name:8s} {fl * 1e6:6.2f} us: p50 / floor {lt['p50'] / fl:5.1f} "
+                  f"(target <= 6), p99 / floor {lt['p99'] / fl:5.1f} (target <= 15)")
 
     kin = ctl.kin
     if hasattr(kin, "_single_numpy"):

@@ -216,6 +216,8 @@ class ReferenceGenerator:
         self._P_v = np.ascontiguousarray(np.broadcast_to(self._P, (nv,)), dtype=float)
         self._D_v = np.ascontiguousarray(np.broadcast_to(self._D, (nv,)), dtype=float)
         self._jt = self._skel.joint_table
+        self._reps = trajectory.repetitions
+        self._poses_alpha = [p.alpha for p in trajectory.poses]
         self.reset()
 
     @property
@@ -253,11 +255,16 @@ class ReferenceGenerator:
     def step(self) -> Reference:
         """The reference at tick :attr:`k`, then advance one tick (Eq. 5.37-5.39)."""
         k, dt = self._k, self.dt
-        target = self.target(k)
+        rep = k // self._ticks_rep                           # = self.target(k), self.repetition(k) inline
+        if rep >= self._reps:
+            target, rep = self._poses_alpha[-1], self._reps - 1
+        else:
+            i = bisect.bisect_right(self._switch_list, k - rep * self._ticks_rep) - 1
+            target = self._poses_alpha[i] if i >= 0 else (self.trajectory.start if rep == 0 else self._poses_alpha[-1])
         nv = self._v.shape[0]
         a, v_next, alpha_next = np.empty(nv), np.empty(nv), np.empty(self._alpha.shape[0])
         _reference_step(self._jt, self._alpha, self._v, target, self._P_v, self._D_v, dt, a, v_next, alpha_next)
-        ref = Reference(k, k * dt, self.repetition(k), _ro(self._alpha), _ro(self._v), _ro(a), target)
+        ref = Reference(k, k * dt, rep, _ro(self._alpha), _ro(self._v), _ro(a), target)
         self._v = v_next
         self._alpha = alpha_next
         self._k = k + 1
@@ -270,6 +277,8 @@ class ReferenceGenerator:
             raise InputError(f"reference tick must not be negative, got {k}")
         if self._last is not None and k == self._last.k:
             return self._last
+        if k == self._k:                                     # the next tick (the host loop's case)
+            return self.step()
         if k < self._k:
             self.reset()
         while self._k < k:
