@@ -57,6 +57,12 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--components", action="store_true",
                     help="also replay the parts of the controller's step on the run's states (where the time goes)")
+    ap.add_argument("--cpu-time", action="store_true",
+                    help="also a third run (without the monitor) that records each step's CPU time (thread_time: the "
+                         "step without the time it was preempted; its clock reads add ~1 us to the step)")
+    ap.add_argument("--profile", action="store_true",
+                    help="only the in-loop profile: one more run as msk run does it, its parts timed inside the loop "
+                         "(median per call; the timers add ~0.3 us per part)")
     ap.add_argument("--solvers", action="store_true",
                     help="also replay the run's QPs with every solver (time, forces against quadprog's)")
     args = ap.parse_args()
@@ -68,6 +74,9 @@ def main() -> None:
     from msk.app.run import Guard, RunConfig, prepare_run, run_controller
 
     tmp = Path(tempfile.mkdtemp(prefix="msk-bench-host-"))
+    if args.profile:
+        profile(args, tmp)
+        return
     run = prepare_run(RunConfig(controller=args.controller, robot=args.robot, jacobian=args.jacobian,
                                 control=args.control, repeat=args.repeat, seed=args.seed,
                                 output=str(tmp / "run.parquet")))
@@ -115,6 +124,18 @@ def main() -> None:
     dq2 = [round(r["dq_mean"], 4) for r in res2.metrics]
     print(f"  host step without the length monitor: p50 {lat2['p50'] * 1e6:.1f} us, p99 {lat2['p99'] * 1e6:.1f} us "
           f"(tracking {dq2} rad); load average {os.getloadavg()[0]:.2f} at the end")
+    lat3 = cpu3 = None
+    if args.cpu_time:
+        run3 = prepare_run(RunConfig(controller=args.controller, robot=args.robot, jacobian=args.jacobian,
+                                     control=args.control, repeat=args.repeat, seed=args.seed,
+                                     output=str(tmp / "run3.parquet"), monitor=False))
+        res3 = run_controller(run3.robot, run3.controller, run3.backend, run3.trajectory, run3.output, "sim",
+                              run3.observer, Guard(), run3.metadata, cpu_time=True)
+        run3.backend.shutdown()
+        lat3, cpu3 = res3.step_latency, res3.extra["step_cpu_time"]
+        print(f"  without the monitor, CPU time recorded: step latency p50 {lat3['p50'] * 1e6:.1f} us, p99 "
+              f"{lat3['p99'] * 1e6:.1f} us; the step's CPU time p50 {cpu3['p50'] * 1e6:.1f} us, p99 "
+              f"{cpu3['p99'] * 1e6:.1f} us; load average {os.getloadavg()[0]:.2f} at the end")
 
     # the poses of the run (the log: estimated configuration and velocity per period)
     from msk.io.runlog import read_run_log
@@ -168,7 +189,8 @@ def main() -> None:
     floor_daqp = float(np.median(crba + nle + t_daqp))
     print(f"  floor per pose (medians): CRBA {np.median(crba) * 1e6:.2f} us, NLE {np.median(nle) * 1e6:.2f} us, "
           f"QP quadprog {np.median(t_qp) * 1e6:.2f} us, QP daqp {np.median(t_daqp) * 1e6:.2f} us")
-    for what, lt in (("msk run", lat), ("without the monitor", lat2)):
+    rows = [("msk run", lat), ("without the monitor", lat2)] + ([("its CPU time", cpu3)] if cpu3 else [])
+    for what, lt in rows:
         for name, fl in (("quadprog", floor_qp), ("daqp", floor_daqp)):
             print(f"  {what:19s} floor with {name:8s} {fl * 1e6:6.2f} us: p50 / floor {lt['p50'] / fl:5.1f} "
                   f"(target <= 6), p99 / floor {lt['p99'] / fl:5.1f} (target <= 15)")
@@ -201,6 +223,70 @@ def main() -> None:
         components(ctl, sk, states, problems)
     if args.solvers:
         solvers(ctl, problems)
+
+
+def profile(args, tmp: Path) -> None:  # type: ignore[no-untyped-def]
+    """The parts of the host step timed inside msk run's loop (a run with the length monitor, as execute_run):
+    a timer around each part (reference, state estimate, length monitor, controller step and, inside those, the
+    fitted model's kernel, the force distribution and its daqp call, the friction networks), median per call.
+    Works on older versions of msk too (a part it does not have is left out)."""
+    import functools
+
+    import daqp
+
+    import msk.app.run as app_run
+    import msk.control.trajectory as traj_mod
+    from msk.app.run import Guard, RunConfig, prepare_run, run_controller
+
+    times: dict[str, list[float]] = {}
+
+    def timed(fn, label):  # type: ignore[no-untyped-def]
+        @functools.wraps(fn)
+        def w(*a, **k):  # type: ignore[no-untyped-def]
+            t0 = time.perf_counter()
+            out = fn(*a, **k)
+            times.setdefault(label, []).append(time.perf_counter() - t0)
+            return out
+        return w
+
+    run = prepare_run(RunConfig(controller=args.controller, robot=args.robot, jacobian=args.jacobian,
+                                control=args.control, repeat=args.repeat, seed=args.seed,
+                                output=str(tmp / "profile.parquet")))
+    ctl, mon = run.controller, run.monitor
+    parts = [(traj_mod.ReferenceGenerator, "at", "reference (Eq. 5.37-5.39)"),
+             (app_run.StateEstimator, "estimate", "state estimate (observer Eq. 8.2)"),
+             (ctl, "step", "controller.step")]
+    if mon is not None:
+        parts.append((mon, "observe", "length monitor (observe)"))
+    base = getattr(mon, "base", None) if mon is not None else None
+    kin = base if base is not None else ctl.kin
+    name = "lengths_and_jacobian" if hasattr(kin, "lengths_and_jacobian") else "jacobian"
+    parts += [(kin, name, "  fitted model kernel (" + name + ")"),
+              (ctl.distributor, "solve", "  force distribution (solve)"),
+              (daqp, "solve", "    daqp.solve"),
+              (ctl, "add_friction" if hasattr(ctl, "add_friction") else "friction_terms", "  friction networks")]
+    saved = []
+    for obj, attr, label in parts:
+        if hasattr(obj, attr):
+            saved.append((obj, attr, vars(obj).get(attr)))   # a class's / module's own entry, an instance's none
+            setattr(obj, attr, timed(getattr(obj, attr), label))
+    try:
+        res = run_controller(run.robot, ctl, run.backend, run.trajectory, run.output, "sim", run.observer, Guard(),
+                             run.metadata, lengths=mon)
+    finally:
+        run.backend.shutdown()
+        for obj, attr, orig in saved:
+            if orig is not None:
+                setattr(obj, attr, orig)
+            else:
+                delattr(obj, attr)
+    lat = res.step_latency
+    print(f"{args.controller} on {run.robot.name}, in-loop profile (msk run's loop with the length monitor, timers "
+          f"on): step latency p50 {lat['p50'] * 1e6:.1f} us, p99 {lat['p99'] * 1e6:.1f} us; load average "
+          f"{os.getloadavg()[0]:.2f} at the end")
+    for label, t in times.items():
+        x = np.array(t[1:]) * 1e6                      # the first call (start-up) left out
+        print(f"  {label:42s} {len(x):5d} calls, median {np.median(x):7.1f} us")
 
 
 def solvers(ctl, problems) -> None:  # type: ignore[no-untyped-def]

@@ -16,7 +16,9 @@ The backend is started (``start()``: bring-up, the low-level law) inside the loo
 down (motors off) when it ends, however it ends: completed, interrupted (Ctrl-C) or a fault
 (:class:`~msk.backend.faults.Fault`, its times counted from the first measurement).  With ``gc_free`` the
 garbage collector does not run inside the loop (its objects are freed by reference counting; cycles are
-collected when it ends).
+collected when it ends).  With ``cpu_time`` the loop also records each period's step as the thread's CPU time
+[s] (``time.thread_time``: the step's own work, without the time the thread spent preempted; a diagnostic,
+its clock reads add about a microsecond to the step latency).
 """
 
 from __future__ import annotations
@@ -50,19 +52,21 @@ class LoopOutcome:
     duration: float
     wall_time: float
     latencies: np.ndarray
+    cpu_latencies: np.ndarray | None = None
 
 
 def host_loop(backend: Backend, start: Callable[[], Measurement], n_periods: int, step: StepFn | None = None,
               record: Callable[[int, Measurement, float], None] | None = None,
               guard: Callable[[int, Measurement], None] | None = None,
               after: Callable[[int, Measurement], None] | None = None,
-              ctrl_c: DeferredInterrupt | None = None, gc_free: bool = True) -> LoopOutcome:
+              ctrl_c: DeferredInterrupt | None = None, gc_free: bool = True, cpu_time: bool = False) -> LoopOutcome:
     """Run ``n_periods`` high-level periods of ``backend`` (see module docstring).  ``start`` starts and
     configures the backend and returns its first measurement; ``ctrl_c`` a deferred interrupt the caller
     already holds (for one that also covers its own clean-up), else the loop defers Ctrl-C itself."""
     own_interrupt = ctrl_c is None
     interrupt = DeferredInterrupt().__enter__() if ctrl_c is None else ctrl_c
     latencies = np.zeros(max(int(n_periods), 0))
+    cpu = np.zeros(latencies.shape[0]) if cpu_time else None
     exit_reason, fault = "completed", None
     t0 = duration = 0.0
     done = 0
@@ -77,11 +81,15 @@ def host_loop(backend: Backend, start: Callable[[], Measurement], n_periods: int
         t0 = meas.t
         for k in range(n_periods):
             interrupt.check()
+            if cpu is not None:
+                ctic = time.thread_time()
             tic = time.perf_counter()
             setpoint = step(k, meas) if step is not None else None
             if setpoint is not None:
                 backend.command(setpoint)
             latencies[k] = time.perf_counter() - tic
+            if cpu is not None:
+                cpu[k] = time.thread_time() - ctic
             if record is not None:
                 record(k, meas, float(latencies[k]))
             done = k + 1
@@ -106,4 +114,5 @@ def host_loop(backend: Backend, start: Callable[[], Measurement], n_periods: int
         finally:
             if own_interrupt:
                 interrupt.__exit__()
-    return LoopOutcome(exit_reason, fault, done, t0, duration, time.perf_counter() - wall0, latencies[:done])
+    return LoopOutcome(exit_reason, fault, done, t0, duration, time.perf_counter() - wall0, latencies[:done],
+                       None if cpu is None else cpu[:done])

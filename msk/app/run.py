@@ -130,14 +130,15 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
                    target: str, observer: Any = None, guard: Guard | None = None,
                    metadata: dict[str, Any] | None = None,
                    progress: Callable[[float, float], None] | None = None,
-                   monitors: Sequence[Monitor] = (), lengths: Any = None) -> RunResult:
+                   monitors: Sequence[Monitor] = (), lengths: Any = None, cpu_time: bool = False) -> RunResult:
     """Run ``controller`` on ``backend`` along ``trajectory`` and write the run/1 log to ``log_path``.
     ``monitors`` (:class:`msk.backend.events.Monitor`) see every period's measurement and add the tendon
     events they detect to the run's :class:`~msk.backend.events.EventLog` (the summary's ``events``); the
     rupture watch (:class:`msk.control.rupture.RuptureWatch`) always runs first.  ``lengths``
     (:class:`msk.control.adaptation.LengthMonitor`, optional) sees every period's estimated pose, spindle
     angles and forces before the controller's step (the correction the controller may use is updated there,
-    inside the step latency) and adds the slips it detects."""
+    inside the step latency) and adds the slips it detects.  ``cpu_time`` (a diagnostic of the benchmarks) adds
+    the step's CPU time (:func:`msk.app.loop.host_loop`) to the result's ``extra`` as ``step_cpu_time``."""
     from msk.control.rupture import RuptureWatch
 
     watch = RuptureWatch(controller, backend)
@@ -223,7 +224,8 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
     # shutdown and the log's footer below run to their end
     with DeferredInterrupt() as ctrl_c:
         try:
-            out = host_loop(backend, start, n, step, record, check, after, ctrl_c=ctrl_c, gc_free=True)
+            out = host_loop(backend, start, n, step, record, check, after, ctrl_c=ctrl_c, gc_free=True,
+                            cpu_time=cpu_time)
         except BaseException:
             log.close()
             raise
@@ -247,6 +249,8 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
     frame = read_run_log(log_path).frame
     metrics = run_metrics(frame, joints_metadata(robot)) if len(frame) else []
     extra: dict[str, Any] = {"controller_summary": ctl_summary, "tendons": watch.summary()}
+    if out.cpu_latencies is not None and out.periods:
+        extra["step_cpu_time"] = latency_stats(out.cpu_latencies)
     if adaptation is not None:
         extra["adaptation"] = adaptation
     bus = backend.summary()
