@@ -40,26 +40,23 @@ from msk.control.rbf import RbfBank, _update_kernel
 from msk.core.errors import FaultError
 
 Array = NDArray[np.float64]
-_EMPTY = np.zeros(0)
 _EMPTY2 = np.zeros((0, 0))
 
 
 @njit(cache=True, error_model="numpy")
 def _friction_kernel(L: Array, r: Array, v: Array, force: Array, dt: float, length_rate: bool,
-                     jf_on: bool, jmid: Array, jih: Array, jc: Array, jiw: Array, jth: Array, jg: Array, js: Array,
-                     jlo: Array, jhi: Array,
-                     mf_on: bool, mmid: Array, mih: Array, mc: Array, miw: Array, mth: Array, mg: Array, ms: Array,
-                     mlo: Array, mhi: Array,
-                     tau_f: Array, f_f: Array, tau: Array) -> int:
+                     jf_on: bool, jpar: Array, jlay: Array, jth: Array, mf_on: bool, mpar: Array, mlay: Array,
+                     mth: Array, tau_f: Array, f_f: Array, tau: Array) -> int:
     """The friction terms of phi_1 (Eq. 7.9-7.15, 7.31) in one pass: the joint-friction networks on v with
     r_JF = r (Eq. 7.14) -> tau_f [Nm]; the muscle-friction networks with r_MF = -L r (Eq. 7.15), on the force
     f [N] (the thesis' input) or, with ``length_rate``, f_F = max(f, 0) mu_hat(L v) with the error
     max(f, 0) (-L r) -> f_f [N]; each bank adapted by one Euler step of Eq. 7.13/7.31 of length dt [s]
-    (:func:`msk.control.rbf._update_kernel`).  Then tau += tau_f - L^T f_f [Nm].  Returns 0, or 1 / 2 when
-    the joint / muscle networks' input or error is not finite (nothing adapted from there on)."""
+    (:func:`msk.control.rbf._update_kernel` on the bank's packed parameters, layout and weights).  Then
+    tau += tau_f - L^T f_f [Nm].  Returns 0, or 1 / 2 when the joint / muscle networks' input or error is
+    not finite (nothing adapted from there on)."""
     m, n = L.shape
     if jf_on:
-        if not _update_kernel(v, r, dt, jmid, jih, jc, jiw, jth, jg, js, jlo, jhi, tau_f):
+        if not _update_kernel(v, r, dt, jpar, jlay, jth, tau_f):
             return 1
     else:
         tau_f[:] = 0.0
@@ -81,7 +78,7 @@ def _friction_kernel(L: Array, r: Array, v: Array, force: Array, dt: float, leng
             else:
                 e[i] = -lr
                 x[i] = f
-        if not _update_kernel(x, e, dt, mmid, mih, mc, miw, mth, mg, ms, mlo, mhi, f_f):
+        if not _update_kernel(x, e, dt, mpar, mlay, mth, f_f):
             return 2
         if length_rate:
             for i in range(m):
@@ -99,9 +96,8 @@ def _friction_kernel(L: Array, r: Array, v: Array, force: Array, dt: float, leng
 def _bank_args(bank: RbfBank | None) -> tuple[Any, ...]:
     """The arrays of :func:`msk.control.rbf._update_kernel` for ``bank`` (on), or empty ones (off)."""
     if bank is None:
-        return (False, _EMPTY, _EMPTY, _EMPTY, _EMPTY, _EMPTY2, _EMPTY, _EMPTY, _EMPTY, _EMPTY)
-    return (True, bank._mid, bank._inv_half, bank._c1, bank._inv_w2_1, bank._theta, bank.gamma, bank.sigma,
-            bank.lower, bank.upper)
+        return (False, _EMPTY2, _EMPTY2, _EMPTY2)
+    return (True, bank._par, bank._lay, bank._theta)
 
 
 def _or(value: float | None, default: float) -> float:

@@ -72,9 +72,8 @@ _HAS_ALPHA, _HAS_SAMPLE, _HAS_PREV = 0, 1, 2
 def _observer_tick(jt: NDArray[np.int64], q_obs: NDArray[np.int64], q_pass: NDArray[np.int64],
                    v_pass: NDArray[np.int64], v_obs: Array, latency: Array, h1: Array, h2: Array, dt: float,
                    predict: bool, y_raw: Array, n_normalize: int, g: Array, has_g: bool, vm: Array, vm_mode: int,
-                   new_in: int, age_in: float, alpha: Array, v: Array, gamma0: Array, y_last: Array, y_prev: Array,
-                   age: Array, flags: NDArray[np.int64], out_alpha: Array, out_norm: int, out_v: Array, dq: Array,
-                   yy: Array, work: Array) -> int:
+                   new_in: int, age_in: float, sq: Array, sv: Array, flags: NDArray[np.int64], out_alpha: Array,
+                   out_norm: int, out_v: Array, dq: Array) -> int:
     """One period of the high-gain observer, Eq. 8.2, on the configuration manifold (module docstring), on the
     observer's state arrays (alpha [rad], v [rad/s], gamma0 [rad/s^2], the held sample, the previous tick's
     measurement, the sample's age [s] (nv), ``flags``), updated in place.
@@ -89,7 +88,10 @@ def _observer_tick(jt: NDArray[np.int64], q_obs: NDArray[np.int64], q_pass: NDAr
     2: its non-finite entries NaN), else the backward difference of consecutive measurements over dt, else
     zero.  gamma0 <- g on the observed joints (zero elsewhere, and without ``has_g``).  Outputs: ``out_alpha``
     (the estimate, normalised ``out_norm`` more times), ``out_v``, ``dq``.  Returns -1 (nothing changed) for a
-    non-finite measurement, else whether a new sample arrived (1 / 0)."""
+    non-finite measurement, else whether a new sample arrived (1 / 0).  The state: ``sq`` (5, nq) the estimate,
+    the held sample, the previous measurement and two scratch rows; ``sv`` (3, nv) v, gamma0, the age."""
+    alpha, y_last, y_prev, yy, work = sq[0], sq[1], sq[2], sq[3], sq[4]
+    v, gamma0, age = sv[0], sv[1], sv[2]
     nq, nv = y_raw.shape[0], v.shape[0]
     for i in range(nq):
         if not math.isfinite(y_raw[i]):
@@ -205,7 +207,6 @@ class HighGainObserver:
         self._q_pass_i = np.flatnonzero(~self._q_obs)
         self._v_pass_i = np.flatnonzero(~self._v_obs)
         self._v_obs_f = self._v_obs.astype(float)
-        self._work = np.empty(skeleton.nq)
         self.reset()
 
     @staticmethod
@@ -229,15 +230,13 @@ class HighGainObserver:
         """Forget the state; with ``alpha`` (and ``v``, default zero) start from that estimate, else the
         first measurement initialises it (at zero velocity)."""
         nq, nv = self.skeleton.nq, self.skeleton.nv
-        # the state, updated in place by _observer_tick: estimate, gamma0, held sample, previous measurement
-        self._alpha = np.zeros(nq)
-        self._v = np.zeros(nv)
-        self._gamma0 = np.zeros(nv)
-        self._y_last = np.zeros(nq)
-        self._y_prev_tick = np.zeros(nq)
-        self._age = np.zeros(nv)
+        # the state, updated in place by _observer_tick: estimate, held sample, previous measurement, two scratch
+        # rows (nq); velocity, gamma0, the sample's age (nv); the flags
+        self._sq = np.zeros((5, nq))
+        self._sv = np.zeros((3, nv))
+        self._alpha, self._y_last, self._y_prev_tick = self._sq[0], self._sq[1], self._sq[2]
+        self._v, self._gamma0, self._age = self._sv[0], self._sv[1], self._sv[2]
         self._flags = np.zeros(3, dtype=np.int64)
-        self._yy = np.empty(nq)
         if alpha is not None:
             a = self.skeleton.normalize(alpha)
             if a.shape != (nq,):
@@ -288,9 +287,8 @@ class HighGainObserver:
         st = _observer_tick(self.skeleton.joint_table, self._q_obs_i, self._q_pass_i, self._v_pass_i, self._v_obs_f,
                             self._latency, self.h1, self.h2, self.dt, self.mode == "predict", y, n_normalize,
                             self._v if g is None else g, g is not None, self._v if vm is None else vm, vm_mode,
-                            new_in, math.nan if age is None else float(age), self._alpha, self._v, self._gamma0,
-                            self._y_last, self._y_prev_tick, self._age, self._flags, alpha, out_norm, v, dq, self._yy,
-                            self._work)
+                            new_in, math.nan if age is None else float(age), self._sq, self._sv, self._flags, alpha,
+                            out_norm, v, dq)
         if st < 0:
             raise FaultError("sensor-nan", "observer: the joint measurement is not finite", source="observer")
         return alpha, v, dq, st == 1

@@ -86,24 +86,29 @@ def _per_net(x: ArrayLike, n: int, name: str) -> Array:
     return a.copy()
 
 
+#: the columns of a bank's per-network parameters (:attr:`RbfBank._par`)
+_P_MID, _P_INV_HALF, _P_GAMMA, _P_SIGMA, _P_LOWER, _P_UPPER = range(6)
+
+
 @njit(cache=True, error_model="numpy")
-def _update_kernel(x: Array, e: Array, dt: float, mid: Array, inv_half: Array, c: Array, inv_w2: Array,
-                   theta: Array, gamma: Array, sigma: Array, lower: Array, upper: Array, y: Array) -> bool:
+def _update_kernel(x: Array, e: Array, dt: float, par: Array, lay: Array, theta: Array, y: Array) -> bool:
     """:meth:`RbfBank.update` in one compiled pass (Eq. 7.10-7.13, 7.31): y = Theta Phi(x) before the step,
-    then Theta += dt (-Gamma Phi e - sigma Theta [y outside its bounds]).  Returns False (Theta untouched)
-    when an input, an error or an output is not finite."""
+    then Theta += dt (-Gamma Phi e - sigma Theta [y outside its bounds]).  ``par`` (n, 6): per network the
+    input's mid-point and inverse half range, Gamma, sigma, the output bounds; ``lay`` (2, l): the centres and
+    the inverse squared widths on the normalised input.  Returns False (Theta untouched) when an input, an error
+    or an output is not finite."""
     n, nl = theta.shape
     phi = np.empty((n, nl))
     finite = True
     for j in range(n):
         if math.isnan(x[j]):
             finite = False
-        u = (x[j] - mid[j]) * inv_half[j]
+        u = (x[j] - par[j, 0]) * par[j, 1]
         u = min(max(u, -1.0), 1.0)
         s = 0.0
         for k in range(nl):
-            d = u - c[k]
-            p = math.exp(-(d * d) * inv_w2[k])
+            d = u - lay[0, k]
+            p = math.exp(-(d * d) * lay[1, k])
             phi[j, k] = p
             s += theta[j, k] * p
         y[j] = s
@@ -112,12 +117,12 @@ def _update_kernel(x: Array, e: Array, dt: float, mid: Array, inv_half: Array, c
     if not finite:
         return False
     for j in range(n):
-        ge = -(gamma[j] * e[j])
-        out = y[j] < lower[j] or y[j] > upper[j]
+        ge = -(par[j, 2] * e[j])
+        out = y[j] < par[j, 4] or y[j] > par[j, 5]
         for k in range(nl):
             g = ge * phi[j, k]
             if out:
-                g -= sigma[j] * theta[j, k]
+                g -= par[j, 3] * theta[j, k]
             theta[j, k] += dt * g
     return True
 
@@ -170,18 +175,21 @@ class RbfBank:
         self._mid = 0.5 * (lo + hi)
         self._inv_half = 2.0 / (hi - lo)
         self.input_lower, self.input_upper = lo.copy(), hi
-        self.gamma = _per_net(gamma, n, "gamma")
-        self.sigma = _per_net(sigma, n, "sigma")
+        # the per-network parameters, packed for the compiled update (columns _P_*); gamma, sigma, lower and
+        # upper are views of their columns (properties)
+        self._par = np.zeros((n, 6))
+        self._par[:, _P_MID], self._par[:, _P_INV_HALF] = self._mid, self._inv_half
+        self.gamma = gamma
+        self.sigma = sigma
         if np.any(self.sigma < 0):
             raise InputError("the sigma-modification constant must not be negative")
-        self.lower = _per_net(lower, n, "lower")
-        self.upper = _per_net(upper, n, "upper")
+        self.lower = lower
+        self.upper = upper
         if np.any(self.upper < self.lower):
             raise InputError("RBF output bounds need lower <= upper for every network")
         self._c = layout.centres[None, :]
         self._inv_w2 = 1.0 / layout.widths[None, :] ** 2
-        self._c1 = np.ascontiguousarray(layout.centres, dtype=float)
-        self._inv_w2_1 = np.ascontiguousarray(self._inv_w2[0])
+        self._lay = np.ascontiguousarray(np.vstack([layout.centres, self._inv_w2[0]]), dtype=float)
         l = layout.size
         if weights is None:
             self._theta = np.zeros((n, l))
@@ -199,6 +207,43 @@ class RbfBank:
         if layout is None:
             layout = RbfLayout.log(p.centres) if p.spacing == "log" else RbfLayout.linear(p.centres)
         return cls(layout, p.input_lower, p.input_upper, p.gamma, p.sigma, p.lower, p.upper)
+
+    # ---- parameters (views of the packed columns) ----------------------------------------------------
+    @property
+    def gamma(self) -> Array:
+        """Learning factors Gamma (n,) (signed), Eq. 7.13."""
+        return self._par[:, _P_GAMMA]
+
+    @gamma.setter
+    def gamma(self, value: ArrayLike) -> None:
+        self._par[:, _P_GAMMA] = _per_net(value, self.n, "gamma")
+
+    @property
+    def sigma(self) -> Array:
+        """sigma-modification constants (n,) [1/s], Eq. 7.31."""
+        return self._par[:, _P_SIGMA]
+
+    @sigma.setter
+    def sigma(self, value: ArrayLike) -> None:
+        self._par[:, _P_SIGMA] = _per_net(value, self.n, "sigma")
+
+    @property
+    def lower(self) -> Array:
+        """The lower output bounds F_min (n,) of Eq. 7.31."""
+        return self._par[:, _P_LOWER]
+
+    @lower.setter
+    def lower(self, value: ArrayLike) -> None:
+        self._par[:, _P_LOWER] = _per_net(value, self.n, "lower")
+
+    @property
+    def upper(self) -> Array:
+        """The upper output bounds F_max (n,) of Eq. 7.31."""
+        return self._par[:, _P_UPPER]
+
+    @upper.setter
+    def upper(self, value: ArrayLike) -> None:
+        self._par[:, _P_UPPER] = _per_net(value, self.n, "upper")
 
     # ---- evaluation -----------------------------------------------------------------------------------
     @property
@@ -246,8 +291,7 @@ class RbfBank:
         if xx.shape != (self.n,):
             xx = np.ascontiguousarray(np.broadcast_to(xx, (self.n,)))
         y = np.empty(self.n)
-        if not _update_kernel(xx, ee, float(dt), self._mid, self._inv_half, self._c1, self._inv_w2_1,
-                              self._theta, self.gamma, self.sigma, self.lower, self.upper, y):
+        if not _update_kernel(xx, ee, float(dt), self._par, self._lay, self._theta, y):
             raise FaultError("nonfinite", "RBF adaptation: the input or the error signal is not finite",
                              source="rbf")
         return y

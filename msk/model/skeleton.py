@@ -405,7 +405,8 @@ class Skeleton:
         a = np.array(alpha, dtype=float)
         for iq in self._sph_q:
             qv = a[iq:iq + 4]
-            qv /= math.sqrt(qv.dot(qv))        # = np.linalg.norm(qv), without its overhead
+            x, y, z, w = qv.tolist()
+            qv /= math.sqrt(x * x + y * y + z * z + w * w)   # the norm summed as normalize_into sums it: same bits
             if qv[3] < 0:
                 qv *= -1.0
         return a

@@ -196,3 +196,26 @@ def test_an_unexpected_error_propagates_after_the_shutdown(sphere5):
     with pytest.raises(RuntimeError, match="controller bug"):
         _run(be, 3, step=step)
     assert be.calls[-1] == ("shutdown",) and gc.isenabled()
+
+
+def test_cpu_time_of_the_step_is_recorded_on_request(sphere5):
+    """With cpu_time the loop records each period's step as CPU time (a busy step: positive, at most its wall
+    latency plus the clock's granularity); without it there is none."""
+    import time
+
+    def busy(k, meas):  # type: ignore[no-untyped-def]
+        t_end = time.perf_counter() + 2e-4
+        while time.perf_counter() < t_end:
+            pass
+        return np.zeros((sphere5_m(sphere5), 8))
+
+    be = Recorder(sphere5)
+    out = host_loop(be, lambda: be.start(), 4, busy, cpu_time=True)
+    assert out.cpu_latencies is not None and out.cpu_latencies.shape == (4,)
+    assert np.all(out.cpu_latencies > 0) and np.all(out.cpu_latencies <= out.latencies + 1e-3)
+    be2 = Recorder(sphere5)
+    assert host_loop(be2, lambda: be2.start(), 2, busy).cpu_latencies is None
+
+
+def sphere5_m(robot) -> int:  # type: ignore[no-untyped-def]
+    return len(robot.muscles)

@@ -222,3 +222,33 @@ def test_ball_observer_tick_by_hand(hopper2):
     want = (rp * Rotation.from_rotvec(h1[:3] * dq * DT)).as_quat()
     np.testing.assert_allclose(e.alpha[:4] * np.sign(e.alpha[3]), want * np.sign(want[3]), atol=1e-12)
     np.testing.assert_allclose(e.v[:3], [0.2, -0.1, 0.3] + DT * h2[:3] * dq, rtol=1e-12)
+
+
+def test_advance_is_step_composed_as_the_state_estimator_does(anthrob):
+    """advance(y, g, v, n_normalize=2, out_norm=1, vm_nan=True), msk run's one call per tick, equals
+    normalize(step(normalize(y), g, v_meas=v with NaN where not finite).alpha) tick by tick (the same bits),
+    on a 60 Hz held shoulder with non-finite sensor velocities; a reset to a pose and an explicit first
+    new_sample=False take the same paths in both."""
+    skel = anthrob.skeleton
+    p = load_control_params(anthrob)
+    a1, a2 = (HighGainObserver.from_params(skel, p.observer, DT) for _ in range(2))
+    rng = np.random.default_rng(3)
+    for k in range(200):
+        alpha, v, acc = motion(k * DT)
+        y = alpha.copy()
+        if k % 12:                                     # the shoulder held between frames
+            y[:4] = motion((k - k % 12) * DT)[0][:4]
+        y *= rng.uniform(0.9, 1.1)                     # quaternions off unit norm
+        vs = v.copy()
+        vs[:3] = [np.nan, np.inf, -np.inf] if k % 2 else np.nan
+        ga, gv, _, new = a1.advance(y, acc, vs, n_normalize=2, out_norm=1, vm_nan=True)
+        est = a2.step(skel.normalize(y), acc, v_meas=np.where(np.isfinite(vs), vs, np.nan))
+        np.testing.assert_array_equal(ga, skel.normalize(est.alpha))
+        np.testing.assert_array_equal(gv, est.v)
+        assert new == est.new_sample
+    for o in (a1, a2):
+        o.reset(motion(0.0)[0], np.ones(4))
+    e1 = a1.step(motion(0.01)[0], new_sample=False)
+    e2 = a2.advance(motion(0.01)[0], None, None, new_sample=False)
+    np.testing.assert_array_equal(e1.alpha, e2[0])
+    np.testing.assert_array_equal(e1.v, e2[1])

@@ -256,3 +256,33 @@ def test_mjcf_gravity_is_the_files(tmp_path, option, g):
     r = np.array([1.0, 0, 0])
     applied = np.cross(r, 2.0 * np.asarray(g, dtype=float))[1]
     assert np.isclose(sk.gravity(sk.neutral())[0], -applied, atol=1e-9)
+
+
+def test_compiled_forms_equal_pinocchio_and_the_python_forms(sk):
+    """The host loop's compiled forms (normalize_into, integrate_into, difference_into, error_into on the joint
+    table) equal Skeleton.normalize / integrate (Pinocchio) / difference (Pinocchio) / error / error_fixed to
+    rounding, for large steps, steps in exp3's Taylor branch (|v dt|^2 < eps^(1/4)) and near-zero ones."""
+    from msk.model.skeleton import difference_into, error_into, integrate_into, normalize_into
+
+    jt = sk.joint_table
+    assert jt.shape == (len(sk.joints), 3)
+    rng = np.random.default_rng(51)
+    for i in range(60):
+        a, b = random_alpha(sk, rng), random_alpha(sk, rng)
+        v = rng.normal(size=sk.nv) * 10.0 ** [-14, -6, -2.5, 0.3][i % 4]
+        if i % 3 == 0:
+            b = sk.integrate(a, v)                               # a small difference (log3's Taylor branch)
+        out = np.empty(sk.nq)
+        integrate_into(jt, a, v, 0.005, out)
+        np.testing.assert_allclose(out, sk.integrate(a, v, 0.005), rtol=0, atol=1e-15)
+        d = np.empty(sk.nv)
+        difference_into(jt, a, b, d)
+        np.testing.assert_allclose(d, sk.difference(a, b), rtol=0, atol=5e-15)
+        for cross, ref in ((1.0, sk.error(a, b)), (-1.0, sk.error_fixed(a, b))):
+            error_into(jt, a, b, cross, d)
+            np.testing.assert_array_equal(d, ref)                # the same operations: the same bits
+        x = a * rng.uniform(0.5, 2.0)
+        x[:4] *= rng.choice([-1.0, 1.0])
+        y = x.copy()
+        normalize_into(jt, y)
+        np.testing.assert_array_equal(y, sk.normalize(x))        # the same operations: the same bits
