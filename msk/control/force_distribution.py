@@ -387,6 +387,7 @@ class ForceDistributor:
         self._daqp_bl = np.concatenate([self._lb, np.zeros(nv)])
         self._daqp_sense = np.zeros(m + nv, dtype=np.intc)
         self._daqp_sense[m:] = 5
+        self._daqp_model = None                # daqp.Model (the cold path), set up on the first solve
 
     @classmethod
     def from_robot(cls, robot: Robot, weights: ArrayLike | None = None,
@@ -517,9 +518,13 @@ class ForceDistributor:
             _check_L_tau(LL, tt, m)                    # raises the FaultError of a non-finite L or tau
         reason = ""
         try:
-            x, _, flag, info = daqp.solve(self._P_work, self._q_work, A, bu, bl, sense)
+            if self.warm_start:
+                x, _, flag, info = daqp.solve(self._P_work, self._q_work, A, bu, bl, sense)
+            else:   # a cold start on the workspace kept from the last solve: the same result as daqp.solve
+                x, _, flag, info = self._daqp_cold(A, bu, bl, sense)
         except (ValueError, ArithmeticError) as e:
             x, flag, info, reason = None, 0, {}, f"daqp failed: {e}"
+            self._daqp_model = None
         if flag > 0 and x is not None:
             f = np.asarray(x, dtype=float)
             act_lo, act_hi = np.empty(m, dtype=bool), np.empty(m, dtype=bool)
@@ -539,6 +544,18 @@ class ForceDistributor:
         problem = self.build(LL, tt)
         f = bounded_least_squares(problem)
         return _finish(problem, f, False, True, "lsq_linear", t0, reason)
+
+    def _daqp_cold(self, A: Array, bu: Array, bl: Array, sense: NDArray[np.intc]) -> tuple:  # type: ignore[type-arg]
+        """daqp on its :class:`daqp.Model`, set up on the first solve (and after a failure), its data updated
+        after (no workspace allocated per solve; measured: the same forces as ``daqp.solve`` to the bit)."""
+        mdl = self._daqp_model
+        if mdl is None:
+            mdl = daqp.Model()
+            mdl.setup(self._P_work, self._q_work, A, bu, bl, sense)
+            self._daqp_model = mdl
+        else:
+            mdl.update(A=A, bupper=bu, blower=bl, sense=sense)
+        return mdl.solve()
 
     def reset_stats(self) -> None:
         self.stats = DistributorStats()
