@@ -257,13 +257,19 @@ def profile(args, tmp: Path) -> None:  # type: ignore[no-untyped-def]
              (app_run.StateEstimator, "estimate", "state estimate (observer Eq. 8.2)"),
              (ctl, "step", "controller.step")]
     if mon is not None:
-        parts.append((mon, "observe", "length monitor (observe)"))
+        parts += [(mon, "observe", "length monitor (observe)"),
+                  (mon.basis, "features", "  its chart features (ChartBasis.features)"),
+                  (mon, "sensor", "  its measured lengths (sensor, Eq. 4.30)"),
+                  (mon, "_detect", "  its slip windows (_detect)"),
+                  (mon, "_flush", "  its least squares (_flush, every solve_every)"),
+                  (mon, "_solve", "  its solve (_solve, every solve_every)")]
     base = getattr(mon, "base", None) if mon is not None else None
     kin = base if base is not None else ctl.kin
     name = "lengths_and_jacobian" if hasattr(kin, "lengths_and_jacobian") else "jacobian"
     parts += [(kin, name, "  fitted model kernel (" + name + ")"),
               (ctl.distributor, "solve", "  force distribution (solve)"),
               (daqp, "solve", "    daqp.solve"),
+              (ctl.distributor, "_daqp_cold", "    daqp (its Model: update + solve)"),
               (ctl, "add_friction" if hasattr(ctl, "add_friction") else "friction_terms", "  friction networks")]
     saved = []
     for obj, attr, label in parts:
