@@ -113,8 +113,12 @@ class DynamicSurfaceControl(Controller):
         return np.zeros(self.nv), np.zeros(self.m)
 
     def add_friction(self, state: HostState, r: np.ndarray, L: np.ndarray, tau: np.ndarray) -> None:
-        """tau += tau_F_hat - L^T f_F_hat (Eq. 7.9) in place [Nm], from :meth:`friction_terms`; DSC itself adds
-        nothing (the subclasses that estimate friction override both)."""
+        """tau += tau_F_hat - L^T f_F_hat (Eq. 7.9) in place [Nm], from :meth:`friction_terms`.  DSC itself adds
+        nothing (zero estimates: skipped); a subclass that overrides only :meth:`friction_terms` is used as
+        before; msk's adaptive controllers override this too (one compiled pass)."""
+        if type(self).friction_terms is not DynamicSurfaceControl.friction_terms:
+            tau_f, f_f = self.friction_terms(state, r, L)
+            tau[:] = tau + tau_f - L.T @ f_f
 
     def step(self, state: HostState, ref: Any) -> Command:
         """phi_1 of Eq. 6.21 (with the optional friction terms of Eq. 7.9) and the feed-forward of Eq. 6.44.

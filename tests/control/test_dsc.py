@@ -80,3 +80,22 @@ def test_dsc_ecu_gains(robot):
     np.testing.assert_array_equal(g[:, dsc_ecu.G_EXTRAP], 1.0)
     np.testing.assert_array_equal(g[:, dsc_ecu.G_DERIV], 0.0)
     np.testing.assert_array_equal(g[:, dsc_ecu.G_LOCAL], 1.0)
+
+
+def test_a_subclass_that_overrides_friction_terms_only_is_still_used(robot):
+    """Eq. 7.9 through the friction_terms hook alone (as before add_friction): tau_ref += tau_F - L^T f_F."""
+    from msk.control.dsc import DynamicSurfaceControl
+
+    case = fixed_case(robot)
+    ctl = make(robot, "dsc")
+    tau_f, f_f = np.array([0.01, -0.02, 0.005]), np.linspace(0.1, 0.3, ctl.m)
+
+    class WithFriction(DynamicSurfaceControl):
+        def friction_terms(self, state, r, L):  # type: ignore[no-untyped-def]
+            return tau_f, f_f
+    ctl.__class__ = WithFriction
+    ctl.step(case.state, case.ref)
+    tau_plain, _, _ = expected_dsc(robot, ctl, case)
+    L = ctl.kin.jacobian(case.state.alpha)
+    np.testing.assert_allclose(ctl.torques[0], tau_plain + tau_f - L.T @ f_f, rtol=1e-9, atol=1e-12)
+    assert np.linalg.norm(tau_f - L.T @ f_f) > 1e-3 * np.linalg.norm(tau_plain)
