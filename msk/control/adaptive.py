@@ -139,6 +139,13 @@ class AdaptiveDsc(DynamicSurfaceControl):
                                   mumax)
         self._last: dict[str, np.ndarray] = {}
 
+    def _warm_kernels(self) -> None:
+        super()._warm_kernels()
+        nv, m = self.nv, self.m
+        off = (False, _EMPTY2, _EMPTY2, _EMPTY2)               # the banks off: no weight changes
+        _friction_kernel(np.zeros((m, nv)), np.zeros(nv), np.zeros(nv), np.zeros(m), 1.0, True, *off, *off,
+                         np.empty(nv), np.empty(m), np.zeros(nv))
+
     def friction_terms(self, state: HostState, r: np.ndarray, L: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The estimates of Eq. 7.9 (adapting the networks one step, Eq. 7.13-7.15, 7.31): the joint-friction
         torque tau_F_hat (nv,) [Nm] and the muscle-friction force f_F_hat (m,) [N]."""

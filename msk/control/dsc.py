@@ -112,6 +112,34 @@ class DynamicSurfaceControl(Controller):
         """Joint-friction torque and muscle-friction force estimates added to phi_1 (Eq. 7.9); none here."""
         return np.zeros(self.nv), np.zeros(self.m)
 
+    def reset(self, state: HostState) -> None:
+        """Before the first step: the compiled kernels of the step loaded (numba's cache, or compiled once) on
+        inputs of the loop's types, so that the first period's latency is the step's own."""
+        super().reset(state)
+        self._warm_kernels()
+
+    def _gains(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lambda_1 [1/s] and K_d [Nm s/rad] as (nv,) arrays."""
+        lam1, kd, nv = self.Lambda1, self.Kd, self.nv
+        if lam1.shape != (nv,) or kd.shape != (nv,):
+            lam1, kd = np.broadcast_to(lam1, (nv,)).copy(), np.broadcast_to(kd, (nv,)).copy()
+        return lam1, kd
+
+    def _warm_kernels(self) -> None:
+        """Call each kernel of :meth:`step` once on zero inputs of the types the loop passes (read-only
+        reference and force arrays where the loop's are read-only); nothing of the controller's state changes."""
+        nv, m = self.nv, self.m
+        z = np.zeros(nv)
+        ro = np.zeros(nv)
+        ro.setflags(write=False)
+        lam1, kd = self._gains()
+        _phi1_torque(self._jt, self.sk.neutral(), z, ro, ro, ro, np.eye(nv), np.zeros((nv, nv)), z, lam1, kd,
+                     np.empty(nv), np.empty(nv), np.empty(nv), np.empty(nv))
+        fro = np.zeros(m)
+        fro.setflags(write=False)
+        _dsc_setpoints(np.zeros((m, nv)), z, z, z, np.zeros(m), self.k0, self.kb, fro, fro, False, 1.0, 0.0,
+                       np.zeros((m, ll.S)))
+
     def add_friction(self, state: HostState, r: np.ndarray, L: np.ndarray, tau: np.ndarray) -> None:
         """tau += tau_F_hat - L^T f_F_hat (Eq. 7.9) in place [Nm], from :meth:`friction_terms`.  DSC itself adds
         nothing (zero estimates: skipped); a subclass that overrides only :meth:`friction_terms` is used as
@@ -134,9 +162,7 @@ class DynamicSurfaceControl(Controller):
         g = pin.computeGeneralizedGravity(model, data, a)
         nv = self.nv
         dq, r, vr, tau = np.empty(nv), np.empty(nv), np.empty(nv), np.empty(nv)
-        lam1, kd = self.Lambda1, self.Kd
-        if lam1.shape != (nv,) or kd.shape != (nv,):
-            lam1, kd = np.broadcast_to(lam1, (nv,)).copy(), np.broadcast_to(kd, (nv,)).copy()
+        lam1, kd = self._gains()
         _phi1_torque(self._jt, a, v, ref.alpha, ref.v, ref.a, H, C, g, lam1, kd, dq, r, vr, tau)
         L = self.kin.jacobian(a)
         self.add_friction(state, r, L, tau)

@@ -234,8 +234,9 @@ class ReferenceGenerator:
         """Back to tick 0: the start pose at rest."""
         self._k = 0
         self._last: Reference | None = None
-        self._alpha = self._skel.normalize(self.trajectory.start)
-        self._v = np.zeros(self._skel.nv)
+        # read-only from the start, as every later tick's (the Reference holds them): one compiled signature
+        self._alpha = _ro(self._skel.normalize(self.trajectory.start))
+        self._v = _ro(np.zeros(self._skel.nv))
 
     def repetition(self, k: int) -> int:
         """Repetition index (from 0) of tick ``k``; ticks after the run count to the last repetition."""
@@ -264,9 +265,9 @@ class ReferenceGenerator:
         nv = self._v.shape[0]
         a, v_next, alpha_next = np.empty(nv), np.empty(nv), np.empty(self._alpha.shape[0])
         _reference_step(self._jt, self._alpha, self._v, target, self._P_v, self._D_v, dt, a, v_next, alpha_next)
-        ref = Reference(k, k * dt, rep, _ro(self._alpha), _ro(self._v), _ro(a), target)
-        self._v = v_next
-        self._alpha = alpha_next
+        ref = Reference(k, k * dt, rep, self._alpha, self._v, _ro(a), target)
+        self._v = _ro(v_next)               # read-only now: the next tick's Reference holds them
+        self._alpha = _ro(alpha_next)
         self._k = k + 1
         self._last = ref
         return ref
