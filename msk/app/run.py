@@ -16,6 +16,7 @@ The loop (:func:`msk.app.loop.host_loop`), once per high-level period (5 ms):
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +33,7 @@ from msk.core.interrupt import DeferredInterrupt
 from msk.core.jsonsafe import json_safe
 from msk.io.runlog import RunRow, RunWriter, joints_metadata
 from msk.model.robot import Robot
+from msk.model.skeleton import normalize_into
 from msk.report.metrics import latency_stats
 
 
@@ -82,18 +84,31 @@ class StateEstimator:
         self.dt = host_period
         self.observer = observer
         self._prev: np.ndarray | None = None
+        self._jt = self.sk.joint_table
 
     def estimate(self, meas: Measurement, accel_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        alpha = self.sk.normalize(meas.alpha)
+        obs = self.observer
+        nq, nv = self.sk.nq, self.sk.nv
+        if obs is not None:
+            y = np.asarray(meas.alpha, dtype=float)
+            vm = np.asarray(meas.v, dtype=float)
+            g = np.asarray(accel_ref, dtype=float)
+            if y.shape == (nq,) and vm.shape == (nv,) and g.shape == (nv,):
+                # = observer.step(normalize(alpha), gamma0, v_meas=v with NaN where not finite), its estimate
+                # normalised again: one compiled call
+                a_est, v_est, _, _ = obs.advance(y, g, vm, n_normalize=2, out_norm=1, vm_nan=True)
+                return a_est, v_est
+        alpha = np.array(meas.alpha, dtype=float)
+        normalize_into(self._jt, alpha)                       # = self.sk.normalize(meas.alpha)
         v = np.array(meas.v, dtype=float)
         missing = ~np.isfinite(v)
+        if obs is not None:                                   # (shapes the observer refuses, with its message)
+            est = obs.step(alpha, gamma0=accel_ref, v_meas=np.where(missing, np.nan, v))
+            return self.sk.normalize(est.alpha), np.array(est.v)
         if missing.any():
             diff = self.sk.difference(self._prev, alpha) / self.dt if self._prev is not None else np.zeros_like(v)
             v[missing] = diff[missing]
         self._prev = alpha
-        if self.observer is not None:
-            est = self.observer.step(alpha, gamma0=accel_ref, v_meas=np.where(missing, np.nan, v))
-            return self.sk.normalize(est.alpha), np.array(est.v)
         return alpha, v
 
 
@@ -115,14 +130,15 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
                    target: str, observer: Any = None, guard: Guard | None = None,
                    metadata: dict[str, Any] | None = None,
                    progress: Callable[[float, float], None] | None = None,
-                   monitors: Sequence[Monitor] = (), lengths: Any = None) -> RunResult:
+                   monitors: Sequence[Monitor] = (), lengths: Any = None, cpu_time: bool = False) -> RunResult:
     """Run ``controller`` on ``backend`` along ``trajectory`` and write the run/1 log to ``log_path``.
     ``monitors`` (:class:`msk.backend.events.Monitor`) see every period's measurement and add the tendon
     events they detect to the run's :class:`~msk.backend.events.EventLog` (the summary's ``events``); the
     rupture watch (:class:`msk.control.rupture.RuptureWatch`) always runs first.  ``lengths``
     (:class:`msk.control.adaptation.LengthMonitor`, optional) sees every period's estimated pose, spindle
     angles and forces before the controller's step (the correction the controller may use is updated there,
-    inside the step latency) and adds the slips it detects."""
+    inside the step latency) and adds the slips it detects.  ``cpu_time`` (a diagnostic of the benchmarks) adds
+    the step's CPU time (:func:`msk.app.loop.host_loop`) to the result's ``extra`` as ``step_cpu_time``."""
     from msk.control.rupture import RuptureWatch
 
     watch = RuptureWatch(controller, backend)
@@ -167,7 +183,8 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
         ref = gen.at(k)
         first = cur.pop("first", None)
         alpha, v = first if first is not None else estimator.estimate(meas, ref.a)
-        if not (np.all(np.isfinite(alpha)) and np.all(np.isfinite(meas.force))):
+        if not math.isfinite(float(alpha.sum()) + float(meas.force.sum())) and not (  # a finite sum: all finite
+                np.all(np.isfinite(alpha)) and np.all(np.isfinite(meas.force))):
             raise FaultError("sensor-nan", f"non-finite sensor reading at t = {meas.t - t0:.3f} s", t=meas.t,
                              source="sensors")
         if lengths is not None:
@@ -207,7 +224,8 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
     # shutdown and the log's footer below run to their end
     with DeferredInterrupt() as ctrl_c:
         try:
-            out = host_loop(backend, start, n, step, record, check, after, ctrl_c=ctrl_c, gc_free=True)
+            out = host_loop(backend, start, n, step, record, check, after, ctrl_c=ctrl_c, gc_free=True,
+                            cpu_time=cpu_time)
         except BaseException:
             log.close()
             raise
@@ -231,6 +249,8 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
     frame = read_run_log(log_path).frame
     metrics = run_metrics(frame, joints_metadata(robot)) if len(frame) else []
     extra: dict[str, Any] = {"controller_summary": ctl_summary, "tendons": watch.summary()}
+    if out.cpu_latencies is not None and out.periods:
+        extra["step_cpu_time"] = latency_stats(out.cpu_latencies)
     if adaptation is not None:
         extra["adaptation"] = adaptation
     bus = backend.summary()

@@ -38,6 +38,7 @@ end of the run the last target is held.
 
 from __future__ import annotations
 
+import bisect
 import math
 import tomllib
 from dataclasses import dataclass
@@ -45,11 +46,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from msk.core.arrays import frozen as _ro
 from msk.core.errors import DataFileError, InputError
 from msk.model import quaternion as quat
+from msk.model.skeleton import error_into, integrate_into, normalize_into
 
 if TYPE_CHECKING:
     from msk.io.control_toml import ControlParams
@@ -176,6 +179,20 @@ def _check_dt(dt: float) -> float:
     return float(dt)
 
 
+@njit(cache=True)
+def _reference_step(jt: NDArray[np.int64], alpha: Array, v: Array, target: Array, P: Array, D: Array, dt: float,
+                    a: Array, v_next: Array, alpha_next: Array) -> None:
+    """One tick of the reference filter, Eq. 5.37-5.39: ``a = P dq(alpha, target) - D v`` [rad/s^2] (dq of
+    Eq. 5.23, moving frame), ``v_next = v + dt a`` [rad/s], ``alpha_next = alpha (+) v_next dt`` normalised
+    (the quaternions unit, on w >= 0)."""
+    error_into(jt, alpha, target, 1.0, a)
+    for i in range(a.shape[0]):
+        a[i] = P[i] * a[i] - D[i] * v[i]
+        v_next[i] = v[i] + dt * a[i]
+    integrate_into(jt, alpha, v_next, dt, alpha_next)
+    normalize_into(jt, alpha_next)
+
+
 class ReferenceGenerator:
     """Steps Eq. 5.37-5.39 at period ``dt`` [s] from the trajectory's start (zero velocity).
 
@@ -192,8 +209,15 @@ class ReferenceGenerator:
         self._skel = trajectory.skeleton
         self._ticks_rep = trajectory.ticks_per_repetition(self.dt)
         self._switch = np.array([round(p.t / self.dt) for p in trajectory.poses])
+        self._switch_list = self._switch.tolist()      # for bisect (the per-tick lookup of the target)
         self._P = np.asarray(trajectory.P, dtype=float)
         self._D = np.asarray(trajectory.D, dtype=float)
+        nv = self._skel.nv
+        self._P_v = np.ascontiguousarray(np.broadcast_to(self._P, (nv,)), dtype=float)
+        self._D_v = np.ascontiguousarray(np.broadcast_to(self._D, (nv,)), dtype=float)
+        self._jt = self._skel.joint_table
+        self._reps = trajectory.repetitions
+        self._poses_alpha = [p.alpha for p in trajectory.poses]
         self.reset()
 
     @property
@@ -210,8 +234,9 @@ class ReferenceGenerator:
         """Back to tick 0: the start pose at rest."""
         self._k = 0
         self._last: Reference | None = None
-        self._alpha = self._skel.normalize(self.trajectory.start)
-        self._v = np.zeros(self._skel.nv)
+        # read-only from the start, as every later tick's (the Reference holds them): one compiled signature
+        self._alpha = _ro(self._skel.normalize(self.trajectory.start))
+        self._v = _ro(np.zeros(self._skel.nv))
 
     def repetition(self, k: int) -> int:
         """Repetition index (from 0) of tick ``k``; ticks after the run count to the last repetition."""
@@ -223,20 +248,26 @@ class ReferenceGenerator:
         rep = k // self._ticks_rep
         if rep >= traj.repetitions:
             return traj.poses[-1].alpha
-        i = int(np.searchsorted(self._switch, k - rep * self._ticks_rep, side="right")) - 1
+        i = bisect.bisect_right(self._switch_list, k - rep * self._ticks_rep) - 1   # = searchsorted(side="right")
         if i >= 0:
             return traj.poses[i].alpha
         return traj.start if rep == 0 else traj.poses[-1].alpha
 
     def step(self) -> Reference:
         """The reference at tick :attr:`k`, then advance one tick (Eq. 5.37-5.39)."""
-        k, dt, skel = self._k, self.dt, self._skel
-        target = self.target(k)
-        a = self._P * skel.error(self._alpha, target) - self._D * self._v
-        ref = Reference(k=k, t=k * dt, rep=self.repetition(k), alpha=_ro(self._alpha), v=_ro(self._v),
-                        a=_ro(a), target=target)
-        self._v = self._v + dt * a
-        self._alpha = skel.normalize(skel.integrate(self._alpha, self._v, dt))
+        k, dt = self._k, self.dt
+        rep = k // self._ticks_rep                           # = self.target(k), self.repetition(k) inline
+        if rep >= self._reps:
+            target, rep = self._poses_alpha[-1], self._reps - 1
+        else:
+            i = bisect.bisect_right(self._switch_list, k - rep * self._ticks_rep) - 1
+            target = self._poses_alpha[i] if i >= 0 else (self.trajectory.start if rep == 0 else self._poses_alpha[-1])
+        nv = self._v.shape[0]
+        a, v_next, alpha_next = np.empty(nv), np.empty(nv), np.empty(self._alpha.shape[0])
+        _reference_step(self._jt, self._alpha, self._v, target, self._P_v, self._D_v, dt, a, v_next, alpha_next)
+        ref = Reference(k, k * dt, rep, self._alpha, self._v, _ro(a), target)
+        self._v = _ro(v_next)               # read-only now: the next tick's Reference holds them
+        self._alpha = _ro(alpha_next)
         self._k = k + 1
         self._last = ref
         return ref
@@ -247,6 +278,8 @@ class ReferenceGenerator:
             raise InputError(f"reference tick must not be negative, got {k}")
         if self._last is not None and k == self._last.k:
             return self._last
+        if k == self._k:                                     # the next tick (the host loop's case)
+            return self.step()
         if k < self._k:
             self.reset()
         while self._k < k:
