@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from msk.control.length_watch import residuals, slip_windows
 from msk.model.robot import Robot
 
 Array = NDArray[np.float64]
@@ -502,6 +503,10 @@ class LengthMonitor:
         W = self.s.slip_recent + self.s.slip_gap + self.s.slip_before
         self._ebuf = np.zeros((self.m, W))              # innovations of the valid samples, newest last
         self._en = np.zeros(self.m, dtype=np.int64)
+        self._hit = np.zeros(self.m, dtype=np.bool_)
+        self._jump = np.zeros(self.m)
+        self._r = np.zeros(self.m)
+        self._ok = np.zeros(self.m, dtype=np.bool_)
         self._last_slip = np.full(self.m, -np.inf)
         self._dk = 0
         self.stats: dict[int, _RepStats] = {}
@@ -528,6 +533,8 @@ class LengthMonitor:
             self._t_run = 0                   # torque samples refused in a row
             self.t_sigma = self.s.torque_gate / 6.0
             self._t_rms = np.zeros(3)         # forgetting sums: weight, frozen y^2, adapted innovation^2
+
+        self._warm()
 
     # ---- the correction (used by AdaptedKinematics) ----------------------------------------------------
     def base_lengths_and_jacobian(self, alpha: Array) -> tuple[Array, Array]:
@@ -568,11 +575,15 @@ class LengthMonitor:
         learned and only the slip windows see the frozen residual.
         """
         l_base, L_base = self.base_lengths_and_jacobian(alpha)
+        if not self.applied and self._lbuf.shape[0] == 1:
+            sn = self.sensor
+            residuals(np.ascontiguousarray(theta, dtype=float), np.ascontiguousarray(force, dtype=float),
+                      np.ascontiguousarray(l_base), sn.rs, sn.k0,
+                      sn.lin, sn.b, self.f_min, self.f_max, self._r, self._ok)
+            return self._watch(t, self._r, self._ok, active)
+        phi, dphi = self.features(alpha)
         lm = self.sensor(theta, force)
         ok = (force >= self.f_min) & (force <= self.f_max)
-        if not self.applied and self._lbuf.shape[0] == 1:
-            return self._watch(t, lm - l_base, ok, active)
-        phi, dphi = self.features(alpha)
         D = self._lbuf.shape[0]
         if D > 1:   # the pose is delays[i] periods old: pair it with the length sample of delays[i] periods ago
             slot = self._k % D
@@ -614,6 +625,16 @@ class LengthMonitor:
             self._flush()
             self._solve()
         return found
+
+    def _warm(self) -> None:
+        """The compiled kernels loaded (numba's cache, or compiled once) before the first period, on copies of
+        the buffers: a first call inside the loop would take a whole period or more."""
+        sn, s = self.sensor, self.s
+        residuals(np.zeros(self.m), np.zeros(self.m), np.zeros(self.m), sn.rs, sn.k0, sn.lin, sn.b, self.f_min,
+                  self.f_max, self._r.copy(), self._ok.copy())
+        slip_windows(self._r.copy(), self._ok.copy(), self._ebuf.copy(), self._en.copy(), self._last_slip.copy(),
+                     0.0, True, s.slip_before, s.slip_recent, s.slip_threshold, s.refractory, self._hit.copy(),
+                     self._jump.copy())
 
     def _watch(self, t: float, r: Array, ok: NDArray[np.bool_], active: NDArray[np.bool_] | None
                ) -> list[SlipDetection]:
@@ -790,28 +811,15 @@ class LengthMonitor:
         """Slips in the frozen model's residual ``e`` = l_meas - l_model (independent of the learned weights,
         which may move between two windows; the residual's own variation with the pose is slow)."""
         s = self.s
-        buf = self._ebuf
-        if ok.all():
-            buf[:, :-1] = buf[:, 1:]
-            buf[:, -1] = e
-        else:
-            buf[ok, :-1] = buf[ok, 1:]
-            buf[ok, -1] = e[ok]
-        self._en += ok
         # the windows are scanned every slip_every periods (the recent window still holds every new sample)
         self._dk += 1
-        if self._dk < s.slip_every:
+        scan = self._dk >= s.slip_every
+        if scan:
+            self._dk = 0
+        if not slip_windows(e, ok, self._ebuf, self._en, self._last_slip, float(t), scan, s.slip_before,
+                            s.slip_recent, s.slip_threshold, s.refractory, self._hit, self._jump):
             return []
-        self._dk = 0
-        full = (self._en >= buf.shape[1]) & (t - self._last_slip >= s.refractory)
-        if not full.any():
-            return []
-        before = np.median(buf[:, :s.slip_before], axis=1)
-        recent = buf[:, -s.slip_recent:] - before[:, None]
-        jump = np.median(recent, axis=1)
-        sign = np.where(jump >= 0.0, 1.0, -1.0)
-        hit = full & (np.abs(jump) >= s.slip_threshold) & np.all(recent * sign[:, None] > 0.5 * s.slip_threshold,
-                                                                  axis=1)
+        hit, jump = self._hit, self._jump
         out = []
         for i in np.flatnonzero(hit).tolist():
             out.append(SlipDetection(i, float(t), float(jump[i])))
