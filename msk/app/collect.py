@@ -133,17 +133,19 @@ def record_session(backend: Backend, path: str | Path, duration: float, rate: fl
                    source: str, alpha0: np.ndarray | None = None, gains: np.ndarray | None = None,
                    driver: Callable[[float, Measurement], None] | None = None, force_band: float = 1.0,
                    progress: Callable[[CollectSummary], None] | None = None,
-                   metadata: dict[str, Any] | None = None, yes: bool = False) -> CollectSummary:
+                   metadata: dict[str, Any] | None = None, yes: bool = False, blocks: bool = True) -> CollectSummary:
     """Record a session of ``duration`` [s] at ``rate`` [Hz] with every muscle force-controlled at ``force``
     [N], writing ``path`` as it goes (an interruption keeps every row written before it).
 
     ``gains`` (m x G) default to :func:`collect_gains` (the state-space force control of msk tune-force);
     ``driver(t, measurement)`` runs before every high-level period (the simulated hand, :func:`hand_driver`).
+    With ``blocks`` a simulated session driven by its hand runs its periods in compiled blocks
+    (:func:`_blocks_loop`); False: one period at a time through :func:`msk.app.loop.host_loop` (the reference).
     """
     with DeferredInterrupt() as ctrl_c:  # Ctrl-C ends the loop between two periods, never mid-write
         try:
             return _record(backend, path, duration, rate, force, source, alpha0, gains, driver, force_band,
-                           progress, metadata, ctrl_c, yes)
+                           progress, metadata, ctrl_c, yes, blocks)
         finally:
             backend.shutdown()
 
@@ -184,7 +186,10 @@ def check_session_options(robot, host_period: float, duration: float, rate: floa
 def _record(backend: Backend, path: str | Path, duration: float, rate: float, force: float, source: str,
             alpha0: np.ndarray | None, gains: np.ndarray | None, driver: Callable[[float, Measurement], None] | None,
             force_band: float, progress: Callable[[CollectSummary], None] | None,
-            metadata: dict[str, Any] | None, ctrl_c: DeferredInterrupt, yes: bool = False) -> CollectSummary:
+            metadata: dict[str, Any] | None, ctrl_c: DeferredInterrupt, yes: bool = False,
+            blocks: bool = True) -> CollectSummary:
+    from msk.sim.blocks import HostBlocks
+
     robot = backend.robot
     every = check_session_options(robot, backend.host_period, duration, rate, force, force_band, yes)
     ws = Workspace(robot)
@@ -212,15 +217,18 @@ def _record(backend: Backend, path: str | Path, duration: float, rate: float, fo
             driver(meas.t, meas)
 
     def sample(k: int, meas: Measurement) -> None:
+        row(k, meas.t, meas.alpha, meas.theta, meas.force, meas.current)
+
+    def row(k: int, t: float, alpha: np.ndarray, theta: np.ndarray, f: np.ndarray, current: np.ndarray) -> None:
         nonlocal in_band
         if (k + 1) % every:
             return
-        writer.write(meas.t - t_start, meas.alpha, meas.theta, meas.force, meas.current)
-        visited.add(ws.cell(meas.alpha))
-        if np.all(np.abs(meas.force - force) <= force_band):
+        writer.write(t - t_start, alpha, theta, f, current)
+        visited.add(ws.cell(alpha))
+        if np.all(np.abs(f - force) <= force_band):
             in_band += 1
         summary.rows = writer.rows
-        summary.duration = meas.t - t_start
+        summary.duration = t - t_start
         summary.cells_visited = len(visited)
         summary.coverage = len(visited) / max(ws.n_cells, 1)
         summary.in_band = in_band / max(summary.rows, 1)
@@ -229,9 +237,15 @@ def _record(backend: Backend, path: str | Path, duration: float, rate: float, fo
 
     try:
         # the collector stays on over long sessions (the hand's and the writer's objects)
-        out = host_loop(backend, start, n_periods, step, after=sample, ctrl_c=ctrl_c, gc_free=False)
-        summary.exit_reason = out.exit_reason
-        summary.fault = out.fault.to_dict() if out.fault is not None else None
+        if blocks and isinstance(driver, HandDriver) and driver.plant is getattr(backend, "plant", None) \
+                and HostBlocks.supports(backend):
+            # the simulator and its hand: the same periods in compiled blocks (msk.sim.blocks)
+            exit_reason, fault = _blocks_loop(backend, start, n_periods, driver, row, ctrl_c)
+        else:
+            out = host_loop(backend, start, n_periods, step, after=sample, ctrl_c=ctrl_c, gc_free=False)
+            exit_reason, fault = out.exit_reason, out.fault
+        summary.exit_reason = exit_reason
+        summary.fault = fault.to_dict() if fault is not None else None
     finally:
         try:
             writer.update_metadata({"msk.exit_reason": summary.exit_reason, "msk.rows": str(writer.rows)})
@@ -242,26 +256,104 @@ def _record(backend: Backend, path: str | Path, duration: float, rate: float, fo
     return summary
 
 
-def hand_driver(robot: Robot, plant: Plant, seed: int, speed: float) -> Callable[[float, Measurement], None]:
+class HandDriver:
+    """The simulated person's hand of ``msk collect`` acting on a plant (:func:`hand_driver`): called as
+    ``driver(t, measurement)`` before every high-level period."""
+
+    def __init__(self, robot: Robot, plant: Plant, seed: int, speed: float) -> None:
+        from msk.sim.hand import WorkspaceHand
+
+        self.hand = WorkspaceHand(robot, Workspace(robot), np.random.default_rng([seed, 3]), speed=speed)
+        self.plant = plant
+        self.carried = plant.robot.skeleton   # the limb as it is (a --plant deviation changes its weight)
+        self.calls = 0
+
+    def __call__(self, t: float, meas: Measurement) -> None:
+        self.calls += 1
+        if self.calls % 2 == 1:  # a person's hand: its target moves at 100 Hz (3 mrad steps at 0.3 rad/s)
+            a, v = self.hand.target(t)
+            self.plant.set_hand(a, v, self.hand.stiffness, self.hand.damping)
+            self.plant.tau_ext[:] = self.carried.gravity(self.plant.state.alpha)  # the person also carries the limb
+        if self.calls % 10 == 0:  # 20 Hz is plenty to steer the hand towards unvisited cells
+            self.hand.note_visit(meas.alpha)
+
+
+def hand_driver(robot: Robot, plant: Plant, seed: int, speed: float) -> HandDriver:
     """The simulated person's hand of ``msk collect`` (a :class:`msk.sim.hand.WorkspaceHand` with peak joint
     speed ``speed`` [rad/s], its path seeded by ``seed``) acting on ``plant``: its target moves at 100 Hz,
     the person carries the limb's weight, and it steers towards unvisited workspace cells at 20 Hz."""
-    from msk.sim.hand import WorkspaceHand
+    return HandDriver(robot, plant, seed, speed)
 
-    hand = WorkspaceHand(robot, Workspace(robot), np.random.default_rng([seed, 3]), speed=speed)
-    carried = plant.robot.skeleton   # the limb as it is (a --plant deviation changes its weight)
-    calls = [0]
 
-    def drive(t: float, meas: Measurement) -> None:
-        calls[0] += 1
-        if calls[0] % 2 == 1:  # a person's hand: its target moves at 100 Hz (3 mrad steps at 0.3 rad/s)
-            a, v = hand.target(t)
-            plant.set_hand(a, v, hand.stiffness, hand.damping)
-            plant.tau_ext[:] = carried.gravity(plant.state.alpha)  # the person also carries the limb
-        if calls[0] % 10 == 0:  # 20 Hz is plenty to steer the hand towards unvisited cells
-            hand.note_visit(meas.alpha)
+#: Host periods per compiled block of :func:`_blocks_loop` (0.2 s of robot time at 200 Hz)
+BLOCK_PERIODS = 40
 
-    return drive
+
+def _blocks_loop(backend: Backend, start: Callable[[], Measurement], n_periods: int, drv: HandDriver,
+                 row: Callable[[int, float, np.ndarray, np.ndarray, np.ndarray, np.ndarray], None],
+                 ctrl_c: DeferredInterrupt) -> tuple[str, Any]:
+    """The host loop of a simulated session in blocks of host periods (:class:`msk.sim.blocks.HostBlocks`):
+    the same periods, hand and rows as :func:`msk.app.loop.host_loop` with ``drv`` as its step, in one
+    compiled call per block.  The hand's targets of a block are computed before it (they depend on time
+    only); a block ends before the hand starts a new segment, whose waypoint depends on the cells visited
+    so far.  ``row(k, t, alpha, theta, force, current)`` sees what the host reads after period k.
+    Returns (exit reason, fault or None)."""
+    from msk.backend.faults import Fault
+    from msk.core.errors import FaultError
+    from msk.sim.blocks import HostBlocks
+
+    hand, plant = drv.hand, drv.plant
+    exit_reason, fault = "completed", None
+    t0 = 0.0
+    try:
+        meas = start()
+        t0 = meas.t
+        blocks = HostBlocks(backend, hand.stiffness, hand.damping)
+        ticks, dt = blocks.ticks, plant.options.ecu_period
+        last_alpha = meas.alpha
+        nq, nv = plant.nq, plant.nv
+        k = 0
+        while k < n_periods:
+            ctrl_c.check()
+            rows = np.full(min(BLOCK_PERIODS, n_periods - k), -1, dtype=np.int64)
+            qs, vs = [], []
+            ticks0 = plant._ticks
+            n = 0
+            while n < rows.shape[0]:
+                if (drv.calls + 1 + n) % 2 == 1:
+                    t = plant._t0 + (ticks0 + n * ticks) * dt   # the robot time at the period's start
+                    if n > 0 and t >= hand._t0 + hand._T:
+                        break   # the hand starts a new segment: the next block
+                    a, v = hand.target(t)
+                    rows[n] = len(qs)
+                    qs.append(a)
+                    vs.append(v)
+                n += 1
+            hq = np.array(qs) if qs else np.empty((0, nq))
+            hv = np.array(vs) if vs else np.empty((0, nv))
+            err = None
+            try:
+                r = blocks.run(n, rows[:n], hq, hv)
+            except FaultError as e:   # the rows of the periods before the fault are written first
+                r, err = blocks.readings_before_fault, e
+                n = r.t.shape[0]
+            for p in range(n):
+                drv.calls += 1
+                if drv.calls % 10 == 0:
+                    hand.note_visit(r.alpha[p - 1] if p > 0 else last_alpha)
+                row(k + p, float(r.t[p]), r.alpha[p], r.theta[p], r.force[p], r.current[p])
+            if err is not None:
+                raise err
+            last_alpha = r.alpha[n - 1]
+            k += n
+    except KeyboardInterrupt:
+        exit_reason = "interrupted"
+    except FaultError as e:
+        exit_reason = "fault"
+        fault = Fault.from_error(e).since(t0)
+    finally:
+        backend.shutdown()
+    return exit_reason, fault
 
 
 @dataclass
@@ -282,6 +374,7 @@ class CollectConfig:
     speed: float | None = None          # the simulated hand's peak speed [rad/s]; None: control.toml, else 0.8
     yes: bool = False                   # record even when the size estimate is absurd (--yes)
     plant: str | None = None            # --plant: a plant-deviation file or a name under the robot's plants/
+    blocks: bool = True                 # sim: host periods in compiled blocks (False: one at a time, the reference)
 
 
 @dataclass
@@ -350,7 +443,7 @@ def execute_collect(prep: PreparedCollect, progress: Callable[[CollectSummary], 
     cfg = prep.config
     summary = record_session(prep.backend, cfg.output, cfg.duration, cfg.rate, cfg.force, cfg.target,
                              gains=prep.gains, driver=prep.driver, force_band=cfg.force_band, progress=progress,
-                             metadata=prep.metadata, yes=cfg.yes)
+                             metadata=prep.metadata, yes=cfg.yes, blocks=cfg.blocks)
     summary.extra.update(robot=prep.robot.name, target=cfg.target, seed=cfg.seed, can_log=prep.backend.can_log,
                          notes=prep.notes, too_poor=in_band_problem(summary), plant=prep.plant)
     return summary

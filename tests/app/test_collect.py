@@ -192,3 +192,48 @@ def test_in_band_problem_threshold():
 
     assert in_band_problem(summary(MIN_IN_BAND)) is None
     assert "0.0%" in in_band_problem(summary(0.0))
+
+
+def _api_session(tmp_path, robot, name, blocks, duration=3.0, seed=5):
+    from msk.app.collect import CollectConfig, execute_collect, prepare_collect
+
+    out = tmp_path / name
+    summary = execute_collect(prepare_collect(CollectConfig(output=str(out), robot=robot, duration=duration,
+                                                            seed=seed, blocks=blocks)))
+    return pq.read_table(out), summary
+
+
+@pytest.mark.parametrize("robot", ["sphere5", "anthrob"])
+def test_compiled_blocks_record_the_per_period_session(tmp_path, robot):
+    """The simulated hand's session in compiled blocks of host periods (msk.sim.blocks) is the session of the
+    per-period host loop: the same rows, coverage and band, the values equal to rounding (the limb's weight
+    the hand carries comes from msk's RNEA instead of Pinocchio's)."""
+    a, sa = _api_session(tmp_path, robot, "a.parquet", blocks=False)
+    b, sb = _api_session(tmp_path, robot, "b.parquet", blocks=True)
+    assert a.column_names == b.column_names and a.num_rows == b.num_rows == 150
+    for c in a.column_names:
+        x, y = a[c].to_numpy(), b[c].to_numpy()
+        np.testing.assert_allclose(y, x, rtol=0, atol=1e-10 * max(np.abs(x).max(), 1e-3), err_msg=c)
+    np.testing.assert_array_equal(a["t"].to_numpy(), b["t"].to_numpy())
+    for key in ("rows", "cells_visited", "coverage", "in_band", "duration", "exit_reason"):
+        assert getattr(sa, key) == getattr(sb, key), key
+
+
+def test_compiled_blocks_end_on_a_diverging_plant_as_the_per_period_loop(tmp_path, sphere5):
+    """A diverging simulation ends the session with the same fault and the same rows in both paths."""
+    from msk.app.collect import HandDriver, record_session
+    from msk.sim.backend import SimBackend
+    from msk.sim.plant import PlantOptions
+
+    tables, summaries = [], []
+    for blocks in (False, True):
+        be = SimBackend(sphere5, PlantOptions(velocity_bound=0.3), seed=1)
+        out = tmp_path / f"d{int(blocks)}.parquet"
+        s = record_session(be, out, 5.0, 50.0, 2.0, "sim", driver=HandDriver(sphere5, be.plant, 1, 0.8),
+                           blocks=blocks)
+        tables.append(pq.read_table(out))
+        summaries.append(s)
+    assert summaries[0].exit_reason == summaries[1].exit_reason == "fault"
+    assert summaries[0].fault == summaries[1].fault and summaries[0].fault["kind"] == "diverged"
+    assert summaries[0].rows == summaries[1].rows
+    assert tables[0].equals(tables[1])
