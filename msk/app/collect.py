@@ -311,26 +311,29 @@ def _blocks_loop(backend: Backend, start: Callable[[], Measurement], n_periods: 
         blocks = HostBlocks(backend, hand.stiffness, hand.damping)
         ticks, dt = blocks.ticks, plant.options.ecu_period
         last_alpha = meas.alpha
-        nq, nv = plant.nq, plant.nv
         k = 0
         while k < n_periods:
             ctrl_c.check()
             rows = np.full(min(BLOCK_PERIODS, n_periods - k), -1, dtype=np.int64)
-            qs, vs = [], []
+            times: list[float] = []
+            first = None
             ticks0 = plant._ticks
             n = 0
             while n < rows.shape[0]:
                 if (drv.calls + 1 + n) % 2 == 1:
                     t = plant._t0 + (ticks0 + n * ticks) * dt   # the robot time at the period's start
-                    if n > 0 and t >= hand._t0 + hand._T:
-                        break   # the hand starts a new segment: the next block
-                    a, v = hand.target(t)
-                    rows[n] = len(qs)
-                    qs.append(a)
-                    vs.append(v)
+                    if n == 0:
+                        first = hand.target(t)   # it may start a new segment
+                    elif t >= hand.segment_end():
+                        break   # the hand starts a new segment: its waypoint needs this block's visits
+                    else:
+                        times.append(t)
+                    rows[n] = len(times) if first is not None else len(times) - 1
                 n += 1
-            hq = np.array(qs) if qs else np.empty((0, nq))
-            hv = np.array(vs) if vs else np.empty((0, nv))
+            hq, hv = hand.targets(np.array(times))
+            if first is not None:
+                hq = np.concatenate([first[0][None, :], hq])
+                hv = np.concatenate([first[1][None, :], hv])
             err = None
             try:
                 r = blocks.run(n, rows[:n], hq, hv)

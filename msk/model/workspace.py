@@ -15,6 +15,9 @@ restricted to the cone, times twist bins of ``twist_cell`` [rad]; per revolute j
 from __future__ import annotations
 
 from dataclasses import dataclass
+from math import cos as _cos
+from math import sin as _sin
+from math import sqrt as _sqrt
 
 import numpy as np
 
@@ -45,6 +48,10 @@ def swing_twist(q_wxyz: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, float
         return np.zeros(3), psi
     ang = 2.0 * np.arctan2(s, q_swing[0])
     return q_swing[1:] / s * ang, psi
+
+
+_atan2, _dot = np.arctan2, np.dot
+_PI, _TWO_PI = float(np.pi), float(2 * np.pi)
 
 
 def _bin(x: float, n: int) -> int:
@@ -93,6 +100,19 @@ class Workspace:
             total *= int(v.sum())
         self.n_cells = total
         self._valid = valid
+        # what cell() needs per joint, looked up once: ("s", idx_q, axis, unit axis, cone, n, nt, u, w,
+        # twist_lower, twist_upper) or ("r", idx_q, lower, upper, n)
+        plan: list[tuple] = []  # type: ignore[type-arg]
+        for j, (kind, data) in zip(self.robot.skeleton.joints, self._dims, strict=True):
+            if kind == "spherical":
+                rng, n, nt, u, w = data  # type: ignore[misc]
+                a = np.asarray(rng.axis, dtype=float)
+                plan.append(("s", j.idx_q, a, a / np.linalg.norm(a), float(rng.cone), n, nt, u, w,
+                             rng.twist_lower, rng.twist_upper))
+            else:
+                rng, n = data  # type: ignore[misc]
+                plan.append(("r", j.idx_q, rng.lower, rng.upper, n))
+        self._plan = plan
 
     def _joint_cell(self, k: int, alpha: np.ndarray) -> int:
         kind, data = self._dims[k]
@@ -111,7 +131,48 @@ class Workspace:
         return _bin((alpha[j.idx_q] - rng.lower) / (rng.upper - rng.lower) * n, n)
 
     def cell(self, alpha: np.ndarray) -> int:
-        """Index of the product-grid cell that holds ``alpha`` (Pinocchio order)."""
+        """Index of the product-grid cell that holds ``alpha`` (Pinocchio order).
+
+        :func:`swing_twist` and the bins written out on scalars, the same operations in the same order
+        (numpy's arctan2, sin, cos and its BLAS dot products where the reference calls them; tested against
+        :meth:`cell_reference`), without numpy's small-array overhead (it runs at every session row)."""
+        idx = 0
+        for p, size in zip(self._plan, self._sizes, strict=True):
+            if p[0] == "s":
+                _, iq, a, au, cone, n, nt, u, w, tlo, thi = p
+                qx, qy, qz, qw = alpha[iq], alpha[iq + 1], alpha[iq + 2], alpha[iq + 3]
+                if qw < 0.0:
+                    qw, qx, qy, qz = -qw, -qx, -qy, -qz
+                psi = 2.0 * float(_atan2(float(_dot(np.array((qx, qy, qz)), a)), float(qw)))
+                psi = (psi + _PI) % _TWO_PI - _PI   # Python's float modulo is numpy's remainder
+                c, sn = _cos(psi / 2.0), _sin(psi / 2.0)   # math's sin and cos are numpy's on float64
+                # q o conjugate(twist), twist = (c, sn au) (quat.product, quat.conjugate)
+                x2, y2, z2 = -(sn * au[0]), -(sn * au[1]), -(sn * au[2])
+                pw = qw * c - qx * x2 - qy * y2 - qz * z2
+                px = qw * x2 + c * qx + qy * z2 - qz * y2
+                py = qw * y2 + c * qy + qz * x2 - qx * z2
+                pz = qw * z2 + c * qz + qx * y2 - qy * x2
+                if pw < 0.0:   # quat.hemisphere
+                    pw, px, py, pz = pw * -1.0, px * -1.0, py * -1.0, pz * -1.0
+                vec = np.array((px, py, pz))
+                sw_n = _sqrt(float(_dot(vec, vec)))   # np.linalg.norm
+                if sw_n < 1e-15:
+                    x = y = 0.0
+                else:
+                    sw = vec / sw_n * (2.0 * float(_atan2(sw_n, pw)))
+                    x, y = float(_dot(sw, u)), float(_dot(sw, w))
+                ix = _bin((x + cone) / (2 * cone) * n, n)
+                iy = _bin((y + cone) / (2 * cone) * n, n)
+                it = _bin((psi - tlo) / (thi - tlo) * nt, nt)
+                jc = (ix * n + iy) * nt + it
+            else:
+                _, iq, lo, hi, n = p
+                jc = _bin((alpha[iq] - lo) / (hi - lo) * n, n)
+            idx = idx * size + jc
+        return idx
+
+    def cell_reference(self, alpha: np.ndarray) -> int:
+        """:meth:`cell` through :func:`swing_twist` (the reference of the written-out path)."""
         idx = 0
         for k, size in enumerate(self._sizes):
             idx = idx * size + self._joint_cell(k, alpha)

@@ -115,6 +115,47 @@ class WorkspaceHand:
                 v[iv] = sd * rv
         return alpha, v
 
+    def segment_end(self) -> float:
+        """The robot time [s] at which the current segment ends: :meth:`target` at or after it starts the
+        next one (its waypoint chosen by the cells visited so far)."""
+        return self._t0 + self._T
+
+    def targets(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`target` at each of ``times`` [s] (all inside the current segment, before
+        :meth:`segment_end`): configurations (N, nq) and velocities (N, nv), the same numbers, the rotations
+        of all times in one call of each of scipy's kernels."""
+        times = np.asarray(times, dtype=float)
+        n = times.shape[0]
+        sk = self.robot.skeleton
+        alpha = np.tile(self._a, (n, 1))
+        v = np.zeros((n, sk.nv))
+        if n == 0:
+            return alpha, v
+        if not _FAST:  # pragma: no cover - see the import
+            for r, t in enumerate(times):
+                alpha[r], v[r] = self.target(float(t))
+            return alpha, v
+        s = np.empty(n)
+        sd = np.empty(n)
+        t0, T = self._t0, self._T
+        for r in range(n):   # Python floats, as target() computes them
+            t = float(times[r])
+            if t >= t0 + T:
+                raise ValueError("targets(): a time beyond the current segment")
+            tau = min(max((t - t0) / T, 0.0), 1.0)
+            s[r] = 10 * tau ** 3 - 15 * tau ** 4 + 6 * tau ** 5
+            sd[r] = (30 * tau ** 2 - 60 * tau ** 3 + 30 * tau ** 4) / T
+        for iq, iv, qa, rv, w in self._seg:
+            if w is not None:
+                q = _cy.from_quat(_cy.compose_quat(qa, _cy.from_rotvec(rv * s[:, None], degrees=False)),
+                                  normalize=True, copy=False, scalar_first=False)
+                alpha[:, iq:iq + 4] = _cy.as_quat(q, canonical=False, scalar_first=False)
+                v[:, iv:iv + 3] = sd[:, None] * w
+            else:
+                alpha[:, iq] = qa + s * rv
+                v[:, iv] = sd * rv
+        return alpha, v
+
     def _target_slerp(self, s: float, sd: float, alpha: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """target() through scipy's Slerp objects (the reference of the fast path)."""
         sk = self.robot.skeleton

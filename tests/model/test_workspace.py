@@ -47,3 +47,16 @@ def test_bin_is_numpy_clip_then_int():
             assert _bin(x, n) == int(np.clip(x, 0, n - 1))
     with pytest.raises(ValueError):
         _bin(float("nan"), 4)
+
+
+def test_cell_equals_its_swing_twist_reference(anthrob, sphere5):
+    """The written-out cell() gives cell_reference()'s index (swing_twist and the bins) for poses all over
+    the workspace and outside it."""
+    for robot in (anthrob, sphere5):
+        ws = Workspace(robot)
+        sk = robot.skeleton
+        rng = np.random.default_rng(4)
+        poses = np.vstack([ws.sample(rng, 3000),
+                           [sk.normalize(sk.neutral() + rng.standard_normal(sk.nq)) for _ in range(3000)],
+                           [sk.neutral()]])
+        assert [ws.cell(a) for a in poses] == [ws.cell_reference(a) for a in poses]

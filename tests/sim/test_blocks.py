@@ -25,7 +25,7 @@ def test_compiled_joint_reading_equals_the_sensors_read(anthrob):
     tick = 1e-3
     offset = np.linspace(-0.02, 0.03, sk.nv)
     specs = []
-    for n, j in enumerate(sk.joints):
+    for n in range(len(sk.joints)):
         specs.append(JointSensor(rate=[60.0, 1000.0, 250.0][n % 3], latency=[4.3e-3, 0.0, 2e-3][n % 3],
                                  noise=[0.01, 0.002, 0.0][n % 3], velocity=n % 2 == 0, velocity_noise=0.05))
     ref = JointSensors(anthrob, tick, np.random.default_rng([3, 2]), offset=offset)

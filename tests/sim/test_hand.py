@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from msk.model import quaternion as quat
 from msk.model.workspace import Workspace
@@ -49,3 +50,21 @@ def test_fast_target_equals_scipys_slerp_bit_for_bit(anthrob, sphere5):
             finally:
                 hand_mod._FAST = True
             assert a.tobytes() == b.tobytes() and v.tobytes() == w.tobytes()
+
+
+def test_targets_of_a_segment_equal_target_bit_for_bit(anthrob, sphere5):
+    """targets(times) (one call of scipy's kernels for all times) gives target(t)'s numbers."""
+    for robot in (anthrob, sphere5):
+        hand = WorkspaceHand(robot, Workspace(robot), np.random.default_rng(9), speed=0.8)
+        t = 0.0
+        for _ in range(6):
+            a0, v0 = hand.target(t)   # starts a segment
+            times = np.linspace(t + 1e-3, hand.segment_end() - 1e-3, 17)
+            qa, va = hand.targets(times)
+            for r, tt in enumerate(times):
+                a, v = hand.target(float(tt))
+                np.testing.assert_array_equal(qa[r], a)
+                np.testing.assert_array_equal(va[r], v)
+            t = hand.segment_end()
+        with pytest.raises(ValueError):
+            hand.targets(np.array([hand.segment_end() + 1.0]))
