@@ -6,7 +6,8 @@
 * msk: ``msk collect``'s recording loop (prepare_collect + execute_collect: the plant, the emulated ECUs'
   force control at 1 kHz, the host at 200 Hz, the simulated hand, the joint sensors, the session writer at
   50 Hz), startup excluded (the backend is built and numba's kernels are loaded by a 1 s warm-up session
-  first; the figure is the summary's robot time over its wall time);
+  first; the figure is the summary's robot time over its wall time); the host periods run in compiled
+  blocks (msk.sim.blocks), and the per-period host loop (``blocks=False``) is measured too, in the same run;
 * MuJoCo: the same robot as MJCF (benchmarks/mjcf_tendons.py: the skeleton, every muscle a spatial tendon
   through its anchors and around its sphere or cylinder wrap, a motor on each), mj_step at 1 ms from a
   plain Python loop, the motors' controls set every 5 ms (the host period), each tendon pulling 2 N.
@@ -38,12 +39,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 LEG9 = str(Path(__file__).resolve().parent / "robots" / "leg9")
 
 
-def msk_collect_rtf(robot: str, seconds: float, tmp: str, seed: int = 0) -> float:
-    """Real-time factor of msk collect's recording loop (startup excluded)."""
+def msk_collect_rtf(robot: str, seconds: float, tmp: str, seed: int = 0, blocks: bool = True) -> float:
+    """Real-time factor of msk collect's recording loop (startup excluded); ``blocks`` False: the per-period
+    host loop (the reference path, one Python round trip per 5 ms host period)."""
     from msk.app.collect import CollectConfig, execute_collect, prepare_collect
 
     out = os.path.join(tmp, f"s{time.perf_counter_ns()}.parquet")
-    prep = prepare_collect(CollectConfig(output=out, robot=robot, duration=seconds, seed=seed))
+    prep = prepare_collect(CollectConfig(output=out, robot=robot, duration=seconds, seed=seed, blocks=blocks))
     s = execute_collect(prep)
     os.remove(out)
     return s.duration / s.wall_time
@@ -112,13 +114,15 @@ def main() -> None:
     model = mujoco.MjModel.from_xml_string(robot_to_mjcf(robot, timestep=1e-3))
     with tempfile.TemporaryDirectory() as tmp:
         msk_collect_rtf(a.robot, 1.0, tmp)       # warm-up: numba's kernels, the robot's caches
+        msk_collect_rtf(a.robot, 1.0, tmp, blocks=False)
         mujoco_rtf(model, 1.0)
-        ours, theirs = [], []
+        ours, theirs, per_period = [], [], []
         for _ in range(a.repeats):
             ours.append(msk_collect_rtf(a.robot, a.seconds, tmp))
             theirs.append(mujoco_rtf(model, a.seconds))
+            per_period.append(msk_collect_rtf(a.robot, a.seconds, tmp, blocks=False))
         phys, mj_step = physics_only(robot, model)
-    r_msk, r_mj = max(ours), max(theirs)
+    r_msk, r_mj, r_pp = max(ours), max(theirs), max(per_period)
     print(f"{robot.name}: {len(robot.muscles)} muscles, nq {robot.skeleton.nq}, nv {robot.skeleton.nv}; "
           f"{a.seconds:g} s simulated, best of {a.repeats}")
     print(f"  msk collect (plant + ECUs + hand + sensors + recorder), startup excluded: real-time factor "
@@ -126,6 +130,8 @@ def main() -> None:
     print(f"  MuJoCo mj_step at 1 ms, spatial tendons with wraps, Python loop:       real-time factor "
           f"{r_mj:.1f}x  (runs: {', '.join(f'{x:.1f}' for x in theirs)})")
     print(f"  ratio msk / MuJoCo: {r_msk / r_mj:.2f}  (issue 18 target >= 0.5)")
+    print(f"  msk collect, the per-period host loop (blocks=False, the reference path): real-time factor "
+          f"{r_pp:.1f}x  (runs: {', '.join(f'{x:.1f}' for x in per_period)}), ratio {r_pp / r_mj:.2f}")
     print(f"  the compiled physics alone (one Plant.run_ticks call, CPU time): {phys * 1e6:.2f} us per ECU tick, "
           f"MuJoCo {mj_step * 1e6:.2f} us per step: ratio of rates {mj_step / phys:.2f} (msk's floor)")
 

@@ -1,6 +1,9 @@
 """Where the time of ``msk collect`` goes (issue 18): one session under cProfile, grouped by part.
 
-    python benchmarks/profile_collect.py [--robot benchmarks/robots/leg9] [--seconds 30]
+    python benchmarks/profile_collect.py [--robot benchmarks/robots/leg9] [--seconds 30] [--per-period]
+
+The session runs its host periods in compiled blocks (msk.sim.blocks, the default of msk collect);
+``--per-period`` profiles the per-period host loop (``blocks=False``, the reference path) instead.
 
 Prints, per part, its wall time per simulated second [ms/s] and its share of the recording loop (startup
 excluded: a 1 s warm-up session loads numba's kernels first).  cProfile's own overhead inflates the Python
@@ -25,11 +28,12 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_
 LEG9 = str(Path(__file__).resolve().parent / "robots" / "leg9")
 
 
-def _session(robot: str, seconds: float, tmp: str, profile: cProfile.Profile | None = None) -> float:
+def _session(robot: str, seconds: float, tmp: str, profile: cProfile.Profile | None = None,
+             blocks: bool = True) -> float:
     from msk.app.collect import CollectConfig, execute_collect, prepare_collect
 
     out = os.path.join(tmp, f"s{time.perf_counter_ns()}.parquet")
-    prep = prepare_collect(CollectConfig(output=out, robot=robot, duration=seconds))
+    prep = prepare_collect(CollectConfig(output=out, robot=robot, duration=seconds, blocks=blocks))
     if profile is not None:
         profile.enable()
     t0 = time.perf_counter()
@@ -44,12 +48,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--robot", default=LEG9)
     ap.add_argument("--seconds", type=float, default=30.0)
+    ap.add_argument("--per-period", action="store_true", help="profile the per-period host loop (blocks=False)")
     a = ap.parse_args()
+    blocks = not a.per_period
     with tempfile.TemporaryDirectory() as tmp:
-        _session(a.robot, 1.0, tmp)
-        plain = _session(a.robot, a.seconds, tmp)
+        _session(a.robot, 1.0, tmp, blocks=blocks)
+        plain = _session(a.robot, a.seconds, tmp, blocks=blocks)
         pr = cProfile.Profile()
-        total = _session(a.robot, a.seconds, tmp, pr)
+        total = _session(a.robot, a.seconds, tmp, pr, blocks=blocks)
     st = pstats.Stats(pr).stats  # type: ignore[attr-defined]
 
     def cum(file_end: str, func: str) -> float:
@@ -69,6 +75,31 @@ def main() -> None:
     write = cum("io/session.py", "write")
     close = cum("io/session.py", "close") + cum("io/session.py", "update_metadata")
     step_all = cum("backend/backend.py", "step")
+    if blocks:
+        kernel = own("sim/blocks.py", "run_host_periods")
+        brun = cum("sim/blocks.py", "run")
+        loop = cum("app/collect.py", "_blocks_loop")
+        targets = cum("sim/hand.py", "targets") + cum("sim/hand.py", "target")
+        visit = cum("sim/hand.py", "note_visit")
+        row = cum("app/collect.py", "row")
+        row_cells = sum(ct for (f, _, fn), v in st.items() if f.endswith("model/workspace.py") and fn == "cell"
+                        for (cf, _, cfn), (_, _, _, ct) in v[4].items()
+                        if cf.endswith("app/collect.py") and cfn == "row")
+        rows = [
+            ("compiled blocks (blocks.run_host_periods: ECU laws, muscles, paths, skeleton, tau_G, joint sensors)",
+             kernel),
+            ("the Python around them (HostBlocks.run: noise draws, state machines once per block)", brun - kernel),
+            ("the hand's targets, computed ahead (WorkspaceHand.target/targets)", targets),
+            ("the hand's coverage steering (note_visit)", visit),
+            ("coverage cells of the session rows (Workspace.cell)", row_cells),
+            ("session rows: in band, summary, progress (row)", row - write - row_cells),
+            ("recorder: session rows (SessionWriter.write)", write),
+            ("recorder: closing the file (metadata, footer)", close),
+        ]
+        rows.append(("host loop in blocks (_blocks_loop), the rest", loop - sum(r[1] for r in rows) + close))
+        rows.append(("session start and end (backend start, writer)", total - loop - close))
+        _print(a, plain, total, rows)
+        return
     rows = [
         ("physics: the compiled host period (kernels.run_period: ECU laws, muscles, paths, skeleton)", kernel),
         ("plant: the Python around it (Plant.run_ticks: arguments, tick record)", run_ticks - kernel),
@@ -83,8 +114,13 @@ def main() -> None:
         ("recorder: closing the file (metadata, footer)", close),
     ]
     rows.append(("host loop, the rest", total - sum(r[1] for r in rows)))
-    print(f"{a.robot}: msk collect --duration {a.seconds:g}: real-time factor {a.seconds / plain:.1f}x without the "
-          f"profiler, {a.seconds / total:.1f}x under it")
+    _print(a, plain, total, rows)
+
+
+def _print(a, plain: float, total: float, rows: list[tuple[str, float]]) -> None:  # type: ignore[no-untyped-def]
+    path = "per-period host loop" if a.per_period else "host periods in compiled blocks"
+    print(f"{a.robot}: msk collect --duration {a.seconds:g} ({path}): real-time factor {a.seconds / plain:.1f}x "
+          f"without the profiler, {a.seconds / total:.1f}x under it")
     print("| part | ms per simulated s | share |")
     print("|---|---:|---:|")
     for name, t in rows:

@@ -217,15 +217,23 @@ def _record(backend: Backend, path: str | Path, duration: float, rate: float, fo
             driver(meas.t, meas)
 
     def sample(k: int, meas: Measurement) -> None:
-        row(k, meas.t, meas.alpha, meas.theta, meas.force, meas.current)
-
-    def row(k: int, t: float, alpha: np.ndarray, theta: np.ndarray, f: np.ndarray, current: np.ndarray) -> None:
-        nonlocal in_band
         if (k + 1) % every:
             return
+        row(meas.t, meas.alpha, meas.theta, meas.force, meas.current,
+            bool(np.all(np.abs(meas.force - force) <= force_band)))
+
+    def rows(k0: int, r: Any, n: int) -> None:  # periods k0 .. k0 + n - 1 of a block (msk.sim.blocks)
+        first = (every - 1 - k0) % every
+        inside = np.all(np.abs(r.force[first:n:every] - force) <= force_band, axis=1)
+        for c, p in enumerate(range(first, n, every)):
+            row(float(r.t[p]), r.alpha[p], r.theta[p], r.force[p], r.current[p], bool(inside[c]))
+
+    def row(t: float, alpha: np.ndarray, theta: np.ndarray, f: np.ndarray, current: np.ndarray,
+            inside: bool) -> None:
+        nonlocal in_band
         writer.write(t - t_start, alpha, theta, f, current)
         visited.add(ws.cell(alpha))
-        if np.all(np.abs(f - force) <= force_band):
+        if inside:
             in_band += 1
         summary.rows = writer.rows
         summary.duration = t - t_start
@@ -240,7 +248,7 @@ def _record(backend: Backend, path: str | Path, duration: float, rate: float, fo
         if blocks and isinstance(driver, HandDriver) and driver.plant is getattr(backend, "plant", None) \
                 and HostBlocks.supports(backend):
             # the simulator and its hand: the same periods in compiled blocks (msk.sim.blocks)
-            exit_reason, fault = _blocks_loop(backend, start, n_periods, driver, row, ctrl_c)
+            exit_reason, fault = _blocks_loop(backend, start, n_periods, driver, rows, ctrl_c)
         else:
             out = host_loop(backend, start, n_periods, step, after=sample, ctrl_c=ctrl_c, gc_free=False)
             exit_reason, fault = out.exit_reason, out.fault
@@ -285,18 +293,19 @@ def hand_driver(robot: Robot, plant: Plant, seed: int, speed: float) -> HandDriv
     return HandDriver(robot, plant, seed, speed)
 
 
-#: Host periods per compiled block of :func:`_blocks_loop` (0.2 s of robot time at 200 Hz)
-BLOCK_PERIODS = 40
+#: Host periods per compiled block of :func:`_blocks_loop` at most (1 s of robot time at 200 Hz; a block also
+#: ends where the hand starts a new segment)
+BLOCK_PERIODS = 200
 
 
 def _blocks_loop(backend: Backend, start: Callable[[], Measurement], n_periods: int, drv: HandDriver,
-                 row: Callable[[int, float, np.ndarray, np.ndarray, np.ndarray, np.ndarray], None],
-                 ctrl_c: DeferredInterrupt) -> tuple[str, Any]:
+                 rows: Callable[[int, Any, int], None], ctrl_c: DeferredInterrupt) -> tuple[str, Any]:
     """The host loop of a simulated session in blocks of host periods (:class:`msk.sim.blocks.HostBlocks`):
     the same periods, hand and rows as :func:`msk.app.loop.host_loop` with ``drv`` as its step, in one
     compiled call per block.  The hand's targets of a block are computed before it (they depend on time
     only); a block ends before the hand starts a new segment, whose waypoint depends on the cells visited
-    so far.  ``row(k, t, alpha, theta, force, current)`` sees what the host reads after period k.
+    so far.  ``rows(k0, readings, n)`` sees what the host reads after periods k0 .. k0 + n - 1
+    (:class:`msk.sim.blocks.BlockReadings`).
     Returns (exit reason, fault or None)."""
     from msk.backend.faults import Fault
     from msk.core.errors import FaultError
@@ -314,12 +323,12 @@ def _blocks_loop(backend: Backend, start: Callable[[], Measurement], n_periods: 
         k = 0
         while k < n_periods:
             ctrl_c.check()
-            rows = np.full(min(BLOCK_PERIODS, n_periods - k), -1, dtype=np.int64)
+            hand_rows = np.full(min(BLOCK_PERIODS, n_periods - k), -1, dtype=np.int64)
             times: list[float] = []
             first = None
             ticks0 = plant._ticks
             n = 0
-            while n < rows.shape[0]:
+            while n < hand_rows.shape[0]:
                 if (drv.calls + 1 + n) % 2 == 1:
                     t = plant._t0 + (ticks0 + n * ticks) * dt   # the robot time at the period's start
                     if n == 0:
@@ -328,7 +337,7 @@ def _blocks_loop(backend: Backend, start: Callable[[], Measurement], n_periods: 
                         break   # the hand starts a new segment: its waypoint needs this block's visits
                     else:
                         times.append(t)
-                    rows[n] = len(times) if first is not None else len(times) - 1
+                    hand_rows[n] = len(times) if first is not None else len(times) - 1
                 n += 1
             hq, hv = hand.targets(np.array(times))
             if first is not None:
@@ -336,7 +345,7 @@ def _blocks_loop(backend: Backend, start: Callable[[], Measurement], n_periods: 
                 hv = np.concatenate([first[1][None, :], hv])
             err = None
             try:
-                r = blocks.run(n, rows[:n], hq, hv)
+                r = blocks.run(n, hand_rows[:n], hq, hv)
             except FaultError as e:   # the rows of the periods before the fault are written first
                 r, err = blocks.readings_before_fault, e
                 n = r.t.shape[0]
@@ -344,7 +353,7 @@ def _blocks_loop(backend: Backend, start: Callable[[], Measurement], n_periods: 
                 drv.calls += 1
                 if drv.calls % 10 == 0:
                     hand.note_visit(r.alpha[p - 1] if p > 0 else last_alpha)
-                row(k + p, float(r.t[p]), r.alpha[p], r.theta[p], r.force[p], r.current[p])
+            rows(k, r, n)
             if err is not None:
                 raise err
             last_alpha = r.alpha[n - 1]

@@ -94,7 +94,7 @@ def position_law(gains, setpoint, meas, state, dt):  # type: ignore[no-untyped-d
     return gains[G_POS_KP] * e - gains[G_POS_KD] * meas[M_THETA_DOT] + gains[G_FFW] * meas[M_FORCE]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def ecu_law(mode, gains, setpoint, meas, state, dt):  # type: ignore[no-untyped-def]
     """Run the low-level law of ``mode`` for one muscle and one ECU tick of ``dt`` [s]; returns v_A [V],
     clamped to the voltage limit."""

@@ -89,7 +89,7 @@ def _expm2(a11: float, a12: float, a21: float, a22: float, t: float) -> tuple[fl
     return (em * (c + sh * (a11 - m)), em * sh * a12, em * sh * a21, em * (c + sh * (a22 - m)))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def actuator_step(R_A: float, L_A: float, c_M: float, J_T: float, r_G: float, c_FF: float, mu_v: float,
                   R_S: float, full_model: bool, i_A: float, theta: float, theta_dot: float, v_A: float,
                   f: float, dt: float) -> tuple[float, float, float]:

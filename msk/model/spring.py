@@ -72,7 +72,7 @@ def spring_force(k0: float, hardening: float, dx: float) -> float:
     return k0 / hardening * math.expm1(hardening * dx)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def series_spring_force(k0: float, hardening: float, compliance: float, dx: float) -> float:
     """Force [N] of the elastic element g (Eq. 4.29) in series with a linear cable compliance c [m/N]: the
     f with g^-1(f) + c f = dx, dx = R_S theta + l - l0 the total expansion of Eq. 4.30 [m].

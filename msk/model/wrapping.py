@@ -224,7 +224,7 @@ def path_length_grad(kind, radius, p, q):  # type: ignore[no-untyped-def]
     return l, grad_p, grad_q
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def jacobian_row_into(kind, radius, rot, center, p, q, jac_p, jac_q, row):  # type: ignore[no-untyped-def]
     """One row of the muscle Jacobian, L_row = dl/dq (Eq. 4.45), in velocity space, without allocating.
 

@@ -26,7 +26,7 @@ N_MP = 16
 OK, DIVERGED, NONFINITE = 0, 1, 2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _point_world(rot, pos, j, local, out):  # type: ignore[no-untyped-def]
     for a in range(3):
         out[a] = rot[j, a, 0] * local[0] + rot[j, a, 1] * local[1] + rot[j, a, 2] * local[2] + pos[j, a]
@@ -88,7 +88,7 @@ def muscle_geometry_into(parent, kind, idx_q, idx_v, axis, rot0, pos0,
         status_out[i] = st
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _stribeck(v, fv, eps, fs, fc, vs, ds):  # type: ignore[no-untyped-def]
     """Extended Stribeck friction torque (Eq. A.61) and its secant conductance tau / v (>= 0)."""
     a = abs(v)

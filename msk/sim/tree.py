@@ -136,7 +136,7 @@ def forward_kinematics_into(parent, kind, idx_q, axis, rot0, pos0, q, rot, pos, 
                 rot[j, a, b] = tmp[a, 0] * rj[0, b] + tmp[a, 1] * rj[1, b] + tmp[a, 2] * rj[2, b]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def point_jacobian(parent, kind, idx_v, axis, rot, pos, joint, x, out):  # type: ignore[no-untyped-def]
     """Linear-velocity Jacobian (3 x nv, written into ``out``) of the world point ``x`` rigidly attached to
     the body of ``joint``: x_dot = out @ v.  Revolute: (R_k a_k) x (x - p_k); prismatic: R_k a_k;
