@@ -192,9 +192,10 @@ class Workspace:
                 return False
         return True
 
-    def sample(self, rng: np.random.Generator, n: int = 1, shrink: float = 1.0) -> np.ndarray:
+    def sample(self, rng: np.random.Generator, n: int = 1, shrink: float = 1.0, fast: bool = True) -> np.ndarray:
         """``n`` poses (n x nq) uniform over the workspace (spherical: uniform on the tilt cap and in twist),
-        optionally shrunk towards the centre by ``shrink`` in (0, 1]."""
+        optionally shrunk towards the centre by ``shrink`` in (0, 1].  ``fast`` False: through
+        msk.model.quaternion's functions (the reference of the written-out path; the same numbers)."""
         sk = self.robot.skeleton
         out = np.tile(sk.neutral(), (n, 1))
         for j in sk.joints:
@@ -209,11 +210,32 @@ class Workspace:
                 mid = 0.5 * (r.twist_lower + r.twist_upper)
                 half = 0.5 * (r.twist_upper - r.twist_lower) * shrink
                 psi = rng.uniform(mid - half, mid + half, n)
+                if not fast:
+                    for k in range(n):
+                        ax = np.cos(phi[k]) * u + np.sin(phi[k]) * w
+                        qs = quat.from_axis_angle(ax, tilt[k])
+                        qt = quat.from_axis_angle(a, psi[k])
+                        out[k, j.idx_q:j.idx_q + 4] = quat.to_pinocchio(quat.hemisphere(quat.product(qs, qt)))
+                    continue
+                # the same operations written out on scalars (math's sin and cos are numpy's on float64; the
+                # norms through BLAS's dot, as np.linalg.norm takes them): Q = hemisphere(Q_swing o Q_twist)
+                au = a / np.linalg.norm(a)
+                u0, u1, u2, w0, w1, w2 = float(u[0]), float(u[1]), float(u[2]), float(w[0]), float(w[1]), float(w[2])
                 for k in range(n):
-                    ax = np.cos(phi[k]) * u + np.sin(phi[k]) * w
-                    qs = quat.from_axis_angle(ax, tilt[k])
-                    qt = quat.from_axis_angle(a, psi[k])
-                    out[k, j.idx_q:j.idx_q + 4] = quat.to_pinocchio(quat.hemisphere(quat.product(qs, qt)))
+                    c, sn = _cos(phi[k]), _sin(phi[k])
+                    ax = np.array((c * u0 + sn * w0, c * u1 + sn * w1, c * u2 + sn * w2))
+                    ax = ax / _sqrt(float(_dot(ax, ax)))
+                    t2, p2 = tilt[k] / 2.0, psi[k] / 2.0
+                    qw1, st = _cos(t2), _sin(t2)
+                    qx1, qy1, qz1 = st * ax[0], st * ax[1], st * ax[2]
+                    qw2, sp = _cos(p2), _sin(p2)
+                    qx2, qy2, qz2 = sp * au[0], sp * au[1], sp * au[2]
+                    pw = qw1 * qw2 - qx1 * qx2 - qy1 * qy2 - qz1 * qz2
+                    px = qw1 * qx2 + qw2 * qx1 + qy1 * qz2 - qz1 * qy2
+                    py = qw1 * qy2 + qw2 * qy1 + qz1 * qx2 - qx1 * qz2
+                    pz = qw1 * qz2 + qw2 * qz1 + qx1 * qy2 - qy1 * qx2
+                    sg = -1.0 if pw < 0.0 else 1.0
+                    out[k, j.idx_q:j.idx_q + 4] = (px * sg, py * sg, pz * sg, pw * sg)
             else:
                 mid = 0.5 * (r.lower + r.upper)
                 half = 0.5 * (r.upper - r.lower) * shrink

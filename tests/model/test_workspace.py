@@ -60,3 +60,13 @@ def test_cell_equals_its_swing_twist_reference(anthrob, sphere5):
                            [sk.normalize(sk.neutral() + rng.standard_normal(sk.nq)) for _ in range(3000)],
                            [sk.neutral()]])
         assert [ws.cell(a) for a in poses] == [ws.cell_reference(a) for a in poses]
+
+
+def test_sample_equals_its_quaternion_reference(anthrob, sphere5):
+    """The written-out sample() gives the reference path's poses bit for bit and draws the same numbers."""
+    for robot in (anthrob, sphere5):
+        ws = Workspace(robot)
+        for shrink in (1.0, 0.6):
+            a, b = np.random.default_rng(8), np.random.default_rng(8)
+            assert ws.sample(a, 500, shrink).tobytes() == ws.sample(b, 500, shrink, fast=False).tobytes()
+            assert a.random() == b.random()
