@@ -220,7 +220,96 @@ def mass_matrix_and_bias_into(parent, kind, idx_q, idx_v, axis, rot0, pos0, iner
     rnea_into(parent, kind, idx_v, axis, inertia, gravity, R, p, qd, zero, True, bias, V, A, F)
     for c in range(nv):
         e[c] = 1.0
-        rnea_into(parent, kind, idx_v, axis, inertia, gravity, R, p, zero, e, False, col, V, A, F)
+        unit_acceleration_pass(parent, kind, idx_v, axis, inertia, R, p, e, c, col, A, F)
         for r in range(nv):
             H[r, c] = col[r]
         e[c] = 0.0
+
+
+@njit(cache=True)
+def unit_acceleration_pass(parent, kind, idx_v, axis, inertia, R, p, qdd, c, tau, A,
+                           F):  # type: ignore[no-untyped-def]
+    """:func:`rnea_into` with qd = 0, no gravity and qdd the unit vector of velocity index ``c`` (column c of
+    H, Section A.4) [Nm], without its terms that are exactly zero: every velocity product (V = 0), and the
+    accelerations of the bodies outside the subtree of c's joint (0).  What is left is the same arithmetic in
+    the same order, so the column has the same bits as :func:`rnea_into`'s (signed zeros aside, which no
+    sum with a non-zero term keeps)."""
+    nj = parent.shape[0]
+    jc = 1
+    for j in range(1, nj):
+        if idx_v[j] <= c < idx_v[j] + (3 if kind[j] == 2 else 1):
+            jc = j
+    for j in range(nj):
+        for r in range(6):
+            A[j, r] = 0.0
+            F[j, r] = 0.0
+    for j in range(jc, nj):
+        # only the subtree of jc moves (joints are numbered parents first)
+        b = j
+        while b > jc:
+            b = parent[b]
+        if b != jc:
+            continue
+        pj = parent[j]
+        iv = idx_v[j]
+        a0, a1, a2 = A[pj, 0], A[pj, 1], A[pj, 2]
+        d0, d1, d2 = _cross(a0, a1, a2, p[j, 0], p[j, 1], p[j, 2])
+        b0, b1, b2 = A[pj, 3] + d0, A[pj, 4] + d1, A[pj, 5] + d2
+        for r in range(3):
+            A[j, r] = R[j, 0, r] * a0 + R[j, 1, r] * a1 + R[j, 2, r] * a2
+            A[j, 3 + r] = R[j, 0, r] * b0 + R[j, 1, r] * b1 + R[j, 2, r] * b2
+        k = kind[j]
+        if k == 2:
+            sa = (qdd[iv], qdd[iv + 1], qdd[iv + 2], 0.0, 0.0, 0.0)
+        elif k == 0:
+            sa = (axis[j, 0] * qdd[iv], axis[j, 1] * qdd[iv], axis[j, 2] * qdd[iv], 0.0, 0.0, 0.0)
+        else:
+            sa = (0.0, 0.0, 0.0, axis[j, 0] * qdd[iv], axis[j, 1] * qdd[iv], axis[j, 2] * qdd[iv])
+        for r in range(6):
+            A[j, r] += sa[r]
+        m = inertia[j, 0]
+        cx, cy, cz = inertia[j, 1], inertia[j, 2], inertia[j, 3]
+        ic = inertia[j, 4:13]
+        cc = cx * cx + cy * cy + cz * cz
+        io00, io01, io02 = _io(ic, inertia, j, m, cc, 0, 0), _io(ic, inertia, j, m, cc, 0, 1), \
+            _io(ic, inertia, j, m, cc, 0, 2)
+        io10, io11, io12 = _io(ic, inertia, j, m, cc, 1, 0), _io(ic, inertia, j, m, cc, 1, 1), \
+            _io(ic, inertia, j, m, cc, 1, 2)
+        io20, io21, io22 = _io(ic, inertia, j, m, cc, 2, 0), _io(ic, inertia, j, m, cc, 2, 1), \
+            _io(ic, inertia, j, m, cc, 2, 2)
+        al0, al1, al2 = A[j, 0], A[j, 1], A[j, 2]
+        ac0, ac1, ac2 = A[j, 3], A[j, 4], A[j, 5]
+        # f = I A (Eq. A.53 with V = 0): (Io al + m c x ac, m (ac + al x c))
+        cxa = _cross(cx, cy, cz, ac0, ac1, ac2)
+        alxc = _cross(al0, al1, al2, cx, cy, cz)
+        F[j, 0] = io00 * al0 + io01 * al1 + io02 * al2 + m * cxa[0]
+        F[j, 1] = io10 * al0 + io11 * al1 + io12 * al2 + m * cxa[1]
+        F[j, 2] = io20 * al0 + io21 * al1 + io22 * al2 + m * cxa[2]
+        F[j, 3] = m * (ac0 + alxc[0])
+        F[j, 4] = m * (ac1 + alxc[1])
+        F[j, 5] = m * (ac2 + alxc[2])
+    for j in range(nj - 1, 0, -1):
+        iv = idx_v[j]
+        k = kind[j]
+        if k == 2:
+            for r in range(3):
+                tau[iv + r] = F[j, r]
+        elif k == 0:
+            tau[iv] = axis[j, 0] * F[j, 0] + axis[j, 1] * F[j, 1] + axis[j, 2] * F[j, 2]
+        else:
+            tau[iv] = axis[j, 0] * F[j, 3] + axis[j, 1] * F[j, 4] + axis[j, 2] * F[j, 5]
+        pj = parent[j]
+        if pj > 0:
+            rf0 = R[j, 0, 0] * F[j, 3] + R[j, 0, 1] * F[j, 4] + R[j, 0, 2] * F[j, 5]
+            rf1 = R[j, 1, 0] * F[j, 3] + R[j, 1, 1] * F[j, 4] + R[j, 1, 2] * F[j, 5]
+            rf2 = R[j, 2, 0] * F[j, 3] + R[j, 2, 1] * F[j, 4] + R[j, 2, 2] * F[j, 5]
+            rn0 = R[j, 0, 0] * F[j, 0] + R[j, 0, 1] * F[j, 1] + R[j, 0, 2] * F[j, 2]
+            rn1 = R[j, 1, 0] * F[j, 0] + R[j, 1, 1] * F[j, 1] + R[j, 1, 2] * F[j, 2]
+            rn2 = R[j, 2, 0] * F[j, 0] + R[j, 2, 1] * F[j, 1] + R[j, 2, 2] * F[j, 2]
+            px = _cross(p[j, 0], p[j, 1], p[j, 2], rf0, rf1, rf2)
+            F[pj, 0] += rn0 + px[0]
+            F[pj, 1] += rn1 + px[1]
+            F[pj, 2] += rn2 + px[2]
+            F[pj, 3] += rf0
+            F[pj, 4] += rf1
+            F[pj, 5] += rf2
