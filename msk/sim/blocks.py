@@ -160,6 +160,7 @@ def run_host_periods(n_periods, ticks, t0, ticks_done, hand_period, hand_q_tab, 
     rec_fd = np.empty((ticks, m))
     rec_fl = np.empty((ticks, m))
     vel = np.empty(nv)
+    scratch = kn.period_scratch(nj, nq, nv)
     n_ring = ring_t.shape[0]
     head, count = ring_hc[0], ring_hc[1]
     zi = 0
@@ -175,12 +176,12 @@ def run_host_periods(n_periods, ticks, t0, ticks_done, hand_period, hand_q_tab, 
             joint_transforms(parent, kind, idx_q, axis, rot0, pos0, q, g_R, g_p)
             rnea_into(parent, kind, idx_v, axis, inertia, gravity, g_R, g_p, g_zero, g_zero, True, tau_ext, g_V,
                       g_A, g_F)
-        st, k = kn.run_period(ticks, nsub, dt, full_model, v_bound, f_bound, load_end, tree_i, axis, rot0, pos0,
-                              inertia, gravity, mus_i, mus_pts, w_rot, w_radius, mp, jf, tendon_eps, lim, lim_k,
-                              lim_c, hand_on, hand_q, hand_v, hand_k, hand_c, tau_ext, q, v, i_a, theta,
-                              theta_dot, voltage, l, L, wstatus, f_drive, f_load, tau, damp, mode, gains, setpoint,
-                              ecu_state, enabled, meas, theta_prev, noise[p * ticks:(p + 1) * ticks], rec_q, rec_v,
-                              rec_volt, rec_fd, rec_fl)
+        st, k = kn.run_period_into(scratch, ticks, nsub, dt, full_model, v_bound, f_bound, load_end, tree_i, axis,
+                                   rot0, pos0, inertia, gravity, mus_i, mus_pts, w_rot, w_radius, mp, jf, tendon_eps,
+                                   lim, lim_k, lim_c, hand_on, hand_q, hand_v, hand_k, hand_c, tau_ext, q, v, i_a,
+                                   theta, theta_dot, voltage, l, L, wstatus, f_drive, f_load, tau, damp, mode, gains,
+                                   setpoint, ecu_state, enabled, meas, theta_prev, noise[p * ticks:(p + 1) * ticks],
+                                   rec_q, rec_v, rec_volt, rec_fd, rec_fl)
         done_ticks += k
         if st != kn.OK:
             ring_hc[0], ring_hc[1] = head, count

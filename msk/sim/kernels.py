@@ -398,6 +398,16 @@ def check_state(q, v, i_a, theta_dot, f_drive, v_max, f_max):  # type: ignore[no
 
 
 @njit(cache=True)
+def period_scratch(nj, nq, nv):  # type: ignore[no-untyped-def]
+    """The scratch arrays of :func:`run_period_into` (allocated once per caller, not per tick)."""
+    return (np.empty((nv, nv)), np.empty(nv), np.empty(nv), np.empty(nv), np.empty(nq), np.empty((nj, 3, 3)),
+            np.empty((nj, 3)), np.empty((3, nv)), np.empty((3, nv)), np.empty((3, nv)), np.empty((nj, 3, 3)),
+            np.empty((nj, 3)), np.empty(nv), np.empty(nv), np.empty(nv), np.empty((nj, 6)), np.empty((nj, 6)),
+            np.empty((nj, 6)), np.empty(3), np.empty(3), np.empty(3), np.empty((3, 3)), np.empty((3, 3)),
+            np.empty((3, 3)))
+
+
+@njit(cache=True)
 def run_period(n, nsub, dt, full_model, v_bound, f_bound, load_end, tree_i, axis, rot0, pos0, inertia, gravity,
                mus_i, mus_pts, w_rot, w_radius, mp, jf, tendon_eps, lim, lim_k, lim_c,
                hand_on, hand_q, hand_v, hand_k, hand_c, tau_ext,
@@ -407,35 +417,27 @@ def run_period(n, nsub, dt, full_model, v_bound, f_bound, load_end, tree_i, axis
     """``n`` ECU periods of the plant with the compiled dynamics (msk.sim.dynamics): each the ECU tick, then
     ``nsub`` substeps of the scheme of msk.sim.plant with (H + h D) dv = h (tau - C v - tau_G) for the
     linearly implicit velocity update.  Records each tick's end state.  Returns (status, ticks done)."""
+    return run_period_into(period_scratch(tree_i.shape[0], q.shape[0], v.shape[0]), n, nsub, dt, full_model,
+                           v_bound, f_bound, load_end, tree_i, axis, rot0, pos0, inertia, gravity, mus_i, mus_pts,
+                           w_rot, w_radius, mp, jf, tendon_eps, lim, lim_k, lim_c, hand_on, hand_q, hand_v, hand_k,
+                           hand_c, tau_ext, q, v, i_a, theta, theta_dot, voltage, l, L, wstatus, f_drive, f_load, tau,
+                           damp, mode, gains, setpoint, ecu_state, enabled, meas, theta_prev, noise, rec_q, rec_v,
+                           rec_volt, rec_fd, rec_fl)
+
+
+@njit(cache=True)
+def run_period_into(scratch, n, nsub, dt, full_model, v_bound, f_bound, load_end, tree_i, axis, rot0, pos0, inertia,
+                    gravity, mus_i, mus_pts, w_rot, w_radius, mp, jf, tendon_eps, lim, lim_k, lim_c,
+                    hand_on, hand_q, hand_v, hand_k, hand_c, tau_ext,
+                    q, v, i_a, theta, theta_dot, voltage, l, L, wstatus, f_drive, f_load, tau, damp,
+                    mode, gains, setpoint, ecu_state, enabled, meas, theta_prev, noise,
+                    rec_q, rec_v, rec_volt, rec_fd, rec_fl):  # type: ignore[no-untyped-def]
+    """:func:`run_period` with its scratch arrays given (:func:`period_scratch`)."""
     parent, kind, idx_q, idx_v = tree_i[:, 0], tree_i[:, 1], tree_i[:, 2], tree_i[:, 3]
     nv = v.shape[0]
-    nj = parent.shape[0]
     h = dt / nsub
-    H = np.empty((nv, nv))
-    bias = np.empty(nv)
-    rhs = np.empty(nv)
-    dv = np.empty(nv)
-    qnew = np.empty(q.shape[0])
-    rot = np.empty((nj, 3, 3))
-    pos = np.empty((nj, 3))
-    jp = np.empty((3, nv))
-    jq = np.empty((3, nv))
-    jo = np.empty((3, nv))
-    # scratch of the dynamics (mass_matrix_and_bias_into), allocated once per call
-    s_R = np.empty((nj, 3, 3))
-    s_p = np.empty((nj, 3))
-    s_zero = np.empty(nv)
-    s_e = np.empty(nv)
-    s_col = np.empty(nv)
-    s_V = np.empty((nj, 6))
-    s_A = np.empty((nj, 6))
-    s_F = np.empty((nj, 6))
-    g_p = np.empty(3)
-    g_x = np.empty(3)
-    g_c = np.empty(3)
-    g_r = np.empty((3, 3))
-    g_rj = np.empty((3, 3))
-    g_tmp = np.empty((3, 3))
+    (H, bias, rhs, dv, qnew, rot, pos, jp, jq, jo, s_R, s_p, s_zero, s_e, s_col, s_V, s_A, s_F, g_p, g_x, g_c, g_r,
+     g_rj, g_tmp) = scratch
     for k in range(n):
         ecu_tick(mode, gains, setpoint, ecu_state, enabled, mp, theta, i_a, f_drive, f_load, load_end, noise[k],
                  theta_prev, dt, meas, voltage)
