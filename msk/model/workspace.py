@@ -198,11 +198,11 @@ class Workspace:
         msk.model.quaternion's functions (the reference of the written-out path; the same numbers)."""
         sk = self.robot.skeleton
         out = np.tile(sk.neutral(), (n, 1))
-        for j in sk.joints:
+        for j, (_, data) in zip(sk.joints, self._dims, strict=True):
             r = self.robot.ranges[j.name]
             if j.is_spherical:
                 a = np.asarray(r.axis)
-                u, w = _perpendicular_basis(a)
+                u, w = data[3], data[4]  # type: ignore[index]   # _perpendicular_basis(a), from __post_init__
                 cone = r.cone * shrink
                 cos_t = rng.uniform(np.cos(cone), 1.0, n)
                 tilt = np.arccos(cos_t)
