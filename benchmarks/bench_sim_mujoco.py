@@ -15,7 +15,8 @@
 MuJoCo has no motor, spring, ECU or sensor dynamics; msk runs all of them.  The last line compares the
 compiled physics alone (CPU time per ECU tick of one long Plant.run_ticks call, no Python per host period)
 with mj_step: the ratio msk's recording loop could reach with no Python at all.  Each side runs ``--repeats``
-times, alternating, and the best of each counts (the machine is shared).  The ratio msk / MuJoCo is the
+times, alternating, and the best of each counts (the machine is shared); the same runs are also reported in
+CPU time of the process (what other processes on a loaded machine do not stretch).  The ratio msk / MuJoCo is the
 figure of issue 18 (target >= 0.5).  The default robot is benchmarks/robots/leg9 (ball hip, hinged knee,
 nine muscles wrapping a sphere and a cylinder); ``--robot`` takes any robot msk loads (a name or a
 directory with robot.toml).
@@ -46,9 +47,17 @@ def msk_collect_rtf(robot: str, seconds: float, tmp: str, seed: int = 0, blocks:
 
     out = os.path.join(tmp, f"s{time.perf_counter_ns()}.parquet")
     prep = prepare_collect(CollectConfig(output=out, robot=robot, duration=seconds, seed=seed, blocks=blocks))
+    c0 = time.process_time()
     s = execute_collect(prep)
+    cpu = time.process_time() - c0
     os.remove(out)
+    CPU_RTF.append(s.duration / cpu)
     return s.duration / s.wall_time
+
+
+#: the CPU-time real-time factor of each call, in call order (robot time over the process's CPU time: what
+#: the machine's other load does not stretch, unlike the wall time)
+CPU_RTF: list[float] = []
 
 
 def mujoco_rtf(model, seconds: float, force: float = 2.0) -> float:  # type: ignore[no-untyped-def]
@@ -61,11 +70,13 @@ def mujoco_rtf(model, seconds: float, force: float = 2.0) -> float:  # type: ign
     ctrl = np.full(model.nu, -force)   # a tendon motor pulls with a negative force
     step = mujoco.mj_step
     t0 = time.perf_counter()
+    c0 = time.process_time()
     for k in range(n):
         if k % 5 == 0:
             data.ctrl[:] = ctrl
         step(model, data)
     wall = time.perf_counter() - t0
+    CPU_RTF.append(n * model.opt.timestep / (time.process_time() - c0))
     return n * model.opt.timestep / wall
 
 
@@ -117,12 +128,16 @@ def main() -> None:
         msk_collect_rtf(a.robot, 1.0, tmp, blocks=False)
         mujoco_rtf(model, 1.0)
         ours, theirs, per_period = [], [], []
+        cpu: list[tuple[float, float, float]] = []
         for _ in range(a.repeats):
+            CPU_RTF.clear()
             ours.append(msk_collect_rtf(a.robot, a.seconds, tmp))
             theirs.append(mujoco_rtf(model, a.seconds))
             per_period.append(msk_collect_rtf(a.robot, a.seconds, tmp, blocks=False))
+            cpu.append((CPU_RTF[0], CPU_RTF[1], CPU_RTF[2]))
         phys, mj_step = physics_only(robot, model)
     r_msk, r_mj, r_pp = max(ours), max(theirs), max(per_period)
+    c_msk, c_mj, c_pp = (max(c[i] for c in cpu) for i in range(3))
     print(f"{robot.name}: {len(robot.muscles)} muscles, nq {robot.skeleton.nq}, nv {robot.skeleton.nv}; "
           f"{a.seconds:g} s simulated, best of {a.repeats}")
     print(f"  msk collect (plant + ECUs + hand + sensors + recorder), startup excluded: real-time factor "
@@ -132,6 +147,8 @@ def main() -> None:
     print(f"  ratio msk / MuJoCo: {r_msk / r_mj:.2f}  (issue 18 target >= 0.5)")
     print(f"  msk collect, the per-period host loop (blocks=False, the reference path): real-time factor "
           f"{r_pp:.1f}x  (runs: {', '.join(f'{x:.1f}' for x in per_period)}), ratio {r_pp / r_mj:.2f}")
+    print(f"  the same in CPU time (robot s per CPU s of the process, best of {a.repeats}): msk collect {c_msk:.1f}x, "
+          f"MuJoCo {c_mj:.1f}x, ratio {c_msk / c_mj:.2f}; per-period host loop {c_pp:.1f}x, ratio {c_pp / c_mj:.2f}")
     print(f"  the compiled physics alone (one Plant.run_ticks call, CPU time): {phys * 1e6:.2f} us per ECU tick, "
           f"MuJoCo {mj_step * 1e6:.2f} us per step: ratio of rates {mj_step / phys:.2f} (msk's floor)")
 

@@ -70,7 +70,7 @@ def main() -> None:
     read = cum("sim/sensors.py", "read")
     meas = cum("sim/backend.py", "_measurement")
     bstep = cum("sim/backend.py", "_step")
-    drive = cum("app/collect.py", "drive")
+    drive = cum("app/collect.py", "__call__")   # HandDriver
     sample = cum("app/collect.py", "sample")
     write = cum("io/session.py", "write")
     close = cum("io/session.py", "close") + cum("io/session.py", "update_metadata")
