@@ -258,9 +258,13 @@ class HostBlocks:
     def supports(backend) -> bool:  # type: ignore[no-untyped-def]
         """Whether ``backend`` can run in blocks: the simulator with its compiled dynamics, no injection
         pending (fault drills take the per-period path) and no fault injected so far."""
-        rig = getattr(backend, "rig", None)
-        return (rig is not None and rig.plant.options.dynamics == "compiled" and not backend.pending_injections
-                and not rig.nan_muscles and getattr(backend, "_heartbeat", False) and backend.fault is None)
+        from msk.sim.backend import SimBackend
+
+        if not isinstance(backend, SimBackend):
+            return False
+        rig = backend.rig
+        return (rig.plant.options.dynamics == "compiled" and not backend.pending_injections and not rig.nan_muscles
+                and backend._heartbeat and backend.fault is None)
 
     def run(self, n: int, hand_rows: np.ndarray, hand_q: np.ndarray, hand_v: np.ndarray) -> BlockReadings:
         """Run ``n`` host periods; before period p the hand's target becomes row ``hand_rows[p]`` of
