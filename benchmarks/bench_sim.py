@@ -41,27 +41,17 @@ def plant_only(robot, seconds: float) -> float:
     return n * be.host_period / wall
 
 
-def collect(robot, seconds: float) -> float:
-    from msk.app.collect import record_session
-    from msk.model.workspace import Workspace
+def collect(robot, seconds: float, blocks: bool = True) -> float:
+    """msk collect's recording loop with its hand (msk.app.collect.hand_driver, speed 0.3 rad/s): the host
+    periods in compiled blocks (msk.sim.blocks), or with ``blocks`` False the per-period host loop."""
+    from msk.app.collect import hand_driver, record_session
     from msk.sim.backend import SimBackend
-    from msk.sim.hand import WorkspaceHand
 
     be = SimBackend(robot, seed=0)
-    hand = WorkspaceHand(robot, Workspace(robot), np.random.default_rng(0), speed=0.3)
-    plant = be.plant
-
-    def drive(t, meas):  # as msk collect: the hand's target at 100 Hz, coverage feedback at 20 Hz
-        k = int(round(t / be.host_period))
-        if k % 2 == 0:
-            a, v = hand.target(t)
-            plant.set_hand(a, v, hand.stiffness, hand.damping)
-            plant.tau_ext[:] = robot.skeleton.gravity(plant.state.alpha)
-        if k % 10 == 0:
-            hand.note_visit(meas.alpha)
-
+    drive = hand_driver(robot, be.plant, 0, 0.3)
     with tempfile.TemporaryDirectory() as d:
-        s = record_session(be, os.path.join(d, "s.parquet"), seconds, 50.0, 2.0, "sim", driver=drive)
+        s = record_session(be, os.path.join(d, "s.parquet"), seconds, 50.0, 2.0, "sim", driver=drive,
+                           blocks=blocks)
     return s.duration / s.wall_time
 
 
@@ -73,9 +63,11 @@ def main() -> None:
     robot = load_robot(args.robot)
     rtf = plant_only(robot, args.seconds)
     print(f"{robot.name}: plant + ECUs (force control, 1 kHz) + host loop at 200 Hz: real-time factor {rtf:.1f}x")
+    collect(robot, 1.0)   # warm-up: the block kernel's compile cache load
     rtf_c = collect(robot, args.seconds)
+    rtf_p = collect(robot, args.seconds, blocks=False)
     print(f"{robot.name}: msk collect's recording loop (hand, sensors, Parquet at 50 Hz): real-time factor "
-          f"{rtf_c:.1f}x")
+          f"{rtf_c:.1f}x (the per-period host loop: {rtf_p:.1f}x)")
     import subprocess
     import sys
 
