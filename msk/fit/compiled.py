@@ -6,20 +6,34 @@ evaluates exactly the model of :mod:`msk.fit.model` (Eq. 4.56-4.58, 4.61; the ne
 1. the inputs: every spherical joint's relative quaternion ``x = hemisphere(Qref~ o Q)`` and its rotation
    matrix R(x) (Eq. A.23), every revolute angle with its cosine and sine, in the internal order of
    :meth:`msk.fit.model.MuscleModel._prepare_single` (chart variables first, a constant 1 for the biases
-   last), and their velocity derivatives ``dE/dv`` (one constant matrix times the input row: Eq. A.43 for
-   the quaternions, ``dR/dv_k = R S(e_k)``, ``d(q, cos q, sin q)/dq = (1, -sin q, cos q)``);
+   last), computed once per pose for all networks and polynomials, and their velocity derivatives
+   ``dE/dv`` (a constant sparse matrix times the input row: Eq. A.43 for the quaternions,
+   ``dR/dv_k = R S(e_k)``, ``d(q, cos q, sin q)/dq = (1, -sin q, cos q)``);
 2. the polynomials in monomials of the normalised chart ``z`` (Eq. 4.61 re-expanded, see
-   :func:`msk.fit.basis.monomial_form`): their values and chart gradients;
+   :func:`msk.fit.basis.monomial_form`): their values and chart gradients in one vector-matrix product;
 3. every network forward, then its gradient by reverse mode (one backward pass per output: with networks
    of one output this costs one forward pass, against ``nv`` for forward mode), summed into its muscle;
 4. ``L = dl/dE . dE/dv`` (m, nv) [m/rad] with ``ldot = L v`` (Eq. 4.58).
 
+Where the time goes (docs/controllers.md, "The fitted model's evaluation"): the arithmetic is about
+60 000 multiply-adds for the Anthrob, and the weights (250 kB) come from the L2 cache at every call.  So:
+
+* every network's weights are one contiguous block, read once per call: the backward pass re-reads the
+  forward pass's weights while they are in L1 (dot products of the weight rows with the gradient), no
+  transposed copies;
+* the inputs a network does not use (joints its muscle does not span: exactly zero weights) are left out of
+  its first layer;
+* the vector-matrix products are explicit LLVM vector code (:func:`_mv8` and its 16 and 32 wide variants:
+  the output block stays in registers over all rows; :func:`_dot`: 8 partial sums and a fixed reduction
+  tree), which numba's auto-vectoriser does not produce for arrays it cannot prove unaliased.  Layer widths
+  are padded with zero neurons to a multiple of 8 (exact: a padded neuron's weights out are zero);
+* the model's arrays are two flat tables, ``ints`` and ``flts`` (:func:`pack`), so a call passes seven
+  arguments, and the outputs are written into arrays the caller passes (:class:`Packed` holds the sizes).
+
 Only the summation order differs from the numpy evaluators (agreement to ~1e-15 relative, the tests ask
 1e-12).  ``tanh`` is evaluated by :func:`_tanh`, a branch-free expm1 that the compiler vectorises (libm's
 tanh is a scalar call, 5 times slower on 1 216 activations); it agrees with ``numpy.tanh`` to 2 ulp.
-
-The arrays the kernel reads are packed once per model by :func:`pack` (:class:`Packed`); every call
-allocates its own outputs and work rows, so evaluations do not share state.
+Every call allocates its own work row (one allocation), so evaluations share no state.
 """
 
 from __future__ import annotations
@@ -28,7 +42,9 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+from llvmlite import ir
 from numba import njit, types
+from numba.core import cgutils
 from numba.extending import intrinsic
 from numpy.typing import NDArray
 
@@ -38,48 +54,195 @@ IntArray = NDArray[np.int64]
 #: activation codes of the kernel (:data:`msk.fit.mlp_stack.ACTIVATIONS` order)
 ACT_CODES = {"tanh": 0, "silu": 1, "softplus": 2}
 
-# columns of the per-network table ``nets`` of :class:`Packed`
-_N_ACT, _N_LAYERS, _N_C0, _N_OUT_OFF, _N_NOUT, _N_ROW_OFF, _N_H0 = range(7)
-_N_FIXED = 7          # then, per hidden layer l: size H_{l+1}, weight offset, transposed-weight offset, bias offset
+#: the SIMD block: layer widths are padded to a multiple of it
+LANES = 8
+
+# -- the header of ``ints``: sizes, then offsets into ``ints`` (I_*) and ``flts`` (F_*)
+(_NJ, _NC, _NIN, _NV, _M, _DMAX, _NMONO, _NCST, _M8, _NNETS, _NTW, _HMAX, _NLMAX,
+ _I_JOINTS, _I_PIDX, _I_NETS, _NDE, _I_DE,
+ _F_JG, _F_CENTER, _F_ISCALE, _F_ZLO, _F_ZHI, _F_CST, _F_DE, _NWORK, _HEADER) = range(27)
+# -- columns of a network's row in the table at I_NETS (width NTW): activation, hidden layers, first-layer
+#    input rows used, offset of their indices (ints), offset of the network's weight block (flts), outputs,
+#    offset of the outputs' muscles (ints), then the padded layer widths H_0 .. H_nl
+_T_ACT, _T_NL, _T_NR, _T_ROWS, _T_W, _T_NO, _T_OROW, _T_H = range(8)
 
 
 class Packed(NamedTuple):
-    """Everything :func:`evaluate` reads (built by :func:`pack`).
+    """What :func:`evaluate` reads (built by :func:`pack`): the two tables and the output shape.
 
-    joints (nj, 3) int: kind (0 spherical, 1 revolute, 2 prismatic), idx_q, index into ``jG``;
-    jG (n_sph, 16): the 4x4 maps of Qref~ o Q (Pinocchio order in, thesis order out), row-major;
-    PtanT (ne, nv ne): d inputs / d v as a matrix acting on the input row (internal order, ``ne`` = inputs + 2),
-    transposed;
-    center, iscale, z_lo, z_hi (nc,): the polynomial chart's centre, 1/scale and the sampled box in z;
-    pidx (nc, n_mono) gather indices into the table of powers, dmax the highest power;
-    CstT (n_mono, (nc + 1) m): the polynomials' values (columns 0..m-1; offsets and the networks' output
-    biases folded in) and chart gradients (columns (j + 1) m + i: d l_i / d chart_j);
-    W0 (ne, sum G H0) first layers (bias row folded in), W0T its transpose; hw, hwT, hb flat hidden-layer
-    weights (row-major), their per-network transposes and biases; ow flat output weights (H_last, o) per
-    network; orow the muscle of every output; nets (n_nets, 7 + 4 maxL) int, the per-network table.
+    ``ints`` (int64): the header (sizes and offsets, names ``_NJ`` .. ``_NWORK``), the joints table
+    (kind 0 spherical / 1 revolute / 2 prismatic, idx_q, index of its 4x4 map), the monomials' gather
+    indices (nc, n_mono) into the table of powers, the networks' table (one row each, columns ``_T_*``), their
+    first-layer input rows and output muscles, the sparse ``dE/dv`` terms (input p, direction k, source q).
+    ``flts`` (float64): the 4x4 maps of ``Qref~ o Q`` (Pinocchio order in, thesis order out), the chart's
+    centre, 1/scale and sampled box in z, the polynomial matrix (n_mono, ncst) (columns: values with the
+    offsets and output biases folded in, padded to m8, then d l_i / d chart_j at m8 + j m + i), the ``dE/dv``
+    signs, then per network one block: per layer its bias (H) and weights (H_in, H) row-major (the first
+    layer's rows only those of the inputs it uses), then the output weights transposed (o, H_last).
     """
 
-    joints: IntArray
-    jG: Array
-    PtanT: Array
-    center: Array
-    iscale: Array
-    z_lo: Array
-    z_hi: Array
-    pidx: IntArray
-    dmax: int
-    CstT: Array
-    W0: Array
-    W0T: Array
-    hw: Array
-    hwT: Array
-    hb: Array
-    ow: Array
-    orow: IntArray
-    nets: IntArray
-    n_in: int
+    ints: IntArray
+    flts: Array
+    m: int
     nv: int
-    hmax: int
+
+
+# ---- explicit vector code ---------------------------------------------------------------------------
+def _data(context, builder, ty, value):  # type: ignore[no-untyped-def]
+    return context.make_array(ty)(context, builder, value).data
+
+
+def _is_c1(ty) -> bool:  # type: ignore[no-untyped-def]
+    return isinstance(ty, types.Array) and ty.ndim == 1 and ty.layout == "C" and ty.dtype == types.float64
+
+
+def _make_mv(width: int):  # type: ignore[no-untyped-def]
+    """An intrinsic ``out[oo:oo+w] = b[bo:bo+w] + sum_r x[xo+r] W[wo + r stride : + w]`` for ``r < n``:
+    the ``w``-wide output block is one LLVM vector that stays in registers over all ``n`` rows (one fused
+    multiply-add per row and lane, rows in order)."""
+
+    @intrinsic
+    def mv(typingctx, x, xo, n, W, wo, stride, b, bo, out, oo):  # type: ignore[no-untyped-def]
+        if not (_is_c1(x) and _is_c1(W) and _is_c1(b) and _is_c1(out)):
+            return None
+        sig = types.void(x, types.intp, types.intp, W, types.intp, types.intp, b, types.intp, out, types.intp)
+
+        def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+            xa, xo_, n_, Wa, wo_, st_, ba, bo_, oa, oo_ = args
+            vty = ir.VectorType(ir.DoubleType(), width)
+            xp = _data(context, builder, signature.args[0], xa)
+            Wp = _data(context, builder, signature.args[3], Wa)
+            bp = _data(context, builder, signature.args[6], ba)
+            op = _data(context, builder, signature.args[8], oa)
+            acc = cgutils.alloca_once(builder, vty)
+            builder.store(builder.load(builder.bitcast(builder.gep(bp, [bo_]), vty.as_pointer()), align=8), acc)
+            fma = cgutils.get_or_insert_function(builder.module, ir.FunctionType(vty, [vty, vty, vty]),
+                                                 f"llvm.fma.v{width}f64")
+            zeros = ir.Constant(ir.VectorType(ir.IntType(32), width), [0] * width)
+            with cgutils.for_range(builder, n_) as loop:
+                r = loop.index
+                xs = builder.load(builder.gep(xp, [builder.add(xo_, r)]))
+                xv = builder.insert_element(ir.Constant(vty, ir.Undefined), xs, ir.Constant(ir.IntType(32), 0))
+                xv = builder.shuffle_vector(xv, ir.Constant(vty, ir.Undefined), zeros)
+                wptr = builder.gep(Wp, [builder.add(wo_, builder.mul(r, st_))])
+                w = builder.load(builder.bitcast(wptr, vty.as_pointer()), align=8)
+                builder.store(builder.call(fma, [xv, w, builder.load(acc)]), acc)
+            builder.store(builder.load(acc), builder.bitcast(builder.gep(op, [oo_]), vty.as_pointer()), align=8)
+            return context.get_dummy_value()
+        return sig, codegen
+    return mv
+
+
+_mv8, _mv16, _mv32 = _make_mv(8), _make_mv(16), _make_mv(32)
+
+
+@intrinsic
+def _dot(typingctx, W, wo, g, go, n):  # type: ignore[no-untyped-def]
+    """``sum_c W[wo+c] g[go+c]`` for ``c < n`` (n a multiple of 8): 8 partial sums by fused multiply-adds,
+    then a fixed reduction tree (8 -> 4 -> 2 -> 1)."""
+    if not (_is_c1(W) and _is_c1(g)):
+        return None
+    sig = types.float64(W, types.intp, g, types.intp, types.intp)
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        Wa, wo_, ga, go_, n_ = args
+        vty = ir.VectorType(ir.DoubleType(), 8)
+        Wp = _data(context, builder, signature.args[0], Wa)
+        gp = _data(context, builder, signature.args[2], ga)
+        acc = cgutils.alloca_once(builder, vty)
+        builder.store(ir.Constant(vty, [0.0] * 8), acc)
+        fma = cgutils.get_or_insert_function(builder.module, ir.FunctionType(vty, [vty, vty, vty]), "llvm.fma.v8f64")
+        nblk = builder.sdiv(n_, ir.Constant(n_.type, 8))
+        with cgutils.for_range(builder, nblk) as loop:
+            c = builder.mul(loop.index, ir.Constant(n_.type, 8))
+            w = builder.load(builder.bitcast(builder.gep(Wp, [builder.add(wo_, c)]), vty.as_pointer()), align=8)
+            gv = builder.load(builder.bitcast(builder.gep(gp, [builder.add(go_, c)]), vty.as_pointer()), align=8)
+            builder.store(builder.call(fma, [w, gv, builder.load(acc)]), acc)
+        v = builder.load(acc)
+        for half in (4, 2, 1):
+            i32 = ir.IntType(32)
+            lo = builder.shuffle_vector(v, v, ir.Constant(ir.VectorType(i32, half), list(range(half))))
+            hi = builder.shuffle_vector(v, v, ir.Constant(ir.VectorType(i32, half), list(range(half, 2 * half))))
+            v = builder.fadd(lo, hi)
+        return builder.extract_element(v, ir.Constant(ir.IntType(32), 0))
+    return sig, codegen
+
+
+@intrinsic
+def _dots8(typingctx, W, wo, stride, n, nrows, g, go, sc, so, out, oo):  # type: ignore[no-untyped-def]
+    """``out[oo + r] = sc[so + r] sum_c W[wo + r stride + c] g[go + c]`` for the rows ``r < 8`` and
+    ``c < n`` (n a multiple of 8; rows from ``nrows`` on repeat the last row, their lanes are still
+    stored): one vector of 8 partial sums per row (independent fused multiply-add chains), then the 8 x 8
+    transposing reduction tree (lanes paired, then quadruples, then halves) into one vector of the 8 row
+    sums, times the scale vector."""
+    if not (_is_c1(W) and _is_c1(g) and _is_c1(sc) and _is_c1(out)):
+        return None
+    ip = types.intp
+    sig = types.void(W, ip, ip, ip, ip, g, ip, sc, ip, out, ip)
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        Wa, wo_, st_, n_, nr_, ga, go_, sa, so_, oa, oo_ = args
+        vty = ir.VectorType(ir.DoubleType(), 8)
+        i32 = ir.IntType(32)
+        i64 = n_.type
+        Wp = _data(context, builder, signature.args[0], Wa)
+        gp = _data(context, builder, signature.args[5], ga)
+        sp = _data(context, builder, signature.args[7], sa)
+        op = _data(context, builder, signature.args[9], oa)
+        last = builder.sub(nr_, ir.Constant(i64, 1))
+        roff = []
+        for r in range(8):
+            rr = builder.select(builder.icmp_signed("<", ir.Constant(i64, r), nr_), ir.Constant(i64, r), last)
+            roff.append(builder.add(wo_, builder.mul(st_, rr)))
+        accs = [cgutils.alloca_once(builder, vty) for _ in range(8)]
+        for a in accs:
+            builder.store(ir.Constant(vty, [0.0] * 8), a)
+        fma = cgutils.get_or_insert_function(builder.module, ir.FunctionType(vty, [vty, vty, vty]), "llvm.fma.v8f64")
+        nblk = builder.sdiv(n_, ir.Constant(i64, 8))
+        with cgutils.for_range(builder, nblk) as loop:
+            c = builder.mul(loop.index, ir.Constant(i64, 8))
+            gv = builder.load(builder.bitcast(builder.gep(gp, [builder.add(go_, c)]), vty.as_pointer()), align=8)
+            for a, ro in zip(accs, roff, strict=True):
+                w = builder.load(builder.bitcast(builder.gep(Wp, [builder.add(ro, c)]), vty.as_pointer()), align=8)
+                builder.store(builder.call(fma, [w, gv, builder.load(a)]), a)
+        v = [builder.load(a) for a in accs]
+
+        def shuf(x, y, idx):  # type: ignore[no-untyped-def]
+            return builder.shuffle_vector(x, y, ir.Constant(ir.VectorType(i32, 8), idx))
+        # lanes (2i, 2i+1) of two rows -> one vector: [a0(01) a1(01) a0(23) a1(23) ...]
+        s = [builder.fadd(shuf(v[2 * q], v[2 * q + 1], [0, 8, 2, 10, 4, 12, 6, 14]),
+                          shuf(v[2 * q], v[2 * q + 1], [1, 9, 3, 11, 5, 13, 7, 15])) for q in range(4)]
+        t = [builder.fadd(shuf(s[2 * q], s[2 * q + 1], [0, 1, 8, 9, 4, 5, 12, 13]),
+                          shuf(s[2 * q], s[2 * q + 1], [2, 3, 10, 11, 6, 7, 14, 15])) for q in range(2)]
+        u = builder.fadd(shuf(t[0], t[1], [0, 1, 2, 3, 8, 9, 10, 11]), shuf(t[0], t[1], [4, 5, 6, 7, 12, 13, 14, 15]))
+        scv = builder.load(builder.bitcast(builder.gep(sp, [so_]), vty.as_pointer()), align=8)
+        builder.store(builder.fmul(u, scv), builder.bitcast(builder.gep(op, [oo_]), vty.as_pointer()), align=8)
+        return context.get_dummy_value()
+    return sig, codegen
+
+
+_FLAGS = {"contract"}     # fused multiply-add allowed (more exact, not less); no reassociation
+
+
+@njit(cache=True, inline="always", error_model="numpy", fastmath=_FLAGS)
+def _matvec(x: Array, xo: int, n: int, W: Array, wo: int, stride: int, b: Array, bo: int, out: Array,
+            oo: int, width: int) -> None:
+    """out[oo:oo+width] = b[bo:bo+width] + x[xo:xo+n] @ W (rows of ``stride``, from ``wo``); ``width`` a
+    multiple of 8, in blocks of 32, 16, 8 columns."""
+    c = 0
+    while width - c >= 32:
+        _mv32(x, xo, n, W, wo + c, stride, b, bo + c, out, oo + c)
+        c += 32
+    if width - c >= 16:
+        _mv16(x, xo, n, W, wo + c, stride, b, bo + c, out, oo + c)
+        c += 16
+    if width - c >= 8:
+        _mv8(x, xo, n, W, wo + c, stride, b, bo + c, out, oo + c)
+
+
+_LN2_HI = 6.93147180369123816490e-01
+_LN2_LO = 1.90821492927058770002e-10
+_INV_LN2 = 1.44269504088896338700e+00
 
 
 @intrinsic
@@ -90,40 +253,6 @@ def _bits_to_float(typingctx, x):  # type: ignore[no-untyped-def]
     def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
         return builder.bitcast(args[0], context.get_value_type(types.float64))
     return sig, codegen
-
-
-_LN2_HI = 6.93147180369123816490e-01
-_LN2_LO = 1.90821492927058770002e-10
-_INV_LN2 = 1.44269504088896338700e+00
-
-
-_FLAGS = {"contract"}     # fused multiply-add allowed (more exact, not less); no reassociation
-
-
-@njit(cache=True, inline="always", error_model="numpy", fastmath=_FLAGS)
-def _axpy_rows(x: Array, n_rows: int, W: Array, off: int, stride: int, out: Array, n_cols: int) -> None:
-    """out[:n_cols] += sum_r x[r] W[off + r stride : + n_cols] (a vector times a row-major block), four
-    rows per pass so that ``out`` stays in registers.  The rows are slices, so that the inner loop indexes
-    with its (non-negative) counter only and compiles to vector instructions without wrap-around tests."""
-    o = out[:n_cols]
-    r = 0
-    while r + 4 <= n_rows:
-        v0, v1, v2, v3 = x[r], x[r + 1], x[r + 2], x[r + 3]
-        o0 = off + r * stride
-        w0 = W[o0:o0 + n_cols]
-        w1 = W[o0 + stride:o0 + stride + n_cols]
-        w2 = W[o0 + 2 * stride:o0 + 2 * stride + n_cols]
-        w3 = W[o0 + 3 * stride:o0 + 3 * stride + n_cols]
-        for c in range(n_cols):
-            o[c] += v0 * w0[c] + v1 * w1[c] + v2 * w2[c] + v3 * w3[c]
-        r += 4
-    while r < n_rows:
-        v = x[r]
-        o0 = off + r * stride
-        w0 = W[o0:o0 + n_cols]
-        for c in range(n_cols):
-            o[c] += v * w0[c]
-        r += 1
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath=_FLAGS)
@@ -178,204 +307,325 @@ def _activate(code: int, a: Array, h: Array, d: Array, n: int) -> None:
             d[j] = s
 
 
+@intrinsic
+def _tanh8(typingctx, a, ao, h, ho, d, do):  # type: ignore[no-untyped-def]
+    """``h[ho:ho+8] = tanh(a[ao:ao+8])``, ``d[do:do+8] = 1 - h^2`` as one 8-lane vector: the algorithm of
+    :func:`_tanh` (|x| clipped at 20, e = expm1(2|x|) by the ln 2 reduction and the Taylor series to r^13,
+    e / (e + 2), the sign of x) in fused multiply-adds."""
+    if not (_is_c1(a) and _is_c1(h) and _is_c1(d)):
+        return None
+    sig = types.void(a, types.intp, h, types.intp, d, types.intp)
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        aa, ao_, ha, ho_, da, do_ = args
+        dbl = ir.DoubleType()
+        vty = ir.VectorType(dbl, 8)
+        ity = ir.VectorType(ir.IntType(64), 8)
+
+        def vptr(ty, arr, off):  # type: ignore[no-untyped-def]
+            return builder.bitcast(builder.gep(_data(context, builder, ty, arr), [off]), vty.as_pointer())
+
+        def fn(name, n):  # type: ignore[no-untyped-def]
+            return cgutils.get_or_insert_function(builder.module, ir.FunctionType(vty, [vty] * n), f"llvm.{name}.v8f64")
+
+        def c(v):  # type: ignore[no-untyped-def]
+            return ir.Constant(vty, [float(v)] * 8)
+        fma = fn("fma", 3)
+        x = builder.load(vptr(signature.args[0], aa, ao_), align=8)
+        ax = builder.call(fn("minnum", 2), [builder.call(fn("fabs", 1), [x]), c(20.0)])
+        y = builder.fmul(ax, c(2.0))
+        k = builder.call(fn("floor", 1), [builder.call(fma, [y, c(_INV_LN2), c(0.5)])])
+        nk = builder.fneg(k)
+        r = builder.call(fma, [nk, c(_LN2_HI), y])
+        r = builder.call(fma, [nk, c(_LN2_LO), r])
+        p = c(1.0 / 6227020800.0)
+        for coef in (479001600.0, 39916800.0, 3628800.0, 362880.0, 40320.0, 5040.0, 720.0, 120.0, 24.0, 6.0, 2.0):
+            p = builder.call(fma, [p, r, c(1.0 / coef)])
+        q = builder.call(fma, [builder.fmul(r, r), p, r])                            # expm1(r)
+        ki = builder.fptosi(k, ity)
+        bits = builder.shl(builder.add(ki, ir.Constant(ity, [1023] * 8)), ir.Constant(ity, [52] * 8))
+        two_k = builder.bitcast(bits, vty)
+        e = builder.call(fma, [two_k, q, builder.fsub(two_k, c(1.0))])
+        t = builder.call(fn("copysign", 2), [builder.fdiv(e, builder.fadd(e, c(2.0))), x])
+        builder.store(t, vptr(signature.args[2], ha, ho_), align=8)
+        builder.store(builder.call(fma, [builder.fneg(t), t, c(1.0)]), vptr(signature.args[4], da, do_), align=8)
+        return context.get_dummy_value()
+    return sig, codegen
+
+
+@njit(cache=True, inline="always", error_model="numpy", fastmath=_FLAGS)
+def _activate_at(code: int, w: Array, ao: int, ho: int, do: int, n: int) -> None:
+    """w[ho:ho+n] = act(w[ao:ao+n]), w[do:do+n] = act'(...) (``n`` a multiple of 8): tanh by :func:`_tanh8`,
+    the others by :func:`_activate`."""
+    if code == 0:
+        for j in range(0, n, 8):
+            _tanh8(w, ao + j, w, ho + j, w, do + j)
+    else:
+        _activate(code, w[ao:ao + n], w[ho:ho + n], w[do:do + n], n)
+
+
 @njit(cache=True, error_model="numpy", fastmath=_FLAGS)
-def evaluate(alpha: Array, joints: IntArray, jG: Array, PtanT: Array, center: Array, iscale: Array,
-             z_lo: Array, z_hi: Array, pidx: IntArray, dmax: int, CstT: Array, W0: Array, W0T: Array,
-             hw: Array, hwT: Array, hb: Array, ow: Array, orow: IntArray, nets: IntArray, n_in: int, nv: int,
-             hmax: int, jacobian: bool) -> tuple[Array, Array, bool]:
-    """Lengths (m,) [m] and Jacobian (m, nv) [m/rad] at ``alpha`` (nq,) (Eq. 4.44, 4.58, 4.61; see the module
-    docstring); the flag: ``alpha`` lies outside the sampled box of the chart.  ``jacobian=False`` skips the
-    derivatives (the Jacobian is then zeros)."""
-    nc = center.shape[0]
+def evaluate(alpha: Array, ints: IntArray, F: Array, lengths: Array, L: Array, jacobian: bool) -> bool:
+    """Lengths ``lengths`` (m,) [m] and Jacobian ``L`` (m, nv) [m/rad], written in place, at ``alpha`` (nq,)
+    (Eq. 4.44, 4.58, 4.61; see the module docstring); returns whether ``alpha`` lies outside the sampled box
+    of the chart.  ``jacobian=False`` skips the derivatives (``L`` is then left untouched)."""
+    I = ints                                                     # noqa: E741
+    nc, n_in, nv, m = I[_NC], I[_NIN], I[_NV], I[_M]
     ne = n_in + 2
-    m = CstT.shape[1] // (nc + 1)
-    E = np.zeros(ne)
+    dmax, nmono, m8 = I[_DMAX], I[_NMONO], I[_M8]
+    hmax, nlmax = I[_HMAX], I[_NLMAX]
+    ncst = I[_NCST] if jacobian else m8
+    # the work row: inputs E | powers | monomials | polynomial row | d l / d E (m, ne) | per layer h, act'
+    # | pre-activation | two gradient rows | the used inputs of a network
+    w = np.empty(I[_NWORK])
+    oE = 0
+    oP = oE + ne
+    oMo = oP + nc * (dmax + 1)
+    oPo = oMo + nmono
+    oG = oPo + I[_NCST]
+    oH = oG + m * ne
+    oD = oH + (nlmax + 1) * hmax
+    oA = oD + (nlmax + 1) * hmax
+    oG1 = oA + hmax
+    oG0 = oG1 + hmax
+    oX = oG0 + hmax
+    oOne = oX + ne                                               # 8 ones (the first layer's unit scale)
+    for j in range(8):
+        w[oOne + j] = 1.0
     # -- inputs, internal order: chart variables, the other inputs, 1, 0
     ic = 0
     io = nc
-    for jj in range(joints.shape[0]):
-        kind, iq, ig = joints[jj, 0], joints[jj, 1], joints[jj, 2]
+    jo = I[_I_JOINTS]
+    for jj in range(I[_NJ]):
+        kind, iq, ig = I[jo + 3 * jj], I[jo + 3 * jj + 1], I[jo + 3 * jj + 2]
         if kind == 0:
             qx, qy, qz, qw = alpha[iq], alpha[iq + 1], alpha[iq + 2], alpha[iq + 3]
-            g = jG[ig]
-            w = qx * g[0] + qy * g[4] + qz * g[8] + qw * g[12]
-            x1 = qx * g[1] + qy * g[5] + qz * g[9] + qw * g[13]
-            y1 = qx * g[2] + qy * g[6] + qz * g[10] + qw * g[14]
-            z1 = qx * g[3] + qy * g[7] + qz * g[11] + qw * g[15]
-            n = math.sqrt(w * w + x1 * x1 + y1 * y1 + z1 * z1)
-            if w < 0.0:
-                n = -n
-            w, x1, y1, z1 = w / n, x1 / n, y1 / n, z1 / n
-            E[ic], E[ic + 1], E[ic + 2] = x1, y1, z1
+            g = I[_F_JG] + 16 * ig
+            wq = qx * F[g] + qy * F[g + 4] + qz * F[g + 8] + qw * F[g + 12]
+            x1 = qx * F[g + 1] + qy * F[g + 5] + qz * F[g + 9] + qw * F[g + 13]
+            y1 = qx * F[g + 2] + qy * F[g + 6] + qz * F[g + 10] + qw * F[g + 14]
+            z1 = qx * F[g + 3] + qy * F[g + 7] + qz * F[g + 11] + qw * F[g + 15]
+            nrm = math.sqrt(wq * wq + x1 * x1 + y1 * y1 + z1 * z1)
+            if wq < 0.0:
+                nrm = -nrm
+            wq, x1, y1, z1 = wq / nrm, x1 / nrm, y1 / nrm, z1 / nrm
+            w[ic], w[ic + 1], w[ic + 2] = x1, y1, z1
             ic += 3
-            E[io] = w
-            E[io + 1] = 1 - 2 * (y1 * y1 + z1 * z1)
-            E[io + 2] = 2 * (x1 * y1 - w * z1)
-            E[io + 3] = 2 * (x1 * z1 + w * y1)
-            E[io + 4] = 2 * (x1 * y1 + w * z1)
-            E[io + 5] = 1 - 2 * (x1 * x1 + z1 * z1)
-            E[io + 6] = 2 * (y1 * z1 - w * x1)
-            E[io + 7] = 2 * (x1 * z1 - w * y1)
-            E[io + 8] = 2 * (y1 * z1 + w * x1)
-            E[io + 9] = 1 - 2 * (x1 * x1 + y1 * y1)
+            w[io] = wq
+            w[io + 1] = 1 - 2 * (y1 * y1 + z1 * z1)
+            w[io + 2] = 2 * (x1 * y1 - wq * z1)
+            w[io + 3] = 2 * (x1 * z1 + wq * y1)
+            w[io + 4] = 2 * (x1 * y1 + wq * z1)
+            w[io + 5] = 1 - 2 * (x1 * x1 + z1 * z1)
+            w[io + 6] = 2 * (y1 * z1 - wq * x1)
+            w[io + 7] = 2 * (x1 * z1 - wq * y1)
+            w[io + 8] = 2 * (y1 * z1 + wq * x1)
+            w[io + 9] = 1 - 2 * (x1 * x1 + y1 * y1)
             io += 10
         else:
             q = alpha[iq]
-            E[ic] = q
+            w[ic] = q
             ic += 1
             if kind == 1:
-                E[io] = math.cos(q)
-                E[io + 1] = math.sin(q)
+                w[io] = math.cos(q)
+                w[io + 1] = math.sin(q)
                 io += 2
-    E[n_in] = 1.0
+    w[n_in] = 1.0
+    w[n_in + 1] = 0.0
     # -- the polynomials: powers of z, monomials, then values and chart gradients in one product
     outside = False
-    pw = np.ones((nc, dmax + 1))
+    d1 = dmax + 1
     for j in range(nc):
-        z = (E[j] - center[j]) * iscale[j]
-        if z < z_lo[j] or z > z_hi[j]:
+        z = (w[j] - F[I[_F_CENTER] + j]) * F[I[_F_ISCALE] + j]
+        if z < F[I[_F_ZLO] + j] or z > F[I[_F_ZHI] + j]:
             outside = True
-        for e in range(1, dmax + 1):
-            pw[j, e] = pw[j, e - 1] * z
-    pwf = pw.ravel()
-    nmono = pidx.shape[1]
-    mono = np.empty(nmono)
+        p0 = oP + j * d1
+        w[p0] = 1.0
+        for e in range(1, d1):
+            w[p0 + e] = w[p0 + e - 1] * z
+    po = I[_I_PIDX]
     for t in range(nmono):
-        mono[t] = pwf[pidx[0, t]]
+        w[oMo + t] = w[oP + I[po + t]]
     for j in range(1, nc):
         for t in range(nmono):
-            mono[t] *= pwf[pidx[j, t]]
-    ncst = CstT.shape[1] if jacobian else m        # values (first m columns), then d/dchart_j
-    poly = np.zeros(ncst)
-    _axpy_rows(mono, nmono, CstT.ravel(), 0, CstT.shape[1], poly, ncst)
-    lengths = poly[:m].copy()
-    gM = np.zeros((m, ne))                           # d lengths / d inputs
+            w[oMo + t] *= w[oP + I[po + j * nmono + t]]
+    for c in range(ncst):
+        w[oPo + c] = 0.0
+    _matvec(w, oMo, nmono, F, I[_F_CST], I[_NCST], w, oPo, w, oPo, ncst)
+    for i in range(m):
+        lengths[i] = w[oPo + i]
     if jacobian:
-        for j in range(nc):
-            for i in range(m):
-                gM[i, j] = poly[(j + 1) * m + i]
+        for i in range(m):
+            for j in range(ne):
+                w[oG + i * ne + j] = 0.0
+            for j in range(nc):
+                w[oG + i * ne + j] = w[oPo + m8 + j * m + i]
     # -- the networks: forward, then reverse mode per output
-    nl_max = (nets.shape[1] - _N_FIXED) // 4
-    hbuf = np.empty((nl_max + 1, hmax))              # activations per layer
-    dbuf = np.empty((nl_max + 1, hmax))              # act' per layer
-    abuf = np.empty(hmax)
-    g1 = np.empty(hmax)
-    g0 = np.empty(hmax)
-    W0f = W0.ravel()
-    W0Tf = W0T.ravel()
-    ncol0 = W0.shape[1]
-    for k in range(nets.shape[0]):
-        code, nl, c0 = nets[k, _N_ACT], nets[k, _N_LAYERS], nets[k, _N_C0]
-        h0 = nets[k, _N_H0]
-        for jx in range(h0):
-            abuf[jx] = 0.0
-        _axpy_rows(E, ne, W0f, c0, ncol0, abuf, h0)
-        _activate(code, abuf, hbuf[0], dbuf[0], h0)
+    to = I[_I_NETS]
+    ntw = I[_NTW]
+    for k in range(I[_NNETS]):
+        row = to + k * ntw
+        code, nl, nr, ro, wb = I[row + _T_ACT], I[row + _T_NL], I[row + _T_NR], I[row + _T_ROWS], I[row + _T_W]
+        h0 = I[row + _T_H]
+        for r in range(nr):
+            w[oX + r] = w[I[ro + r]]
+        w0 = wb + h0                                             # first layer: bias (h0) at wb, weights
+        _matvec(w, oX, nr, F, w0, h0, F, wb, w, oA, h0)
+        _activate_at(code, w, oA, oH, oD, h0)
+        wl = w0 + nr * h0
         hin = h0
         for li in range(nl):
-            base = _N_FIXED + 4 * li
-            hout, wo, bo = nets[k, base], nets[k, base + 1], nets[k, base + 3]
-            for jx in range(hout):
-                abuf[jx] = hb[bo + jx]
-            _axpy_rows(hbuf[li], hin, hw, wo, hout, abuf, hout)
-            _activate(code, abuf, hbuf[li + 1], dbuf[li + 1], hout)
+            hout = I[row + _T_H + 1 + li]
+            _matvec(w, oH + li * hmax, hin, F, wl + hout, hout, F, wl, w, oA, hout)
+            b1 = oH + (li + 1) * hmax
+            e1 = oD + (li + 1) * hmax
+            _activate_at(code, w, oA, b1, e1, hout)
+            wl += hout + hin * hout
             hin = hout
         # outputs: h_last . Wout[:, o] (the output bias is in the polynomials' constant)
-        oo, no, ro = nets[k, _N_OUT_OFF], nets[k, _N_NOUT], nets[k, _N_ROW_OFF]
-        hl = hbuf[nl]
+        no, oro = I[row + _T_NO], I[row + _T_OROW]
+        hl = oH + nl * hmax
+        dl = oD + nl * hmax
         for o in range(no):
-            i = orow[ro + o]
-            s = 0.0
-            for jx in range(hin):
-                s += hl[jx] * ow[oo + jx * no + o]
-            lengths[i] += s
+            i = I[oro + o]
+            wo = wl + o * hin
+            lengths[i] += _dot(F, wo, w, hl, hin)
             if not jacobian:
                 continue
             # backward: g = Wout[:, o] * act'(last), then through the hidden layers, then the first layer
-            dl = dbuf[nl]
-            for jx in range(hin):
-                g1[jx] = ow[oo + jx * no + o] * dl[jx]
+            for j in range(hin):
+                w[oG1 + j] = F[wo + j] * w[dl + j]
+            wt = wl
             hcur = hin
+            ga, gb = oG1, oG0                                    # the gradient row, the next one
             for li in range(nl - 1, -1, -1):
-                base = _N_FIXED + 4 * li
-                hprev_n = h0 if li == 0 else nets[k, _N_FIXED + 4 * (li - 1)]
-                wto = nets[k, base + 2]                # transposed weights (hout, hin) row-major
-                for ix in range(hprev_n):
-                    g0[ix] = 0.0
-                _axpy_rows(g1, hcur, hwT, wto, hprev_n, g0, hprev_n)
-                dp = dbuf[li]
-                for ix in range(hprev_n):
-                    g1[ix] = g0[ix] * dp[ix]
-                hcur = hprev_n
-            _axpy_rows(g1, h0, W0Tf, c0 * ne, ne, gM[i], ne)
-    # -- L = d lengths / d inputs . d inputs / d v
-    L = np.zeros((m, nv))
+                hprev = I[row + _T_H + li]
+                wt -= hcur + hprev * hcur                        # the layer's block: bias, then (hprev, hcur)
+                dp = oD + li * hmax
+                for ix in range(0, hprev, 8):
+                    _dots8(F, wt + hcur + ix * hcur, hcur, hcur, 8, w, ga, w, dp + ix, w, gb + ix)
+                ga, gb = gb, ga
+                hcur = hprev
+            gi = oG + i * ne
+            for r in range(0, nr, 8):
+                _dots8(F, w0 + r * h0, h0, h0, min(8, nr - r), w, ga, w, oOne, w, gb)
+                for t in range(min(8, nr - r)):
+                    w[gi + I[ro + r + t]] += w[gb + t]
+    # -- L = d lengths / d inputs . d inputs / d v, dE/dv sparse: (input p, direction k, source q, sign)
     if jacobian:
-        dE = np.zeros(nv * ne)                     # dE[kv ne + p] = d input_p / d v_kv
-        _axpy_rows(E, ne, PtanT.ravel(), 0, nv * ne, dE, nv * ne)
-        dET = np.empty((n_in, nv))
-        for p in range(n_in):
-            for kv in range(nv):
-                dET[p, kv] = dE[kv * ne + p]
-        dETf = dET.ravel()
         for i in range(m):
-            _axpy_rows(gM[i], n_in, dETf, 0, nv, L[i], nv)
-    return lengths, L, outside
+            for kv in range(nv):
+                L[i, kv] = 0.0
+        de, fs = I[_I_DE], I[_F_DE]
+        for t in range(I[_NDE]):
+            p, kv, src = I[de + 3 * t], I[de + 3 * t + 1], I[de + 3 * t + 2]
+            c = F[fs + t] * w[src]
+            for i in range(m):
+                L[i, kv] += w[oG + i * ne + p] * c
+    return outside
+
+
+def _pad(n: int) -> int:
+    return -(-n // LANES) * LANES
 
 
 def pack(joints: list[tuple[int, int, tuple[float, ...]]], Ptan: Array, center: list[float],
          iscale: list[float], z_lo: list[float], z_hi: list[float], pidx: IntArray, dmax: int, Cst: Array,
          stacks: list[tuple[str, Array, list[tuple[Array, Array]], Array, IntArray]], n_in: int,
          nv: int) -> Packed:
-    """The kernel's arrays from the single-pose plan of :meth:`msk.fit.model.MuscleModel._prepare_single`.
+    """The kernel's tables from the single-pose plan of :meth:`msk.fit.model.MuscleModel._prepare_single`.
 
-    ``stacks``: per MLP stack (activation, W0 (ne, G H0) in the internal input order with the bias row,
-    hidden layers [(W (G, H_i, H_i+1), b (G, H_i+1))], Wout (G, H_last, o), rows (G, o)).
+    ``Ptan`` (nv ne, ne): d inputs / d v as a matrix acting on the input row; ``Cst`` (nc + 1, m, n_mono):
+    the polynomials' chart gradients, then values; ``stacks``: per MLP stack (activation, W0 (ne, G H0) in
+    the internal input order with the bias row at ``n_in``, hidden layers [(W (G, H_i, H_i+1), b (G,
+    H_i+1))], Wout (G, H_last, o), rows (G, o)).  Layer widths are padded with zero neurons to a multiple of
+    :data:`LANES`; rows of the first layer that are exactly zero (inputs of joints the muscle does not
+    span) are left out.
     """
+    ne = n_in + 2
+    nc = len(center)
+    m = Cst.shape[1]
+    nmono = Cst.shape[2]
+    m8 = _pad(m)
+    ncst = _pad(m8 + nc * m)
+    # polynomial matrix (n_mono, ncst): values, then d/dchart_j at m8 + j m + i
+    CstT = np.zeros((nmono, ncst))
+    CstT[:, :m] = Cst[nc].T
+    for j in range(nc):
+        CstT[:, m8 + j * m:m8 + (j + 1) * m] = Cst[j].T
+    # dE/dv, sparse: Ptan[k ne + p, q] != 0 -> (p, k, q, value)
+    de_i, de_f = [], []
+    P3 = np.asarray(Ptan, dtype=float).reshape(nv, ne, ne)
+    for k, p, q in zip(*np.nonzero(P3), strict=True):
+        if p < n_in:
+            de_i += [int(p), int(k), int(q)]
+            de_f.append(float(P3[k, p, q]))
     jt, jG = [], []
     for kind, iq, g in joints:
-        jt.append((kind, iq, len(jG) if kind == 0 else 0))
+        jt += [kind, iq, len(jG) if kind == 0 else 0]
         if kind == 0:
             jG.append(np.asarray(g, dtype=float).reshape(16))
-    W0s, hw, hwT, hb, ow, orow, table = [], [], [], [], [], [], []
-    c0 = nhw = nhb = now = nrow = 0
+    # the networks
     nl_max = max((len(st[2]) for st in stacks), default=0)
-    hmax = 1
+    ntw = _T_H + nl_max + 1
+    table, rows_i, orow_i, blocks = [], [], [], []
+    hmax = LANES
     for act, W0, hidden, Wout, rows in stacks:
-        G, hl, no = Wout.shape
+        G, _, no = Wout.shape
         h0 = W0.shape[1] // G
-        W0s.append(W0)
         sizes = [h0] + [w.shape[2] for w, _ in hidden]
-        hmax = max(hmax, *sizes)
+        padded = [_pad(s) for s in sizes]
+        hmax = max(hmax, *padded)
         for g in range(G):
-            row = [ACT_CODES[act], len(hidden), c0 + g * h0, now, no, nrow, h0]
-            for w, b in hidden:
-                wg = np.ascontiguousarray(w[g])
-                row += [wg.shape[1], nhw, nhw, nhb]
-                hw.append(wg.ravel())
-                hwT.append(np.ascontiguousarray(wg.T).ravel())
-                hb.append(np.asarray(b[g], dtype=float).ravel())
-                nhw += wg.size
-                nhb += wg.shape[1]
-            row += [0, 0, 0, 0] * (nl_max - len(hidden))
-            table.append(row)
-            ow.append(np.ascontiguousarray(Wout[g]).ravel())
-            orow.append(np.asarray(rows[g], dtype=np.int64).ravel())
-            now += hl * no
-            nrow += no
-        c0 += W0.shape[1]
-    ne = n_in + 2
-    W0all = np.ascontiguousarray(np.concatenate(W0s, axis=1)) if W0s else np.zeros((ne, 0))
+            Wg = W0[:, g * h0:(g + 1) * h0]
+            used = [r for r in range(ne) if r != n_in and np.any(Wg[r] != 0.0)]
+            blk = [np.pad(Wg[n_in], (0, padded[0] - h0))]                          # the bias row
+            blk += [np.pad(Wg[used], ((0, 0), (0, padded[0] - h0))).ravel()]
+            for li, (w, b) in enumerate(hidden):
+                hi_, ho = sizes[li], sizes[li + 1]
+                blk.append(np.pad(np.asarray(b[g], dtype=float).ravel(), (0, padded[li + 1] - ho)))
+                blk.append(np.pad(w[g], ((0, padded[li] - hi_), (0, padded[li + 1] - ho))).ravel())
+            blk.append(np.pad(np.asarray(Wout[g], dtype=float).T, ((0, 0), (0, padded[-1] - sizes[-1]))).ravel())
+            table.append([ACT_CODES[act], len(hidden), len(used), len(rows_i), sum(b.size for b in blocks),
+                          no, len(orow_i)] + padded + [0] * (nl_max + 1 - len(padded)))
+            rows_i += used
+            orow_i += [int(r) for r in np.asarray(rows[g]).ravel()]
+            blocks += blk
+    # the float table
+    fparts: list[Array] = []
 
-    def cat(parts: list[Array], dtype: type = np.float64) -> NDArray:
-        return np.ascontiguousarray(np.concatenate(parts)).astype(dtype) if parts else np.zeros(0, dtype)
-    nets = np.array(table, dtype=np.int64).reshape(len(table), _N_FIXED + 4 * nl_max)
-    return Packed(
-        joints=np.array(jt, dtype=np.int64).reshape(len(jt), 3),
-        jG=np.array(jG, dtype=float).reshape(len(jG), 16) if jG else np.zeros((1, 16)),
-        PtanT=np.ascontiguousarray(Ptan.T), center=np.array(center, dtype=float), iscale=np.array(iscale, dtype=float),
-        z_lo=np.array(z_lo, dtype=float), z_hi=np.array(z_hi, dtype=float),
-        pidx=np.ascontiguousarray(pidx, dtype=np.int64), dmax=int(dmax),
-        CstT=np.ascontiguousarray(np.concatenate([Cst[-1:], Cst[:-1]]).reshape(-1, Cst.shape[2]).T),
-        W0=W0all, W0T=np.ascontiguousarray(W0all.T), hw=cat(hw), hwT=cat(hwT), hb=cat(hb), ow=cat(ow),
-        orow=cat(orow, np.int64), nets=nets, n_in=int(n_in), nv=int(nv), hmax=int(hmax))
+    def fput(a: Array | list[float]) -> int:
+        off = sum(x.size for x in fparts)
+        fparts.append(np.asarray(a, dtype=float).ravel())
+        return off
+    f_jg = fput(np.array(jG).ravel() if jG else np.zeros(0))
+    f_center, f_iscale, f_zlo, f_zhi = fput(center), fput(iscale), fput(z_lo), fput(z_hi)
+    f_cst = fput(CstT)
+    f_de = fput(de_f)
+    f_w = fput(np.zeros(0))
+    for b in blocks:
+        fput(b)
+    flts = np.ascontiguousarray(np.concatenate(fparts)) if fparts else np.zeros(0)
+    # the int table
+    i_joints = _HEADER
+    i_pidx = i_joints + len(jt)
+    i_nets = i_pidx + pidx.size
+    i_rows = i_nets + len(table) * ntw
+    i_orow = i_rows + len(rows_i)
+    i_de = i_orow + len(orow_i)
+    for t in table:
+        t[_T_ROWS] += i_rows
+        t[_T_W] += f_w
+        t[_T_OROW] += i_orow
+    nwork = (ne + nc * (dmax + 1) + nmono + ncst + m * ne + 2 * (nl_max + 1) * hmax + 3 * hmax + ne + 8)
+    header = [0] * _HEADER
+    for key, val in ((_NJ, len(joints)), (_NC, nc), (_NIN, n_in), (_NV, nv), (_M, m), (_DMAX, dmax),
+                     (_NMONO, nmono), (_NCST, ncst), (_M8, m8), (_NNETS, len(table)), (_NTW, ntw),
+                     (_HMAX, hmax), (_NLMAX, nl_max), (_I_JOINTS, i_joints), (_I_PIDX, i_pidx),
+                     (_I_NETS, i_nets), (_NDE, len(de_f)), (_I_DE, i_de), (_F_JG, f_jg), (_F_CENTER, f_center),
+                     (_F_ISCALE, f_iscale), (_F_ZLO, f_zlo), (_F_ZHI, f_zhi), (_F_CST, f_cst), (_F_DE, f_de),
+                     (_NWORK, nwork)):
+        header[key] = int(val)
+    ints = np.array(header + jt + np.asarray(pidx, dtype=np.int64).ravel().tolist()
+                    + [x for t in table for x in t] + rows_i + orow_i + de_i, dtype=np.int64)
+    return Packed(ints=ints, flts=flts, m=int(m), nv=int(nv))

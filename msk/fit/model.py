@@ -419,6 +419,7 @@ class MuscleModel:
                   for st, net in zip(self.mlps, s_nets, strict=True)]
         self._packed = compiled.pack(joints, s_Ptan, s_center, s_iscale, z_lo, z_hi, s_pidx, dmax,
                                      Cst.reshape(nc + 1, m, nmono), stacks, n_in, nv)
+        self._no_jacobian = np.empty((m, nv))      # the kernel's Jacobian argument when none is asked for
         self._plan = _SinglePosePlan(
             joints=joints, center=s_center, iscale=s_iscale, z_lo=z_lo, z_hi=z_hi, Eaug=s_Eaug, n_in=n_in,
             Ptan=s_Ptan, Etan=s_Etan, powbuf=s_powbuf, pidx=s_pidx, nets=s_nets, Cm=s_Cm, P0=s_P0, Cst=s_Cst,
@@ -442,7 +443,10 @@ class MuscleModel:
         if a.shape != (self.nq,):
             raise InputError(f"configuration alpha must have nq = {self.nq} entries for {self.robot_name}, "
                              f"got shape {a.shape}")
-        l, L, outside = compiled.evaluate(a, *self._packed, jacobian)
+        pk = self._packed
+        l = np.empty(pk.m)
+        L = np.empty((pk.m, pk.nv)) if jacobian else self._no_jacobian
+        outside = compiled.evaluate(a, pk.ints, pk.flts, l, L, jacobian)
         if outside and not self._warned and self.domains:
             self._check_domain(self.chart(a), force=True)
         return l, L
