@@ -56,11 +56,16 @@ ACT_CODES = {"tanh": 0, "silu": 1, "softplus": 2}
 
 #: the SIMD block: layer widths are padded to a multiple of it
 LANES = 8
+#: networks evaluated side by side (consecutive networks of one structure): their dependency chains
+#: (layer, activation, layer, ...) overlap, and their weights stay in L1 between the forward and the
+#: backward pass
+BATCH = 2
 
 # -- the header of ``ints``: sizes, then offsets into ``ints`` (I_*) and ``flts`` (F_*)
 (_NJ, _NC, _NIN, _NV, _M, _DMAX, _NMONO, _NCST, _M8, _NNETS, _NTW, _HMAX, _NLMAX,
  _I_JOINTS, _I_PIDX, _I_NETS, _NDE, _I_DE,
- _F_JG, _F_CENTER, _F_ISCALE, _F_ZLO, _F_ZHI, _F_CST, _F_DE, _NWORK, _HEADER) = range(27)
+ _F_JG, _F_CENTER, _F_ISCALE, _F_ZLO, _F_ZHI, _F_CST, _F_DE, _NWORK, _NBATCH, _I_BATCH,
+ _HEADER) = range(29)
 # -- columns of a network's row in the table at I_NETS (width NTW): activation, hidden layers, first-layer
 #    input rows used, offset of their indices (ints), offset of the network's weight block (flts), outputs,
 #    offset of the outputs' muscles (ints), then the padded layer widths H_0 .. H_nl
@@ -76,7 +81,7 @@ class Packed(NamedTuple):
     first-layer input rows and output muscles, the sparse ``dE/dv`` terms (input p, direction k, source q).
     ``flts`` (float64): the 4x4 maps of ``Qref~ o Q`` (Pinocchio order in, thesis order out), the chart's
     centre, 1/scale and sampled box in z, the polynomial matrix (n_mono, ncst) (columns: values with the
-    offsets and output biases folded in, padded to m8, then d l_i / d chart_j at m8 + j m + i), the ``dE/dv``
+    offsets and output biases folded in, padded to m8, then d l_i / d chart_j at m8 (1 + j) + i), the ``dE/dv``
     signs, then per network one block: per layer its bias (H) and weights (H_in, H) row-major (the first
     layer's rows only those of the inputs it uses), then the output weights transposed (o, H_last).
     """
@@ -90,6 +95,18 @@ class Packed(NamedTuple):
 # ---- explicit vector code ---------------------------------------------------------------------------
 def _data(context, builder, ty, value):  # type: ignore[no-untyped-def]
     return context.make_array(ty)(context, builder, value).data
+
+
+def _vptr(context, builder, ty, value, off, vty):  # type: ignore[no-untyped-def]
+    """A pointer to the vector ``vty`` at element ``off`` of the array ``value``."""
+    return builder.bitcast(builder.gep(_data(context, builder, ty, value), [off]), vty.as_pointer())
+
+
+def _splat(builder, x, vty):  # type: ignore[no-untyped-def]
+    """The scalar ``x`` in every lane of ``vty``."""
+    v = builder.insert_element(ir.Constant(vty, ir.Undefined), x, ir.Constant(ir.IntType(32), 0))
+    return builder.shuffle_vector(v, ir.Constant(vty, ir.Undefined),
+                                  ir.Constant(ir.VectorType(ir.IntType(32), vty.count), [0] * vty.count))
 
 
 def _is_c1(ty) -> bool:  # type: ignore[no-untyped-def]
@@ -221,6 +238,43 @@ def _dots8(typingctx, W, wo, stride, n, nrows, g, go, sc, so, out, oo):  # type:
     return sig, codegen
 
 
+@intrinsic
+def _mul8(typingctx, a, ao, b, bo, out, oo):  # type: ignore[no-untyped-def]
+    """``out[oo:oo+8] = a[ao:ao+8] * b[bo:bo+8]`` as one 8-lane vector."""
+    if not (_is_c1(a) and _is_c1(b) and _is_c1(out)):
+        return None
+    sig = types.void(a, types.intp, b, types.intp, out, types.intp)
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        vty = ir.VectorType(ir.DoubleType(), 8)
+
+        def vptr(i):  # type: ignore[no-untyped-def]
+            p = _data(context, builder, signature.args[i], args[i])
+            return builder.bitcast(builder.gep(p, [args[i + 1]]), vty.as_pointer())
+        x = builder.fmul(builder.load(vptr(0), align=8), builder.load(vptr(2), align=8))
+        builder.store(x, vptr(4), align=8)
+        return context.get_dummy_value()
+    return sig, codegen
+
+
+@intrinsic
+def _axpy8(typingctx, c, x, xo, y, yo):  # type: ignore[no-untyped-def]
+    """``y[yo:yo+8] += c x[xo:xo+8]`` as one 8-lane fused multiply-add."""
+    if not (_is_c1(x) and _is_c1(y)):
+        return None
+    sig = types.void(types.float64, x, types.intp, y, types.intp)
+
+    def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
+        vty = ir.VectorType(ir.DoubleType(), 8)
+        xp = _vptr(context, builder, signature.args[1], args[1], args[2], vty)
+        yp = _vptr(context, builder, signature.args[3], args[3], args[4], vty)
+        cv = _splat(builder, args[0], vty)
+        fma = cgutils.get_or_insert_function(builder.module, ir.FunctionType(vty, [vty, vty, vty]), "llvm.fma.v8f64")
+        builder.store(builder.call(fma, [cv, builder.load(xp, align=8), builder.load(yp, align=8)]), yp, align=8)
+        return context.get_dummy_value()
+    return sig, codegen
+
+
 _FLAGS = {"contract"}     # fused multiply-add allowed (more exact, not less); no reassociation
 
 
@@ -308,58 +362,60 @@ def _activate(code: int, a: Array, h: Array, d: Array, n: int) -> None:
 
 
 @intrinsic
-def _tanh8(typingctx, a, ao, h, ho, d, do):  # type: ignore[no-untyped-def]
-    """``h[ho:ho+8] = tanh(a[ao:ao+8])``, ``d[do:do+8] = 1 - h^2`` as one 8-lane vector: the algorithm of
-    :func:`_tanh` (|x| clipped at 20, e = expm1(2|x|) by the ln 2 reduction and the Taylor series to r^13,
-    e / (e + 2), the sign of x) in fused multiply-adds."""
+def _tanh_n(typingctx, a, ao, h, ho, d, do, n):  # type: ignore[no-untyped-def]
+    """``h[ho:ho+n] = tanh(a[ao:ao+n])``, ``d[do:do+n] = 1 - h^2`` in 8-lane vectors (n a multiple of 8): the
+    algorithm of :func:`_tanh` (|x| clipped at 20, e = expm1(2|x|) by the ln 2 reduction and the Taylor
+    series to r^13, e / (e + 2), the sign of x) in fused multiply-adds, the constants held in registers."""
     if not (_is_c1(a) and _is_c1(h) and _is_c1(d)):
         return None
-    sig = types.void(a, types.intp, h, types.intp, d, types.intp)
+    sig = types.void(a, types.intp, h, types.intp, d, types.intp, types.intp)
 
     def codegen(context, builder, signature, args):  # type: ignore[no-untyped-def]
-        aa, ao_, ha, ho_, da, do_ = args
+        aa, ao_, ha, ho_, da, do_, n_ = args
         dbl = ir.DoubleType()
         vty = ir.VectorType(dbl, 8)
         ity = ir.VectorType(ir.IntType(64), 8)
+        ap, hp, dp = (_data(context, builder, signature.args[k], args[k]) for k in (0, 2, 4))
 
-        def vptr(ty, arr, off):  # type: ignore[no-untyped-def]
-            return builder.bitcast(builder.gep(_data(context, builder, ty, arr), [off]), vty.as_pointer())
-
-        def fn(name, n):  # type: ignore[no-untyped-def]
-            return cgutils.get_or_insert_function(builder.module, ir.FunctionType(vty, [vty] * n), f"llvm.{name}.v8f64")
+        def fn(name, k):  # type: ignore[no-untyped-def]
+            return cgutils.get_or_insert_function(builder.module, ir.FunctionType(vty, [vty] * k), f"llvm.{name}.v8f64")
 
         def c(v):  # type: ignore[no-untyped-def]
             return ir.Constant(vty, [float(v)] * 8)
         fma = fn("fma", 3)
-        x = builder.load(vptr(signature.args[0], aa, ao_), align=8)
-        ax = builder.call(fn("minnum", 2), [builder.call(fn("fabs", 1), [x]), c(20.0)])
-        y = builder.fmul(ax, c(2.0))
-        k = builder.call(fn("floor", 1), [builder.call(fma, [y, c(_INV_LN2), c(0.5)])])
-        nk = builder.fneg(k)
-        r = builder.call(fma, [nk, c(_LN2_HI), y])
-        r = builder.call(fma, [nk, c(_LN2_LO), r])
-        p = c(1.0 / 6227020800.0)
-        for coef in (479001600.0, 39916800.0, 3628800.0, 362880.0, 40320.0, 5040.0, 720.0, 120.0, 24.0, 6.0, 2.0):
-            p = builder.call(fma, [p, r, c(1.0 / coef)])
-        q = builder.call(fma, [builder.fmul(r, r), p, r])                            # expm1(r)
-        ki = builder.fptosi(k, ity)
-        bits = builder.shl(builder.add(ki, ir.Constant(ity, [1023] * 8)), ir.Constant(ity, [52] * 8))
-        two_k = builder.bitcast(bits, vty)
-        e = builder.call(fma, [two_k, q, builder.fsub(two_k, c(1.0))])
-        t = builder.call(fn("copysign", 2), [builder.fdiv(e, builder.fadd(e, c(2.0))), x])
-        builder.store(t, vptr(signature.args[2], ha, ho_), align=8)
-        builder.store(builder.call(fma, [builder.fneg(t), t, c(1.0)]), vptr(signature.args[4], da, do_), align=8)
+        with cgutils.for_range(builder, builder.sdiv(n_, ir.Constant(n_.type, 8))) as loop:
+            j = builder.mul(loop.index, ir.Constant(n_.type, 8))
+
+            def vptr(base, off):  # type: ignore[no-untyped-def]
+                return builder.bitcast(builder.gep(base, [builder.add(off, j)]), vty.as_pointer())
+            x = builder.load(vptr(ap, ao_), align=8)
+            ax = builder.call(fn("minnum", 2), [builder.call(fn("fabs", 1), [x]), c(20.0)])
+            y = builder.fmul(ax, c(2.0))
+            k = builder.call(fn("floor", 1), [builder.call(fma, [y, c(_INV_LN2), c(0.5)])])
+            nk = builder.fneg(k)
+            r = builder.call(fma, [nk, c(_LN2_HI), y])
+            r = builder.call(fma, [nk, c(_LN2_LO), r])
+            p = c(1.0 / 6227020800.0)
+            for coef in (479001600.0, 39916800.0, 3628800.0, 362880.0, 40320.0, 5040.0, 720.0, 120.0, 24.0, 6.0, 2.0):
+                p = builder.call(fma, [p, r, c(1.0 / coef)])
+            q = builder.call(fma, [builder.fmul(r, r), p, r])                            # expm1(r)
+            ki = builder.fptosi(k, ity)
+            bits = builder.shl(builder.add(ki, ir.Constant(ity, [1023] * 8)), ir.Constant(ity, [52] * 8))
+            two_k = builder.bitcast(bits, vty)
+            e = builder.call(fma, [two_k, q, builder.fsub(two_k, c(1.0))])
+            t = builder.call(fn("copysign", 2), [builder.fdiv(e, builder.fadd(e, c(2.0))), x])
+            builder.store(t, vptr(hp, ho_), align=8)
+            builder.store(builder.call(fma, [builder.fneg(t), t, c(1.0)]), vptr(dp, do_), align=8)
         return context.get_dummy_value()
     return sig, codegen
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath=_FLAGS)
 def _activate_at(code: int, w: Array, ao: int, ho: int, do: int, n: int) -> None:
-    """w[ho:ho+n] = act(w[ao:ao+n]), w[do:do+n] = act'(...) (``n`` a multiple of 8): tanh by :func:`_tanh8`,
+    """w[ho:ho+n] = act(w[ao:ao+n]), w[do:do+n] = act'(...) (``n`` a multiple of 8): tanh by :func:`_tanh_n`,
     the others by :func:`_activate`."""
     if code == 0:
-        for j in range(0, n, 8):
-            _tanh8(w, ao + j, w, ho + j, w, do + j)
+        _tanh_n(w, ao, w, ho, w, do, n)
     else:
         _activate(code, w[ao:ao + n], w[ho:ho + n], w[do:do + n], n)
 
@@ -375,21 +431,24 @@ def evaluate(alpha: Array, ints: IntArray, F: Array, lengths: Array, L: Array, j
     dmax, nmono, m8 = I[_DMAX], I[_NMONO], I[_M8]
     hmax, nlmax = I[_HMAX], I[_NLMAX]
     ncst = I[_NCST] if jacobian else m8
-    # the work row: inputs E | powers | monomials | polynomial row | d l / d E (m, ne) | per layer h, act'
-    # | pre-activation | two gradient rows | the used inputs of a network
+    # the work row: inputs E | powers | monomials | polynomial row | d l / d E (m, ne) | 8 ones | per network
+    # of a batch a slot (layers' activations and act', pre-activation, two gradient rows, its inputs)
     w = np.empty(I[_NWORK])
     oE = 0
     oP = oE + ne
     oMo = oP + nc * (dmax + 1)
     oPo = oMo + nmono
-    oG = oPo + I[_NCST]
-    oH = oG + m * ne
-    oD = oH + (nlmax + 1) * hmax
-    oA = oD + (nlmax + 1) * hmax
-    oG1 = oA + hmax
-    oG0 = oG1 + hmax
-    oX = oG0 + hmax
-    oOne = oX + ne                                               # 8 ones (the first layer's unit scale)
+    oG = oPo + m8                                                # d l / d E transposed (ne, m8): its first nc
+    oLT = oG + ne * m8                                           # rows are the polynomial row's gradients
+    oOne = oLT + nv * m8                                         # 8 ones (the first layer's unit scale)
+    oS = oOne + 8                                                # the slots of a batch's networks
+    sH = 0                                                       # in a slot: activations per layer
+    sD = sH + (nlmax + 1) * hmax                                 # act' per layer
+    sA = sD + (nlmax + 1) * hmax                                 # pre-activation
+    sGa = sA + hmax                                              # two gradient rows
+    sGb = sGa + hmax
+    sX = sGb + hmax                                              # the inputs the first layer uses
+    sS = sX + ne
     for j in range(8):
         w[oOne + j] = 1.0
     # -- inputs, internal order: chart variables, the other inputs, 1, 0
@@ -455,73 +514,87 @@ def evaluate(alpha: Array, ints: IntArray, F: Array, lengths: Array, L: Array, j
     for i in range(m):
         lengths[i] = w[oPo + i]
     if jacobian:
-        for i in range(m):
-            for j in range(ne):
-                w[oG + i * ne + j] = 0.0
-            for j in range(nc):
-                w[oG + i * ne + j] = w[oPo + m8 + j * m + i]
-    # -- the networks: forward, then reverse mode per output
-    to = I[_I_NETS]
-    ntw = I[_NTW]
-    for k in range(I[_NNETS]):
-        row = to + k * ntw
-        code, nl, nr, ro, wb = I[row + _T_ACT], I[row + _T_NL], I[row + _T_NR], I[row + _T_ROWS], I[row + _T_W]
-        h0 = I[row + _T_H]
-        for r in range(nr):
-            w[oX + r] = w[I[ro + r]]
-        w0 = wb + h0                                             # first layer: bias (h0) at wb, weights
-        _matvec(w, oX, nr, F, w0, h0, F, wb, w, oA, h0)
-        _activate_at(code, w, oA, oH, oD, h0)
-        wl = w0 + nr * h0
+        for j in range(nc * m8, ne * m8):
+            w[oG + j] = 0.0
+    # -- the networks, a batch of networks of one structure at a time (independent chains side by side,
+    #    their weights stay in L1 for the backward pass): forward, then reverse mode per output
+    to, ntw, bt = I[_I_NETS], I[_NTW], I[_I_BATCH]
+    for bi in range(I[_NBATCH]):
+        k0, nb = I[bt + 2 * bi], I[bt + 2 * bi + 1]
+        r0 = to + k0 * ntw
+        code, nl, no = I[r0 + _T_ACT], I[r0 + _T_NL], I[r0 + _T_NO]
+        h0 = I[r0 + _T_H]
+        for b in range(nb):                                      # first layer: bias (h0), weights (nr, h0)
+            row, sb = r0 + b * ntw, oS + b * sS
+            nr, ro, wb = I[row + _T_NR], I[row + _T_ROWS], I[row + _T_W]
+            for r in range(nr):
+                w[sb + sX + r] = w[I[ro + r]]
+            _matvec(w, sb + sX, nr, F, wb + h0, h0, F, wb, w, sb + sA, h0)
+        for b in range(nb):
+            sb = oS + b * sS
+            _activate_at(code, w, sb + sA, sb + sH, sb + sD, h0)
+        lay = 0                                                  # offset of the layer from the hidden block
         hin = h0
         for li in range(nl):
-            hout = I[row + _T_H + 1 + li]
-            _matvec(w, oH + li * hmax, hin, F, wl + hout, hout, F, wl, w, oA, hout)
-            b1 = oH + (li + 1) * hmax
-            e1 = oD + (li + 1) * hmax
-            _activate_at(code, w, oA, b1, e1, hout)
-            wl += hout + hin * hout
+            hout = I[r0 + _T_H + 1 + li]
+            for b in range(nb):
+                row, sb = r0 + b * ntw, oS + b * sS
+                wl = I[row + _T_W] + h0 * (1 + I[row + _T_NR]) + lay
+                _matvec(w, sb + sH + li * hmax, hin, F, wl + hout, hout, F, wl, w, sb + sA, hout)
+            for b in range(nb):
+                sb = oS + b * sS
+                _activate_at(code, w, sb + sA, sb + sH + (li + 1) * hmax, sb + sD + (li + 1) * hmax, hout)
+            lay += hout + hin * hout
             hin = hout
         # outputs: h_last . Wout[:, o] (the output bias is in the polynomials' constant)
-        no, oro = I[row + _T_NO], I[row + _T_OROW]
-        hl = oH + nl * hmax
-        dl = oD + nl * hmax
         for o in range(no):
-            i = I[oro + o]
-            wo = wl + o * hin
-            lengths[i] += _dot(F, wo, w, hl, hin)
+            for b in range(nb):
+                row, sb = r0 + b * ntw, oS + b * sS
+                wo = I[row + _T_W] + h0 * (1 + I[row + _T_NR]) + lay + o * hin
+                lengths[I[I[row + _T_OROW] + o]] += _dot(F, wo, w, sb + sH + nl * hmax, hin)
             if not jacobian:
                 continue
             # backward: g = Wout[:, o] * act'(last), then through the hidden layers, then the first layer
-            for j in range(hin):
-                w[oG1 + j] = F[wo + j] * w[dl + j]
-            wt = wl
+            for b in range(nb):
+                row, sb = r0 + b * ntw, oS + b * sS
+                wo = I[row + _T_W] + h0 * (1 + I[row + _T_NR]) + lay + o * hin
+                for j in range(0, hin, 8):
+                    _mul8(F, wo + j, w, sb + sD + nl * hmax + j, w, sb + sGa + j)
+            layt = lay
             hcur = hin
-            ga, gb = oG1, oG0                                    # the gradient row, the next one
+            ga, gb = sGa, sGb                                    # the gradient row, the next one
             for li in range(nl - 1, -1, -1):
-                hprev = I[row + _T_H + li]
-                wt -= hcur + hprev * hcur                        # the layer's block: bias, then (hprev, hcur)
-                dp = oD + li * hmax
-                for ix in range(0, hprev, 8):
-                    _dots8(F, wt + hcur + ix * hcur, hcur, hcur, 8, w, ga, w, dp + ix, w, gb + ix)
+                hprev = I[r0 + _T_H + li]
+                layt -= hcur + hprev * hcur                      # the layer's block: bias, then (hprev, hcur)
+                for b in range(nb):
+                    row, sb = r0 + b * ntw, oS + b * sS
+                    wt = I[row + _T_W] + h0 * (1 + I[row + _T_NR]) + layt + hcur
+                    for ix in range(0, hprev, 8):
+                        _dots8(F, wt + ix * hcur, hcur, hcur, 8, w, sb + ga, w, sb + sD + li * hmax + ix, w,
+                               sb + gb + ix)
                 ga, gb = gb, ga
                 hcur = hprev
-            gi = oG + i * ne
-            for r in range(0, nr, 8):
-                _dots8(F, w0 + r * h0, h0, h0, min(8, nr - r), w, ga, w, oOne, w, gb)
-                for t in range(min(8, nr - r)):
-                    w[gi + I[ro + r + t]] += w[gb + t]
+            for b in range(nb):
+                row, sb = r0 + b * ntw, oS + b * sS
+                nr, ro, w0 = I[row + _T_NR], I[row + _T_ROWS], I[row + _T_W] + h0
+                gi = oG + I[I[row + _T_OROW] + o]
+                for r in range(0, nr, 8):
+                    _dots8(F, w0 + r * h0, h0, h0, min(8, nr - r), w, sb + ga, w, oOne, w, sb + gb)
+                    for t in range(min(8, nr - r)):
+                        w[gi + I[ro + r + t] * m8] += w[sb + gb + t]
     # -- L = d lengths / d inputs . d inputs / d v, dE/dv sparse: (input p, direction k, source q, sign)
     if jacobian:
-        for i in range(m):
-            for kv in range(nv):
-                L[i, kv] = 0.0
+        for j in range(nv * m8):
+            w[oLT + j] = 0.0
         de, fs = I[_I_DE], I[_F_DE]
         for t in range(I[_NDE]):
             p, kv, src = I[de + 3 * t], I[de + 3 * t + 1], I[de + 3 * t + 2]
             c = F[fs + t] * w[src]
-            for i in range(m):
-                L[i, kv] += w[oG + i * ne + p] * c
+            for j in range(0, m8, 8):
+                _axpy8(c, w, oG + p * m8 + j, w, oLT + kv * m8 + j)
+        for i in range(m):
+            for kv in range(nv):
+                L[i, kv] = w[oLT + kv * m8 + i]
     return outside
 
 
@@ -547,12 +620,12 @@ def pack(joints: list[tuple[int, int, tuple[float, ...]]], Ptan: Array, center: 
     m = Cst.shape[1]
     nmono = Cst.shape[2]
     m8 = _pad(m)
-    ncst = _pad(m8 + nc * m)
-    # polynomial matrix (n_mono, ncst): values, then d/dchart_j at m8 + j m + i
+    ncst = m8 * (1 + nc)
+    # polynomial matrix (n_mono, ncst): values, then d/dchart_j at m8 (1 + j) + i
     CstT = np.zeros((nmono, ncst))
     CstT[:, :m] = Cst[nc].T
     for j in range(nc):
-        CstT[:, m8 + j * m:m8 + (j + 1) * m] = Cst[j].T
+        CstT[:, m8 * (1 + j):m8 * (1 + j) + m] = Cst[j].T
     # dE/dv, sparse: Ptan[k ne + p, q] != 0 -> (p, k, q, value)
     de_i, de_f = [], []
     P3 = np.asarray(Ptan, dtype=float).reshape(nv, ne, ne)
@@ -591,6 +664,15 @@ def pack(joints: list[tuple[int, int, tuple[float, ...]]], Ptan: Array, center: 
             rows_i += used
             orow_i += [int(r) for r in np.asarray(rows[g]).ravel()]
             blocks += blk
+    # batches: up to BATCH consecutive networks of one structure (activation, layers, widths, outputs)
+    batches: list[list[int]] = []
+    for k, t in enumerate(table):
+        key = [t[_T_ACT], t[_T_NL], t[_T_NO]] + t[_T_H:]
+        if batches and len(batches[-1]) < BATCH and table[batches[-1][0]][_T_H:] + [
+                table[batches[-1][0]][c] for c in (_T_ACT, _T_NL, _T_NO)] == key[3:] + key[:3]:
+            batches[-1].append(k)
+        else:
+            batches.append([k])
     # the float table
     fparts: list[Array] = []
 
@@ -613,19 +695,22 @@ def pack(joints: list[tuple[int, int, tuple[float, ...]]], Ptan: Array, center: 
     i_rows = i_nets + len(table) * ntw
     i_orow = i_rows + len(rows_i)
     i_de = i_orow + len(orow_i)
+    i_batch = i_de + len(de_i)
     for t in table:
         t[_T_ROWS] += i_rows
         t[_T_W] += f_w
         t[_T_OROW] += i_orow
-    nwork = (ne + nc * (dmax + 1) + nmono + ncst + m * ne + 2 * (nl_max + 1) * hmax + 3 * hmax + ne + 8)
+    slot = 2 * (nl_max + 1) * hmax + 3 * hmax + ne
+    nwork = ne + nc * (dmax + 1) + nmono + m8 * (1 + ne + nv) + 8 + max((len(b) for b in batches), default=0) * slot
     header = [0] * _HEADER
     for key, val in ((_NJ, len(joints)), (_NC, nc), (_NIN, n_in), (_NV, nv), (_M, m), (_DMAX, dmax),
                      (_NMONO, nmono), (_NCST, ncst), (_M8, m8), (_NNETS, len(table)), (_NTW, ntw),
                      (_HMAX, hmax), (_NLMAX, nl_max), (_I_JOINTS, i_joints), (_I_PIDX, i_pidx),
                      (_I_NETS, i_nets), (_NDE, len(de_f)), (_I_DE, i_de), (_F_JG, f_jg), (_F_CENTER, f_center),
                      (_F_ISCALE, f_iscale), (_F_ZLO, f_zlo), (_F_ZHI, f_zhi), (_F_CST, f_cst), (_F_DE, f_de),
-                     (_NWORK, nwork)):
+                     (_NWORK, nwork), (_NBATCH, len(batches)), (_I_BATCH, i_batch)):
         header[key] = int(val)
     ints = np.array(header + jt + np.asarray(pidx, dtype=np.int64).ravel().tolist()
-                    + [x for t in table for x in t] + rows_i + orow_i + de_i, dtype=np.int64)
+                    + [x for t in table for x in t] + rows_i + orow_i + de_i
+                    + [x for b in batches for x in (b[0], len(b))], dtype=np.int64)
     return Packed(ints=ints, flts=flts, m=int(m), nv=int(nv))

@@ -56,6 +56,10 @@ from msk.fit.mlp_stack import MLPStack
 
 Array = NDArray[np.float64]
 
+#: the Jacobian argument of the kernel (and the second result of ``_single``) when none is asked for
+_NO_JACOBIAN = np.empty((0, 0))
+
+
 class OutOfDomainWarning(UserWarning):
     """A muscle model was evaluated far outside the region its samples covered (extrapolation)."""
 
@@ -419,7 +423,10 @@ class MuscleModel:
                   for st, net in zip(self.mlps, s_nets, strict=True)]
         self._packed = compiled.pack(joints, s_Ptan, s_center, s_iscale, z_lo, z_hi, s_pidx, dmax,
                                      Cst.reshape(nc + 1, m, nmono), stacks, n_in, nv)
-        self._no_jacobian = np.empty((m, nv))      # the kernel's Jacobian argument when none is asked for
+        # what :meth:`_single` reads: the kernel's tables and the shapes (attributes, not lookups per call)
+        self._kernel = compiled.evaluate
+        self._ints, self._flts = self._packed.ints, self._packed.flts
+        self._shape_q, self._shape_L = (self.nq,), (m, nv)
         self._plan = _SinglePosePlan(
             joints=joints, center=s_center, iscale=s_iscale, z_lo=z_lo, z_hi=z_hi, Eaug=s_Eaug, n_in=n_in,
             Ptan=s_Ptan, Etan=s_Etan, powbuf=s_powbuf, pidx=s_pidx, nets=s_nets, Cm=s_Cm, P0=s_P0, Cst=s_Cst,
@@ -439,15 +446,13 @@ class MuscleModel:
     def _single(self, alpha: ArrayLike, jacobian: bool, lengths: bool = True) -> tuple[Array, Array]:
         """Lengths and Jacobian at one pose: one call of the compiled kernel :func:`msk.fit.compiled.evaluate`
         (``lengths`` is ignored: both come from the one pass)."""
-        a = np.asarray(alpha, dtype=float)
-        if a.shape != (self.nq,):
+        a = alpha if type(alpha) is np.ndarray and alpha.dtype == np.float64 else np.asarray(alpha, dtype=float)
+        if a.shape != self._shape_q:
             raise InputError(f"configuration alpha must have nq = {self.nq} entries for {self.robot_name}, "
                              f"got shape {a.shape}")
-        pk = self._packed
-        l = np.empty(pk.m)
-        L = np.empty((pk.m, pk.nv)) if jacobian else self._no_jacobian
-        outside = compiled.evaluate(a, pk.ints, pk.flts, l, L, jacobian)
-        if outside and not self._warned and self.domains:
+        l = np.empty(self.m)
+        L = np.empty(self._shape_L) if jacobian else _NO_JACOBIAN
+        if self._kernel(a, self._ints, self._flts, l, L, jacobian) and not self._warned and self.domains:
             self._check_domain(self.chart(a), force=True)
         return l, L
 
