@@ -58,6 +58,7 @@ Array = NDArray[np.float64]
 
 #: the Jacobian argument of the kernel (and the second result of ``_single``) when none is asked for
 _NO_JACOBIAN = np.empty((0, 0))
+_evaluate = compiled.evaluate
 
 
 class OutOfDomainWarning(UserWarning):
@@ -192,8 +193,15 @@ class MuscleModel:
         return self._single(alpha, True, lengths=False)[1]
 
     def lengths_and_jacobian(self, alpha: ArrayLike) -> tuple[Array, Array]:
-        """``(lengths(alpha), jacobian(alpha))`` from one evaluation."""
-        return self._single(alpha, True)
+        """``(lengths(alpha), jacobian(alpha))`` from one evaluation (new arrays at every call)."""
+        a = alpha if type(alpha) is np.ndarray and alpha.dtype == np.float64 else np.asarray(alpha, dtype=float)
+        if a.shape != self._shape_q:
+            self._bad_alpha(a)
+        l = np.empty(self.m)
+        L = np.empty(self._shape_L)
+        if _evaluate(a, self._ints, self._flts, l, L, True) and not self._warned and self.domains:
+            self._check_domain(self.chart(a), force=True)
+        return l, L
 
     def lengths_batch(self, alphas: ArrayLike, check_domain: bool = True) -> Array:
         """Lengths at many configurations: (N, nq) -> (N, m) [m].  ``check_domain=False`` evaluates
@@ -424,7 +432,6 @@ class MuscleModel:
         self._packed = compiled.pack(joints, s_Ptan, s_center, s_iscale, z_lo, z_hi, s_pidx, dmax,
                                      Cst.reshape(nc + 1, m, nmono), stacks, n_in, nv)
         # what :meth:`_single` reads: the kernel's tables and the shapes (attributes, not lookups per call)
-        self._kernel = compiled.evaluate
         self._ints, self._flts = self._packed.ints, self._packed.flts
         self._shape_q, self._shape_L = (self.nq,), (m, nv)
         self._plan = _SinglePosePlan(
@@ -445,16 +452,21 @@ class MuscleModel:
 
     def _single(self, alpha: ArrayLike, jacobian: bool, lengths: bool = True) -> tuple[Array, Array]:
         """Lengths and Jacobian at one pose: one call of the compiled kernel :func:`msk.fit.compiled.evaluate`
-        (``lengths`` is ignored: both come from the one pass)."""
+        (``lengths`` is ignored: both come from the one pass; without ``jacobian`` the second result is an
+        empty array).  The results are new arrays at every call, never the kernel's buffers: callers keep
+        them (the adaptation monitor caches them per pose)."""
         a = alpha if type(alpha) is np.ndarray and alpha.dtype == np.float64 else np.asarray(alpha, dtype=float)
         if a.shape != self._shape_q:
-            raise InputError(f"configuration alpha must have nq = {self.nq} entries for {self.robot_name}, "
-                             f"got shape {a.shape}")
+            self._bad_alpha(a)
         l = np.empty(self.m)
         L = np.empty(self._shape_L) if jacobian else _NO_JACOBIAN
-        if self._kernel(a, self._ints, self._flts, l, L, jacobian) and not self._warned and self.domains:
+        if _evaluate(a, self._ints, self._flts, l, L, jacobian) and not self._warned and self.domains:
             self._check_domain(self.chart(a), force=True)
         return l, L
+
+    def _bad_alpha(self, a: Array) -> None:
+        raise InputError(f"configuration alpha must have nq = {self.nq} entries for {self.robot_name}, "
+                         f"got shape {a.shape}")
 
     def _single_numpy(self, alpha: ArrayLike, jacobian: bool, lengths: bool = True) -> tuple[Array, Array]:
         """The same as :meth:`_single` with numpy calls (forward mode over the velocity directions): the
