@@ -16,7 +16,9 @@ asserts nothing about time.
    (the default solver).  The floor is the median over the poses of CRBA + NLE + QP.
 3. The fitted muscle model (when the run uses one): lengths and Jacobian together at the run's poses, the
    compiled kernel (:func:`msk.fit.compiled.evaluate`) against the former numpy evaluation
-   (``MuscleModel._single_numpy``), interleaved, medians.
+   (``MuscleModel._single_numpy``) and against a floor of the same arithmetic (one numpy matrix-vector
+   product with the kernel's multiply-add count), medians; the 10 us target as a ratio to both
+   (:func:`fitted_model`).
 
 ``--robot`` takes any robot (a name or a robot.toml) with a control.toml for ``--controller``.
 """
@@ -197,25 +199,11 @@ def main() -> None:
 
     kin = ctl.kin
     if hasattr(kin, "_single_numpy"):
-        poses = [(q,) for q in Q]
-        t_new = _median_time(kin.lengths_and_jacobian, poses)
-
-        def old(q):  # type: ignore[no-untyped-def]
-            kin._single_numpy(q, False)
-            kin._single_numpy(q, True, lengths=False)
-        t_old = _median_time(old, poses)
-        t_old_j = _median_time(lambda q: kin._single_numpy(q, True, lengths=False), poses)
-        err_l = err_j = 0.0
-        for (q,) in poses[:: max(1, len(poses) // 200)]:
-            ln, Jn = kin.lengths_and_jacobian(q)
-            lo_, _ = kin._single_numpy(q, False)
-            _, Jo = kin._single_numpy(q, True, lengths=False)
-            err_l = max(err_l, float(np.max(np.abs(ln - lo_)) / np.max(np.abs(lo_))))
-            err_j = max(err_j, float(np.max(np.abs(Jn - Jo)) / np.max(np.abs(Jo))))
-        print(f"  fitted model, lengths + Jacobian ({kin.m} muscles): compiled {np.median(t_new) * 1e6:.2f} us "
-              f"(target <= 10), former numpy {np.median(t_old) * 1e6:.2f} us (Jacobian alone "
-              f"{np.median(t_old_j) * 1e6:.2f} us); ratio {np.median(t_old) / np.median(t_new):.1f}; "
-              f"max difference relative to the largest entry: lengths {err_l:.1e}, Jacobian {err_j:.1e}")
+        fitted_model(getattr(kin, "base", kin), Q)
+        if getattr(kin, "base", kin) is not kin:     # the run's length monitor wraps the model (its cache)
+            t_w = _median_time(kin.lengths_and_jacobian, [(q,) for q in Q])
+            print(f"    through the run's {type(kin).__name__} (the length monitor's per-pose cache, a new pose "
+                  f"at every call, copies out): {np.median(t_w) * 1e6:.2f} us")
     else:
         t_j = _median_time(kin.jacobian, [(q,) for q in Q])
         print(f"  muscle Jacobian ({type(kin).__name__}): {np.median(t_j) * 1e6:.2f} us")
@@ -293,6 +281,51 @@ def profile(args, tmp: Path) -> None:  # type: ignore[no-untyped-def]
     for label, t in times.items():
         x = np.array(t[1:]) * 1e6                      # the first call (start-up) left out
         print(f"  {label:42s} {len(x):5d} calls, median {np.median(x):7.1f} us")
+
+
+def fitted_model(kin, Q: np.ndarray) -> None:  # type: ignore[no-untyped-def]
+    """Section 3: lengths and Jacobian together at the run's poses (the fitted model itself, not the run's
+    length monitor around it), the compiled kernel against its two references measured in this run (per
+    call the best of 3 passes, the median over the poses):
+
+    * the former numpy evaluation (``MuscleModel._single_numpy``: lengths, then the Jacobian);
+    * the floor: one numpy matrix-vector product (BLAS dgemv, one call) with the kernel's multiply-add count
+      (:func:`msk.fit.compiled.multiply_adds`, a k x k float64 matrix, each weight read once, from cache).
+
+    The 10 us target is printed as a ratio to both, so that it can be checked against a run on another load.
+    """
+    from msk.fit import compiled
+
+    poses = [(q,) for q in Q]
+    t_new = _median_time(kin.lengths_and_jacobian, poses)
+
+    def old(q):  # type: ignore[no-untyped-def]
+        kin._single_numpy(q, False)
+        kin._single_numpy(q, True, lengths=False)
+    t_old = _median_time(old, poses)
+    t_old_j = _median_time(lambda q: kin._single_numpy(q, True, lengths=False), poses)
+    t_len = _median_time(kin.lengths, poses)
+    macs = compiled.multiply_adds(kin._packed)
+    k = int(round(np.sqrt(macs)))
+    rng = np.random.default_rng(0)
+    M, x = rng.normal(size=(k, k)), rng.normal(size=k)
+    t_floor = _median_time(lambda i: np.dot(M, x), [(i,) for i in range(len(poses))])
+    err_l = err_j = 0.0
+    for (q,) in poses[:: max(1, len(poses) // 200)]:
+        ln, Jn = kin.lengths_and_jacobian(q)
+        lo_, _ = kin._single_numpy(q, False)
+        _, Jo = kin._single_numpy(q, True, lengths=False)
+        err_l = max(err_l, float(np.max(np.abs(ln - lo_)) / np.max(np.abs(lo_))))
+        err_j = max(err_j, float(np.max(np.abs(Jn - Jo)) / np.max(np.abs(Jo))))
+    new, old_, floor = (float(np.median(t)) for t in (t_new, t_old, t_floor))
+    target = 10e-6
+    print(f"  fitted model, lengths + Jacobian ({kin.m} muscles, {macs} multiply-adds): compiled {new * 1e6:.2f} us, "
+          f"target <= 10 us: {'met' if new <= target else 'NOT met'} (lengths alone {np.median(t_len) * 1e6:.2f} us)")
+    print(f"    against the former numpy evaluation {old_ * 1e6:.2f} us (Jacobian alone {np.median(t_old_j) * 1e6:.2f} "
+          f"us): numpy / compiled {old_ / new:.1f}, the target is numpy / {old_ / target:.1f}")
+    print(f"    against the floor, one {k} x {k} numpy matrix-vector product ({k * k} multiply-adds) "
+          f"{floor * 1e6:.2f} us: compiled / floor {new / floor:.2f}, the target is floor x {target / floor:.2f}")
+    print(f"    max difference relative to the largest entry: lengths {err_l:.1e}, Jacobian {err_j:.1e}")
 
 
 def solvers(ctl, problems) -> None:  # type: ignore[no-untyped-def]

@@ -714,3 +714,23 @@ def pack(joints: list[tuple[int, int, tuple[float, ...]]], Ptan: Array, center: 
                     + [x for t in table for x in t] + rows_i + orow_i + de_i
                     + [x for b in batches for x in (b[0], len(b))], dtype=np.int64)
     return Packed(ints=ints, flts=flts, m=int(m), nv=int(nv))
+
+
+def multiply_adds(packed: Packed, jacobian: bool = True) -> int:
+    """The multiply-adds one :func:`evaluate` does on ``packed`` (padded widths; the polynomial product, the
+    networks' layers and, with ``jacobian``, their backward passes and the velocity map): the arithmetic
+    the benchmarks compare the kernel's time with."""
+    I = packed.ints                                                    # noqa: E741
+    m8 = int(I[_M8])
+    total = int(I[_NMONO]) * (int(I[_NCST]) if jacobian else m8)
+    for k in range(int(I[_NNETS])):
+        row = int(I[_I_NETS]) + k * int(I[_NTW])
+        nl, nr, no = int(I[row + _T_NL]), int(I[row + _T_NR]), int(I[row + _T_NO])
+        h = [int(I[row + _T_H + li]) for li in range(nl + 1)]
+        hidden = sum(a * b for a, b in zip(h[:-1], h[1:], strict=True))
+        total += nr * h[0] + hidden + no * h[-1]
+        if jacobian:
+            total += no * (hidden + nr * h[0] + h[-1])
+    if jacobian:
+        total += int(I[_NDE]) * m8
+    return total
