@@ -276,6 +276,7 @@ def _axpy8(typingctx, c, x, xo, y, yo):  # type: ignore[no-untyped-def]
 
 
 _FLAGS = {"contract"}     # fused multiply-add allowed (more exact, not less); no reassociation
+_u = np.uintp             # an index as unsigned: numba then omits the negative-index (wrap-around) test
 
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath=_FLAGS)
@@ -495,40 +496,40 @@ def evaluate(alpha: Array, ints: IntArray, F: Array, lengths: Array, L: Array, j
     outside = False
     d1 = dmax + 1
     for j in range(nc):
-        z = (w[j] - F[I[_F_CENTER] + j]) * F[I[_F_ISCALE] + j]
+        z = (w[_u(j)] - F[I[_F_CENTER] + j]) * F[I[_F_ISCALE] + j]
         if z < F[I[_F_ZLO] + j] or z > F[I[_F_ZHI] + j]:
             outside = True
         p0 = oP + j * d1
-        w[p0] = 1.0
+        w[_u(p0)] = 1.0
         for e in range(1, d1):
-            w[p0 + e] = w[p0 + e - 1] * z
+            w[_u(p0 + e)] = w[_u(p0 + e - 1)] * z
     po = I[_I_PIDX]
     for t in range(nmono):
-        w[oMo + t] = w[oP + I[po + t]]
+        w[_u(oMo + t)] = w[_u(oP + I[_u(po + t)])]
     for j in range(1, nc):
         for t in range(nmono):
-            w[oMo + t] *= w[oP + I[po + j * nmono + t]]
+            w[_u(oMo + t)] *= w[_u(oP + I[_u(po + j * nmono + t)])]
     for c in range(ncst):
-        w[oPo + c] = 0.0
+        w[_u(oPo + c)] = 0.0
     _matvec(w, oMo, nmono, F, I[_F_CST], I[_NCST], w, oPo, w, oPo, ncst)
     for i in range(m):
-        lengths[i] = w[oPo + i]
+        lengths[_u(i)] = w[_u(oPo + i)]
     if jacobian:
         for j in range(nc * m8, ne * m8):
-            w[oG + j] = 0.0
+            w[_u(oG + j)] = 0.0
     # -- the networks, a batch of networks of one structure at a time (independent chains side by side,
     #    their weights stay in L1 for the backward pass): forward, then reverse mode per output
     to, ntw, bt = I[_I_NETS], I[_NTW], I[_I_BATCH]
     for bi in range(I[_NBATCH]):
-        k0, nb = I[bt + 2 * bi], I[bt + 2 * bi + 1]
+        k0, nb = I[_u(bt + 2 * bi)], I[_u(bt + 2 * bi + 1)]
         r0 = to + k0 * ntw
-        code, nl, no = I[r0 + _T_ACT], I[r0 + _T_NL], I[r0 + _T_NO]
-        h0 = I[r0 + _T_H]
+        code, nl, no = I[_u(r0 + _T_ACT)], I[_u(r0 + _T_NL)], I[_u(r0 + _T_NO)]
+        h0 = I[_u(r0 + _T_H)]
         for b in range(nb):                                      # first layer: bias (h0), weights (nr, h0)
             row, sb = r0 + b * ntw, oS + b * sS
-            nr, ro, wb = I[row + _T_NR], I[row + _T_ROWS], I[row + _T_W]
-            for r in range(nr):
-                w[sb + sX + r] = w[I[ro + r]]
+            nr, ro, wb = I[_u(row + _T_NR)], I[_u(row + _T_ROWS)], I[_u(row + _T_W)]
+            for r in range(nr):                                  # (unsigned indices: no wrap-around test)
+                w[_u(sb + sX + r)] = w[_u(I[_u(ro + r)])]
             _matvec(w, sb + sX, nr, F, wb + h0, h0, F, wb, w, sb + sA, h0)
         for b in range(nb):
             sb = oS + b * sS
@@ -536,10 +537,10 @@ def evaluate(alpha: Array, ints: IntArray, F: Array, lengths: Array, L: Array, j
         lay = 0                                                  # offset of the layer from the hidden block
         hin = h0
         for li in range(nl):
-            hout = I[r0 + _T_H + 1 + li]
+            hout = I[_u(r0 + _T_H + 1 + li)]
             for b in range(nb):
                 row, sb = r0 + b * ntw, oS + b * sS
-                wl = I[row + _T_W] + h0 * (1 + I[row + _T_NR]) + lay
+                wl = I[_u(row + _T_W)] + h0 * (1 + I[_u(row + _T_NR)]) + lay
                 _matvec(w, sb + sH + li * hmax, hin, F, wl + hout, hout, F, wl, w, sb + sA, hout)
             for b in range(nb):
                 sb = oS + b * sS
@@ -550,25 +551,25 @@ def evaluate(alpha: Array, ints: IntArray, F: Array, lengths: Array, L: Array, j
         for o in range(no):
             for b in range(nb):
                 row, sb = r0 + b * ntw, oS + b * sS
-                wo = I[row + _T_W] + h0 * (1 + I[row + _T_NR]) + lay + o * hin
-                lengths[I[I[row + _T_OROW] + o]] += _dot(F, wo, w, sb + sH + nl * hmax, hin)
+                wo = I[_u(row + _T_W)] + h0 * (1 + I[_u(row + _T_NR)]) + lay + o * hin
+                lengths[I[_u(I[_u(row + _T_OROW)] + o)]] += _dot(F, wo, w, sb + sH + nl * hmax, hin)
             if not jacobian:
                 continue
             # backward: g = Wout[:, o] * act'(last), then through the hidden layers, then the first layer
             for b in range(nb):
                 row, sb = r0 + b * ntw, oS + b * sS
-                wo = I[row + _T_W] + h0 * (1 + I[row + _T_NR]) + lay + o * hin
+                wo = I[_u(row + _T_W)] + h0 * (1 + I[_u(row + _T_NR)]) + lay + o * hin
                 for j in range(0, hin, 8):
                     _mul8(F, wo + j, w, sb + sD + nl * hmax + j, w, sb + sGa + j)
             layt = lay
             hcur = hin
             ga, gb = sGa, sGb                                    # the gradient row, the next one
             for li in range(nl - 1, -1, -1):
-                hprev = I[r0 + _T_H + li]
+                hprev = I[_u(r0 + _T_H + li)]
                 layt -= hcur + hprev * hcur                      # the layer's block: bias, then (hprev, hcur)
                 for b in range(nb):
                     row, sb = r0 + b * ntw, oS + b * sS
-                    wt = I[row + _T_W] + h0 * (1 + I[row + _T_NR]) + layt + hcur
+                    wt = I[_u(row + _T_W)] + h0 * (1 + I[_u(row + _T_NR)]) + layt + hcur
                     for ix in range(0, hprev, 8):
                         _dots8(F, wt + ix * hcur, hcur, hcur, 8, w, sb + ga, w, sb + sD + li * hmax + ix, w,
                                sb + gb + ix)
@@ -576,25 +577,25 @@ def evaluate(alpha: Array, ints: IntArray, F: Array, lengths: Array, L: Array, j
                 hcur = hprev
             for b in range(nb):
                 row, sb = r0 + b * ntw, oS + b * sS
-                nr, ro, w0 = I[row + _T_NR], I[row + _T_ROWS], I[row + _T_W] + h0
-                gi = oG + I[I[row + _T_OROW] + o]
+                nr, ro, w0 = I[_u(row + _T_NR)], I[_u(row + _T_ROWS)], I[_u(row + _T_W)] + h0
+                gi = oG + I[_u(I[_u(row + _T_OROW)] + o)]
                 for r in range(0, nr, 8):
                     _dots8(F, w0 + r * h0, h0, h0, min(8, nr - r), w, sb + ga, w, oOne, w, sb + gb)
                     for t in range(min(8, nr - r)):
-                        w[gi + I[ro + r + t] * m8] += w[sb + gb + t]
+                        w[_u(gi + I[_u(ro + r + t)] * m8)] += w[_u(sb + gb + t)]
     # -- L = d lengths / d inputs . d inputs / d v, dE/dv sparse: (input p, direction k, source q, sign)
     if jacobian:
         for j in range(nv * m8):
-            w[oLT + j] = 0.0
+            w[_u(oLT + j)] = 0.0
         de, fs = I[_I_DE], I[_F_DE]
         for t in range(I[_NDE]):
-            p, kv, src = I[de + 3 * t], I[de + 3 * t + 1], I[de + 3 * t + 2]
-            c = F[fs + t] * w[src]
+            p, kv, src = I[_u(de + 3 * t)], I[_u(de + 3 * t + 1)], I[_u(de + 3 * t + 2)]
+            c = F[_u(fs + t)] * w[_u(src)]
             for j in range(0, m8, 8):
                 _axpy8(c, w, oG + p * m8 + j, w, oLT + kv * m8 + j)
         for i in range(m):
             for kv in range(nv):
-                L[i, kv] = w[oLT + kv * m8 + i]
+                L[i, kv] = w[_u(oLT + kv * m8 + i)]
     return outside
 
 
