@@ -15,20 +15,23 @@ evaluates exactly the model of :mod:`msk.fit.model` (Eq. 4.56-4.58, 4.61; the ne
    of one output this costs one forward pass, against ``nv`` for forward mode), summed into its muscle;
 4. ``L = dl/dE . dE/dv`` (m, nv) [m/rad] with ``ldot = L v`` (Eq. 4.58).
 
-Where the time goes (docs/controllers.md, "The fitted model's evaluation"): the arithmetic is about
-60 000 multiply-adds for the Anthrob, and the weights (250 kB) come from the L2 cache at every call.  So:
+Where the time goes (docs/controllers.md, "The fitted model's evaluation"; benchmarks/bench_fit_kernel.py):
+the arithmetic is about 60 000 multiply-adds for the Anthrob, and the weights (250 kB) come from the L2
+cache at every call.  So:
 
 * every network's weights are one contiguous block, read once per call: the backward pass re-reads the
   forward pass's weights while they are in L1 (dot products of the weight rows with the gradient), no
-  transposed copies;
+  transposed copies; networks of one structure go in batches of :data:`BATCH` (their chains side by side);
 * the inputs a network does not use (joints its muscle does not span: exactly zero weights) are left out of
   its first layer;
-* the vector-matrix products are explicit LLVM vector code (:func:`_mv8` and its 16 and 32 wide variants:
-  the output block stays in registers over all rows; :func:`_dot`: 8 partial sums and a fixed reduction
-  tree), which numba's auto-vectoriser does not produce for arrays it cannot prove unaliased.  Layer widths
-  are padded with zero neurons to a multiple of 8 (exact: a padded neuron's weights out are zero);
-* the model's arrays are two flat tables, ``ints`` and ``flts`` (:func:`pack`), so a call passes seven
-  arguments, and the outputs are written into arrays the caller passes (:class:`Packed` holds the sizes).
+* the vector-matrix products are explicit LLVM vector code (:func:`_make_mv`: the output block stays in
+  registers over all rows; :func:`_dots8`: 8 rows' partial sums and one transposing reduction tree), which
+  numba's auto-vectoriser does not produce for arrays it cannot prove unaliased; tanh in 8-lane vectors
+  (:func:`_tanh_n`).  Layer widths are padded with zero neurons to a multiple of 8 (exact: a padded
+  neuron's weights out are zero);
+* the model's arrays are two flat tables, ``ints`` and ``flts`` (:func:`pack`), so a call passes six
+  arguments; the outputs are written into arrays the caller passes; indices in the loops are unsigned
+  (``_u``), so numba omits its negative-index test.
 
 Only the summation order differs from the numpy evaluators (agreement to ~1e-15 relative, the tests ask
 1e-12).  ``tanh`` is evaluated by :func:`_tanh`, a branch-free expm1 that the compiler vectorises (libm's
