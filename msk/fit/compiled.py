@@ -21,7 +21,7 @@ cache at every call.  So:
 
 * every network's weights are one contiguous block, read once per call: the backward pass re-reads the
   forward pass's weights while they are in L1 (dot products of the weight rows with the gradient), no
-  transposed copies; networks of one structure go in batches of :data:`BATCH` (their chains side by side);
+  transposed copies; small networks of one structure go in batches (:data:`BATCH`: their chains side by side);
 * the inputs a network does not use (joints its muscle does not span: exactly zero weights) are left out of
   its first layer;
 * the vector-matrix products are explicit LLVM vector code (:func:`_make_mv`: the output block stays in
@@ -59,10 +59,11 @@ ACT_CODES = {"tanh": 0, "silu": 1, "softplus": 2}
 
 #: the SIMD block: layer widths are padded to a multiple of it
 LANES = 8
-#: networks evaluated side by side (consecutive networks of one structure): their dependency chains
-#: (layer, activation, layer, ...) overlap, and their weights stay in L1 between the forward and the
-#: backward pass
-BATCH = 2
+#: networks evaluated side by side (consecutive networks of one structure, up to BATCH of them and
+#: BATCH_BYTES of weights): the dependency chains (layer, activation, layer, ...) of small networks overlap;
+#: large ones gain nothing and lose their weights from L1 before the backward pass (measured: 8-wide
+#: networks best in threes, 16-wide in pairs, 32-wide and wider alone)
+BATCH, BATCH_BYTES = 4, 8192
 
 # -- the header of ``ints``: sizes, then offsets into ``ints`` (I_*) and ``flts`` (F_*)
 (_NJ, _NC, _NIN, _NV, _M, _DMAX, _NMONO, _NCST, _M8, _NNETS, _NTW, _HMAX, _NLMAX,
@@ -668,13 +669,21 @@ def pack(joints: list[tuple[int, int, tuple[float, ...]]], Ptan: Array, center: 
             rows_i += used
             orow_i += [int(r) for r in np.asarray(rows[g]).ravel()]
             blocks += blk
-    # batches: up to BATCH consecutive networks of one structure (activation, layers, widths, outputs)
+    # batches: consecutive networks of one structure (activation, layers, widths, outputs), up to BATCH of
+    # them and BATCH_BYTES of weights
     batches: list[list[int]] = []
+    nbytes = []
     for k, t in enumerate(table):
-        key = [t[_T_ACT], t[_T_NL], t[_T_NO]] + t[_T_H:]
-        if batches and len(batches[-1]) < BATCH and table[batches[-1][0]][_T_H:] + [
-                table[batches[-1][0]][c] for c in (_T_ACT, _T_NL, _T_NO)] == key[3:] + key[:3]:
-            batches[-1].append(k)
+        end = table[k + 1][_T_W] if k + 1 < len(table) else sum(b.size for b in blocks)
+        nbytes.append(8 * (end - t[_T_W]))
+
+    def key(t: list[int]) -> list[int]:
+        return [t[_T_ACT], t[_T_NL], t[_T_NO]] + t[_T_H:]
+    for k, t in enumerate(table):
+        last = batches[-1] if batches else None
+        if (last is not None and len(last) < BATCH and key(table[last[0]]) == key(t)
+                and sum(nbytes[i] for i in last) + nbytes[k] <= BATCH_BYTES):
+            last.append(k)
         else:
             batches.append([k])
     # the float table
