@@ -58,6 +58,7 @@ Array = NDArray[np.float64]
 
 #: the Jacobian argument of the kernel (and the second result of ``_single``) when none is asked for
 _NO_JACOBIAN = np.empty((0, 0))
+_F64 = np.dtype(np.float64)     # the native float64 dtype (a singleton: an identity test)
 _evaluate = compiled.evaluate
 
 
@@ -194,7 +195,7 @@ class MuscleModel:
 
     def lengths_and_jacobian(self, alpha: ArrayLike) -> tuple[Array, Array]:
         """``(lengths(alpha), jacobian(alpha))`` from one evaluation (new arrays at every call)."""
-        a = alpha if type(alpha) is np.ndarray and alpha.dtype == np.float64 else np.asarray(alpha, dtype=float)
+        a = alpha if type(alpha) is np.ndarray and alpha.dtype is _F64 else np.asarray(alpha, dtype=float)
         if a.shape != self._shape_q:
             self._bad_alpha(a)
         l = np.empty(self.m)
@@ -455,7 +456,7 @@ class MuscleModel:
         (``lengths`` is ignored: both come from the one pass; without ``jacobian`` the second result is an
         empty array).  The results are new arrays at every call, never the kernel's buffers: callers keep
         them (the adaptation monitor caches them per pose)."""
-        a = alpha if type(alpha) is np.ndarray and alpha.dtype == np.float64 else np.asarray(alpha, dtype=float)
+        a = alpha if type(alpha) is np.ndarray and alpha.dtype is _F64 else np.asarray(alpha, dtype=float)
         if a.shape != self._shape_q:
             self._bad_alpha(a)
         l = np.empty(self.m)
