@@ -188,7 +188,8 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
             raise FaultError("sensor-nan", f"non-finite sensor reading at t = {meas.t - t0:.3f} s", t=meas.t,
                              source="sensors")
         if lengths is not None:
-            active = np.array([ts.state == 0 for ts in watch.tendons])   # not lost, not off (rupture.NORMAL)
+            # not lost, not off (rupture.NORMAL); None (all) until a tendon was lost once
+            active = np.array([ts.state == 0 for ts in watch.tendons]) if watch.lost_count else None
             for d in lengths.observe(meas.t - t0, alpha, meas.theta, meas.force, ref.rep, active, v):
                 events.add("slip", robot.muscle_names[d.muscle], d.t, "relearned" if lengths.applied else "degraded")
         cmd = controller.step(HostState(meas.t - t0, alpha, v, meas.theta, meas.theta_dot, meas.force), ref)

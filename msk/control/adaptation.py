@@ -513,7 +513,7 @@ class LengthMonitor:
         self.detections: list[SlipDetection] = []
         self.gated = np.zeros(self.m, dtype=np.int64)
         self.outside = 0
-        self._cache_alpha = np.full(0, np.nan)
+        self._cache_key: list[float] | None = None
         self._cache: tuple[Array, Array] | None = None
         self._phi: tuple[Array, Array] | None = None
         # the momentum balance (msk.control.torque_balance.TorqueBalance, anchor subspace only): its samples
@@ -539,11 +539,12 @@ class LengthMonitor:
     # ---- the correction (used by AdaptedKinematics) ----------------------------------------------------
     def base_lengths_and_jacobian(self, alpha: Array) -> tuple[Array, Array]:
         """The model's (l, L) at alpha, evaluated once per pose (the loop asks twice: monitor, controller)."""
-        if self._cache is not None and np.array_equal(alpha, self._cache_alpha):
+        key = np.asarray(alpha).tolist()    # a few floats: compared as a list, cheaper than np.array_equal
+        if self._cache is not None and key == self._cache_key:
             return self._cache
         f = getattr(self.base, "lengths_and_jacobian", None)
         lj = f(alpha) if f is not None else (self.base.lengths(alpha), self.base.jacobian(alpha))
-        self._cache_alpha = np.array(alpha, dtype=float, copy=True)
+        self._cache_key = key
         self._cache = (np.asarray(lj[0]), np.asarray(lj[1]))
         self._phi = None
         return self._cache
