@@ -16,6 +16,7 @@ median.  Asserts nothing about time.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
@@ -35,6 +36,7 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=None, help="MLP minibatch (default: msk's MLPSettings)")
     ap.add_argument("--lr", type=float, default=None, help="MLP peak learning rate (default: msk's MLPSettings)")
     ap.add_argument("--epochs", type=int, default=None, help="MLP epochs (default: msk's MLPSettings)")
+    ap.add_argument("--no-plots", action="store_true", help="time writing the model without the PNG plots")
     ap.add_argument("--calls", type=int, default=5000)
     ap.add_argument("--repeats", type=int, default=7, help="timing runs (min and median reported)")
     ap.add_argument("--model", type=Path, default=None,
@@ -72,6 +74,11 @@ def main() -> None:
         t0, c0 = time.perf_counter(), time.process_time()
         res = fit_muscle_model([session], robot, settings)
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        from msk.fit.artifact import write_artifact
+
+        t1, c1 = time.perf_counter(), time.process_time()
+        write_artifact(res, Path(tmp) / "model", plots=not a.no_plots)
+        wall_w, cpu_w = time.perf_counter() - t1, time.process_time() - c1
         ref = min(ref0, reference_step(threads))
         print(f"reference (same run, before and after the fit): one Adam step of 19 stacked 2x32 tanh networks on "
               f"2048 samples, torch threads {threads}: {ref * 1e3:.1f} ms; the fit took {wall / ref:.0f} of them "
@@ -79,6 +86,8 @@ def main() -> None:
     print(f"fit: {len(session)} samples x {len(robot.muscles)} muscles: wall {wall:.1f} s, CPU {cpu:.1f} s "
           f"(torch threads {a.threads}); stages: "
           + ", ".join(f"{k} {v:.1f} s" for k, v in res.timings.items()))
+    print(f"writing the model directory{'' if a.no_plots else ' with plots'}: wall {wall_w:.1f} s, CPU {cpu_w:.1f} s; "
+          f"load average {os.getloadavg()[0]:.2f} (1 min) at the end")
     rm = np.array([f.rmse for f in res.muscles])
     print(f"validation RMSE [mm]: max {rm.max() * 1e3:.3f}, mean {rm.mean() * 1e3:.3f}")
     for f in res.muscles:

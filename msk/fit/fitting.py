@@ -323,14 +323,17 @@ def fit_muscle_model(sessions: list[Session], robot: Robot, settings: FitSetting
     timings: dict[str, float] = {}
     t_start = time.perf_counter()
     report(0.0, "preparing samples")
+    t0 = time.perf_counter()
     data = build_dataset(sessions, robot, settings.force_band, settings.val_fraction, settings.seed,
                          settings.block, settings.guard, settings.spring, settings.min_samples)
+    timings["samples"] = time.perf_counter() - t0
     warn: list[str] = []
     t0 = time.perf_counter()
     delays = _pose_delays(data, robot, settings.pose_delay)
     if delays:
         data = replace(data, alpha=_shift_sessions(data, robot, delays))
     timings["pose_delay"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
     layout = joint_layout(robot)
     sk = robot.skeleton
     any_train = data.train.any(axis=1)
@@ -351,6 +354,7 @@ def fit_muscle_model(sessions: list[Session], robot: Robot, settings: FitSetting
     span = hi - lo
     center, scale = scale_to_unit(C, lo - 0.02 * span, hi + 0.02 * span)
     Z = (C - center) / scale
+    timings["features"] = time.perf_counter() - t0
 
     m = len(robot.muscles)
     groups: dict[tuple[str, ...], list[int]] = {}
@@ -473,6 +477,7 @@ def fit_muscle_model(sessions: list[Session], robot: Robot, settings: FitSetting
 
     # ---- metrics (Table 4.2) ----
     report(0.88, "validation metrics")
+    t0 = time.perf_counter()
     pred = model.lengths_batch(data.alpha, check_domain=False) + (offsets - offsets[0])[data.session]
     fits: list[MuscleFit] = []
     for i, mu in enumerate(robot.muscles):
@@ -496,6 +501,7 @@ def fit_muscle_model(sessions: list[Session], robot: Robot, settings: FitSetting
                         f"(limits {settings.poor_rmse * 1e3:.3g} mm, {settings.poor_r2})")
     if any(f.poor for f in fits):
         warn.append(poor_fit_reason(data))
+    timings["metrics"] = time.perf_counter() - t0
 
     # ---- tendon controllability (Section 4.4) over covered poses ----
     report(0.92, "tendon controllability")

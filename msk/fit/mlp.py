@@ -152,16 +152,56 @@ def train_mlp_stack(F: Array, targets: Array, train: NDArray[np.bool_], val: NDA
         for _ in range(nl - 1):
             params += [init(H, H, H), torch.zeros(G, 1, H, requires_grad=True)]
         params += [init(H, H, o, 0.1), torch.zeros(G, 1, o, requires_grad=True)]
-        act = {"tanh": torch.tanh, "silu": torch.nn.functional.silu,
-               "softplus": torch.nn.functional.softplus}[settings.activation]
+        tanh = settings.activation == "tanh"
 
-        def forward(x: torch.Tensor) -> torch.Tensor:                          # (B, nf) -> (B, G, o)
+        def forward(x: torch.Tensor, bufs: list[torch.Tensor] | None = None,
+                    keep: bool = False) -> tuple[torch.Tensor, list[torch.Tensor], list[torch.Tensor]]:
+            """(B, nf) -> outputs (G, B, o); with ``keep`` also the layer inputs (G, B, .) and (for
+            activations other than tanh, whose derivative comes from its output) the pre-activations.
+            ``bufs``: preallocated (G, B, H) arrays for the layers' outputs (reused every step)."""
             h = x.unsqueeze(0).expand(G, -1, -1)
-            h = act(torch.baddbmm(params[1], h, params[0] * mask_in))
-            for k in range(1, nl):
-                h = act(torch.baddbmm(params[2 * k + 1], h, params[2 * k]))
-            out = torch.baddbmm(params[-1], h, params[-2])                    # (G, B, o)
-            return out.permute(1, 0, 2)
+            hs, pre = [h], []
+            for k in range(nl):
+                W = params[0] * mask_in if k == 0 else params[2 * k]
+                if bufs is not None:
+                    a = torch.baddbmm(params[2 * k + 1], h, W, out=bufs[k])
+                else:
+                    a = torch.baddbmm(params[2 * k + 1], h, W)
+                if tanh:
+                    h = a.tanh_()
+                else:
+                    if keep:
+                        pre.append(a)
+                    h = (torch.nn.functional.silu(a) if settings.activation == "silu"
+                         else torch.nn.functional.softplus(a))
+                if keep:
+                    hs.append(h)
+            return torch.baddbmm(params[-1], h, params[-2]), hs, pre
+
+        def backward(r: torch.Tensor, hs: list[torch.Tensor], pre: list[torch.Tensor],
+                     scratch: list[torch.Tensor]) -> list[torch.Tensor]:
+            """The gradients of the loss (in the order of ``params``) from ``r`` = d loss / d outputs
+            (G, B, o): the chain rule of :func:`forward` written out (Eq. 2.24-2.29), without autograd's
+            graph and its copies.  ``scratch``: two preallocated (G, B, H) arrays."""
+            out: list[torch.Tensor | None] = [None] * len(params)
+            out[-2] = torch.bmm(hs[-1].transpose(1, 2), r)
+            out[-1] = r.sum(dim=1, keepdim=True)
+            d = torch.bmm(r, params[-2].transpose(1, 2), out=scratch[0])     # d loss / d h (G, B, H)
+            for k in range(nl - 1, -1, -1):
+                if tanh:                                                       # tanh' = 1 - h^2
+                    d = torch.ops.aten.tanh_backward.grad_input(d, hs[k + 1], grad_input=d)
+                elif settings.activation == "silu":                            # s (1 + a (1 - s))
+                    sg = torch.sigmoid(pre[k])
+                    d.mul_(sg * (1.0 + pre[k] * (1.0 - sg)))
+                else:                                                          # softplus' = sigmoid
+                    d.mul_(torch.sigmoid(pre[k]))
+                gW = torch.bmm(hs[k].transpose(1, 2), d)
+                out[2 * k] = gW.mul_(mask_in) if k == 0 else gW
+                out[2 * k + 1] = d.sum(dim=1, keepdim=True)
+                if k > 0:
+                    d = torch.bmm(d, params[2 * k].transpose(1, 2),
+                                  out=scratch[1] if d is scratch[0] else scratch[0])
+            return [g for g in out if g is not None]
 
         bs = int(min(settings.batch, max(len(rows_tr), 1)))
         n_batches = max(1, len(rows_tr) // bs)
@@ -174,41 +214,55 @@ def train_mlp_stack(F: Array, targets: Array, train: NDArray[np.bool_], val: NDA
         best_params = [p.detach().clone() for p in params]
         cnt_tr = torch.tensor(np.maximum(train.sum(axis=0), 1), dtype=torch.float32)
         history: list[float] = []
-        xv, yv, wv = Xn[rows_va], Yn[rows_va], Wva[rows_va]
-        cnt_va = wv.sum(dim=0).clamp(min=1.0)
+        va_t = torch.tensor(rows_va)
+        cnt_va = Wva[va_t].sum(dim=0).clamp(min=1.0)
+        bufs = [torch.empty(G, bs, H) for _ in range(nl)]                     # reused every step
+        scratch = [torch.empty(G, bs, H) for _ in range(2)]
+        coef = ((2.0 * len(rows_tr) / bs) / cnt_tr)[:, None, :]                # (G, 1, o)
+
+        def validation_mse() -> np.ndarray:
+            """Mean squared normalised error (G, o) on the validation rows, in blocks of the batch size."""
+            acc = torch.zeros(G, o)
+            for b0 in range(0, len(rows_va), bs):
+                idx = va_t[b0:b0 + bs]
+                out = forward(Xn[idx])[0]
+                acc += (((out - Yn[idx].permute(1, 0, 2)) ** 2) * Wva[idx].permute(1, 0, 2)).sum(dim=1)
+            return (acc / cnt_va).numpy()
+
         epochs_run = 0
-        for ep in range(settings.epochs):
-            perm = torch.tensor(rng.permutation(rows_tr))
-            for b in range(n_batches):
-                idx = perm[b * bs:(b + 1) * bs]
-                err = (forward(Xn[idx]) - Yn[idx]) ** 2 * Wtr[idx]
-                # per-output mean over its own samples, scaled to the batch share of its sample count
-                loss = (err.sum(dim=0) / (cnt_tr * (len(idx) / len(rows_tr)))).sum()
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
-                sched.step()
-            epochs_run = ep + 1
-            if (ep + 1) % settings.eval_every == 0 or ep + 1 == settings.epochs:
-                with torch.no_grad():
-                    ev = (((forward(xv) - yv) ** 2 * wv).sum(dim=0) / cnt_va).numpy()   # (G, o)
-                score = ev.sum(axis=1)
-                history.append(float(score.mean()))
-                improved = score < best * (1.0 - 1e-4)
-                if improved.any():
-                    gi = torch.tensor(np.flatnonzero(improved))
-                    for bp, p in zip(best_params, params, strict=True):
-                        bp[gi] = p.detach()[gi]
-                    best[improved] = score[improved]
-                    best_epoch[improved] = ep + 1
-                if progress is not None:
-                    progress(epochs_run / settings.epochs)
-                if np.all(ep + 1 - best_epoch >= settings.patience):
-                    break
+        with torch.no_grad():
+            for ep in range(settings.epochs):
+                perm = torch.tensor(rng.permutation(rows_tr))
+                for b in range(n_batches):
+                    idx = perm[b * bs:(b + 1) * bs]
+                    out, hs, pre = forward(Xn[idx], bufs, keep=True)
+                    # loss: per output the mean squared error over its own samples, scaled to the batch
+                    # share of its sample count; r = d loss / d out
+                    r = out.sub_(Yn[idx].permute(1, 0, 2)).mul_(Wtr[idx].permute(1, 0, 2)).mul_(coef)
+                    for p, g in zip(params, backward(r, hs, pre, scratch), strict=True):
+                        p.grad = g
+                    opt.step()
+                    sched.step()
+                epochs_run = ep + 1
+                if (ep + 1) % settings.eval_every == 0 or ep + 1 == settings.epochs:
+                    ev = validation_mse()
+                    score = ev.sum(axis=1)
+                    history.append(float(score.mean()))
+                    improved = score < best * (1.0 - 1e-4)
+                    if improved.any():
+                        gi = torch.tensor(np.flatnonzero(improved))
+                        for bp, p in zip(best_params, params, strict=True):
+                            bp[gi] = p.detach()[gi]
+                        best[improved] = score[improved]
+                        best_epoch[improved] = ep + 1
+                    if progress is not None:
+                        progress(epochs_run / settings.epochs)
+                    if np.all(ep + 1 - best_epoch >= settings.patience):
+                        break
         with torch.no_grad():
             for bp, p in zip(best_params, params, strict=True):
                 p.copy_(bp)
-            ev = (((forward(xv) - yv) ** 2 * wv).sum(dim=0) / cnt_va).numpy()
+            ev = validation_mse()
         val_rmse = np.sqrt(ev) * sy
         # export: fold the input normalisation into layer 0 and the output scaling into the last layer
         P = [p.detach().double().numpy() for p in params]

@@ -59,14 +59,14 @@ class MLPStack:
     def hidden_sizes(self) -> list[int]:
         return [int(self._H)] + [int(w.shape[2]) for w, _ in self._hidden]
 
-    def _act(self, a: Array) -> tuple[Array, Array]:
-        """Activation and its derivative."""
+    def _act(self, a: Array, derivative: bool = True) -> tuple[Array, Array | None]:
+        """Activation and (if asked) its derivative; ``a`` may be overwritten."""
         if self.activation == "tanh":
-            h = np.tanh(a)
-            return h, 1.0 - h * h
+            h = np.tanh(a, out=a)
+            return h, (1.0 - h * h) if derivative else None
         s = 1.0 / (1.0 + np.exp(-a))
         if self.activation == "silu":
-            return a * s, s * (1.0 + a * (1.0 - s))
+            return a * s, (s * (1.0 + a * (1.0 - s))) if derivative else None
         return np.logaddexp(0.0, a), s
 
     def aggregation(self, m: int) -> Array:
@@ -78,13 +78,17 @@ class MLPStack:
     def evaluate(self, F: Array, jacobian: bool) -> tuple[Array, Array | None]:
         """Outputs (G, N, o) and, if asked, d outputs / d inputs (G, o, N, n_inputs). ``F`` (N, n_inputs)."""
         N = F.shape[0]
-        a = F @ self._W0 + self._b0                                  # (N, G*H)
-        h, d = self._act(a)
+        a = F @ self._W0
+        a += self._b0                                                # (N, G*H)
+        h, d = self._act(a, jacobian)
         h = h.reshape(N, self._G, self._H).transpose(1, 0, 2)        # (G, N, H)
-        derivs = [d.reshape(N, self._G, self._H).transpose(1, 0, 2)]
+        derivs = [d.reshape(N, self._G, self._H).transpose(1, 0, 2)] if d is not None else []
         for W, b in self._hidden:
-            h, d = self._act(np.matmul(h, W) + b)
-            derivs.append(d)
+            a = np.matmul(h, W)
+            a += b
+            h, d = self._act(a, jacobian)
+            if d is not None:
+                derivs.append(d)
         out = np.matmul(h, self._Wout) + self._bout                  # (G, N, o)
         if not jacobian:
             return out, None

@@ -61,6 +61,11 @@ _NO_JACOBIAN = np.empty((0, 0))
 _F64 = np.dtype(np.float64)     # the native float64 dtype (a singleton: an identity test)
 _evaluate = compiled.evaluate
 
+#: Rows per block of the batch evaluator (:meth:`MuscleModel._batches`).  Measured on 60 000 Anthrob poses
+#: (docs/fit-jacobian.md): one block of all rows spent most of its time faulting in fresh pages for its
+#: work arrays (19 networks x 32 neurons x 8 bytes per row).
+BATCH_ROWS = 512
+
 
 class OutOfDomainWarning(UserWarning):
     """A muscle model was evaluated far outside the region its samples covered (extrapolation)."""
@@ -207,11 +212,13 @@ class MuscleModel:
     def lengths_batch(self, alphas: ArrayLike, check_domain: bool = True) -> Array:
         """Lengths at many configurations: (N, nq) -> (N, m) [m].  ``check_domain=False`` evaluates
         without the out-of-domain warning (for plots that show the extrapolation on purpose)."""
-        return self._evaluate(self._alphas(alphas), jacobian=False, check=check_domain)[0]
+        return self._batches(self._alphas(alphas), jacobian=False, check=check_domain)[0]
 
     def jacobian_batch(self, alphas: ArrayLike, check_domain: bool = True) -> Array:
         """Jacobians at many configurations: (N, nq) -> (N, m, nv)."""
-        return self._evaluate(self._alphas(alphas), jacobian=True, check=check_domain)[1]
+        L = self._batches(self._alphas(alphas), jacobian=True, check=check_domain)[1]
+        assert L is not None
+        return L
 
     def in_domain(self, alpha: ArrayLike) -> bool | NDArray[np.bool_]:
         """Whether ``alpha`` (nq,) lies in the region the samples covered (every group of joints within
@@ -572,6 +579,21 @@ class MuscleModel:
                     "lengths and Jacobian extrapolate there. Record samples that cover this region. "
                     "(warned once per model)"), stacklevel=4)
                 return
+
+    def _batches(self, A: Array, jacobian: bool, check: bool = True) -> tuple[Array, Array | None]:
+        """:meth:`_evaluate` in blocks of :data:`BATCH_ROWS` rows: the work arrays stay small (reused memory
+        instead of fresh pages for every array; the rows are independent, so the result is the same)."""
+        N = A.shape[0]
+        if N <= BATCH_ROWS:
+            return self._evaluate(A, jacobian, check)
+        lengths = np.empty((N, self.m))
+        L = np.empty((N, self.m, self.nv)) if jacobian else None
+        for k in range(0, N, BATCH_ROWS):
+            lk, Lk = self._evaluate(A[k:k + BATCH_ROWS], jacobian, check)
+            lengths[k:k + BATCH_ROWS] = lk
+            if L is not None:
+                L[k:k + BATCH_ROWS] = Lk
+        return lengths, L
 
     def _evaluate(self, A: Array, jacobian: bool, check: bool = True) -> tuple[Array, Array | None]:
         N = A.shape[0]
