@@ -10,6 +10,10 @@ sees only the features of the joints its muscles span (its other input weights a
 networks) and its own loss, normalised inputs and outputs, and its own early stopping on the validation
 samples (the weights of its best validation epoch are kept).  Adam with a one-cycle learning-rate schedule;
 smooth activations (tanh by default), so that the derivative -- the muscle Jacobian -- is smooth too.
+
+The backward pass is written out (the chain rule of the forward pass, Eq. 2.24-2.29) on preallocated
+buffers instead of autograd's graph: the same arithmetic up to float32 rounding at 0.6x the CPU time
+(docs/fit-jacobian.md, "Fit time against issue 18's 45 s").
 """
 
 from __future__ import annotations
