@@ -236,13 +236,14 @@ def train_mlp_stack(F: Array, targets: Array, train: NDArray[np.bool_], val: NDA
         epochs_run = 0
         with torch.no_grad():
             for ep in range(settings.epochs):
-                perm = torch.tensor(rng.permutation(rows_tr))
+                perm = torch.tensor(rng.permutation(rows_tr)[:n_batches * bs])
+                Xe, Ye, We = Xn[perm], Yn[perm], Wtr[perm]                      # one gather per epoch
                 for b in range(n_batches):
-                    idx = perm[b * bs:(b + 1) * bs]
-                    out, hs, pre = forward(Xn[idx], bufs, keep=True)
+                    sl = slice(b * bs, (b + 1) * bs)
+                    out, hs, pre = forward(Xe[sl], bufs, keep=True)
                     # loss: per output the mean squared error over its own samples, scaled to the batch
                     # share of its sample count; r = d loss / d out
-                    r = out.sub_(Yn[idx].permute(1, 0, 2)).mul_(Wtr[idx].permute(1, 0, 2)).mul_(coef)
+                    r = out.sub_(Ye[sl].permute(1, 0, 2)).mul_(We[sl].permute(1, 0, 2)).mul_(coef)
                     for p, g in zip(params, backward(r, hs, pre, scratch), strict=True):
                         p.grad = g
                     opt.step()
