@@ -78,6 +78,39 @@ def _io(ic, inertia, j, m, cc, a, b):  # type: ignore[no-untyped-def]
     return ic[3 * a + b] + m * ((cc if a == b else 0.0) - inertia[j, 1 + a] * inertia[j, 1 + b])
 
 
+@njit(cache=True, inline="always")
+def _backward(nj, parent, kind, idx_v, axis, R, p, F, tau):  # type: ignore[no-untyped-def]
+    """The backward pass of the recursive Newton-Euler algorithm (Eq. A.53, Section A.4): each joint's torque
+    [Nm] from its body's spatial force F (moment, force in the body frame), leaves first, and the force carried
+    to the parent frame: f_p += R f, n_p += R n + p x (R f)."""
+    for j in range(nj - 1, 0, -1):
+        iv = idx_v[j]
+        k = kind[j]
+        if k == 2:
+            for r in range(3):
+                tau[iv + r] = F[j, r]
+        elif k == 0:
+            tau[iv] = axis[j, 0] * F[j, 0] + axis[j, 1] * F[j, 1] + axis[j, 2] * F[j, 2]
+        else:
+            tau[iv] = axis[j, 0] * F[j, 3] + axis[j, 1] * F[j, 4] + axis[j, 2] * F[j, 5]
+        pj = parent[j]
+        if pj > 0:
+            # to the parent frame: f_p = R f, n_p = R n + p x (R f)
+            rf0 = R[j, 0, 0] * F[j, 3] + R[j, 0, 1] * F[j, 4] + R[j, 0, 2] * F[j, 5]
+            rf1 = R[j, 1, 0] * F[j, 3] + R[j, 1, 1] * F[j, 4] + R[j, 1, 2] * F[j, 5]
+            rf2 = R[j, 2, 0] * F[j, 3] + R[j, 2, 1] * F[j, 4] + R[j, 2, 2] * F[j, 5]
+            rn0 = R[j, 0, 0] * F[j, 0] + R[j, 0, 1] * F[j, 1] + R[j, 0, 2] * F[j, 2]
+            rn1 = R[j, 1, 0] * F[j, 0] + R[j, 1, 1] * F[j, 1] + R[j, 1, 2] * F[j, 2]
+            rn2 = R[j, 2, 0] * F[j, 0] + R[j, 2, 1] * F[j, 1] + R[j, 2, 2] * F[j, 2]
+            px = _cross(p[j, 0], p[j, 1], p[j, 2], rf0, rf1, rf2)
+            F[pj, 0] += rn0 + px[0]
+            F[pj, 1] += rn1 + px[1]
+            F[pj, 2] += rn2 + px[2]
+            F[pj, 3] += rf0
+            F[pj, 4] += rf1
+            F[pj, 5] += rf2
+
+
 @njit(cache=True)
 def rnea_into(parent, kind, idx_v, axis, inertia, gravity, R, p, qd, qdd, use_gravity, tau, V, A,
               F):  # type: ignore[no-untyped-def]
@@ -167,32 +200,7 @@ def rnea_into(parent, kind, idx_v, axis, inertia, gravity, R, p, qd, qdd, use_gr
         F[j, 3] = m * (ac0 + alxc[0]) + t3[0]
         F[j, 4] = m * (ac1 + alxc[1]) + t3[1]
         F[j, 5] = m * (ac2 + alxc[2]) + t3[2]
-    for j in range(nj - 1, 0, -1):
-        iv = idx_v[j]
-        k = kind[j]
-        if k == 2:
-            for r in range(3):
-                tau[iv + r] = F[j, r]
-        elif k == 0:
-            tau[iv] = axis[j, 0] * F[j, 0] + axis[j, 1] * F[j, 1] + axis[j, 2] * F[j, 2]
-        else:
-            tau[iv] = axis[j, 0] * F[j, 3] + axis[j, 1] * F[j, 4] + axis[j, 2] * F[j, 5]
-        pj = parent[j]
-        if pj > 0:
-            # to the parent frame: f_p = R f, n_p = R n + p x (R f)
-            rf0 = R[j, 0, 0] * F[j, 3] + R[j, 0, 1] * F[j, 4] + R[j, 0, 2] * F[j, 5]
-            rf1 = R[j, 1, 0] * F[j, 3] + R[j, 1, 1] * F[j, 4] + R[j, 1, 2] * F[j, 5]
-            rf2 = R[j, 2, 0] * F[j, 3] + R[j, 2, 1] * F[j, 4] + R[j, 2, 2] * F[j, 5]
-            rn0 = R[j, 0, 0] * F[j, 0] + R[j, 0, 1] * F[j, 1] + R[j, 0, 2] * F[j, 2]
-            rn1 = R[j, 1, 0] * F[j, 0] + R[j, 1, 1] * F[j, 1] + R[j, 1, 2] * F[j, 2]
-            rn2 = R[j, 2, 0] * F[j, 0] + R[j, 2, 1] * F[j, 1] + R[j, 2, 2] * F[j, 2]
-            px = _cross(p[j, 0], p[j, 1], p[j, 2], rf0, rf1, rf2)
-            F[pj, 0] += rn0 + px[0]
-            F[pj, 1] += rn1 + px[1]
-            F[pj, 2] += rn2 + px[2]
-            F[pj, 3] += rf0
-            F[pj, 4] += rf1
-            F[pj, 5] += rf2
+    _backward(nj, parent, kind, idx_v, axis, R, p, F, tau)
 
 
 @njit(cache=True)
@@ -288,28 +296,4 @@ def unit_acceleration_pass(parent, kind, idx_v, axis, inertia, R, p, qdd, c, tau
         F[j, 3] = m * (ac0 + alxc[0])
         F[j, 4] = m * (ac1 + alxc[1])
         F[j, 5] = m * (ac2 + alxc[2])
-    for j in range(nj - 1, 0, -1):
-        iv = idx_v[j]
-        k = kind[j]
-        if k == 2:
-            for r in range(3):
-                tau[iv + r] = F[j, r]
-        elif k == 0:
-            tau[iv] = axis[j, 0] * F[j, 0] + axis[j, 1] * F[j, 1] + axis[j, 2] * F[j, 2]
-        else:
-            tau[iv] = axis[j, 0] * F[j, 3] + axis[j, 1] * F[j, 4] + axis[j, 2] * F[j, 5]
-        pj = parent[j]
-        if pj > 0:
-            rf0 = R[j, 0, 0] * F[j, 3] + R[j, 0, 1] * F[j, 4] + R[j, 0, 2] * F[j, 5]
-            rf1 = R[j, 1, 0] * F[j, 3] + R[j, 1, 1] * F[j, 4] + R[j, 1, 2] * F[j, 5]
-            rf2 = R[j, 2, 0] * F[j, 3] + R[j, 2, 1] * F[j, 4] + R[j, 2, 2] * F[j, 5]
-            rn0 = R[j, 0, 0] * F[j, 0] + R[j, 0, 1] * F[j, 1] + R[j, 0, 2] * F[j, 2]
-            rn1 = R[j, 1, 0] * F[j, 0] + R[j, 1, 1] * F[j, 1] + R[j, 1, 2] * F[j, 2]
-            rn2 = R[j, 2, 0] * F[j, 0] + R[j, 2, 1] * F[j, 1] + R[j, 2, 2] * F[j, 2]
-            px = _cross(p[j, 0], p[j, 1], p[j, 2], rf0, rf1, rf2)
-            F[pj, 0] += rn0 + px[0]
-            F[pj, 1] += rn1 + px[1]
-            F[pj, 2] += rn2 + px[2]
-            F[pj, 3] += rf0
-            F[pj, 4] += rf1
-            F[pj, 5] += rf2
+    _backward(nj, parent, kind, idx_v, axis, R, p, F, tau)
