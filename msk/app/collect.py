@@ -223,10 +223,27 @@ def _record(backend: Backend, path: str | Path, duration: float, rate: float, fo
             bool(np.all(np.abs(meas.force - force) <= force_band)))
 
     def rows(k0: int, r: Any, n: int) -> None:  # periods k0 .. k0 + n - 1 of a block (msk.sim.blocks)
+        nonlocal in_band
         first = (every - 1 - k0) % every
-        inside = np.all(np.abs(r.force[first:n:every] - force) <= force_band, axis=1)
-        for c, p in enumerate(range(first, n, every)):
-            row(float(r.t[p]), r.alpha[p], r.theta[p], r.force[p], r.current[p], bool(inside[c]))
+        if first >= n:
+            return
+        sel = slice(first, n, every)
+        alpha = r.alpha[sel]
+        # the block's rows written at once (the same rows and journal flushes as row() one at a time)
+        writer.write_rows(r.t[sel] - t_start, alpha, r.theta[sel], r.force[sel], r.current[sel])
+        for a in alpha:
+            visited.add(ws.cell(a))
+        in_band += int(np.all(np.abs(r.force[sel] - force) <= force_band, axis=1).sum())
+        _summarise(float(r.t[sel][-1]))
+
+    def _summarise(t: float) -> None:
+        summary.rows = writer.rows
+        summary.duration = t - t_start
+        summary.cells_visited = len(visited)
+        summary.coverage = len(visited) / max(ws.n_cells, 1)
+        summary.in_band = in_band / max(summary.rows, 1)
+        if progress is not None:
+            progress(summary)
 
     def row(t: float, alpha: np.ndarray, theta: np.ndarray, f: np.ndarray, current: np.ndarray,
             inside: bool) -> None:
@@ -235,13 +252,7 @@ def _record(backend: Backend, path: str | Path, duration: float, rate: float, fo
         visited.add(ws.cell(alpha))
         if inside:
             in_band += 1
-        summary.rows = writer.rows
-        summary.duration = t - t_start
-        summary.cells_visited = len(visited)
-        summary.coverage = len(visited) / max(ws.n_cells, 1)
-        summary.in_band = in_band / max(summary.rows, 1)
-        if progress is not None:
-            progress(summary)
+        _summarise(t)
 
     try:
         # the collector stays on over long sessions (the hand's and the writer's objects)

@@ -117,6 +117,21 @@ class SessionWriter(ParquetLog):
             r[1 + nq + 2 * m:] = np.nan if current is None else current
         self.append(r)
 
+    def write_rows(self, t: Array, alpha: Array, theta: Array, force: Array, current: Array | None = None) -> None:
+        """Append several samples at once, oldest first: the same rows, values and journal flushes as as many
+        calls of :meth:`write` (time (n,) [s], alpha (n, nq), theta and force (n, m), currents (n, m))."""
+        n = len(t)
+        nq, m = self._nq, self._m
+        rows = np.empty((n, len(self._row)))
+        rows[:, 0] = t
+        rows[:, 1:1 + nq] = alpha_to_columns(self.robot, alpha)
+        rows[:, 1 + nq:1 + nq + m] = theta
+        rows[:, 1 + nq + m:1 + nq + 2 * m] = force
+        if self._with_current:
+            rows[:, 1 + nq + 2 * m:] = np.nan if current is None else current
+        for i in range(n):
+            self.append(rows[i])
+
 
 @dataclass
 class Session:
