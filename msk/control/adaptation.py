@@ -63,7 +63,8 @@ def measured_lengths(robot: Robot, theta: ArrayLike, force: ArrayLike) -> Array:
 
 
 class _LengthSensor:
-    """:func:`measured_lengths` vectorised over the muscles for the control loop (one call per period)."""
+    """:func:`measured_lengths` for the control loop, one period at a time, compiled
+    (:func:`msk.control.length_watch.residuals`)."""
 
     def __init__(self, robot: Robot) -> None:
         self.rs = np.array([mu.spindle_radius for mu in robot.muscles])
@@ -71,12 +72,20 @@ class _LengthSensor:
         b = np.array([mu.spring.hardening for mu in robot.muscles])
         self.lin = b == 0.0
         self.b = np.where(self.lin, 1.0, b)
+        self.zero = np.zeros(len(robot.muscles))
+
+    def measure(self, theta: Array, force: Array, l_model: Array, f_min: Array, f_max: Array, r_out: Array,
+                ok_out: NDArray[np.bool_]) -> None:
+        """``r_out`` = l - l_model [m] with l = g^-1(f) - R_S theta (Eq. 4.30), ``ok_out`` = f_min <= f <= f_max."""
+        residuals(np.ascontiguousarray(theta, dtype=float), np.ascontiguousarray(force, dtype=float),
+                  np.ascontiguousarray(l_model, dtype=float), self.rs, self.k0, self.lin, self.b, f_min, f_max,
+                  r_out, ok_out)
 
     def __call__(self, theta: Array, force: Array) -> Array:
         """l = g^-1(f) - R_S theta [m] (Eq. 4.30), f clipped at 0 (a slack tendon has no expansion)."""
-        f = np.maximum(force, 0.0)
-        dx = np.where(self.lin, f / self.k0, np.log1p(self.b * f / self.k0) / self.b)
-        return dx - self.rs * theta
+        out = np.empty(len(self.rs))
+        self.measure(theta, force, self.zero, self.zero, self.zero, out, np.empty(len(self.rs), dtype=np.bool_))
+        return out
 
 
 @dataclass(frozen=True)
@@ -576,29 +585,27 @@ class LengthMonitor:
         learned and only the slip windows see the frozen residual.
         """
         l_base, L_base = self.base_lengths_and_jacobian(alpha)
-        if not self.applied and self._lbuf.shape[0] == 1:
-            sn = self.sensor
-            residuals(np.ascontiguousarray(theta, dtype=float), np.ascontiguousarray(force, dtype=float),
-                      np.ascontiguousarray(l_base), sn.rs, sn.k0,
-                      sn.lin, sn.b, self.f_min, self.f_max, self._r, self._ok)
+        D = self._lbuf.shape[0]
+        # the frozen model's residual l_meas - l_model and the taut muscles (with pose delays: the lengths
+        # themselves, paired with their pose below)
+        self.sensor.measure(theta, force, l_base if D == 1 else self.sensor.zero, self.f_min, self.f_max, self._r,
+                            self._ok)
+        if not self.applied and D == 1:
             return self._watch(t, self._r, self._ok, active)
         phi, dphi = self.features(alpha)
-        lm = self.sensor(theta, force)
-        ok = (force >= self.f_min) & (force <= self.f_max)
-        D = self._lbuf.shape[0]
         if D > 1:   # the pose is delays[i] periods old: pair it with the length sample of delays[i] periods ago
             slot = self._k % D
-            self._lbuf[slot], self._vbuf[slot] = lm, ok
+            self._lbuf[slot], self._vbuf[slot] = self._r, self._ok
             self._k += 1
             if self._k < D:
                 return []
             src = (slot - self.delays) % D
-            lm, ok = self._lbuf[src, self._rows], self._vbuf[src, self._rows]
+            r, ok = self._lbuf[src, self._rows] - l_base, self._vbuf[src, self._rows]
         else:
             self._k += 1
+            r, ok = self._r, self._ok
         if active is not None:
             ok = ok & active
-        r = lm - l_base                                        # the frozen model's residual
         e = r - self.W @ phi                                   # the adapted model's a-priori innovation
         found = self._detect(t, r, ok)
         use = ok & (np.abs(e) <= self._gate)
@@ -630,9 +637,9 @@ class LengthMonitor:
     def _warm(self) -> None:
         """The compiled kernels loaded (numba's cache, or compiled once) before the first period, on copies of
         the buffers: a first call inside the loop would take a whole period or more."""
-        sn, s = self.sensor, self.s
-        residuals(np.zeros(self.m), np.zeros(self.m), np.zeros(self.m), sn.rs, sn.k0, sn.lin, sn.b, self.f_min,
-                  self.f_max, self._r.copy(), self._ok.copy())
+        s = self.s
+        self.sensor.measure(np.zeros(self.m), np.zeros(self.m), np.zeros(self.m), self.f_min, self.f_max,
+                            self._r.copy(), self._ok.copy())
         slip_windows(self._r.copy(), self._ok.copy(), self._ebuf.copy(), self._en.copy(), self._last_slip.copy(),
                      0.0, True, s.slip_before, s.slip_recent, s.slip_threshold, s.refractory, self._hit.copy(),
                      self._jump.copy())
@@ -756,7 +763,7 @@ class LengthMonitor:
         G0 = kappa * self._At
         g = kappa * self._bt
         g[:nw] += ls.b.ravel()
-        fix = ~ls.masks.copy()
+        fix = ~ls.masks
         fix[~free, 1:] = True
         keep = np.flatnonzero(~np.concatenate([fix.ravel(), np.zeros(nx - nw, dtype=bool)]))
         blk = np.arange(nw).reshape(m, q)

@@ -15,11 +15,11 @@ from numba import njit
 def residuals(theta, force, l_model, rs, k0, lin, b, f_min, f_max, r_out, ok_out):  # pragma: no cover - numba
     """Per muscle: the measured length ``l = g^-1(f) - R_S theta`` [m] (Eq. 4.30 solved for l, Eq. 4.29's
     spring: linear ``f / k0`` or progressive ``log(1 + b f / k0) / b``; f clipped at 0, a slack tendon has no
-    expansion), its residual ``l - l_model`` into ``r_out`` [m], and whether the tendon is taut
-    (``f_min <= f <= f_max``) into ``ok_out``."""
+    expansion; a NaN stays NaN, as with ``np.maximum(f, 0)``), its residual ``l - l_model`` into ``r_out``
+    [m], and whether the tendon is taut (``f_min <= f <= f_max``) into ``ok_out``."""
     for i in range(theta.shape[0]):
         f = force[i]
-        fc = f if f > 0.0 else 0.0
+        fc = f if f > 0.0 or f != f else 0.0
         dx = fc / k0[i] if lin[i] else math.log1p(b[i] * fc / k0[i]) / b[i]
         r_out[i] = dx - rs[i] * theta[i] - l_model[i]
         ok_out[i] = (f >= f_min[i]) and (f <= f_max[i])
