@@ -79,6 +79,20 @@ def _io(ic, inertia, j, m, cc, a, b):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, inline="always")
+def _body_inertia(inertia, j):  # type: ignore[no-untyped-def]
+    """Body j's mass [kg], centre of mass c [m] and rotational inertia about its frame origin [kg m^2]
+    (parallel axes: I_o = I_c + m (|c|^2 1 - c c^T), row by row), from its row of :func:`body_inertias`."""
+    m = inertia[j, 0]
+    cx, cy, cz = inertia[j, 1], inertia[j, 2], inertia[j, 3]
+    ic = inertia[j, 4:13]
+    cc = cx * cx + cy * cy + cz * cz
+    return (m, cx, cy, cz,
+            _io(ic, inertia, j, m, cc, 0, 0), _io(ic, inertia, j, m, cc, 0, 1), _io(ic, inertia, j, m, cc, 0, 2),
+            _io(ic, inertia, j, m, cc, 1, 0), _io(ic, inertia, j, m, cc, 1, 1), _io(ic, inertia, j, m, cc, 1, 2),
+            _io(ic, inertia, j, m, cc, 2, 0), _io(ic, inertia, j, m, cc, 2, 1), _io(ic, inertia, j, m, cc, 2, 2))
+
+
+@njit(cache=True, inline="always")
 def _backward(nj, parent, kind, idx_v, axis, R, p, F, tau):  # type: ignore[no-untyped-def]
     """The backward pass of the recursive Newton-Euler algorithm (Eq. A.53, Section A.4): each joint's torque
     [Nm] from its body's spatial force F (moment, force in the body frame), leaves first, and the force carried
@@ -162,17 +176,7 @@ def rnea_into(parent, kind, idx_v, axis, inertia, gravity, R, p, qd, qdd, use_gr
             V[j, r] += s[r]
             V[j, 3 + r] += s[3 + r]
         # body force f = I A + V x* (I V)  (Eq. A.53)
-        m = inertia[j, 0]
-        cx, cy, cz = inertia[j, 1], inertia[j, 2], inertia[j, 3]
-        ic = inertia[j, 4:13]
-        cc = cx * cx + cy * cy + cz * cz
-        # inertia about the frame origin
-        io00, io01, io02 = _io(ic, inertia, j, m, cc, 0, 0), _io(ic, inertia, j, m, cc, 0, 1), \
-            _io(ic, inertia, j, m, cc, 0, 2)
-        io10, io11, io12 = _io(ic, inertia, j, m, cc, 1, 0), _io(ic, inertia, j, m, cc, 1, 1), \
-            _io(ic, inertia, j, m, cc, 1, 2)
-        io20, io21, io22 = _io(ic, inertia, j, m, cc, 2, 0), _io(ic, inertia, j, m, cc, 2, 1), \
-            _io(ic, inertia, j, m, cc, 2, 2)
+        m, cx, cy, cz, io00, io01, io02, io10, io11, io12, io20, io21, io22 = _body_inertia(inertia, j)
         w0, w1, w2 = V[j, 0], V[j, 1], V[j, 2]
         v0, v1, v2 = V[j, 3], V[j, 4], V[j, 5]
         al0, al1, al2 = A[j, 0], A[j, 1], A[j, 2]
@@ -275,16 +279,7 @@ def unit_acceleration_pass(parent, kind, idx_v, axis, inertia, R, p, qdd, c, tau
             sa = (0.0, 0.0, 0.0, axis[j, 0] * qdd[iv], axis[j, 1] * qdd[iv], axis[j, 2] * qdd[iv])
         for r in range(6):
             A[j, r] += sa[r]
-        m = inertia[j, 0]
-        cx, cy, cz = inertia[j, 1], inertia[j, 2], inertia[j, 3]
-        ic = inertia[j, 4:13]
-        cc = cx * cx + cy * cy + cz * cz
-        io00, io01, io02 = _io(ic, inertia, j, m, cc, 0, 0), _io(ic, inertia, j, m, cc, 0, 1), \
-            _io(ic, inertia, j, m, cc, 0, 2)
-        io10, io11, io12 = _io(ic, inertia, j, m, cc, 1, 0), _io(ic, inertia, j, m, cc, 1, 1), \
-            _io(ic, inertia, j, m, cc, 1, 2)
-        io20, io21, io22 = _io(ic, inertia, j, m, cc, 2, 0), _io(ic, inertia, j, m, cc, 2, 1), \
-            _io(ic, inertia, j, m, cc, 2, 2)
+        m, cx, cy, cz, io00, io01, io02, io10, io11, io12, io20, io21, io22 = _body_inertia(inertia, j)
         al0, al1, al2 = A[j, 0], A[j, 1], A[j, 2]
         ac0, ac1, ac2 = A[j, 3], A[j, 4], A[j, 5]
         # f = I A (Eq. A.53 with V = 0): (Io al + m c x ac, m (ac + al x c))
