@@ -87,3 +87,21 @@ def make_run_log(path: Path, robot: str = "sphere5", controller: str = "dsc", de
 
 
 # ----------------------------------------------------------------------------------- quaternion angle
+
+
+def anthrob_short_trajectory(name: str, duration: float, repetitions: int) -> str:
+    """A trajectory.toml for the Anthrob near its start pose: one pose, the shoulder 0.3 rad about -x, the
+    elbow at 0.5 rad (the default trajectory lasts 2 x 15 s; the run tests need seconds)."""
+    return f"""name = "{name}"
+duration = {duration!r}
+repetitions = {repetitions}
+
+[start]
+shoulder = {{ axis = [0.0, 0.0, 1.0], angle = 0.0 }}
+elbow = 0.2
+
+[[poses]]
+t = 0.0
+shoulder = {{ axis = [-1.0, 0.0, 0.0], angle = 0.3 }}
+elbow = 0.5
+"""

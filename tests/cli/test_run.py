@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
+from run_synth import anthrob_short_trajectory
 from scipy.spatial.transform import Rotation
 
 MSK = [sys.executable, "-m", "msk.cli"]
@@ -176,19 +177,7 @@ def test_a_rupture_the_others_cannot_replace_is_a_safe_stop_and_report_shows_it(
     assert run["events"] == s["events"]
     assert (tmp_path / "rep" / "report.html").is_file()
 
-ANTHROB_SHORT = """name = "anthrob-short"
-duration = 1.0
-repetitions = 2
-
-[start]
-shoulder = { axis = [0.0, 0.0, 1.0], angle = 0.0 }
-elbow = 0.2
-
-[[poses]]
-t = 0.0
-shoulder = { axis = [-1.0, 0.0, 0.0], angle = 0.3 }
-elbow = 0.5
-"""
+ANTHROB_SHORT = anthrob_short_trajectory("anthrob-short", 1.0, 2)
 
 
 def test_run_adapt_model_saves_a_model_that_loads(tmp_path):

@@ -17,26 +17,14 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
+from run_synth import anthrob_short_trajectory
 
 ROOT = Path(__file__).resolve().parents[2]
 MSK = [sys.executable, "-m", "msk.cli"]
 EXAMPLE = ROOT / "docs" / "examples" / "arm2" / "robot.toml"
 
 # A 3 s Anthrob trajectory near the start pose (the default one lasts 2 x 15 s).
-SHORT_TRAJECTORY = """\
-name = "anthrob-e2e"
-duration = 3.0
-repetitions = 1
-
-[start]
-shoulder = { axis = [0.0, 0.0, 1.0], angle = 0.0 }
-elbow = 0.2
-
-[[poses]]
-t = 0.0
-shoulder = { axis = [-1.0, 0.0, 0.0], angle = 0.3 }
-elbow = 0.5
-"""
+SHORT_TRAJECTORY = anthrob_short_trajectory("anthrob-e2e", 3.0, 1)
 
 
 def _msk(cwd: Path, *args: str, timeout: float = 300) -> subprocess.CompletedProcess:
