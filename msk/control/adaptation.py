@@ -724,11 +724,12 @@ class LengthMonitor:
         self.t_refused += refused
         k = int(use.sum())
         self._t_run = self._t_run + refused if k == 0 else 0
-        if reopen:
-            self.t_reopened += 1
-            self.t_sigma = max(self.t_sigma, math.sqrt(float((E[use] ** 2).mean())))
         if k == 0:
             return
+        e2 = E[use] ** 2
+        if reopen:
+            self.t_reopened += 1
+            self.t_sigma = max(self.t_sigma, math.sqrt(float(e2.mean())))
         lam = self.ls.lam
         after = np.cumsum(use[::-1])[::-1] - use                       # used samples after j
         wgt = np.where(use, lam ** after, 0.0)
@@ -739,12 +740,11 @@ class LengthMonitor:
         Xw = (X * sw).reshape(-1, X.shape[2])                          # (n nv, nx), rows weighted by sqrt(wgt)
         self._At += Xw.T @ Xw
         self._bt += Xw.T @ (Y * sw[:, :, 0]).reshape(-1)
-        msq = float((E[use] ** 2).mean())
         if self.t_used >= s.torque_min:
             kk = 0.999 ** k
-            self.t_sigma = math.sqrt(kk * self.t_sigma ** 2 + (1.0 - kk) * msq)
+            self.t_sigma = math.sqrt(kk * self.t_sigma ** 2 + (1.0 - kk) * float(e2.mean()))
         self._t_rms = keep * self._t_rms + np.array([k, float((Y[use] ** 2).sum()) / self.torque.nv,
-                                                     float((E[use] ** 2).sum()) / self.torque.nv])
+                                                     float(e2.sum()) / self.torque.nv])
         self.t_used += k
 
     def _solve_joint(self, free: NDArray[np.bool_]) -> Array:
