@@ -76,8 +76,7 @@ class TendonState:
     masked: bool = False
     f_prev: float = float("nan")
     thd_prev: float = float("nan")
-    slack: bool = False             # slack while its force loop pulls (since t_slack, theta_slack, l_slack)
-    t_slack: float = 0.0
+    slack: bool = False             # slack while its force loop pulls (since theta_slack, l_slack)
     theta_slack: float = 0.0
     l_slack: float = 0.0
 
@@ -146,16 +145,15 @@ class RuptureWatch:
             if ts.state == OFF:
                 continue
             if ts.state == NORMAL:
-                pulling = bool(np.isfinite(fr[i]) and fr[i] >= self.f_on[i] and f[i] < self.f_low[i]
-                               and thd[i] > thd_prev)
+                slack = bool(np.isfinite(fr[i]) and fr[i] >= self.f_on[i] and f[i] < self.f_low[i])
+                pulling = slack and thd[i] > thd_prev
                 start = ts.count > 0 or f_prev >= self.f_taut[i]   # (NaN before the first period: False)
                 ts.count = ts.count + 1 if pulling and start else 0
                 if ts.count >= self.periods:
                     ts.slack = False
                     self._lost(i, t, meas)
                     continue
-                self._watch_slack(i, t, meas, bool(np.isfinite(fr[i]) and fr[i] >= self.f_on[i]
-                                                   and f[i] < self.f_low[i]), events)
+                self._watch_slack(i, t, meas, slack, events)
                 continue
             # lost: re-tensioned (a slip), or taken up too much (a rupture)?
             back = bool(f[i] >= 2.0 * self.f_low[i])
@@ -164,9 +162,13 @@ class RuptureWatch:
                 self._retensioned(i)
                 continue
             alpha = self._alpha(meas)
-            take = self.rs[i] * (float(meas.theta[i]) - ts.theta_lost) + (float(self._lengths(alpha)[i]) - ts.l_lost)
-            if take > self.take_up:
+            if self._take_up(i, meas, float(self._lengths(alpha)[i]), ts.theta_lost, ts.l_lost) > self.take_up:
                 self._ruptured(i, alpha, events)
+
+    def _take_up(self, i: int, meas: Measurement, l: float, theta0: float, l0: float) -> float:
+        """Tendon muscle ``i``'s spindle has taken up since (theta0 [rad], l0 [m]), now that its path is ``l``
+        [m]: R_S (theta - theta0) + (l - l0) [m] (Eq. 4.30 at zero force)."""
+        return self.rs[i] * (float(meas.theta[i]) - theta0) + (l - l0)
 
     def _watch_slack(self, i: int, t: float, meas: Measurement, slack: bool, events: EventLog) -> None:
         """A tendon that tears while it is already slack shows no collapse.  While its force loop pulls on
@@ -180,9 +182,9 @@ class RuptureWatch:
         alpha = self._alpha(meas)
         l = float(self._lengths(alpha)[i])
         if not ts.slack:
-            ts.slack, ts.t_slack, ts.theta_slack, ts.l_slack = True, float(t), float(meas.theta[i]), l
+            ts.slack, ts.theta_slack, ts.l_slack = True, float(meas.theta[i]), l
             return
-        if self.rs[i] * (float(meas.theta[i]) - ts.theta_slack) + (l - ts.l_slack) > self.take_up:
+        if self._take_up(i, meas, l, ts.theta_slack, ts.l_slack) > self.take_up:
             ts.slack = False
             self._lost(i, t, meas)
             self._ruptured(i, alpha, events)
