@@ -104,33 +104,29 @@ class SessionWriter(ParquetLog):
         self._m = m
         self._with_current = with_current
 
+    def _fill(self, out: Array, t: Any, alpha: Array, theta: Array, force: Array, current: Array | None) -> None:
+        """The session/1 columns of one sample (``out`` (ncols,)) or of several (``out`` (n, ncols))."""
+        nq, m = self._nq, self._m
+        out[..., 0] = t
+        out[..., 1:1 + nq] = alpha_to_columns(self.robot, alpha)
+        out[..., 1 + nq:1 + nq + m] = theta
+        out[..., 1 + nq + m:1 + nq + 2 * m] = force
+        if self._with_current:
+            out[..., 1 + nq + 2 * m:] = np.nan if current is None else current
+
     def write(self, t: float, alpha: Array, theta: Array, force: Array, current: Array | None = None) -> None:
         """Append one sample: time [s], configuration ``alpha`` (Pinocchio order), spindle angles [rad],
         forces [N], currents [A]."""
-        r = self._row
-        r[0] = t
-        nq, m = self._nq, self._m
-        r[1:1 + nq] = alpha_to_columns(self.robot, alpha)
-        r[1 + nq:1 + nq + m] = theta
-        r[1 + nq + m:1 + nq + 2 * m] = force
-        if self._with_current:
-            r[1 + nq + 2 * m:] = np.nan if current is None else current
-        self.append(r)
+        self._fill(self._row, t, alpha, theta, force, current)
+        self.append(self._row)
 
     def write_rows(self, t: Array, alpha: Array, theta: Array, force: Array, current: Array | None = None) -> None:
         """Append several samples at once, oldest first: the same rows, values and journal flushes as as many
         calls of :meth:`write` (time (n,) [s], alpha (n, nq), theta and force (n, m), currents (n, m))."""
-        n = len(t)
-        nq, m = self._nq, self._m
-        rows = np.empty((n, len(self._row)))
-        rows[:, 0] = t
-        rows[:, 1:1 + nq] = alpha_to_columns(self.robot, alpha)
-        rows[:, 1 + nq:1 + nq + m] = theta
-        rows[:, 1 + nq + m:1 + nq + 2 * m] = force
-        if self._with_current:
-            rows[:, 1 + nq + 2 * m:] = np.nan if current is None else current
-        for i in range(n):
-            self.append(rows[i])
+        rows = np.empty((len(t), len(self._row)))
+        self._fill(rows, t, alpha, theta, force, current)
+        for row in rows:
+            self.append(row)
 
 
 @dataclass
