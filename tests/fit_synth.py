@@ -281,3 +281,14 @@ def random_model(robot, rng, hidden=8, layers=2, activation="tanh", domain_alpha
     return MuscleModel(robot.name, robot.muscle_names, ["mlp"] * m, layout, sk.nq, sk.nv, fmap.ref_quats,
                        rng.normal(size=m), np.zeros(fmap.n_chart), np.full(fmap.n_chart, 0.8), E, coef, [stack],
                        span, domains)
+
+
+def manifold_fd(model, skeleton, alpha, h=1e-6):  # type: ignore[no-untyped-def]
+    """Central differences of ``model.lengths`` along the skeleton's velocity directions (m, nv)."""
+    cols = []
+    for k in range(skeleton.nv):
+        e = np.zeros(skeleton.nv)
+        e[k] = h
+        cols.append((model.lengths(skeleton.integrate(alpha, e)) - model.lengths(skeleton.integrate(alpha, -e)))
+                    / (2 * h))
+    return np.array(cols).T

@@ -9,21 +9,10 @@ import warnings
 
 import numpy as np
 import pytest
-from fit_synth import random_model, random_poses
+from fit_synth import manifold_fd, random_model, random_poses
 
 from msk.fit import compiled
 from msk.fit.model import OutOfDomainWarning
-
-
-def manifold_fd(model, skeleton, alpha, h=1e-6):  # type: ignore[no-untyped-def]
-    """Central differences of ``model.lengths`` along the skeleton's velocity directions (m, nv)."""
-    cols = []
-    for k in range(skeleton.nv):
-        e = np.zeros(skeleton.nv)
-        e[k] = h
-        cols.append((model.lengths(skeleton.integrate(alpha, e)) - model.lengths(skeleton.integrate(alpha, -e)))
-                    / (2 * h))
-    return np.array(cols).T
 
 
 def assert_equals_reference(mm, a):  # type: ignore[no-untyped-def]

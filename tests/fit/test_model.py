@@ -9,21 +9,11 @@ import warnings
 
 import numpy as np
 import pytest
-from fit_synth import random_model, random_polynomial_base, random_poses
+from fit_synth import manifold_fd, random_model, random_polynomial_base, random_poses
 
 from msk.core.errors import InputError
 from msk.fit.model import OutOfDomainWarning
 from msk.model import quaternion as quat
-
-
-def manifold_fd(model, skeleton, alpha, h=1e-6):
-    cols = []
-    for k in range(skeleton.nv):
-        e = np.zeros(skeleton.nv)
-        e[k] = h
-        cols.append((model.lengths(skeleton.integrate(alpha, e)) - model.lengths(skeleton.integrate(alpha, -e)))
-                    / (2 * h))
-    return np.array(cols).T
 
 
 @pytest.mark.parametrize("activation,layers", [("tanh", 2), ("silu", 1), ("softplus", 3)])
