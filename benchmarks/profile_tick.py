@@ -80,11 +80,11 @@ def _loop_fk(n, parent, kind, idx_q, axis, rot0, pos0, q, rot, pos, rj, tmp):  #
 
 @njit(cache=False)
 def _loop_geometry(n, parent, kind, idx_q, idx_v, axis, rot0, pos0, mus_i, mus_pts, w_rot, w_radius, q, rot, pos,
-                   jp, jq, jo, l, L, wstatus, g_p, g_x, g_c, g_r, g_rj, g_tmp):  # type: ignore[no-untyped-def]
+                   l, L, wstatus, g_p, g_x, g_c, g_r, g_rj, g_tmp):  # type: ignore[no-untyped-def]
     for _ in range(n):
         kn.muscle_geometry_into(parent, kind, idx_q, idx_v, axis, rot0, pos0, mus_i[0], mus_pts[0], mus_i[1],
-                                mus_pts[1], mus_i[3], mus_i[2], mus_pts[2], w_rot, w_radius, q, rot, pos, jp, jq, jo,
-                                l, L, wstatus, g_p, g_x, g_c, g_r, g_rj, g_tmp)
+                                mus_pts[1], mus_i[3], mus_i[2], mus_pts[2], w_rot, w_radius, mus_i[4:], q, rot,
+                                pos, l, L, wstatus, g_p, g_x, g_c, g_r, g_rj, g_tmp)
 
 
 @njit(cache=False)
@@ -133,7 +133,7 @@ def main() -> None:
     nj, nq, nv, m = parent.shape[0], q.shape[0], v.shape[0], l.shape[0]
     h = dt / nsub
     sc = kn.period_scratch(nj, nq, nv)
-    (H, bias, rhs, dv, qnew, rot, pos, jp, jq, jo, s_R, s_p, s_zero, s_e, s_col, s_V, s_A, s_F, g_p, g_x, g_c, g_r,
+    (H, bias, rhs, dv, qnew, rot, pos, s_R, s_p, s_zero, s_e, s_col, s_V, s_A, s_F, g_p, g_x, g_c, g_r,
      g_rj, g_tmp) = sc
     n = a.ticks
     noise0 = np.zeros(m)
@@ -156,7 +156,7 @@ def main() -> None:
         lambda k: _loop_fk(k, parent, kind, idx_q, axis, rot0, pos0, q, rot, pos, g_rj, g_tmp), n)))
     rows.append(("muscle geometry: FK, l, L with wraps (muscle_geometry_into)", _best(
         lambda k: _loop_geometry(k, parent, kind, idx_q, idx_v, axis, rot0, pos0, mus_i, mus_pts, w_rot, w_radius,
-                                 q, rot, pos, jp, jq, jo, l, L, wstatus, g_p, g_x, g_c, g_r, g_rj, g_tmp), n)))
+                                 q, rot, pos, l, L, wstatus, g_p, g_x, g_c, g_r, g_rj, g_tmp), n)))
     rows.append(("forces: springs, routing friction, joint friction, limits, hand", _best(
         lambda k: _loop_forces(k, mp, theta, l, L, v, q, kind, idx_q, idx_v, jf, teps, lim, lim_k, lim_c, hand_on,
                                hand_q, hand_v, hand_k, hand_c, tau_ext, f_drive, f_load, tau, damp), n)))

@@ -231,8 +231,7 @@ def _record(backend: Backend, path: str | Path, duration: float, rate: float, fo
         alpha = r.alpha[sel]
         # the block's rows written at once (the same rows and journal flushes as row() one at a time)
         writer.write_rows(r.t[sel] - t_start, alpha, r.theta[sel], r.force[sel], r.current[sel])
-        for a in alpha:
-            visited.add(ws.cell(a))
+        visited.update(ws.cells(alpha).tolist())
         in_band += int(np.all(np.abs(r.force[sel] - force) <= force_band, axis=1).sum())
         _summarise(float(r.t[sel][-1]))
 
@@ -360,10 +359,13 @@ def _blocks_loop(backend: Backend, start: Callable[[], Measurement], n_periods: 
             except FaultError as e:   # the rows of the periods before the fault are written first
                 r, err = blocks.readings_before_fault, e
                 n = r.t.shape[0]
+            seen = []   # the hand notes the pose before every 10th period of the driver
             for p in range(n):
                 drv.calls += 1
                 if drv.calls % 10 == 0:
-                    hand.note_visit(r.alpha[p - 1] if p > 0 else last_alpha)
+                    seen.append(r.alpha[p - 1] if p > 0 else last_alpha)
+            if seen:
+                hand.note_visits(np.array(seen))
             rows(k, r, n)
             if err is not None:
                 raise err

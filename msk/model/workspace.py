@@ -64,6 +64,13 @@ def _bin(x: float, n: int) -> int:
     return int(x) if x < n - 1 else n - 1
 
 
+def _bins(x: np.ndarray, n: int) -> np.ndarray:
+    """:func:`_bin` of each entry (int64); a NaN raises as there."""
+    if np.isnan(x).any():
+        raise ValueError("cannot convert float NaN to integer")
+    return np.clip(x, 0, n - 1).astype(np.int64)
+
+
 @dataclass
 class Workspace:
     """The joint ranges of a robot as a sampling domain and a coverage grid."""
@@ -168,6 +175,44 @@ class Workspace:
             else:
                 _, iq, lo, hi, n = p
                 jc = _bin((alpha[iq] - lo) / (hi - lo) * n, n)
+            idx = idx * size + jc
+        return idx
+
+    def cells(self, alphas: np.ndarray) -> np.ndarray:
+        """:meth:`cell` of each row of ``alphas`` (N x nq) as an int64 array, in numpy operations over the
+        rows (a session block's rows, the hand's candidates): the same formulas, with the 3-vector dot products
+        summed in their written order; equal to :meth:`cell` on every pose tested (tests/model/test_workspace.py)."""
+        al = np.asarray(alphas, dtype=float)
+        idx = np.zeros(al.shape[0], dtype=np.int64)
+        for p, size in zip(self._plan, self._sizes, strict=True):
+            if p[0] == "s":
+                _, iq, a, au, cone, n, nt, u, w, tlo, thi = p
+                sgn = np.where(al[:, iq + 3] < 0.0, -1.0, 1.0)
+                qx, qy, qz, qw = (al[:, iq + k] * sgn for k in range(4))
+                psi = 2.0 * np.arctan2(qx * a[0] + qy * a[1] + qz * a[2], qw)
+                psi = np.remainder(psi + _PI, _TWO_PI) - _PI
+                c, sn = np.cos(psi / 2.0), np.sin(psi / 2.0)
+                x2, y2, z2 = -(sn * au[0]), -(sn * au[1]), -(sn * au[2])
+                pw = qw * c - qx * x2 - qy * y2 - qz * z2
+                px = qw * x2 + c * qx + qy * z2 - qz * y2
+                py = qw * y2 + c * qy + qz * x2 - qx * z2
+                pz = qw * z2 + c * qz + qx * y2 - qy * x2
+                hs = np.where(pw < 0.0, -1.0, 1.0)
+                pw, px, py, pz = pw * hs, px * hs, py * hs, pz * hs
+                sw_n = np.sqrt(px * px + py * py + pz * pz)
+                small = sw_n < 1e-15
+                den = np.where(small, 1.0, sw_n)
+                ang = np.where(small, 0.0, 2.0 * np.arctan2(sw_n, pw))
+                sx, sy, sz = px / den * ang, py / den * ang, pz / den * ang
+                x = sx * u[0] + sy * u[1] + sz * u[2]
+                y = sx * w[0] + sy * w[1] + sz * w[2]
+                ix = _bins((x + cone) / (2 * cone) * n, n)
+                iy = _bins((y + cone) / (2 * cone) * n, n)
+                it = _bins((psi - tlo) / (thi - tlo) * nt, nt)
+                jc = (ix * n + iy) * nt + it
+            else:
+                _, iq, lo, hi, n = p
+                jc = _bins((al[:, iq] - lo) / (hi - lo) * n, n)
             idx = idx * size + jc
         return idx
 

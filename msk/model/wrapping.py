@@ -225,6 +225,32 @@ def path_length_grad(kind, radius, p, q):  # type: ignore[no-untyped-def]
 
 
 @njit(cache=True, inline="always")
+def world_gradients(kind, radius, rot, center, p, q):  # type: ignore[no-untyped-def]
+    """Length l [m], status and the world-frame gradients dl/dp = rot g_p, dl/dq = rot g_q (unit vectors)
+    of the path between the world points ``p``, ``q`` (3,) [m] around the obstacle at ``center`` (3,) [m]
+    with world rotation ``rot`` (3, 3) (Eq. 4.44; g = the obstacle-frame gradients of the envelope theorem).
+    Returns ``(l, status, wpx, wpy, wpz, wqx, wqy, wqz)``."""
+    dpx, dpy, dpz = p[0] - center[0], p[1] - center[1], p[2] - center[2]
+    dqx, dqy, dqz = q[0] - center[0], q[1] - center[1], q[2] - center[2]
+    # x_loc = rot^T (x - c)
+    plx = rot[0, 0] * dpx + rot[1, 0] * dpy + rot[2, 0] * dpz
+    ply = rot[0, 1] * dpx + rot[1, 1] * dpy + rot[2, 1] * dpz
+    plz = rot[0, 2] * dpx + rot[1, 2] * dpy + rot[2, 2] * dpz
+    qlx = rot[0, 0] * dqx + rot[1, 0] * dqy + rot[2, 0] * dqz
+    qly = rot[0, 1] * dqx + rot[1, 1] * dqy + rot[2, 1] * dqz
+    qlz = rot[0, 2] * dqx + rot[1, 2] * dqy + rot[2, 2] * dqz
+    l, st, gpx, gpy, gpz, gqx, gqy, gqz = _path_scalar(kind, radius, plx, ply, plz, qlx, qly, qlz)
+    # world gradients rot g
+    wpx = rot[0, 0] * gpx + rot[0, 1] * gpy + rot[0, 2] * gpz
+    wpy = rot[1, 0] * gpx + rot[1, 1] * gpy + rot[1, 2] * gpz
+    wpz = rot[2, 0] * gpx + rot[2, 1] * gpy + rot[2, 2] * gpz
+    wqx = rot[0, 0] * gqx + rot[0, 1] * gqy + rot[0, 2] * gqz
+    wqy = rot[1, 0] * gqx + rot[1, 1] * gqy + rot[1, 2] * gqz
+    wqz = rot[2, 0] * gqx + rot[2, 1] * gqy + rot[2, 2] * gqz
+    return l, st, wpx, wpy, wpz, wqx, wqy, wqz
+
+
+@njit(cache=True, inline="always")
 def jacobian_row_into(kind, radius, rot, center, p, q, jac_p, jac_q, row):  # type: ignore[no-untyped-def]
     """One row of the muscle Jacobian, L_row = dl/dq (Eq. 4.45), in velocity space, without allocating.
 
@@ -245,23 +271,7 @@ def jacobian_row_into(kind, radius, rot, center, p, q, jac_p, jac_q, row):  # ty
     ((p - q) . (omega x (p - q)) = 0), so any ``rot``, ``center`` and obstacle body give the same row --
     pass the identity, zeros and the plain world point Jacobians.
     """
-    dpx, dpy, dpz = p[0] - center[0], p[1] - center[1], p[2] - center[2]
-    dqx, dqy, dqz = q[0] - center[0], q[1] - center[1], q[2] - center[2]
-    # x_loc = rot^T (x - c)
-    plx = rot[0, 0] * dpx + rot[1, 0] * dpy + rot[2, 0] * dpz
-    ply = rot[0, 1] * dpx + rot[1, 1] * dpy + rot[2, 1] * dpz
-    plz = rot[0, 2] * dpx + rot[1, 2] * dpy + rot[2, 2] * dpz
-    qlx = rot[0, 0] * dqx + rot[1, 0] * dqy + rot[2, 0] * dqz
-    qly = rot[0, 1] * dqx + rot[1, 1] * dqy + rot[2, 1] * dqz
-    qlz = rot[0, 2] * dqx + rot[1, 2] * dqy + rot[2, 2] * dqz
-    l, st, gpx, gpy, gpz, gqx, gqy, gqz = _path_scalar(kind, radius, plx, ply, plz, qlx, qly, qlz)
-    # world gradients rot g
-    wpx = rot[0, 0] * gpx + rot[0, 1] * gpy + rot[0, 2] * gpz
-    wpy = rot[1, 0] * gpx + rot[1, 1] * gpy + rot[1, 2] * gpz
-    wpz = rot[2, 0] * gpx + rot[2, 1] * gpy + rot[2, 2] * gpz
-    wqx = rot[0, 0] * gqx + rot[0, 1] * gqy + rot[0, 2] * gqz
-    wqy = rot[1, 0] * gqx + rot[1, 1] * gqy + rot[1, 2] * gqz
-    wqz = rot[2, 0] * gqx + rot[2, 1] * gqy + rot[2, 2] * gqz
+    l, st, wpx, wpy, wpz, wqx, wqy, wqz = world_gradients(kind, radius, rot, center, p, q)
     for k in range(row.shape[0]):
         row[k] = (wpx * jac_p[0, k] + wpy * jac_p[1, k] + wpz * jac_p[2, k]
                   + wqx * jac_q[0, k] + wqy * jac_q[1, k] + wqz * jac_q[2, k])

@@ -53,9 +53,14 @@ class WorkspaceHand:
         c = self.ws.cell(alpha)
         self.visits[c] = self.visits.get(c, 0) + 1
 
+    def note_visits(self, alphas: np.ndarray) -> None:
+        """:meth:`note_visit` of each row of ``alphas`` (N x nq), in order."""
+        for c in self.ws.cells(alphas).tolist():
+            self.visits[c] = self.visits.get(c, 0) + 1
+
     def _next_waypoint(self) -> np.ndarray:
         cands = self.ws.sample(self.rng, self.candidates)
-        counts = np.array([self.visits.get(self.ws.cell(c), 0) for c in cands])
+        counts = np.array([self.visits.get(c, 0) for c in self.ws.cells(cands).tolist()])
         best = np.flatnonzero(counts == counts.min())
         return cands[int(self.rng.choice(best))]
 

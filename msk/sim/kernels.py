@@ -13,9 +13,9 @@ from numba import njit
 from msk.ecu.low_level import M_CURRENT, M_FORCE, M_THETA, M_THETA_DOT, ecu_law
 from msk.model.actuator_dynamics import actuator_step
 from msk.model.spring import series_spring_force
-from msk.model.wrapping import jacobian_row_into
+from msk.model.wrapping import world_gradients
 from msk.sim.dynamics import mass_matrix_and_bias_into
-from msk.sim.tree import forward_kinematics_into, integrate_config, point_jacobian
+from msk.sim.tree import forward_kinematics_into, integrate_config
 
 # muscle parameter columns (MP[:, k])
 (MP_RA, MP_LA, MP_CM, MP_JT, MP_RG, MP_CFF, MP_MUV, MP_RS, MP_K0, MP_B, MP_L0, MP_MUC, MP_VLIM, MP_QUANT,
@@ -32,36 +32,59 @@ def _point_world(rot, pos, j, local, out):  # type: ignore[no-untyped-def]
         out[a] = rot[j, a, 0] * local[0] + rot[j, a, 1] * local[1] + rot[j, a, 2] * local[2] + pos[j, a]
 
 
+def muscle_chains(parent: np.ndarray, o_joint: np.ndarray, i_joint: np.ndarray, w_joint: np.ndarray,
+                  w_kind: np.ndarray) -> np.ndarray:
+    """(nj, m) int64 flags of the joints whose motion moves a muscle's points relative to its obstacle:
+    bit 1 the joint is on the chain from the base to the origin's body, bit 2 to the insertion's, bit 4 to the
+    obstacle's (none for a straight line).  A joint on both an end point's and the obstacle's chain moves the
+    point and the obstacle together and drops out of that point's relative Jacobian."""
+    nj, m = parent.shape[0], o_joint.shape[0]
+    flags = np.zeros((nj, m), dtype=np.int64)
+    for i in range(m):
+        for bit, j in ((1, int(o_joint[i])), (2, int(i_joint[i])), (4, int(w_joint[i]) if w_kind[i] else 0)):
+            while j > 0:
+                flags[j, i] |= bit
+                j = int(parent[j])
+    return flags
+
+
 @njit(cache=True)
 def muscle_geometry(parent, kind, idx_q, idx_v, axis, rot0, pos0,
-                    o_joint, o_point, i_joint, i_point, w_kind, w_joint, w_center, w_rot, w_radius,
-                    q, rot, pos, jp, jq, jo, l_out, L_out, status_out):  # type: ignore[no-untyped-def]
+                    o_joint, o_point, i_joint, i_point, w_kind, w_joint, w_center, w_rot, w_radius, chains,
+                    q, rot, pos, l_out, L_out, status_out):  # type: ignore[no-untyped-def]
     """Muscle lengths l [m] (Eq. 4.44) and the muscle Jacobian L = dl/dq (m x nv, Eq. 4.45-4.46) at q.
 
-    Anchors and obstacles are given in their joint's frame; jp, jq, jo are (3, nv) scratch arrays.
-    The end points' Jacobians are taken relative to the obstacle's body (see
+    Anchors and obstacles are given in their joint's frame; ``chains`` from :func:`muscle_chains`.  The end
+    points' Jacobians are taken relative to the obstacle's body (see
     :func:`msk.model.wrapping.jacobian_row_into`); for a straight line the base is used.
     """
     muscle_geometry_into(parent, kind, idx_q, idx_v, axis, rot0, pos0, o_joint, o_point, i_joint, i_point, w_kind,
-                         w_joint, w_center, w_rot, w_radius, q, rot, pos, jp, jq, jo, l_out, L_out, status_out,
+                         w_joint, w_center, w_rot, w_radius, chains, q, rot, pos, l_out, L_out, status_out,
                          np.empty(3), np.empty(3), np.empty(3), np.empty((3, 3)), np.empty((3, 3)),
                          np.empty((3, 3)))
 
 
 @njit(cache=True)
 def muscle_geometry_into(parent, kind, idx_q, idx_v, axis, rot0, pos0,
-                         o_joint, o_point, i_joint, i_point, w_kind, w_joint, w_center, w_rot, w_radius,
-                         q, rot, pos, jp, jq, jo, l_out, L_out, status_out, p, x, c_obs, r_obs, rj,
+                         o_joint, o_point, i_joint, i_point, w_kind, w_joint, w_center, w_rot, w_radius, chains,
+                         q, rot, pos, l_out, L_out, status_out, p, x, c_obs, r_obs, rj,
                          tmp):  # type: ignore[no-untyped-def]
-    """:func:`muscle_geometry` without allocating: p, x, c_obs (3,), r_obs, rj, tmp (3, 3) are scratch."""
+    """:func:`muscle_geometry` without allocating: p, x, c_obs (3,), r_obs, rj, tmp (3, 3) are scratch.
+
+    Each row L_i = w_p^T J_rel(p) + w_x^T J_rel(x) (Eq. 4.45-4.46, :func:`msk.model.wrapping.jacobian_row_into`)
+    is summed joint by joint without forming the point Jacobians: a revolute joint k with world axis
+    omega_k at p_k adds w . (omega_k x (y - p_k)) = omega_k . ((y - p_k) x w) for each point y its motion
+    moves relative to the obstacle (sign -1 for a joint that moves only the obstacle), a spherical joint
+    the same for each of its moving frame's axes, a prismatic joint omega_k . w [m per unit of v].
+    """
     forward_kinematics_into(parent, kind, idx_q, axis, rot0, pos0, q, rot, pos, rj, tmp)
     m = l_out.shape[0]
+    nj = parent.shape[0]
     for i in range(m):
         oj, ij, wj = o_joint[i], i_joint[i], w_joint[i]
         _point_world(rot, pos, oj, o_point[i], p)
         _point_world(rot, pos, ij, i_point[i], x)
         if w_kind[i] == 0:
-            wj = 0
             for a in range(3):
                 c_obs[a] = 0.0
                 for b in range(3):
@@ -72,20 +95,43 @@ def muscle_geometry_into(parent, kind, idx_q, idx_v, axis, rot0, pos0,
                 for b in range(3):
                     r_obs[a, b] = (rot[wj, a, 0] * w_rot[i, 0, b] + rot[wj, a, 1] * w_rot[i, 1, b]
                                    + rot[wj, a, 2] * w_rot[i, 2, b])
-        point_jacobian(parent, kind, idx_v, axis, rot, pos, oj, p, jp)
-        point_jacobian(parent, kind, idx_v, axis, rot, pos, ij, x, jq)
-        if wj != 0:
-            point_jacobian(parent, kind, idx_v, axis, rot, pos, wj, p, jo)
-            for a in range(3):
-                for b in range(jp.shape[1]):
-                    jp[a, b] -= jo[a, b]
-            point_jacobian(parent, kind, idx_v, axis, rot, pos, wj, x, jo)
-            for a in range(3):
-                for b in range(jq.shape[1]):
-                    jq[a, b] -= jo[a, b]
-        l, st = jacobian_row_into(w_kind[i], w_radius[i], r_obs, c_obs, p, x, jp, jq, L_out[i])
+        l, st, wpx, wpy, wpz, wqx, wqy, wqz = world_gradients(w_kind[i], w_radius[i], r_obs, c_obs, p, x)
         l_out[i] = l
         status_out[i] = st
+        row = L_out[i]
+        for j in range(1, nj):
+            f = chains[j, i]
+            obs = (f >> 2) & 1
+            cp = float((f & 1) - obs)
+            cx = float(((f >> 1) & 1) - obs)
+            k = kind[j]
+            iv = idx_v[j]
+            if cp == 0.0 and cx == 0.0:
+                row[iv] = 0.0
+                if k == 2:
+                    row[iv + 1] = 0.0
+                    row[iv + 2] = 0.0
+                continue
+            if k == 1:
+                a0, a1, a2 = axis[j, 0], axis[j, 1], axis[j, 2]
+                row[iv] = ((rot[j, 0, 0] * a0 + rot[j, 0, 1] * a1 + rot[j, 0, 2] * a2) * (cp * wpx + cx * wqx)
+                           + (rot[j, 1, 0] * a0 + rot[j, 1, 1] * a1 + rot[j, 1, 2] * a2) * (cp * wpy + cx * wqy)
+                           + (rot[j, 2, 0] * a0 + rot[j, 2, 1] * a1 + rot[j, 2, 2] * a2) * (cp * wpz + cx * wqz))
+                continue
+            # u = cp (p - p_j) x w_p + cx (x - p_j) x w_x: the moment of the gradients about the joint
+            d0, d1, d2 = p[0] - pos[j, 0], p[1] - pos[j, 1], p[2] - pos[j, 2]
+            e0, e1, e2 = x[0] - pos[j, 0], x[1] - pos[j, 1], x[2] - pos[j, 2]
+            u0 = cp * (d1 * wpz - d2 * wpy) + cx * (e1 * wqz - e2 * wqy)
+            u1 = cp * (d2 * wpx - d0 * wpz) + cx * (e2 * wqx - e0 * wqz)
+            u2 = cp * (d0 * wpy - d1 * wpx) + cx * (e0 * wqy - e1 * wqx)
+            if k == 0:
+                a0, a1, a2 = axis[j, 0], axis[j, 1], axis[j, 2]
+                row[iv] = ((rot[j, 0, 0] * a0 + rot[j, 0, 1] * a1 + rot[j, 0, 2] * a2) * u0
+                           + (rot[j, 1, 0] * a0 + rot[j, 1, 1] * a1 + rot[j, 1, 2] * a2) * u1
+                           + (rot[j, 2, 0] * a0 + rot[j, 2, 1] * a1 + rot[j, 2, 2] * a2) * u2)
+            else:
+                for c in range(3):
+                    row[iv + c] = rot[j, 0, c] * u0 + rot[j, 1, c] * u1 + rot[j, 2, c] * u2
 
 
 @njit(cache=True, inline="always")
@@ -321,13 +367,13 @@ def ecu_tick(mode, gains, setpoint, state, enabled, mp, theta, i_a, f_drive, f_l
 def _advance(h, full_model, v_bound, f_bound, kind, idx_q, idx_v, parent, axis, rot0, pos0, mus_i, mus_pts,
              w_rot, w_radius, mp, jf, tendon_eps, lim, lim_k, lim_c, hand_on, hand_q, hand_v, hand_k, hand_c,
              tau_ext, q, v, dv, i_a, theta, theta_dot, voltage, l, L, wstatus, f_drive, f_load, tau, damp, qnew,
-             rot, pos, jp, jq, jo):  # type: ignore[no-untyped-def]
+             rot, pos):  # type: ignore[no-untyped-def]
     """The common part of a substep once dv is known: the actuators over h, v += dv, alpha (+) h v, then the
     geometry and forces at the new state; returns the state check's status."""
     return _advance_into(h, full_model, v_bound, f_bound, kind, idx_q, idx_v, parent, axis, rot0, pos0, mus_i,
                          mus_pts, w_rot, w_radius, mp, jf, tendon_eps, lim, lim_k, lim_c, hand_on, hand_q, hand_v,
                          hand_k, hand_c, tau_ext, q, v, dv, i_a, theta, theta_dot, voltage, l, L, wstatus, f_drive,
-                         f_load, tau, damp, qnew, rot, pos, jp, jq, jo, np.empty(3), np.empty(3), np.empty(3),
+                         f_load, tau, damp, qnew, rot, pos, np.empty(3), np.empty(3), np.empty(3),
                          np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)))
 
 
@@ -335,7 +381,7 @@ def _advance(h, full_model, v_bound, f_bound, kind, idx_q, idx_v, parent, axis, 
 def _advance_into(h, full_model, v_bound, f_bound, kind, idx_q, idx_v, parent, axis, rot0, pos0, mus_i, mus_pts,
                   w_rot, w_radius, mp, jf, tendon_eps, lim, lim_k, lim_c, hand_on, hand_q, hand_v, hand_k, hand_c,
                   tau_ext, q, v, dv, i_a, theta, theta_dot, voltage, l, L, wstatus, f_drive, f_load, tau, damp, qnew,
-                  rot, pos, jp, jq, jo, g_p, g_x, g_c, g_r, g_rj, g_tmp):  # type: ignore[no-untyped-def]
+                  rot, pos, g_p, g_x, g_c, g_r, g_rj, g_tmp):  # type: ignore[no-untyped-def]
     """:func:`_advance` with the geometry's scratch arrays given (g_p, g_x, g_c (3,), g_r, g_rj, g_tmp (3, 3))."""
     actuators_step(mp, full_model, i_a, theta, theta_dot, voltage, f_drive, h)
     for a in range(v.shape[0]):
@@ -344,7 +390,7 @@ def _advance_into(h, full_model, v_bound, f_bound, kind, idx_q, idx_v, parent, a
     q[:] = qnew
     muscle_geometry_into(parent, kind, idx_q, idx_v, axis, rot0, pos0,
                          mus_i[0], mus_pts[0], mus_i[1], mus_pts[1], mus_i[3], mus_i[2],
-                         mus_pts[2], w_rot, w_radius, q, rot, pos, jp, jq, jo, l, L, wstatus,
+                         mus_pts[2], w_rot, w_radius, mus_i[4:], q, rot, pos, l, L, wstatus,
                          g_p, g_x, g_c, g_r, g_rj, g_tmp)
     plant_forces(mp, theta, l, L, v, q, kind, idx_q, idx_v, jf, tendon_eps, lim[:, 0], lim[:, 1],
                  lim[:, 2:7], lim_k, lim_c, hand_on, hand_q, hand_v, hand_k, hand_c, tau_ext,
@@ -374,8 +420,7 @@ def substep(a0, minv_upper, h, full_model, v_bound, f_bound,
     return _advance(h, full_model, v_bound, f_bound, kind, idx_q, idx_v, parent, axis, rot0, pos0, mus_i,
                     mus_pts, w_rot, w_radius, mp, jf, tendon_eps, lim, lim_k, lim_c, hand_on, hand_q, hand_v,
                     hand_k, hand_c, tau_ext, q, v, dv, i_a, theta, theta_dot, voltage, l, L, wstatus, f_drive,
-                    f_load, tau, damp, np.empty(q.shape[0]), np.empty((nj, 3, 3)), np.empty((nj, 3)),
-                    np.empty((3, nv)), np.empty((3, nv)), np.empty((3, nv)))
+                    f_load, tau, damp, np.empty(q.shape[0]), np.empty((nj, 3, 3)), np.empty((nj, 3)))
 
 
 @njit(cache=True)
@@ -401,10 +446,9 @@ def check_state(q, v, i_a, theta_dot, f_drive, v_max, f_max):  # type: ignore[no
 def period_scratch(nj, nq, nv):  # type: ignore[no-untyped-def]
     """The scratch arrays of :func:`run_period_into` (allocated once per caller, not per tick)."""
     return (np.empty((nv, nv)), np.empty(nv), np.empty(nv), np.empty(nv), np.empty(nq), np.empty((nj, 3, 3)),
-            np.empty((nj, 3)), np.empty((3, nv)), np.empty((3, nv)), np.empty((3, nv)), np.empty((nj, 3, 3)),
-            np.empty((nj, 3)), np.empty(nv), np.empty(nv), np.empty(nv), np.empty((nj, 6)), np.empty((nj, 6)),
-            np.empty((nj, 6)), np.empty(3), np.empty(3), np.empty(3), np.empty((3, 3)), np.empty((3, 3)),
-            np.empty((3, 3)))
+            np.empty((nj, 3)), np.empty((nj, 3, 3)), np.empty((nj, 3)), np.empty(nv), np.empty(nv),
+            np.empty(nv), np.empty((nj, 6)), np.empty((nj, 6)), np.empty((nj, 6)), np.empty(3), np.empty(3),
+            np.empty(3), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)))
 
 
 @njit(cache=True)
@@ -436,7 +480,7 @@ def run_period_into(scratch, n, nsub, dt, full_model, v_bound, f_bound, load_end
     parent, kind, idx_q, idx_v = tree_i[:, 0], tree_i[:, 1], tree_i[:, 2], tree_i[:, 3]
     nv = v.shape[0]
     h = dt / nsub
-    (H, bias, rhs, dv, qnew, rot, pos, jp, jq, jo, s_R, s_p, s_zero, s_e, s_col, s_V, s_A, s_F, g_p, g_x, g_c, g_r,
+    (H, bias, rhs, dv, qnew, rot, pos, s_R, s_p, s_zero, s_e, s_col, s_V, s_A, s_F, g_p, g_x, g_c, g_r,
      g_rj, g_tmp) = scratch
     for k in range(n):
         ecu_tick(mode, gains, setpoint, ecu_state, enabled, mp, theta, i_a, f_drive, f_load, load_end, noise[k],
@@ -452,7 +496,7 @@ def run_period_into(scratch, n, nsub, dt, full_model, v_bound, f_bound, load_end
             st = _advance_into(h, full_model, v_bound, f_bound, kind, idx_q, idx_v, parent, axis, rot0, pos0,
                                mus_i, mus_pts, w_rot, w_radius, mp, jf, tendon_eps, lim, lim_k, lim_c, hand_on,
                                hand_q, hand_v, hand_k, hand_c, tau_ext, q, v, dv, i_a, theta, theta_dot, voltage, l,
-                               L, wstatus, f_drive, f_load, tau, damp, qnew, rot, pos, jp, jq, jo, g_p, g_x, g_c,
+                               L, wstatus, f_drive, f_load, tau, damp, qnew, rot, pos, g_p, g_x, g_c,
                                g_r, g_rj, g_tmp)
             if st != OK:
                 return st, k

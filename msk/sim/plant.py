@@ -165,9 +165,6 @@ class Plant:
         self.m, self.nq, self.nv = m, sk.nq, sk.nv
         self._rot = np.zeros((nj, 3, 3))
         self._pos = np.zeros((nj, 3))
-        self._jp = np.zeros((3, sk.nv))
-        self._jq = np.zeros((3, sk.nv))
-        self._jo = np.zeros((3, sk.nv))
         # geometry outputs (allocated before _build_muscles, which evaluates the neutral pose for l0)
         self.l = np.zeros(m)
         self.L = np.zeros((m, sk.nv))
@@ -260,7 +257,9 @@ class Plant:
                 mp[i, kn.MP_WRAD] = w.radius
         self._mp, self._w_rot = mp, w_rot
         # contiguous per-quantity blocks for the compiled kernels
-        self._mus_i = np.ascontiguousarray(mus_i.T)                     # (4, m)
+        # (4 + nj, m): origin, insertion, obstacle joint, wrap kind, then the joints' chain flags
+        self._mus_i = np.ascontiguousarray(np.vstack([mus_i.T, kn.muscle_chains(tree.parent, mus_i[:, 0], mus_i[:, 1],
+                                                                                 mus_i[:, 2], mus_i[:, 3])]))
         self._mus_pts = np.ascontiguousarray(mus_pts.transpose(1, 0, 2))  # (3, m, 3)
         self._w_radius = mp[:, kn.MP_WRAD].copy()
         # l0: path lengths at the neutral pose
@@ -292,8 +291,8 @@ class Plant:
         mi, mpts = self._mus_i, self._mus_pts
         kn.muscle_geometry(t.parent, t.kind, t.idx_q, t.idx_v, t.axis, t.rot0, t.pos0,
                            mi[0], mpts[0], mi[1], mpts[1], mi[3], mi[2], mpts[2],
-                           self._w_rot, self._w_radius, q, self._rot, self._pos, self._jp, self._jq,
-                           self._jo, self.l, self.L, self._wstatus)
+                           self._w_rot, self._w_radius, mi[4:], q, self._rot, self._pos, self.l, self.L,
+                           self._wstatus)
 
     def _update_geometry(self) -> None:
         self._geometry(self.state.alpha)

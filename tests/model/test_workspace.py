@@ -1,10 +1,14 @@
 """Workspace sampling, swing-twist decomposition and coverage cells."""
 
+from pathlib import Path
+
 import numpy as np
 
 from msk import load_robot
 from msk.model import quaternion as quat
 from msk.model.workspace import Workspace, swing_twist
+
+REPO = Path(__file__).resolve().parents[2]
 
 
 def test_swing_twist_recovers_its_parts():
@@ -60,6 +64,32 @@ def test_cell_equals_its_swing_twist_reference(anthrob, sphere5):
                            [sk.normalize(sk.neutral() + rng.standard_normal(sk.nq)) for _ in range(3000)],
                            [sk.neutral()]])
         assert [ws.cell(a) for a in poses] == [ws.cell_reference(a) for a in poses]
+
+
+def test_cells_of_many_poses_are_cell_of_each(anthrob, sphere5):
+    """cells() over the rows gives cell()'s index for each pose (inside, outside, at the neutral pose, a
+    quaternion with w < 0), on robots with a ball joint and with hinges only; a NaN raises as in cell()."""
+    import pytest
+
+    for robot in (anthrob, sphere5, load_robot(REPO / "docs" / "examples" / "arm2" / "robot.toml")):
+        ws = Workspace(robot)
+        sk = robot.skeleton
+        rng = np.random.default_rng(5)
+        poses = np.vstack([ws.sample(rng, 3000),
+                           [sk.normalize(sk.neutral() + rng.standard_normal(sk.nq)) for _ in range(3000)],
+                           [sk.neutral()]])
+        flipped = poses.copy()
+        for j in sk.joints:
+            if j.is_spherical:
+                flipped[:, j.idx_q:j.idx_q + 4] *= -1.0
+        for p in (poses, flipped):
+            got = ws.cells(p)
+            assert got.dtype == np.int64
+            assert got.tolist() == [ws.cell(a) for a in p]
+        bad = poses[:3].copy()
+        bad[1, 0] = np.nan
+        with pytest.raises(ValueError):
+            ws.cells(bad)
 
 
 def test_sample_equals_its_quaternion_reference(anthrob, sphere5):

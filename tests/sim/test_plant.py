@@ -1,6 +1,8 @@
 """Physics of the simulated plant by invariants: energy, exact geometry, Eq. 5.5, slack tendons, statics,
 determinism and faults."""
 
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -13,6 +15,8 @@ from msk.ecu import low_level as ll
 from msk.model.actuator import holding_voltage
 from msk.model.path import MusclePaths
 from msk.sim.plant import Plant, PlantOptions
+
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _energy(robot, state):
@@ -48,7 +52,11 @@ def test_passive_skeleton_conserves_energy(anthrob, substeps):
 
 
 def test_plant_geometry_is_the_exact_path_model(anthrob, sphere5):
-    for robot in (anthrob, sphere5):
+    # leg9: sphere and cylinder obstacles on moving bodies, muscles across one or both joints; arm2: a
+    # cylinder on the upper arm for a muscle spanning only the elbow
+    extra = [load_robot(REPO / "benchmarks" / "robots" / "leg9"),
+             load_robot(REPO / "docs" / "examples" / "arm2" / "robot.toml")]
+    for robot in (anthrob, sphere5, *extra):
         p = Plant(robot)
         mp = MusclePaths(robot)
         for _ in range(5):
