@@ -14,12 +14,14 @@ restricted to the cone, times twist bins of ``twist_cell`` [rad]; per revolute j
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from math import cos as _cos
 from math import sin as _sin
 from math import sqrt as _sqrt
 
 import numpy as np
+from numba import njit
 
 from msk.model import quaternion as quat
 from msk.model.robot import Robot
@@ -64,11 +66,61 @@ def _bin(x: float, n: int) -> int:
     return int(x) if x < n - 1 else n - 1
 
 
-def _bins(x: np.ndarray, n: int) -> np.ndarray:
-    """:func:`_bin` of each entry (int64); a NaN raises as there."""
-    if np.isnan(x).any():
-        raise ValueError("cannot convert float NaN to integer")
-    return np.clip(x, 0, n - 1).astype(np.int64)
+@njit(cache=True, inline="always")
+def _bin_nb(x, n):  # type: ignore[no-untyped-def]
+    """:func:`_bin` in compiled code; -1 for a NaN."""
+    if x != x:
+        return -1
+    if x <= 0.0:
+        return 0
+    return int(x) if x < n - 1 else n - 1
+
+
+@njit(cache=True)
+def _cells_kernel(al, pi, pf, out):  # type: ignore[no-untyped-def]
+    """:meth:`Workspace.cell` of each row of ``al`` into ``out`` (the arithmetic of cell(), line by line);
+    False if a coordinate is NaN."""
+    for r in range(al.shape[0]):
+        idx = 0
+        for k in range(pi.shape[0]):
+            iq, n, nt, size = pi[k, 1], pi[k, 2], pi[k, 3], pi[k, 4]
+            if pi[k, 0] == 1:
+                qx, qy, qz, qw = al[r, iq], al[r, iq + 1], al[r, iq + 2], al[r, iq + 3]
+                if qw < 0.0:
+                    qw, qx, qy, qz = -qw, -qx, -qy, -qz
+                psi = 2.0 * math.atan2(qx * pf[k, 0] + qy * pf[k, 1] + qz * pf[k, 2], qw)
+                psi = (psi + math.pi) % (2.0 * math.pi) - math.pi
+                c, sn = math.cos(psi / 2.0), math.sin(psi / 2.0)
+                x2, y2, z2 = -(sn * pf[k, 3]), -(sn * pf[k, 4]), -(sn * pf[k, 5])
+                pw = qw * c - qx * x2 - qy * y2 - qz * z2
+                px = qw * x2 + c * qx + qy * z2 - qz * y2
+                py = qw * y2 + c * qy + qz * x2 - qx * z2
+                pz = qw * z2 + c * qz + qx * y2 - qy * x2
+                if pw < 0.0:
+                    pw, px, py, pz = pw * -1.0, px * -1.0, py * -1.0, pz * -1.0
+                sw_n = math.sqrt(px * px + py * py + pz * pz)
+                if sw_n < 1e-15:
+                    x = y = 0.0
+                else:
+                    ang = 2.0 * math.atan2(sw_n, pw)
+                    sx, sy, sz = px / sw_n * ang, py / sw_n * ang, pz / sw_n * ang
+                    x = sx * pf[k, 7] + sy * pf[k, 8] + sz * pf[k, 9]
+                    y = sx * pf[k, 10] + sy * pf[k, 11] + sz * pf[k, 12]
+                cone = pf[k, 6]
+                ix = _bin_nb((x + cone) / (2 * cone) * n, n)
+                iy = _bin_nb((y + cone) / (2 * cone) * n, n)
+                it = _bin_nb((psi - pf[k, 13]) / (pf[k, 14] - pf[k, 13]) * nt, nt)
+                if ix < 0 or iy < 0 or it < 0:
+                    return False
+                jc = (ix * n + iy) * nt + it
+            else:
+                lo, hi = pf[k, 0], pf[k, 1]
+                jc = _bin_nb((al[r, iq] - lo) / (hi - lo) * n, n)
+                if jc < 0:
+                    return False
+            idx = idx * size + jc
+        out[r] = idx
+    return True
 
 
 @dataclass
@@ -120,6 +172,19 @@ class Workspace:
                 rng, n = data  # type: ignore[misc]
                 plan.append(("r", j.idx_q, rng.lower, rng.upper, n))
         self._plan = plan
+        # the same plan as arrays for _cells_kernel: (spherical, idx_q, n, nt, size) and (axis (3), unit axis (3),
+        # cone, u (3), w (3), twist lower, twist upper) or (lower, upper, 0...)
+        self._plan_i = np.zeros((len(plan), 5), dtype=np.int64)
+        self._plan_f = np.zeros((len(plan), 15))
+        for k, (p, size) in enumerate(zip(plan, sizes, strict=True)):
+            if p[0] == "s":
+                _, iq, ax, au, cone, n, nt, u, w, tlo, thi = p
+                self._plan_i[k] = (1, iq, n, nt, size)
+                self._plan_f[k] = (*ax, *au, cone, *u, *w, tlo, thi)
+            else:
+                _, iq, lo, hi, n = p
+                self._plan_i[k] = (0, iq, n, 1, size)
+                self._plan_f[k, :2] = (lo, hi)
 
     def _joint_cell(self, k: int, alpha: np.ndarray) -> int:
         kind, data = self._dims[k]
@@ -179,42 +244,15 @@ class Workspace:
         return idx
 
     def cells(self, alphas: np.ndarray) -> np.ndarray:
-        """:meth:`cell` of each row of ``alphas`` (N x nq) as an int64 array, in numpy operations over the
-        rows (a session block's rows, the hand's candidates): the same formulas, with the 3-vector dot products
-        summed in their written order; equal to :meth:`cell` on every pose tested (tests/model/test_workspace.py)."""
-        al = np.asarray(alphas, dtype=float)
-        idx = np.zeros(al.shape[0], dtype=np.int64)
-        for p, size in zip(self._plan, self._sizes, strict=True):
-            if p[0] == "s":
-                _, iq, a, au, cone, n, nt, u, w, tlo, thi = p
-                sgn = np.where(al[:, iq + 3] < 0.0, -1.0, 1.0)
-                qx, qy, qz, qw = (al[:, iq + k] * sgn for k in range(4))
-                psi = 2.0 * np.arctan2(qx * a[0] + qy * a[1] + qz * a[2], qw)
-                psi = np.remainder(psi + _PI, _TWO_PI) - _PI
-                c, sn = np.cos(psi / 2.0), np.sin(psi / 2.0)
-                x2, y2, z2 = -(sn * au[0]), -(sn * au[1]), -(sn * au[2])
-                pw = qw * c - qx * x2 - qy * y2 - qz * z2
-                px = qw * x2 + c * qx + qy * z2 - qz * y2
-                py = qw * y2 + c * qy + qz * x2 - qx * z2
-                pz = qw * z2 + c * qz + qx * y2 - qy * x2
-                hs = np.where(pw < 0.0, -1.0, 1.0)
-                pw, px, py, pz = pw * hs, px * hs, py * hs, pz * hs
-                sw_n = np.sqrt(px * px + py * py + pz * pz)
-                small = sw_n < 1e-15
-                den = np.where(small, 1.0, sw_n)
-                ang = np.where(small, 0.0, 2.0 * np.arctan2(sw_n, pw))
-                sx, sy, sz = px / den * ang, py / den * ang, pz / den * ang
-                x = sx * u[0] + sy * u[1] + sz * u[2]
-                y = sx * w[0] + sy * w[1] + sz * w[2]
-                ix = _bins((x + cone) / (2 * cone) * n, n)
-                iy = _bins((y + cone) / (2 * cone) * n, n)
-                it = _bins((psi - tlo) / (thi - tlo) * nt, nt)
-                jc = (ix * n + iy) * nt + it
-            else:
-                _, iq, lo, hi, n = p
-                jc = _bins((al[:, iq] - lo) / (hi - lo) * n, n)
-            idx = idx * size + jc
-        return idx
+        """:meth:`cell` of each row of ``alphas`` (N x nq) as an int64 array, in one compiled pass (a session
+        block's rows, the hand's candidates): the same formulas in the same order, the 3-vector dot products
+        summed in their written order, libm's atan2, sin and cos as numpy's; equal to :meth:`cell` on every
+        pose tested (tests/model/test_workspace.py).  A NaN raises ValueError as there."""
+        al = np.ascontiguousarray(alphas, dtype=float)
+        out = np.empty(al.shape[0], dtype=np.int64)
+        if not _cells_kernel(al, self._plan_i, self._plan_f, out):
+            raise ValueError("cannot convert float NaN to integer")
+        return out
 
     def cell_reference(self, alpha: np.ndarray) -> int:
         """:meth:`cell` through :func:`swing_twist` (the reference of the written-out path)."""

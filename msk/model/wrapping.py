@@ -79,7 +79,7 @@ _COLLINEAR = 1e-12
 
 
 # ---- geometry of the wrapped path (scalars only: no allocation) ------------------------------------------
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _sphere_frame(radius, px, py, pz, qx, qy, qz):  # type: ignore[no-untyped-def]
     """Wrap geometry around a sphere at the origin.
 
@@ -114,7 +114,7 @@ def _sphere_frame(radius, px, py, pz, qx, qy, qz):  # type: ignore[no-untyped-de
     return WRAPPED, rp, rq, tp, tq, phi, cx / sn, cy / sn, cz / sn
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _cylinder_frame(radius, px, py, qx, qy):  # type: ignore[no-untyped-def]
     """Wrap geometry of the xy projection around a circle at the origin (cylinder about z).
 
@@ -137,7 +137,7 @@ def _cylinder_frame(radius, px, py, qx, qy):  # type: ignore[no-untyped-def]
     return WRAPPED, rp, rq, tp, tq, phi, s
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _straight(px, py, pz, qx, qy, qz):  # type: ignore[no-untyped-def]
     dx, dy, dz = px - qx, py - qy, pz - qz
     l = math.sqrt(dx * dx + dy * dy + dz * dz)
@@ -146,7 +146,7 @@ def _straight(px, py, pz, qx, qy, qz):  # type: ignore[no-untyped-def]
     return l, dx / l, dy / l, dz / l, -dx / l, -dy / l, -dz / l
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _path_scalar(kind, radius, px, py, pz, qx, qy, qz):  # type: ignore[no-untyped-def]
     """The kernel on scalars: ``(length, status, gpx, gpy, gpz, gqx, gqy, gqz)``, obstacle frame."""
     if kind == SPHERE:
