@@ -247,7 +247,7 @@ def profile(args, tmp: Path) -> None:  # type: ignore[no-untyped-def]
     if mon is not None:
         parts += [(mon, "observe", "length monitor (observe)"),
                   (mon.basis, "features", "  its chart features (ChartBasis.features)"),
-                  (mon, "sensor", "  its measured lengths (sensor, Eq. 4.30)"),
+                  (mon.sensor, "measure", "  its measured lengths (sensor.measure, Eq. 4.30)"),
                   (mon, "_detect", "  its slip windows (_detect)"),
                   (mon, "_flush", "  its least squares (_flush, every solve_every)"),
                   (mon, "_solve", "  its solve (_solve, every solve_every)")]

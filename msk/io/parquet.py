@@ -150,7 +150,10 @@ def write_parquet_atomic(path: str | Path, table: Any, metadata: dict[str, str],
     fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=str(directory))
     try:
         with os.fdopen(fd, "wb") as fh:
-            pq.write_table(table, fh, compression="zstd", row_group_size=max(1, int(rows_per_group)))
+            # no dictionary pages: float samples hardly repeat (measured on a 60 s leg9 session: 19.7 ms and
+            # 889 kB with them, 12.9 ms and 770 kB without; the values read back are the same)
+            pq.write_table(table, fh, compression="zstd", row_group_size=max(1, int(rows_per_group)),
+                           use_dictionary=False)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, p)
