@@ -72,26 +72,28 @@ def main() -> None:
     bstep = cum("sim/backend.py", "_step")
     drive = cum("app/collect.py", "__call__")   # HandDriver
     sample = cum("app/collect.py", "sample")
-    write = cum("io/session.py", "write")
-    close = cum("io/session.py", "close") + cum("io/session.py", "update_metadata")
+    write = cum("io/session.py", "write") + cum("io/session.py", "write_rows")
+    close = (cum("io/session.py", "close") + cum("io/parquet.py", "close") + cum("io/session.py", "update_metadata")
+             + cum("io/parquet.py", "update_metadata"))
     step_all = cum("backend/backend.py", "step")
     if blocks:
         kernel = own("sim/blocks.py", "run_host_periods")
         brun = cum("sim/blocks.py", "run")
         loop = cum("app/collect.py", "_blocks_loop")
         targets = cum("sim/hand.py", "targets") + cum("sim/hand.py", "target")
-        visit = cum("sim/hand.py", "note_visit")
-        row = cum("app/collect.py", "row")
-        row_cells = sum(ct for (f, _, fn), v in st.items() if f.endswith("model/workspace.py") and fn == "cell"
+        visit = cum("sim/hand.py", "note_visit") + cum("sim/hand.py", "note_visits")
+        row = cum("app/collect.py", "row") + cum("app/collect.py", "rows")
+        row_cells = sum(ct for (f, _, fn), v in st.items()
+                        if f.endswith("model/workspace.py") and fn in ("cell", "cells")
                         for (cf, _, cfn), (_, _, _, ct) in v[4].items()
-                        if cf.endswith("app/collect.py") and cfn == "row")
+                        if cf.endswith("app/collect.py") and cfn in ("row", "rows"))
         rows = [
             ("compiled blocks (blocks.run_host_periods: ECU laws, muscles, paths, skeleton, tau_G, joint sensors)",
              kernel),
             ("the Python around them (HostBlocks.run: noise draws, state machines once per block)", brun - kernel),
             ("the hand's targets, computed ahead (WorkspaceHand.target/targets)", targets),
             ("the hand's coverage steering (note_visit)", visit),
-            ("coverage cells of the session rows (Workspace.cell)", row_cells),
+            ("coverage cells of the session rows (Workspace.cells)", row_cells),
             ("session rows: in band, summary, progress (row)", row - write - row_cells),
             ("recorder: session rows (SessionWriter.write)", write),
             ("recorder: closing the file (metadata, footer)", close),

@@ -53,16 +53,21 @@ def test_bin_is_numpy_clip_then_int():
         _bin(float("nan"), 4)
 
 
+def _poses(robot, ws, seed):
+    """3000 poses sampled in the workspace, 3000 random ones mostly outside it, and the neutral pose."""
+    sk = robot.skeleton
+    rng = np.random.default_rng(seed)
+    return np.vstack([ws.sample(rng, 3000),
+                      [sk.normalize(sk.neutral() + rng.standard_normal(sk.nq)) for _ in range(3000)],
+                      [sk.neutral()]])
+
+
 def test_cell_equals_its_swing_twist_reference(anthrob, sphere5):
     """The written-out cell() gives cell_reference()'s index (swing_twist and the bins) for poses all over
     the workspace and outside it."""
     for robot in (anthrob, sphere5):
         ws = Workspace(robot)
-        sk = robot.skeleton
-        rng = np.random.default_rng(4)
-        poses = np.vstack([ws.sample(rng, 3000),
-                           [sk.normalize(sk.neutral() + rng.standard_normal(sk.nq)) for _ in range(3000)],
-                           [sk.neutral()]])
+        poses = _poses(robot, ws, 4)
         assert [ws.cell(a) for a in poses] == [ws.cell_reference(a) for a in poses]
 
 
@@ -74,10 +79,7 @@ def test_cells_of_many_poses_are_cell_of_each(anthrob, sphere5):
     for robot in (anthrob, sphere5, load_robot(REPO / "docs" / "examples" / "arm2" / "robot.toml")):
         ws = Workspace(robot)
         sk = robot.skeleton
-        rng = np.random.default_rng(5)
-        poses = np.vstack([ws.sample(rng, 3000),
-                           [sk.normalize(sk.neutral() + rng.standard_normal(sk.nq)) for _ in range(3000)],
-                           [sk.neutral()]])
+        poses = _poses(robot, ws, 5)
         flipped = poses.copy()
         for j in sk.joints:
             if j.is_spherical:
