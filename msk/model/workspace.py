@@ -123,6 +123,32 @@ def _cells_kernel(al, pi, pf, out):  # type: ignore[no-untyped-def]
     return True
 
 
+@njit(cache=True)
+def _swing_twist_quats(phi, tilt, psi, u, w, au, iq, out):  # type: ignore[no-untyped-def]
+    """Row k of ``out``, columns iq .. iq + 3: hemisphere(Q_swing o Q_twist) in Pinocchio order, Q_swing the
+    rotation by tilt[k] about cos(phi[k]) u + sin(phi[k]) w (normalised), Q_twist by psi[k] about ``au``
+    (:meth:`Workspace.sample`, the quaternion product of msk.model.quaternion written out)."""
+    for k in range(phi.shape[0]):
+        c, sn = math.cos(phi[k]), math.sin(phi[k])
+        a0, a1, a2 = c * u[0] + sn * w[0], c * u[1] + sn * w[1], c * u[2] + sn * w[2]
+        nrm = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+        a0, a1, a2 = a0 / nrm, a1 / nrm, a2 / nrm
+        t2, p2 = tilt[k] / 2.0, psi[k] / 2.0
+        qw1, st = math.cos(t2), math.sin(t2)
+        qx1, qy1, qz1 = st * a0, st * a1, st * a2
+        qw2, sp = math.cos(p2), math.sin(p2)
+        qx2, qy2, qz2 = sp * au[0], sp * au[1], sp * au[2]
+        pw = qw1 * qw2 - qx1 * qx2 - qy1 * qy2 - qz1 * qz2
+        px = qw1 * qx2 + qw2 * qx1 + qy1 * qz2 - qz1 * qy2
+        py = qw1 * qy2 + qw2 * qy1 + qz1 * qx2 - qx1 * qz2
+        pz = qw1 * qz2 + qw2 * qz1 + qx1 * qy2 - qy1 * qx2
+        sg = -1.0 if pw < 0.0 else 1.0
+        out[k, iq] = px * sg
+        out[k, iq + 1] = py * sg
+        out[k, iq + 2] = pz * sg
+        out[k, iq + 3] = pw * sg
+
+
 @dataclass
 class Workspace:
     """The joint ranges of a robot as a sampling domain and a coverage grid."""
@@ -300,25 +326,10 @@ class Workspace:
                         qt = quat.from_axis_angle(a, psi[k])
                         out[k, j.idx_q:j.idx_q + 4] = quat.to_pinocchio(quat.hemisphere(quat.product(qs, qt)))
                     continue
-                # the same operations written out on scalars (math's sin and cos are numpy's on float64; the
-                # norms through BLAS's dot, as np.linalg.norm takes them): Q = hemisphere(Q_swing o Q_twist)
-                au = a / np.linalg.norm(a)
-                u0, u1, u2, w0, w1, w2 = float(u[0]), float(u[1]), float(u[2]), float(w[0]), float(w[1]), float(w[2])
-                for k in range(n):
-                    c, sn = _cos(phi[k]), _sin(phi[k])
-                    ax = np.array((c * u0 + sn * w0, c * u1 + sn * w1, c * u2 + sn * w2))
-                    ax = ax / _sqrt(float(_dot(ax, ax)))
-                    t2, p2 = tilt[k] / 2.0, psi[k] / 2.0
-                    qw1, st = _cos(t2), _sin(t2)
-                    qx1, qy1, qz1 = st * ax[0], st * ax[1], st * ax[2]
-                    qw2, sp = _cos(p2), _sin(p2)
-                    qx2, qy2, qz2 = sp * au[0], sp * au[1], sp * au[2]
-                    pw = qw1 * qw2 - qx1 * qx2 - qy1 * qy2 - qz1 * qz2
-                    px = qw1 * qx2 + qw2 * qx1 + qy1 * qz2 - qz1 * qy2
-                    py = qw1 * qy2 + qw2 * qy1 + qz1 * qx2 - qx1 * qz2
-                    pz = qw1 * qz2 + qw2 * qz1 + qx1 * qy2 - qy1 * qx2
-                    sg = -1.0 if pw < 0.0 else 1.0
-                    out[k, j.idx_q:j.idx_q + 4] = (px * sg, py * sg, pz * sg, pw * sg)
+                # the same operations written out on scalars, compiled (math's sin and cos are numpy's on
+                # float64; the 3-vector norm summed in order): Q = hemisphere(Q_swing o Q_twist)
+                _swing_twist_quats(phi, tilt, psi, np.asarray(u, dtype=float), np.asarray(w, dtype=float),
+                                   a / np.linalg.norm(a), j.idx_q, out)
             else:
                 mid = 0.5 * (r.lower + r.upper)
                 half = 0.5 * (r.upper - r.lower) * shrink
