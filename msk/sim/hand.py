@@ -140,16 +140,13 @@ class WorkspaceHand:
             for r, t in enumerate(times):
                 alpha[r], v[r] = self.target(float(t))
             return alpha, v
-        s = np.empty(n)
-        sd = np.empty(n)
         t0, T = self._t0, self._T
-        for r in range(n):   # Python floats, as target() computes them
-            t = float(times[r])
-            if t >= t0 + T:
-                raise ValueError("targets(): a time beyond the current segment")
-            tau = min(max((t - t0) / T, 0.0), 1.0)
-            s[r] = 10 * tau ** 3 - 15 * tau ** 4 + 6 * tau ** 5
-            sd[r] = (30 * tau ** 2 - 60 * tau ** 3 + 30 * tau ** 4) / T
+        if np.any(times >= t0 + T):
+            raise ValueError("targets(): a time beyond the current segment")
+        # target()'s arithmetic over the array (numpy's power calls pow as Python's float power does; tested)
+        tau = np.minimum(np.maximum((times - t0) / T, 0.0), 1.0)
+        s = 10 * tau ** 3 - 15 * tau ** 4 + 6 * tau ** 5
+        sd = (30 * tau ** 2 - 60 * tau ** 3 + 30 * tau ** 4) / T
         for iq, iv, qa, rv, w in self._seg:
             if w is not None:
                 q = _cy.from_quat(_cy.compose_quat(qa, _cy.from_rotvec(rv * s[:, None], degrees=False)),
