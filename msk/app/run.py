@@ -136,8 +136,8 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
     events they detect to the run's :class:`~msk.backend.events.EventLog` (the summary's ``events``); the
     rupture watch (:class:`msk.control.rupture.RuptureWatch`) always runs first.  ``lengths``
     (:class:`msk.control.adaptation.LengthMonitor`, optional) sees every period's estimated pose, spindle
-    angles and forces before the controller's step (the correction the controller may use is updated there,
-    inside the step latency) and adds the slips it detects.  ``cpu_time`` (a diagnostic of the benchmarks) adds
+    angles and forces right after the period's command (outside the step latency: the correction it learns and
+    the slips it detects take effect from the next period on, 5 ms later) and adds the slips it detects.  ``cpu_time`` (a diagnostic of the benchmarks) adds
     the step's CPU time (:func:`msk.app.loop.host_loop`) to the result's ``extra`` as ``step_cpu_time``."""
     from msk.control.rupture import RuptureWatch
 
@@ -187,11 +187,6 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
                 np.all(np.isfinite(alpha)) and np.all(np.isfinite(meas.force))):
             raise FaultError("sensor-nan", f"non-finite sensor reading at t = {meas.t - t0:.3f} s", t=meas.t,
                              source="sensors")
-        if lengths is not None:
-            # not lost, not off (rupture.NORMAL); None (all) until a tendon was lost once
-            active = np.array([ts.state == 0 for ts in watch.tendons]) if watch.lost_count else None
-            for d in lengths.observe(meas.t - t0, alpha, meas.theta, meas.force, ref.rep, active, v):
-                events.add("slip", robot.muscle_names[d.muscle], d.t, "relearned" if lengths.applied else "degraded")
         cmd = controller.step(HostState(meas.t - t0, alpha, v, meas.theta, meas.theta_dot, meas.force), ref)
         cur["ref"], cur["alpha"], cur["v"], cur["cmd"] = ref, alpha, v, cmd
         return cmd.setpoint
@@ -199,6 +194,13 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
     def record(k: int, meas: Measurement, latency: float) -> None:
         # the state at the start of the period, the reference, the command
         ref, alpha, v, cmd = cur["ref"], cur["alpha"], cur["v"], cur["cmd"]
+        if lengths is not None:
+            # the length monitor's period, once the command is out: the model at this pose is in its cache
+            # (the controller's step evaluated it); what it learns or detects is used from the next period on.
+            # Not lost, not off (rupture.NORMAL); None (all) until a tendon was lost once
+            active = np.array([ts.state == 0 for ts in watch.tendons]) if watch.lost_count else None
+            for d in lengths.observe(meas.t - t0, alpha, meas.theta, meas.force, ref.rep, active, v):
+                events.add("slip", robot.muscle_names[d.muscle], d.t, "relearned" if lengths.applied else "degraded")
         log.write(RunRow(t=meas.t - t0, rep=ref.rep, alpha=alpha, alpha_ref=ref.alpha, v=v, v_ref=ref.v,
                          dq=sk.error_fixed(alpha, ref.alpha), force=meas.force, force_ref=cmd.force_ref,
                          force_load=_load_force(meas, backend, m), theta=meas.theta, voltage=meas.voltage,
