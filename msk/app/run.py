@@ -138,7 +138,8 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
     (:class:`msk.control.adaptation.LengthMonitor`, optional) sees every period's estimated pose, spindle
     angles and forces right after the period's command (outside the step latency: the correction it learns and
     the slips it detects take effect from the next period on, 5 ms later) and adds the slips it detects.
-    ``cpu_time`` (a diagnostic of the benchmarks) adds the step's CPU time (:func:`msk.app.loop.host_loop`) to the result's ``extra`` as ``step_cpu_time``."""
+    ``cpu_time`` (a diagnostic of the benchmarks) adds the step's CPU time (:func:`msk.app.loop.host_loop`) to
+    the result's ``extra`` as ``step_cpu_time``."""
     from msk.control.rupture import RuptureWatch
 
     watch = RuptureWatch(controller, backend)
