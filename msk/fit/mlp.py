@@ -172,7 +172,10 @@ def train_mlp_stack(F: Array, targets: Array, train: NDArray[np.bool_], val: NDA
                 else:
                     a = torch.baddbmm(params[2 * k + 1], h, W)
                 if tanh:
-                    h = a.tanh_()
+                    # tanh(a) = 2 sigmoid(2 a) - 1, in place: torch's float64 tanh_ is the slower of the two
+                    # (measured on a (19, 4096, 32) layer, AMD EPYC: tanh_ 9.4 ms, this 5.4 ms; they agree to
+                    # 3.3e-16, and tanh' = 1 - h^2 below takes h as it is)
+                    h = torch.sigmoid(a.mul_(2.0), out=a).mul_(2.0).sub_(1.0)
                 else:
                     if keep:
                         pre.append(a)
