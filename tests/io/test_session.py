@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pyarrow.parquet as pq
 
+from msk.io.parquet import read_journal
 from msk.io.session import SessionWriter, read_session
 
 
@@ -29,6 +30,9 @@ def test_write_rows_is_write_row_by_row(tmp_path, anthrob):
         w2.write_rows(t[k0:k1], alpha[k0:k1], theta[k0:k1], force[k0:k1], current[k0:k1])
         flushes2.append(w2.rows_written)
     assert flushes2 == flushes1[36::37] + ([flushes1[-1]] if n % 37 else [])
+    # the same journal batches, row for row (a block's rows are copied in slices, not one by one)
+    sizes = [[b.num_rows for b in read_journal(w.journal).table.to_batches()] for w in (w1, w2)]
+    assert sizes[0] == sizes[1] and len(sizes[0]) >= 10
     w1.close()
     w2.close()
     a, b = pq.read_table(one), pq.read_table(many)
