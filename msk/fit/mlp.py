@@ -172,9 +172,9 @@ def train_mlp_stack(F: Array, targets: Array, train: NDArray[np.bool_], val: NDA
                 else:
                     a = torch.baddbmm(params[2 * k + 1], h, W)
                 if tanh:
-                    # tanh(a) = 2 sigmoid(2 a) - 1, in place: torch's float64 tanh_ is the slower of the two
-                    # (measured on a (19, 4096, 32) layer, AMD EPYC: tanh_ 9.4 ms, this 5.4 ms; they agree to
-                    # 3.3e-16, and tanh' = 1 - h^2 below takes h as it is)
+                    # tanh(a) = 2 sigmoid(2 a) - 1, in place: torch's tanh_ is the slower of the two (a float32
+                    # (19, 2048, 32) layer, one thread, AMD EPYC: tanh_ 4.24 ms, this 1.73 ms; they agree to
+                    # 1.8e-7, float32's rounding at 1; tanh' = 1 - h^2 below takes h as it is)
                     h = torch.sigmoid(a.mul_(2.0), out=a).mul_(2.0).sub_(1.0)
                 else:
                     if keep:
