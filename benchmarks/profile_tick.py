@@ -23,9 +23,10 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_
 import numpy as np  # noqa: E402
 from numba import njit  # noqa: E402
 
+from msk.model.muscle_geometry import muscle_geometry_into  # noqa: E402
+from msk.model.tree import forward_kinematics_into, integrate_config  # noqa: E402
 from msk.sim import kernels as kn  # noqa: E402
 from msk.sim.dynamics import mass_matrix_and_bias_into  # noqa: E402
-from msk.sim.tree import forward_kinematics_into, integrate_config  # noqa: E402
 
 LEG9 = str(Path(__file__).resolve().parent / "robots" / "leg9")
 
@@ -82,7 +83,7 @@ def _loop_fk(n, parent, kind, idx_q, axis, rot0, pos0, q, rot, pos, rj, tmp):  #
 def _loop_geometry(n, parent, kind, idx_q, idx_v, axis, rot0, pos0, mus_i, mus_pts, w_rot, w_radius, q, rot, pos,
                    l, L, wstatus, g_p, g_x, g_c, g_r, g_rj, g_tmp):  # type: ignore[no-untyped-def]
     for _ in range(n):
-        kn.muscle_geometry_into(parent, kind, idx_q, idx_v, axis, rot0, pos0, mus_i[0], mus_pts[0], mus_i[1],
+        muscle_geometry_into(parent, kind, idx_q, idx_v, axis, rot0, pos0, mus_i[0], mus_pts[0], mus_i[1],
                                 mus_pts[1], mus_i[3], mus_i[2], mus_pts[2], w_rot, w_radius, mus_i[4:], q, rot,
                                 pos, l, L, wstatus, g_p, g_x, g_c, g_r, g_rj, g_tmp)
 

@@ -26,7 +26,9 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from msk.core.errors import InputError
+from msk.model.muscle_geometry import muscle_arrays, normalized_config, paths_into
 from msk.model.robot import Muscle, Robot
+from msk.model.tree import tree_from_skeleton
 from msk.model.wrapping import (
     INSIDE,
     KIND_CODES,
@@ -99,6 +101,13 @@ class MusclePaths:
         self._frames = sorted({f for p in self._paths
                                for f in (p.origin_frame, p.insertion_frame, p.obstacle_frame)})
         self._quat_slices = [slice(j.idx_q, j.idx_q + 4) for j in robot.skeleton.joints if j.is_spherical]
+        # the compiled evaluation's arrays (msk.model.muscle_geometry): tree, paths, placements
+        t = self._tree = tree_from_skeleton(robot.skeleton)
+        self._geo = muscle_arrays(robot, t)
+        self._tree_i = np.ascontiguousarray(np.column_stack([t.parent, t.kind, t.idx_q, t.idx_v]), dtype=np.int64)
+        self._quat_starts = np.array([s.start for s in self._quat_slices], dtype=np.int64)
+        self._rot = np.zeros((self.model.njoints, 3, 3))
+        self._pos = np.zeros((self.model.njoints, 3))
 
     @property
     def names(self) -> list[str]:
@@ -214,7 +223,30 @@ class MusclePaths:
         c[2] = r[0] * w[1] - r[1] * w[0]
         return j[:3] - c
 
+    def reference_lengths_and_jacobian(self, alpha: ArrayLike) -> tuple[Array, Array, NDArray[np.int64]]:
+        """``(l, L, status)`` through Pinocchio's frame placements and Jacobians, muscle by muscle in Python:
+        the reference the compiled evaluation of :meth:`lengths_and_jacobian` is tested against."""
+        return self._evaluate_reference(alpha, jacobian=True)
+
     def _evaluate(self, alpha: ArrayLike, jacobian: bool) -> tuple[Array, Array, NDArray[np.int64]]:
+        """l, L and the status of every muscle in one compiled call (:func:`msk.model.muscle_geometry.
+        muscle_geometry`: forward kinematics on the tree's arrays, each row summed joint by joint); the
+        Jacobian costs little more than the lengths, so both are always computed."""
+        a = alpha if type(alpha) is np.ndarray and alpha.dtype == np.float64 else np.asarray(alpha, dtype=float)
+        nq = self.model.nq
+        q = np.empty(nq)
+        if a.ndim != 1 or a.shape[0] != nq or normalized_config(a, self._quat_starts, q) != -1:
+            q = self._config(alpha)   # raises the InputError that names the problem
+        t, g = self._tree, self._geo
+        m = len(self._paths)
+        lengths = np.empty(m)
+        status = np.empty(m, dtype=np.int64)
+        jac = np.empty((m, t.nv))
+        paths_into(self._tree_i, t.axis, t.rot0, t.pos0, g.mus_i, g.mus_pts, g.w_rot, g.w_radius, q, self._rot,
+                   self._pos, lengths, jac, status)
+        return lengths, jac, status
+
+    def _evaluate_reference(self, alpha: ArrayLike, jacobian: bool) -> tuple[Array, Array, NDArray[np.int64]]:
         self._kinematics(alpha, jacobian)
         m, nv = self.m, self.nv
         lengths = np.empty(m)

@@ -6,7 +6,7 @@ whole host period runs in one compiled call; the Python loop calling Pinocchio's
 ``dynamics = "pinocchio"``.  Both give the same forward dynamics: ``tests/sim/test_dynamics.py`` checks H,
 C v + tau_G and the accelerations against Pinocchio (RNEA, CRBA, ABA) to 1e-10 on every shipped robot.
 
-Conventions as :mod:`msk.sim.tree` and Pinocchio: body quantities in each joint's moving frame, spatial
+Conventions as :mod:`msk.model.tree` and Pinocchio: body quantities in each joint's moving frame, spatial
 motion (omega, v) and force (n, f) vectors; a spherical joint's motion subspace is (I3; 0) (moving-frame
 angular velocity), a revolute one (a; 0), a prismatic one (0; a).
 """
@@ -17,7 +17,7 @@ import numpy as np
 from numba import njit
 
 from msk.model.skeleton import Skeleton
-from msk.sim.tree import axis_angle_into, quat_matrix_into
+from msk.model.tree import axis_angle_into, quat_matrix_into
 
 
 def body_inertias(skeleton: Skeleton) -> np.ndarray:

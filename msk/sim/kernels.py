@@ -12,10 +12,10 @@ from numba import njit
 
 from msk.ecu.low_level import M_CURRENT, M_FORCE, M_THETA, M_THETA_DOT, ecu_law
 from msk.model.actuator_dynamics import actuator_step
+from msk.model.muscle_geometry import muscle_geometry_into
 from msk.model.spring import series_spring_force
-from msk.model.wrapping import world_gradients
+from msk.model.tree import integrate_config
 from msk.sim.dynamics import mass_matrix_and_bias_into
-from msk.sim.tree import forward_kinematics_into, integrate_config
 
 # muscle parameter columns (MP[:, k])
 (MP_RA, MP_LA, MP_CM, MP_JT, MP_RG, MP_CFF, MP_MUV, MP_RS, MP_K0, MP_B, MP_L0, MP_MUC, MP_VLIM, MP_QUANT,
@@ -24,114 +24,6 @@ N_MP = 16
 
 # status codes
 OK, DIVERGED, NONFINITE = 0, 1, 2
-
-
-@njit(cache=True, inline="always")
-def _point_world(rot, pos, j, local, out):  # type: ignore[no-untyped-def]
-    for a in range(3):
-        out[a] = rot[j, a, 0] * local[0] + rot[j, a, 1] * local[1] + rot[j, a, 2] * local[2] + pos[j, a]
-
-
-def muscle_chains(parent: np.ndarray, o_joint: np.ndarray, i_joint: np.ndarray, w_joint: np.ndarray,
-                  w_kind: np.ndarray) -> np.ndarray:
-    """(nj, m) int64 flags of the joints whose motion moves a muscle's points relative to its obstacle:
-    bit 1 the joint is on the chain from the base to the origin's body, bit 2 to the insertion's, bit 4 to the
-    obstacle's (none for a straight line).  A joint on both an end point's and the obstacle's chain moves the
-    point and the obstacle together and drops out of that point's relative Jacobian."""
-    nj, m = parent.shape[0], o_joint.shape[0]
-    flags = np.zeros((nj, m), dtype=np.int64)
-    for i in range(m):
-        for bit, j in ((1, int(o_joint[i])), (2, int(i_joint[i])), (4, int(w_joint[i]) if w_kind[i] else 0)):
-            while j > 0:
-                flags[j, i] |= bit
-                j = int(parent[j])
-    return flags
-
-
-@njit(cache=True)
-def muscle_geometry(parent, kind, idx_q, idx_v, axis, rot0, pos0,
-                    o_joint, o_point, i_joint, i_point, w_kind, w_joint, w_center, w_rot, w_radius, chains,
-                    q, rot, pos, l_out, L_out, status_out):  # type: ignore[no-untyped-def]
-    """Muscle lengths l [m] (Eq. 4.44) and the muscle Jacobian L = dl/dq (m x nv, Eq. 4.45-4.46) at q.
-
-    Anchors and obstacles are given in their joint's frame; ``chains`` from :func:`muscle_chains`.  The end
-    points' Jacobians are taken relative to the obstacle's body (see
-    :func:`msk.model.wrapping.jacobian_row_into`); for a straight line the base is used.
-    """
-    muscle_geometry_into(parent, kind, idx_q, idx_v, axis, rot0, pos0, o_joint, o_point, i_joint, i_point, w_kind,
-                         w_joint, w_center, w_rot, w_radius, chains, q, rot, pos, l_out, L_out, status_out,
-                         np.empty(3), np.empty(3), np.empty(3), np.empty((3, 3)), np.empty((3, 3)),
-                         np.empty((3, 3)))
-
-
-@njit(cache=True)
-def muscle_geometry_into(parent, kind, idx_q, idx_v, axis, rot0, pos0,
-                         o_joint, o_point, i_joint, i_point, w_kind, w_joint, w_center, w_rot, w_radius, chains,
-                         q, rot, pos, l_out, L_out, status_out, p, x, c_obs, r_obs, rj,
-                         tmp):  # type: ignore[no-untyped-def]
-    """:func:`muscle_geometry` without allocating: p, x, c_obs (3,), r_obs, rj, tmp (3, 3) are scratch.
-
-    Each row L_i = w_p^T J_rel(p) + w_x^T J_rel(x) (Eq. 4.45-4.46, :func:`msk.model.wrapping.jacobian_row_into`)
-    is summed joint by joint without forming the point Jacobians: a revolute joint k with world axis
-    omega_k at p_k adds w . (omega_k x (y - p_k)) = omega_k . ((y - p_k) x w) for each point y its motion
-    moves relative to the obstacle (sign -1 for a joint that moves only the obstacle), a spherical joint
-    the same for each of its moving frame's axes, a prismatic joint omega_k . w [m per unit of v].
-    """
-    forward_kinematics_into(parent, kind, idx_q, axis, rot0, pos0, q, rot, pos, rj, tmp)
-    m = l_out.shape[0]
-    nj = parent.shape[0]
-    for i in range(m):
-        oj, ij, wj = o_joint[i], i_joint[i], w_joint[i]
-        _point_world(rot, pos, oj, o_point[i], p)
-        _point_world(rot, pos, ij, i_point[i], x)
-        if w_kind[i] == 0:
-            for a in range(3):
-                c_obs[a] = 0.0
-                for b in range(3):
-                    r_obs[a, b] = 1.0 if a == b else 0.0
-        else:
-            _point_world(rot, pos, wj, w_center[i], c_obs)
-            for a in range(3):
-                for b in range(3):
-                    r_obs[a, b] = (rot[wj, a, 0] * w_rot[i, 0, b] + rot[wj, a, 1] * w_rot[i, 1, b]
-                                   + rot[wj, a, 2] * w_rot[i, 2, b])
-        l, st, wpx, wpy, wpz, wqx, wqy, wqz = world_gradients(w_kind[i], w_radius[i], r_obs, c_obs, p, x)
-        l_out[i] = l
-        status_out[i] = st
-        row = L_out[i]
-        for j in range(1, nj):
-            f = chains[j, i]
-            obs = (f >> 2) & 1
-            cp = float((f & 1) - obs)
-            cx = float(((f >> 1) & 1) - obs)
-            k = kind[j]
-            iv = idx_v[j]
-            if cp == 0.0 and cx == 0.0:
-                row[iv] = 0.0
-                if k == 2:
-                    row[iv + 1] = 0.0
-                    row[iv + 2] = 0.0
-                continue
-            if k == 1:
-                a0, a1, a2 = axis[j, 0], axis[j, 1], axis[j, 2]
-                row[iv] = ((rot[j, 0, 0] * a0 + rot[j, 0, 1] * a1 + rot[j, 0, 2] * a2) * (cp * wpx + cx * wqx)
-                           + (rot[j, 1, 0] * a0 + rot[j, 1, 1] * a1 + rot[j, 1, 2] * a2) * (cp * wpy + cx * wqy)
-                           + (rot[j, 2, 0] * a0 + rot[j, 2, 1] * a1 + rot[j, 2, 2] * a2) * (cp * wpz + cx * wqz))
-                continue
-            # u = cp (p - p_j) x w_p + cx (x - p_j) x w_x: the moment of the gradients about the joint
-            d0, d1, d2 = p[0] - pos[j, 0], p[1] - pos[j, 1], p[2] - pos[j, 2]
-            e0, e1, e2 = x[0] - pos[j, 0], x[1] - pos[j, 1], x[2] - pos[j, 2]
-            u0 = cp * (d1 * wpz - d2 * wpy) + cx * (e1 * wqz - e2 * wqy)
-            u1 = cp * (d2 * wpx - d0 * wpz) + cx * (e2 * wqx - e0 * wqz)
-            u2 = cp * (d0 * wpy - d1 * wpx) + cx * (e0 * wqy - e1 * wqx)
-            if k == 0:
-                a0, a1, a2 = axis[j, 0], axis[j, 1], axis[j, 2]
-                row[iv] = ((rot[j, 0, 0] * a0 + rot[j, 0, 1] * a1 + rot[j, 0, 2] * a2) * u0
-                           + (rot[j, 1, 0] * a0 + rot[j, 1, 1] * a1 + rot[j, 1, 2] * a2) * u1
-                           + (rot[j, 2, 0] * a0 + rot[j, 2, 1] * a1 + rot[j, 2, 2] * a2) * u2)
-            else:
-                for c in range(3):
-                    row[iv + c] = rot[j, 0, c] * u0 + rot[j, 1, c] * u1 + rot[j, 2, c] * u2
 
 
 @njit(cache=True, inline="always")

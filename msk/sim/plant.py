@@ -49,10 +49,10 @@ import pinocchio as pin
 
 from msk.core.errors import FaultError, InputError
 from msk.ecu import low_level as ll
+from msk.model.muscle_geometry import muscle_arrays, muscle_geometry
 from msk.model.robot import Robot
-from msk.model.wrapping import KIND_CODES
+from msk.model.tree import tree_from_skeleton
 from msk.sim import kernels as kn
-from msk.sim.tree import tree_from_skeleton
 
 
 @dataclass
@@ -218,22 +218,16 @@ class Plant:
         tree = self.tree
         self._tree_i = np.column_stack([tree.parent, tree.kind, tree.idx_q, tree.idx_v]).astype(np.int64)
         mp = np.zeros((m, kn.N_MP))
-        mus_i = np.zeros((m, 4), dtype=np.int64)      # origin joint, insertion joint, obstacle joint, wrap kind
-        mus_pts = np.zeros((m, 3, 3))                 # origin, insertion, obstacle centre (joint frames)
-        w_rot = np.tile(np.eye(3), (m, 1, 1))
         noise = self.options.sensor_noise
         counts = robot.sensors.encoder_counts if noise else 0
-
-        def anchor(body: str, point: tuple[float, float, float]) -> tuple[int, np.ndarray]:
-            fr = sk.model.frames[sk.frame_id(body)]
-            return int(fr.parentJoint), np.asarray(fr.placement.act(np.asarray(point, dtype=float)))
+        geo = muscle_arrays(robot, tree)
 
         for i, mu in enumerate(robot.muscles):
             a = mu.actuator
             mp[i] = [a.resistance, a.inductance, a.torque_constant, a.total_inertia, a.gear_ratio,
                      a.gear_efficiency, a.viscous_friction, mu.spindle_radius, mu.spring.stiffness,
                      mu.spring.hardening, 0.0, self.friction.muscle.coulomb, a.voltage_limit,
-                     (2 * np.pi / (counts * a.gear_ratio)) if counts > 0 else 0.0, 0.0, 0.0]
+                     (2 * np.pi / (counts * a.gear_ratio)) if counts > 0 else 0.0, geo.w_radius[i], 0.0]
             if self.options.tendon_friction is not None:
                 mp[i, kn.MP_MUC] += self.options.tendon_friction[i]
                 if not 0.0 <= mp[i, kn.MP_MUC] < 1.0:
@@ -241,27 +235,10 @@ class Plant:
                                      "deviation) must be in [0, 1)")
             if self.options.tendon_compliance is not None:
                 mp[i, kn.MP_CT] = self.options.tendon_compliance[i]
-            mus_i[i, 0], mus_pts[i, 0] = anchor(mu.origin.body, mu.origin.point)
-            mus_i[i, 1], mus_pts[i, 1] = anchor(mu.insertion.body, mu.insertion.point)
-            if mu.wrap:
-                w = mu.wrap[0]
-                mus_i[i, 3] = KIND_CODES[w.kind]
-                fr = sk.model.frames[sk.frame_id(w.body)]
-                mus_i[i, 2] = int(fr.parentJoint)
-                mus_pts[i, 2] = fr.placement.act(np.asarray(w.center, dtype=float))
-                z = np.asarray(w.axis, dtype=float)
-                x0 = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-                x = x0 - z * (z @ x0)
-                x /= np.linalg.norm(x)
-                w_rot[i] = fr.placement.rotation @ np.column_stack([x, np.cross(z, x), z])
-                mp[i, kn.MP_WRAD] = w.radius
-        self._mp, self._w_rot = mp, w_rot
-        # contiguous per-quantity blocks for the compiled kernels
-        # (4 + nj, m): origin, insertion, obstacle joint, wrap kind, then the joints' chain flags
-        self._mus_i = np.ascontiguousarray(np.vstack([mus_i.T, kn.muscle_chains(tree.parent, mus_i[:, 0], mus_i[:, 1],
-                                                                                 mus_i[:, 2], mus_i[:, 3])]))
-        self._mus_pts = np.ascontiguousarray(mus_pts.transpose(1, 0, 2))  # (3, m, 3)
-        self._w_radius = mp[:, kn.MP_WRAD].copy()
+        self._mp = mp
+        # the paths as the compiled kernels' arrays (msk.model.muscle_geometry.MuscleArrays)
+        self._mus_i, self._mus_pts, self._w_rot = geo.mus_i, geo.mus_pts, geo.w_rot
+        self._w_radius = geo.w_radius.copy()
         # l0: path lengths at the neutral pose
         self._geometry(sk.neutral())
         mp[:, kn.MP_L0] = self.l.copy()
@@ -289,10 +266,10 @@ class Plant:
     def _geometry(self, q: np.ndarray) -> None:
         t = self.tree
         mi, mpts = self._mus_i, self._mus_pts
-        kn.muscle_geometry(t.parent, t.kind, t.idx_q, t.idx_v, t.axis, t.rot0, t.pos0,
-                           mi[0], mpts[0], mi[1], mpts[1], mi[3], mi[2], mpts[2],
-                           self._w_rot, self._w_radius, mi[4:], q, self._rot, self._pos, self.l, self.L,
-                           self._wstatus)
+        muscle_geometry(t.parent, t.kind, t.idx_q, t.idx_v, t.axis, t.rot0, t.pos0,
+                        mi[0], mpts[0], mi[1], mpts[1], mi[3], mi[2], mpts[2],
+                        self._w_rot, self._w_radius, mi[4:], q, self._rot, self._pos, self.l, self.L,
+                        self._wstatus)
 
     def _update_geometry(self) -> None:
         self._geometry(self.state.alpha)

@@ -9,6 +9,7 @@ the straight-line sphere5 muscles with plain numpy rotations.
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -417,6 +418,33 @@ def test_bad_configuration_is_an_input_error(anthrob):
         paths.lengths(np.zeros(3))
     with pytest.raises(InputError, match="finite"):
         paths.jacobian(np.full(5, np.nan))
+
+
+def test_compiled_paths_equal_the_pinocchio_reference(anthrob, sphere5):
+    """MusclePaths' compiled evaluation (msk.model.muscle_geometry) gives the lengths, Jacobian and status of
+    its Pinocchio reference (frame placements and Jacobians, muscle by muscle) on robots with straight
+    muscles, sphere and cylinder obstacles on moving bodies, ball joints and hinges."""
+    repo = Path(__file__).resolve().parents[2]
+    robots = [anthrob, sphere5, load_robot(repo / "benchmarks" / "robots" / "leg9"),
+              load_robot(repo / "docs" / "examples" / "arm2" / "robot.toml")]
+    rng = np.random.default_rng(71)
+    for robot in robots:
+        paths = MusclePaths(robot)
+        wrapped = 0
+        for _ in range(40):
+            a = _random_config(robot, rng)
+            l, L = paths.lengths_and_jacobian(a)
+            l_ref, L_ref, st_ref = paths.reference_lengths_and_jacobian(a)
+            np.testing.assert_allclose(l, l_ref, rtol=0, atol=1e-13)
+            np.testing.assert_allclose(L, L_ref, rtol=0, atol=1e-13)
+            np.testing.assert_array_equal(paths.status(a), st_ref)
+            wrapped += int(np.sum(st_ref == WRAPPED))
+        assert wrapped > 0 or robot is sphere5   # the wraps are exercised (sphere5's muscles are straight)
+
+
+def test_a_zero_quaternion_is_an_input_error(anthrob):
+    with pytest.raises(InputError, match="zero quaternion"):
+        MusclePaths(anthrob).lengths_and_jacobian(np.zeros(5))
 
 
 def test_point_jacobian_equals_the_cross_product_form(anthrob):

@@ -7,9 +7,9 @@ import pytest
 from msk import load_robot
 from msk.control.gains import default_ecu_gains
 from msk.ecu import low_level as ll
+from msk.model.tree import tree_from_skeleton
 from msk.sim.dynamics import body_inertias, mass_matrix_and_bias
 from msk.sim.plant import Plant, PlantOptions
-from msk.sim.tree import tree_from_skeleton
 
 
 @pytest.mark.parametrize("name", ["anthrob", "sphere5", "hopper2"])

@@ -63,7 +63,7 @@ def test_plant_geometry_is_the_exact_path_model(anthrob, sphere5):
             a = robot.skeleton.normalize(pin.randomConfiguration(robot.model, -np.ones(robot.model.nq),
                                                                  np.ones(robot.model.nq)))
             l1, L1 = p.lengths_and_jacobian(a)
-            l2, L2 = mp.lengths_and_jacobian(a)
+            l2, L2, _ = mp.reference_lengths_and_jacobian(a)   # Pinocchio's frame Jacobians
             np.testing.assert_allclose(l1, l2, atol=1e-12)
             np.testing.assert_allclose(L1, L2, atol=1e-12)
 

@@ -3,7 +3,7 @@
 The simulator evaluates muscle paths at every ECU tick (1 kHz); calling Pinocchio from Python for every
 frame placement and Jacobian would cost more than the whole step budget, so the tree is extracted once
 from the ``pinocchio.Model`` into arrays and walked by numba code.  The results are checked against
-Pinocchio in ``tests/sim/test_tree.py``.
+Pinocchio in ``tests/model/test_tree.py``.
 
 Conventions as in Pinocchio: joint 0 is the fixed base; a revolute joint turns about its local axis, a
 prismatic joint slides along it, a spherical joint's configuration is a unit quaternion (x, y, z, w) and

@@ -5,7 +5,7 @@ import pinocchio as pin
 import pytest
 
 from msk import load_robot
-from msk.sim.tree import forward_kinematics, integrate_config, point_jacobian, tree_from_skeleton
+from msk.model.tree import forward_kinematics, integrate_config, point_jacobian, tree_from_skeleton
 
 
 @pytest.mark.parametrize("name", ["anthrob", "sphere5"])
