@@ -297,8 +297,8 @@ class ParquetLog:
         import pyarrow as pa
 
         data = self._buf[: self._n]
-        cols = np.ascontiguousarray(data.T)   # one copy; pa.array of a strided column view copies per column
-        batch = pa.RecordBatch.from_arrays([pa.array(c) for c in cols], schema=self._schema)
+        batch = pa.RecordBatch.from_arrays([pa.array(data[:, i]) for i in range(len(self.columns))],
+                                           schema=self._schema)
         custom = {"msk.seq": str(self._seq), "msk.rows": str(self._n), "msk.crc32": str(_crc(data))}
         self._writer.write_batch(batch, custom_metadata=custom)
         self._sync()
