@@ -271,24 +271,6 @@ class ParquetLog:
             if span >= self.flush_every:
                 self.flush()
 
-    def append_rows(self, rows: np.ndarray) -> None:
-        """:meth:`append` of each row of ``rows`` (k x len(columns)), oldest first, copied in slices: the same
-        buffer, flushes and journal batches as k calls of :meth:`append`."""
-        k, i, ti = rows.shape[0], 0, self._t_idx
-        while i < k:
-            take = min(self.rows_per_group - self._n, k - i)
-            if ti is not None:   # the first row whose span from the buffer's first row reaches flush_every
-                t_first = self._buf[0, ti] if self._n else rows[i, ti]
-                hit = np.flatnonzero(rows[i:i + take, ti] - t_first >= self.flush_every)
-                if hit.size:
-                    take = int(hit[0]) + 1
-            self._buf[self._n:self._n + take] = rows[i:i + take]
-            self._n += take
-            i += take
-            if self._n == self.rows_per_group or (
-                    ti is not None and self._buf[self._n - 1, ti] - self._buf[0, ti] >= self.flush_every):
-                self.flush()
-
     def flush(self) -> None:
         """Write the buffered rows to the journal as one record batch: it survives the process dying on return,
         and a power cut once the syncer thread's fdatasync (some ms later) is done."""

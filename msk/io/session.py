@@ -125,7 +125,8 @@ class SessionWriter(ParquetLog):
         calls of :meth:`write` (time (n,) [s], alpha (n, nq), theta and force (n, m), currents (n, m))."""
         rows = np.empty((len(t), len(self._row)))
         self._fill(rows, t, alpha, theta, force, current)
-        self.append_rows(rows)
+        for row in rows:
+            self.append(row)
 
 
 @dataclass
