@@ -6,10 +6,10 @@ asserts nothing about time.
 
 1. The host step: ``msk run``'s own loop (:func:`msk.app.run.run_controller` on the simulator with the length
    monitor, as :func:`msk.app.run.execute_run` calls it: the reference, the state estimate with the observer,
-   the length monitor's period (slip watch, msk.control.adaptation), the controller's high-level step, the
-   command), its step latency p50 / p99 as the run summary reports it (``msk.app.loop.host_loop``: from the
-   call of the period's step to the backend's command).  Then the same run without the length monitor
-   (``RunConfig(monitor=False)``: the controller's part alone).
+   the controller's high-level step, the command, then, outside the step latency, the length monitor's period
+   (slip watch, msk.control.adaptation)), its step latency p50 / p99 as the run summary reports it
+   (``msk.app.loop.host_loop``: from the call of the period's step to the backend's command).  Then the same
+   run without the length monitor (``RunConfig(monitor=False)``).
 2. The floor, at every pose of that run: Pinocchio's CRBA (H) and NLE (C v + tau_G) at the pose, and one
    solve of the run's own bounded force-distribution QP (Eq. 5.28, the L and tau the controller solved),
    called directly (no wrapper): quadprog (the thesis' solver, the issue's definition of the floor) and daqp
