@@ -16,9 +16,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from math import cos as _cos
-from math import sin as _sin
-from math import sqrt as _sqrt
 
 import numpy as np
 from numba import njit
@@ -52,9 +49,6 @@ def swing_twist(q_wxyz: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, float
     return q_swing[1:] / s * ang, psi
 
 
-_atan2, _dot = np.arctan2, np.dot
-_PI, _TWO_PI = float(np.pi), float(2 * np.pi)
-
 
 def _bin(x: float, n: int) -> int:
     """int(np.clip(x, 0, n - 1)) for a number x, without numpy's scalar overhead (NaN raises as before)."""
@@ -78,8 +72,8 @@ def _bin_nb(x, n):  # type: ignore[no-untyped-def]
 
 @njit(cache=True)
 def _cells_kernel(al, pi, pf, out):  # type: ignore[no-untyped-def]
-    """:meth:`Workspace.cell` of each row of ``al`` into ``out`` (the arithmetic of cell(), line by line);
-    False if a coordinate is NaN."""
+    """:meth:`Workspace.cells` of each row of ``al`` into ``out``: :meth:`Workspace.cell_reference`'s
+    swing-twist split and bins written out on scalars; False if a coordinate is NaN."""
     for r in range(al.shape[0]):
         idx = 0
         for k in range(pi.shape[0]):
@@ -185,32 +179,22 @@ class Workspace:
             total *= int(v.sum())
         self.n_cells = total
         self._valid = valid
-        # what cell() needs per joint, looked up once: ("s", idx_q, axis, unit axis, cone, n, nt, u, w,
-        # twist_lower, twist_upper) or ("r", idx_q, lower, upper, n)
-        plan: list[tuple] = []  # type: ignore[type-arg]
-        for j, (kind, data) in zip(self.robot.skeleton.joints, self._dims, strict=True):
+        # what cell() needs per joint, looked up once, as _cells_kernel's arrays: (spherical, idx_q, n, nt, size)
+        # and (axis (3), unit axis (3), cone, u (3), w (3), twist lower, twist upper) or (lower, upper, 0...)
+        self._plan_i = np.zeros((len(sizes), 5), dtype=np.int64)
+        self._plan_f = np.zeros((len(sizes), 15))
+        for k, (j, (kind, data), size) in enumerate(zip(self.robot.skeleton.joints, self._dims, sizes,
+                                                        strict=True)):
             if kind == "spherical":
                 rng, n, nt, u, w = data  # type: ignore[misc]
                 a = np.asarray(rng.axis, dtype=float)
-                plan.append(("s", j.idx_q, a, a / np.linalg.norm(a), float(rng.cone), n, nt, u, w,
-                             rng.twist_lower, rng.twist_upper))
+                self._plan_i[k] = (1, j.idx_q, n, nt, size)
+                self._plan_f[k] = (*a, *(a / np.linalg.norm(a)), float(rng.cone), *u, *w, rng.twist_lower,
+                                   rng.twist_upper)
             else:
                 rng, n = data  # type: ignore[misc]
-                plan.append(("r", j.idx_q, rng.lower, rng.upper, n))
-        self._plan = plan
-        # the same plan as arrays for _cells_kernel: (spherical, idx_q, n, nt, size) and (axis (3), unit axis (3),
-        # cone, u (3), w (3), twist lower, twist upper) or (lower, upper, 0...)
-        self._plan_i = np.zeros((len(plan), 5), dtype=np.int64)
-        self._plan_f = np.zeros((len(plan), 15))
-        for k, (p, size) in enumerate(zip(plan, sizes, strict=True)):
-            if p[0] == "s":
-                _, iq, ax, au, cone, n, nt, u, w, tlo, thi = p
-                self._plan_i[k] = (1, iq, n, nt, size)
-                self._plan_f[k] = (*ax, *au, cone, *u, *w, tlo, thi)
-            else:
-                _, iq, lo, hi, n = p
-                self._plan_i[k] = (0, iq, n, 1, size)
-                self._plan_f[k, :2] = (lo, hi)
+                self._plan_i[k] = (0, j.idx_q, n, 1, size)
+                self._plan_f[k, :2] = (rng.lower, rng.upper)
 
     def _joint_cell(self, k: int, alpha: np.ndarray) -> int:
         kind, data = self._dims[k]
@@ -229,51 +213,15 @@ class Workspace:
         return _bin((alpha[j.idx_q] - rng.lower) / (rng.upper - rng.lower) * n, n)
 
     def cell(self, alpha: np.ndarray) -> int:
-        """Index of the product-grid cell that holds ``alpha`` (Pinocchio order).
-
-        :func:`swing_twist` and the bins written out on scalars, the same operations in the same order
-        (numpy's arctan2, sin, cos and its BLAS dot products where the reference calls them; tested against
-        :meth:`cell_reference`), without numpy's small-array overhead (it runs at every session row)."""
-        idx = 0
-        for p, size in zip(self._plan, self._sizes, strict=True):
-            if p[0] == "s":
-                _, iq, a, au, cone, n, nt, u, w, tlo, thi = p
-                qx, qy, qz, qw = alpha[iq], alpha[iq + 1], alpha[iq + 2], alpha[iq + 3]
-                if qw < 0.0:
-                    qw, qx, qy, qz = -qw, -qx, -qy, -qz
-                psi = 2.0 * float(_atan2(float(_dot(np.array((qx, qy, qz)), a)), float(qw)))
-                psi = (psi + _PI) % _TWO_PI - _PI   # Python's float modulo is numpy's remainder
-                c, sn = _cos(psi / 2.0), _sin(psi / 2.0)   # math's sin and cos are numpy's on float64
-                # q o conjugate(twist), twist = (c, sn au) (quat.product, quat.conjugate)
-                x2, y2, z2 = -(sn * au[0]), -(sn * au[1]), -(sn * au[2])
-                pw = qw * c - qx * x2 - qy * y2 - qz * z2
-                px = qw * x2 + c * qx + qy * z2 - qz * y2
-                py = qw * y2 + c * qy + qz * x2 - qx * z2
-                pz = qw * z2 + c * qz + qx * y2 - qy * x2
-                if pw < 0.0:   # quat.hemisphere
-                    pw, px, py, pz = pw * -1.0, px * -1.0, py * -1.0, pz * -1.0
-                vec = np.array((px, py, pz))
-                sw_n = _sqrt(float(_dot(vec, vec)))   # np.linalg.norm
-                if sw_n < 1e-15:
-                    x = y = 0.0
-                else:
-                    sw = vec / sw_n * (2.0 * float(_atan2(sw_n, pw)))
-                    x, y = float(_dot(sw, u)), float(_dot(sw, w))
-                ix = _bin((x + cone) / (2 * cone) * n, n)
-                iy = _bin((y + cone) / (2 * cone) * n, n)
-                it = _bin((psi - tlo) / (thi - tlo) * nt, nt)
-                jc = (ix * n + iy) * nt + it
-            else:
-                _, iq, lo, hi, n = p
-                jc = _bin((alpha[iq] - lo) / (hi - lo) * n, n)
-            idx = idx * size + jc
-        return idx
+        """Index of the product-grid cell that holds ``alpha`` (Pinocchio order): :meth:`cells` of one pose
+        (tested against :meth:`cell_reference`).  A NaN raises ValueError."""
+        return int(self.cells(np.asarray(alpha, dtype=float)[None, :])[0])
 
     def cells(self, alphas: np.ndarray) -> np.ndarray:
-        """:meth:`cell` of each row of ``alphas`` (N x nq) as an int64 array, in one compiled pass (a session
-        block's rows, the hand's candidates): the same formulas in the same order, the 3-vector dot products
-        summed in their written order, libm's atan2, sin and cos as numpy's; equal to :meth:`cell` on every
-        pose tested (tests/model/test_workspace.py).  A NaN raises ValueError as there."""
+        """:meth:`cell` of each row of ``alphas`` (N x nq) as an int64 array, in one compiled pass: the
+        operations of :func:`swing_twist` and the bins written out on scalars (libm's atan2, sin and cos, which
+        are numpy's on float64; the 3-vector dot products summed in order), equal to :meth:`cell_reference` on
+        every pose tested (tests/model/test_workspace.py).  A NaN raises ValueError."""
         al = np.ascontiguousarray(alphas, dtype=float)
         out = np.empty(al.shape[0], dtype=np.int64)
         if not _cells_kernel(al, self._plan_i, self._plan_f, out):

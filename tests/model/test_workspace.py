@@ -63,17 +63,17 @@ def _poses(robot, ws, seed):
 
 
 def test_cell_equals_its_swing_twist_reference(anthrob, sphere5):
-    """The written-out cell() gives cell_reference()'s index (swing_twist and the bins) for poses all over
-    the workspace and outside it."""
+    """cell() (the compiled cells() of one pose) gives cell_reference()'s index (swing_twist and the bins)
+    for poses all over the workspace and outside it."""
     for robot in (anthrob, sphere5):
         ws = Workspace(robot)
         poses = _poses(robot, ws, 4)
         assert [ws.cell(a) for a in poses] == [ws.cell_reference(a) for a in poses]
 
 
-def test_cells_of_many_poses_are_cell_of_each(anthrob, sphere5):
-    """cells() over the rows gives cell()'s index for each pose (inside, outside, at the neutral pose, a
-    quaternion with w < 0), on robots with a ball joint and with hinges only; a NaN raises as in cell()."""
+def test_cells_of_many_poses_are_the_reference_cell_of_each(anthrob, sphere5):
+    """cells() over the rows gives cell_reference()'s index for each pose (inside, outside, at the neutral
+    pose, a quaternion with w < 0), on robots with a ball joint and with hinges only; a NaN raises ValueError."""
     import pytest
 
     for robot in (anthrob, sphere5, load_robot(REPO / "docs" / "examples" / "arm2" / "robot.toml")):
@@ -87,7 +87,7 @@ def test_cells_of_many_poses_are_cell_of_each(anthrob, sphere5):
         for p in (poses, flipped):
             got = ws.cells(p)
             assert got.dtype == np.int64
-            assert got.tolist() == [ws.cell(a) for a in p]
+            assert got.tolist() == [ws.cell_reference(a) for a in p]
         bad = poses[:3].copy()
         bad[1, 0] = np.nan
         with pytest.raises(ValueError):
