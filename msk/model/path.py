@@ -104,7 +104,7 @@ class MusclePaths:
         # the compiled evaluation's arrays (msk.model.muscle_geometry): tree, paths, placements
         t = self._tree = tree_from_skeleton(robot.skeleton)
         self._geo = muscle_arrays(robot, t)
-        self._tree_i = np.ascontiguousarray(np.column_stack([t.parent, t.kind, t.idx_q, t.idx_v]), dtype=np.int64)
+        self._tree_i = t.indices()
         self._quat_starts = np.array([s.start for s in self._quat_slices], dtype=np.int64)
         self._rot = np.zeros((self.model.njoints, 3, 3))
         self._pos = np.zeros((self.model.njoints, 3))
@@ -124,21 +124,21 @@ class MusclePaths:
     # ---- public API --------------------------------------------------------------------------------
     def lengths(self, alpha: ArrayLike) -> Array:
         """Muscle lengths l(alpha) [m], shape (m,), robot.toml order (Eq. 4.44; Eq. 4.59 if straight)."""
-        return self._evaluate(alpha, jacobian=False)[0]
+        return self._evaluate(alpha)[0]
 
     def jacobian(self, alpha: ArrayLike) -> Array:
         """Muscle Jacobian L(alpha) (m, nv) [m/rad, m/m]: ldot = L v (Eq. 4.46), tau = -L^T f (Eq. 4.52)."""
-        return self._evaluate(alpha, jacobian=True)[1]
+        return self._evaluate(alpha)[1]
 
     def lengths_and_jacobian(self, alpha: ArrayLike) -> tuple[Array, Array]:
         """``(l, L)`` of :meth:`lengths` and :meth:`jacobian` from one kinematics pass."""
-        l, L, _ = self._evaluate(alpha, jacobian=True)
+        l, L, _ = self._evaluate(alpha)
         return l, L
 
     def status(self, alpha: ArrayLike) -> NDArray[np.int64]:
         """Per muscle: 0 straight, 1 wrapped around its obstacle, 2 an anchor inside the obstacle (undefined
         path; the straight line is used).  See :mod:`msk.model.wrapping`."""
-        return self._evaluate(alpha, jacobian=False)[2]
+        return self._evaluate(alpha)[2]
 
     def anchor_points(self, alpha: ArrayLike) -> Array:
         """World positions [m] of the anchors, shape (m, 2, 3): ``[:, 0]`` origins, ``[:, 1]`` insertions."""
@@ -228,7 +228,7 @@ class MusclePaths:
         the reference the compiled evaluation of :meth:`lengths_and_jacobian` is tested against."""
         return self._evaluate_reference(alpha, jacobian=True)
 
-    def _evaluate(self, alpha: ArrayLike, jacobian: bool) -> tuple[Array, Array, NDArray[np.int64]]:
+    def _evaluate(self, alpha: ArrayLike) -> tuple[Array, Array, NDArray[np.int64]]:
         """l, L and the status of every muscle in one compiled call (:func:`msk.model.muscle_geometry.
         muscle_geometry`: forward kinematics on the tree's arrays, each row summed joint by joint); the
         Jacobian costs little more than the lengths, so both are always computed."""

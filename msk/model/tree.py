@@ -1,4 +1,4 @@
-"""The skeleton's kinematic tree as flat arrays, with compiled forward kinematics and point Jacobians.
+"""The skeleton's kinematic tree as flat arrays, with compiled forward kinematics and integration.
 
 The simulator evaluates muscle paths at every ECU tick (1 kHz); calling Pinocchio from Python for every
 frame placement and Jacobian would cost more than the whole step budget, so the tree is extracted once
@@ -39,6 +39,11 @@ class TreeArrays:
     rot0: np.ndarray
     pos0: np.ndarray
     nv: int
+
+    def indices(self) -> np.ndarray:
+        """(nj, 4) int64, contiguous: parent, kind, idx_q, idx_v per joint (the compiled kernels' ``tree_i``)."""
+        return np.ascontiguousarray(np.column_stack([self.parent, self.kind, self.idx_q, self.idx_v]),
+                                    dtype=np.int64)
 
 
 def tree_from_skeleton(skeleton: Skeleton) -> TreeArrays:
@@ -134,42 +139,6 @@ def forward_kinematics_into(parent, kind, idx_q, axis, rot0, pos0, q, rot, pos, 
         for a in range(3):
             for b in range(3):
                 rot[j, a, b] = tmp[a, 0] * rj[0, b] + tmp[a, 1] * rj[1, b] + tmp[a, 2] * rj[2, b]
-
-
-@njit(cache=True, inline="always")
-def point_jacobian(parent, kind, idx_v, axis, rot, pos, joint, x, out):  # type: ignore[no-untyped-def]
-    """Linear-velocity Jacobian (3 x nv, written into ``out``) of the world point ``x`` rigidly attached to
-    the body of ``joint``: x_dot = out @ v.  Revolute: (R_k a_k) x (x - p_k); prismatic: R_k a_k;
-    spherical (moving-frame angular velocity): (R_k e_i) x (x - p_k), i = 0, 1, 2."""
-    nv = out.shape[1]
-    for a in range(3):
-        for b in range(nv):
-            out[a, b] = 0.0
-    j = joint
-    while j > 0:
-        k = kind[j]
-        iv = idx_v[j]
-        d0, d1, d2 = x[0] - pos[j, 0], x[1] - pos[j, 1], x[2] - pos[j, 2]
-        if k == 2:
-            for i in range(3):
-                w0, w1, w2 = rot[j, 0, i], rot[j, 1, i], rot[j, 2, i]
-                out[0, iv + i] = w1 * d2 - w2 * d1
-                out[1, iv + i] = w2 * d0 - w0 * d2
-                out[2, iv + i] = w0 * d1 - w1 * d0
-        else:
-            a0, a1, a2 = axis[j, 0], axis[j, 1], axis[j, 2]
-            w0 = rot[j, 0, 0] * a0 + rot[j, 0, 1] * a1 + rot[j, 0, 2] * a2
-            w1 = rot[j, 1, 0] * a0 + rot[j, 1, 1] * a1 + rot[j, 1, 2] * a2
-            w2 = rot[j, 2, 0] * a0 + rot[j, 2, 1] * a1 + rot[j, 2, 2] * a2
-            if k == 0:
-                out[0, iv] = w1 * d2 - w2 * d1
-                out[1, iv] = w2 * d0 - w0 * d2
-                out[2, iv] = w0 * d1 - w1 * d0
-            else:
-                out[0, iv] = w0
-                out[1, iv] = w1
-                out[2, iv] = w2
-        j = parent[j]
 
 
 @njit(cache=True)

@@ -49,7 +49,7 @@ import pinocchio as pin
 
 from msk.core.errors import FaultError, InputError
 from msk.ecu import low_level as ll
-from msk.model.muscle_geometry import muscle_arrays, muscle_geometry
+from msk.model.muscle_geometry import muscle_arrays, paths_into
 from msk.model.robot import Robot
 from msk.model.tree import tree_from_skeleton
 from msk.sim import kernels as kn
@@ -216,7 +216,7 @@ class Plant:
         robot, sk = self.robot, self.robot.skeleton
         m = self.m
         tree = self.tree
-        self._tree_i = np.column_stack([tree.parent, tree.kind, tree.idx_q, tree.idx_v]).astype(np.int64)
+        self._tree_i = tree.indices()
         mp = np.zeros((m, kn.N_MP))
         noise = self.options.sensor_noise
         counts = robot.sensors.encoder_counts if noise else 0
@@ -265,11 +265,8 @@ class Plant:
     # ---- geometry -------------------------------------------------------------------------------------
     def _geometry(self, q: np.ndarray) -> None:
         t = self.tree
-        mi, mpts = self._mus_i, self._mus_pts
-        muscle_geometry(t.parent, t.kind, t.idx_q, t.idx_v, t.axis, t.rot0, t.pos0,
-                        mi[0], mpts[0], mi[1], mpts[1], mi[3], mi[2], mpts[2],
-                        self._w_rot, self._w_radius, mi[4:], q, self._rot, self._pos, self.l, self.L,
-                        self._wstatus)
+        paths_into(self._tree_i, t.axis, t.rot0, t.pos0, self._mus_i, self._mus_pts, self._w_rot, self._w_radius, q,
+                   self._rot, self._pos, self.l, self.L, self._wstatus)
 
     def _update_geometry(self) -> None:
         self._geometry(self.state.alpha)
