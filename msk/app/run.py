@@ -10,7 +10,8 @@ The loop (:func:`msk.app.loop.host_loop`), once per high-level period (5 ms):
 3. the guard: commanded forces are clamped to [f_min, f_max] (the force distribution and the ECUs), the
    ECUs clamp the voltage; a tracking error or a state outside its bounds ends the run as a fault
    (motors off, exit 1, the log kept);
-4. one log row; the backend advances one period.
+4. one log row, and the next period's reference (it depends on no measurement: computed once the command
+   is out, outside the step latency); the backend advances one period.
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numba import njit
+from numpy.typing import NDArray
 
 from msk.app.loop import host_loop
 from msk.backend.backend import Backend, Measurement
@@ -33,7 +36,7 @@ from msk.core.interrupt import DeferredInterrupt
 from msk.core.jsonsafe import json_safe
 from msk.io.runlog import RunRow, RunWriter, joints_metadata
 from msk.model.robot import Robot
-from msk.model.skeleton import normalize_into
+from msk.model.skeleton import difference_into, normalize_into
 from msk.report.metrics import latency_stats
 
 
@@ -75,6 +78,30 @@ class RunResult:
                 "metrics": self.metrics, "events": self.events, **self.extra}
 
 
+@njit(cache=True)
+def _sensor_estimate(jt: NDArray[np.int64], alpha_m: np.ndarray, v_m: np.ndarray, prev: np.ndarray, has_prev: bool,
+                     dt: float, alpha: np.ndarray, v: np.ndarray, diff: np.ndarray) -> None:
+    """The joint state without an observer, in one compiled pass: ``alpha`` = the sensors' angles, normalised
+    (unit quaternions, w >= 0) [rad]; ``v`` = the sensors' velocities [rad/s], a non-finite one replaced by the
+    backward difference (alpha - prev) / dt on the configuration manifold (:func:`difference_into`), or 0 with
+    no previous pose."""
+    for i in range(alpha.shape[0]):
+        alpha[i] = alpha_m[i]
+    normalize_into(jt, alpha)
+    missing = False
+    for i in range(v.shape[0]):
+        v[i] = v_m[i]
+        if not math.isfinite(v[i]):
+            missing = True
+    if not missing:
+        return
+    if has_prev:
+        difference_into(jt, prev, alpha, diff)
+    for i in range(v.shape[0]):
+        if not math.isfinite(v[i]):
+            v[i] = diff[i] / dt if has_prev else 0.0
+
+
 class StateEstimator:
     """Joint state for the controller: sensors, the high-gain observer for the configured joints, backward
     differences where neither gives a velocity."""
@@ -85,29 +112,32 @@ class StateEstimator:
         self.observer = observer
         self._prev: np.ndarray | None = None
         self._jt = self.sk.joint_table
+        self._nq, self._nv = self.sk.nq, self.sk.nv
 
     def estimate(self, meas: Measurement, accel_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         obs = self.observer
-        nq, nv = self.sk.nq, self.sk.nv
+        nq, nv = self._nq, self._nv
+        y = np.asarray(meas.alpha, dtype=float)
+        vm = np.asarray(meas.v, dtype=float)
         if obs is not None:
-            y = np.asarray(meas.alpha, dtype=float)
-            vm = np.asarray(meas.v, dtype=float)
             g = np.asarray(accel_ref, dtype=float)
             if y.shape == (nq,) and vm.shape == (nv,) and g.shape == (nv,):
                 # = observer.step(normalize(alpha), gamma0, v_meas=v with NaN where not finite), its estimate
                 # normalised again: one compiled call
                 a_est, v_est, _, _ = obs.advance(y, g, vm, n_normalize=2, out_norm=1, vm_nan=True)
                 return a_est, v_est
-        alpha = np.array(meas.alpha, dtype=float)
-        normalize_into(self._jt, alpha)                       # = self.sk.normalize(meas.alpha)
-        v = np.array(meas.v, dtype=float)
-        missing = ~np.isfinite(v)
-        if obs is not None:                                   # (shapes the observer refuses, with its message)
-            est = obs.step(alpha, gamma0=accel_ref, v_meas=np.where(missing, np.nan, v))
+            alpha = np.array(y)                               # (shapes the observer refuses, with its message)
+            normalize_into(self._jt, alpha)
+            est = obs.step(alpha, gamma0=accel_ref, v_meas=np.where(np.isfinite(vm), vm, np.nan))
             return self.sk.normalize(est.alpha), np.array(est.v)
-        if missing.any():
-            diff = self.sk.difference(self._prev, alpha) / self.dt if self._prev is not None else np.zeros_like(v)
-            v[missing] = diff[missing]
+        if y.shape != (nq,) or vm.shape != (nv,):
+            raise InputError(f"joint measurement of shape {y.shape} / {vm.shape}, the skeleton has nq = {nq}, "
+                             f"nv = {nv}")
+        alpha, v = np.empty(nq), np.empty(nv)
+        prev = self._prev
+        # = alpha normalised, v with its non-finite entries the backward difference (alpha - prev) / dt
+        _sensor_estimate(self._jt, y, vm, alpha if prev is None else prev, prev is not None, self.dt, alpha, v,
+                         np.empty(nv))
         self._prev = alpha
         return alpha, v
 
@@ -207,6 +237,10 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
                          force_load=_load_force(meas, backend, m), theta=meas.theta, voltage=meas.voltage,
                          qp_fallback=float(cmd.qp_fallback), step_latency=latency,
                          overrun=float(latency > host_period)))
+        if k + 1 < n:
+            # the next period's reference (Eq. 5.37-5.39 depends on no measurement), now that the command is
+            # out: the next step finds it in the generator (ReferenceGenerator.at keeps the last tick)
+            gen.at(k + 1)
 
     def check(k: int, meas: Measurement) -> None:
         ref, alpha, v, cmd = cur["ref"], cur["alpha"], cur["v"], cur["cmd"]

@@ -122,6 +122,18 @@ class ForceSolution:
     solve_time: float
     message: str = ""
 
+    @classmethod
+    def _of(cls, f: Array, feasible: bool, fallback_used: bool, residual: float, active_lower: BoolArray,
+            active_upper: BoolArray, solver: str, solve_time: float) -> ForceSolution:
+        """The solution from fields already checked (the 200 Hz path): the instance's dictionary filled at once
+        (the frozen dataclass's generated ``__init__`` sets each field through ``object.__setattr__``:
+        1.45 against 0.5 us per solve, measured on sphere5)."""
+        sol = object.__new__(cls)
+        sol.__dict__.update(f=f, feasible=feasible, fallback_used=fallback_used, residual=residual,
+                            active_lower=active_lower, active_upper=active_upper, solver=solver,
+                            solve_time=solve_time, message="")
+        return sol
+
     @property
     def active_bounds(self) -> tuple[int, ...]:
         """Indices of the muscles at a bound (lower or upper)."""
@@ -164,9 +176,10 @@ def _daqp_fill(L: Array, tau: Array, A: Array, bu: Array, bl: Array, sense: NDAr
 
 @njit(cache=True)
 def _daqp_finish(f: Array, lb: Array, ub: Array, A: Array, tau: Array, lb_tol: Array, ub_tol: Array,
-                 act_lo: NDArray[np.bool_], act_hi: NDArray[np.bool_], tol: float) -> tuple[float, bool]:
-    """The forces of Eq. 5.28 clipped to [lb, ub] in place [N], the muscles at a bound, the residual torque
-    ||A f - tau|| [Nm] and whether it meets ``tol`` (1 + ||tau||) (False for NaN)."""
+                 act: NDArray[np.bool_], tol: float) -> tuple[float, bool]:
+    """The forces of Eq. 5.28 clipped to [lb, ub] in place [N], the muscles at a bound (``act`` (2, m): at the
+    lower, at the upper one), the residual torque ||A f - tau|| [Nm] and whether it meets ``tol`` (1 + ||tau||)
+    (False for NaN)."""
     m = f.shape[0]
     for i in range(m):
         x = f[i]
@@ -175,8 +188,8 @@ def _daqp_finish(f: Array, lb: Array, ub: Array, A: Array, tau: Array, lb_tol: A
         if x > ub[i]:
             x = ub[i]
         f[i] = x
-        act_lo[i] = x <= lb_tol[i]
-        act_hi[i] = x >= ub_tol[i]
+        act[0, i] = x <= lb_tol[i]
+        act[1, i] = x >= ub_tol[i]
     r2 = 0.0
     t2 = 0.0
     for j in range(tau.shape[0]):
@@ -526,16 +539,16 @@ class ForceDistributor:
             x, flag, info, reason = None, 0, {}, f"daqp failed: {e}"
             self._daqp_model = None
         if flag > 0 and x is not None:
-            f = np.asarray(x, dtype=float)
-            act_lo, act_hi = np.empty(m, dtype=bool), np.empty(m, dtype=bool)
-            res, ok = _daqp_finish(f, self._lb, self._ub, A, tt, self._lb_tol, self._ub_tol, act_lo, act_hi,
-                                   TORQUE_TOL)
+            f = x                                       # (a new float64 array: daqp copies its result out)
+            act = np.empty((2, m), dtype=bool)
+            res, ok = _daqp_finish(f, self._lb, self._ub, A, tt, self._lb_tol, self._ub_tol, act, TORQUE_TOL)
             if ok:
                 if self.warm_start:                     # the active set for the next solve
                     lam = info["lam"][:m]
                     np.copyto(sense[:m], _ACTIVE[(lam > 0.0).view(np.int8) - (lam < 0.0).view(np.int8)])
-                return ForceSolution(_ro(f), True, False, res, _ro(act_lo), _ro(act_hi), "daqp",
-                                     time.perf_counter() - t0)
+                f.setflags(write=False)
+                act.setflags(write=False)               # (its rows, views, are read-only with it)
+                return ForceSolution._of(f, True, False, res, act[0], act[1], "daqp", time.perf_counter() - t0)
             reason = f"daqp returned forces {res:.3g} Nm off the torque"
         elif not reason:
             reason = ("infeasible: the torque cannot be produced within the force bounds" if flag == -1

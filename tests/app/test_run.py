@@ -53,3 +53,34 @@ def test_estimate_without_the_observer_differences_the_missing_velocities(anthro
     np.testing.assert_allclose(v1[:3], [0.1, -0.2, 0.05], atol=1e-12)
     assert v1[3] == 0.7
     np.testing.assert_array_equal(a, sk.normalize(a1))
+
+
+def test_estimate_without_the_observer_normalises_and_fills_inf(anthrob):
+    """The sensors' quaternion off unit norm and on w < 0 comes back unit on w >= 0; an infinite velocity
+    counts as missing (the backward difference); the measurement's arrays are not written to."""
+    sk = anthrob.skeleton
+    est = StateEstimator(anthrob, DT)
+    a0 = sk.neutral()
+    est.estimate(_meas(sk, 0.0, a0, np.full(4, np.nan)), np.zeros(4))
+    a1 = sk.integrate(a0, np.array([0.2, 0.1, -0.3, 0.0]), DT)
+    raw = a1.copy()
+    raw[:4] *= -1.04                                   # the same rotation, off norm, w < 0
+    v = np.array([np.inf, -np.inf, np.nan, 0.25])
+    raw_in, v_in = raw.copy(), v.copy()
+    a, v1 = est.estimate(_meas(sk, DT, raw, v), np.zeros(4))
+    np.testing.assert_allclose(a, a1, atol=1e-15)
+    assert a[3] >= 0 and abs(np.linalg.norm(a[:4]) - 1.0) < 1e-15
+    np.testing.assert_allclose(v1, [0.2, 0.1, -0.3, 0.25], atol=1e-12)
+    np.testing.assert_array_equal(raw, raw_in)
+    np.testing.assert_array_equal(v, v_in)
+
+
+def test_estimate_without_the_observer_refuses_a_wrong_shape(anthrob):
+    import pytest
+
+    from msk.core.errors import InputError
+
+    sk = anthrob.skeleton
+    est = StateEstimator(anthrob, DT)
+    with pytest.raises(InputError, match="nq = 5"):
+        est.estimate(_meas(sk, 0.0, np.zeros(4), np.zeros(4)), np.zeros(4))
