@@ -554,7 +554,13 @@ class LengthMonitor:
         f = getattr(self.base, "lengths_and_jacobian", None)
         lj = f(alpha) if f is not None else (self.base.lengths(alpha), self.base.jacobian(alpha))
         self._cache_key = key
-        self._cache = (np.asarray(lj[0]), np.asarray(lj[1]))
+        # read-only: the monitor and the controller share them (AdaptedKinematics hands them out uncopied);
+        # copied first unless the model says they are new arrays of this call
+        new = f is not None and getattr(self.base, "returns_new_arrays", False)
+        l, L = (np.asarray(lj[0]), np.asarray(lj[1])) if new else (np.array(lj[0]), np.array(lj[1]))
+        l.setflags(write=False)
+        L.setflags(write=False)
+        self._cache = (l, L)
         self._phi = None
         return self._cache
 
@@ -905,8 +911,8 @@ class AdaptedKinematics:
     def lengths_and_jacobian(self, alpha: ArrayLike) -> tuple[Array, Array]:
         a = np.asarray(alpha, dtype=float)
         l, L = self.monitor.base_lengths_and_jacobian(a)
-        if not self.monitor.applied:       # the monitor only watches: the model itself, evaluated once
-            return l.copy(), L.copy()
+        if not self.monitor.applied:       # the monitor only watches: the model itself, evaluated once (read-only)
+            return l, L
         d, dL = self.monitor.correction(a)
         return l + d, L + dL
 

@@ -145,6 +145,9 @@ class MuscleModel:
     with ``ldot = L v``, rows in robot.toml order; ``in_domain(alpha)``.  numpy only.
     """
 
+    #: ``lengths_and_jacobian`` returns new arrays at every call (a caller may keep them, e.g. read-only)
+    returns_new_arrays = True
+
     robot_name: str
     muscle_names: list[str]
     muscle_kinds: list[str]            # "polynomial" or "mlp" per muscle

@@ -93,6 +93,9 @@ class MusclePaths:
     use) and return fresh arrays.  Not thread-safe (one Pinocchio ``Data`` per instance).
     """
 
+    #: ``lengths_and_jacobian`` returns new arrays at every call (a caller may keep them, e.g. read-only)
+    returns_new_arrays = True
+
     def __init__(self, robot: Robot) -> None:
         self.robot = robot
         self.model = robot.model
