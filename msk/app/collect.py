@@ -333,23 +333,24 @@ def _blocks_loop(backend: Backend, start: Callable[[], Measurement], n_periods: 
         k = 0
         while k < n_periods:
             ctrl_c.check()
-            hand_rows = np.full(min(BLOCK_PERIODS, n_periods - k), -1, dtype=np.int64)
-            times: list[float] = []
-            first = None
-            ticks0 = plant._ticks
-            n = 0
-            while n < hand_rows.shape[0]:
-                if (drv.calls + 1 + n) % 2 == 1:
-                    t = plant._t0 + (ticks0 + n * ticks) * dt   # the robot time at the period's start
-                    if n == 0:
-                        first = hand.target(t)   # it may start a new segment
-                    elif t >= hand.segment_end():
-                        break   # the hand starts a new segment: its waypoint needs this block's visits
-                    else:
-                        times.append(t)
-                    hand_rows[n] = len(times) if first is not None else len(times) - 1
-                n += 1
-            hq, hv = hand.targets(np.array(times))
+            nb = min(BLOCK_PERIODS, n_periods - k)
+            # the hand moves its target at every second period of the driver (100 Hz), at the robot time of the
+            # period's start; the block ends before the first such period past the hand's segment, whose
+            # waypoint needs this block's visits.  hand_rows[p]: the row of the period's target (-1: none new)
+            ns = np.arange(nb)
+            moves = (drv.calls + 1 + ns) % 2 == 1
+            t_start = plant._t0 + (plant._ticks + ns * ticks) * dt   # (the same floats as one at a time)
+            first = hand.target(float(t_start[0])) if moves[0] else None   # it may start a new segment
+            moves[0] = False
+            past = np.flatnonzero(moves & (t_start >= hand.segment_end()))
+            n = int(past[0]) if past.size else nb
+            sel = np.flatnonzero(moves[:n])
+            hand_rows = np.full(nb, -1, dtype=np.int64)
+            hand_rows[sel] = np.arange(sel.shape[0]) + (1 if first is not None else 0)
+            if first is not None:
+                hand_rows[0] = 0
+            times = t_start[sel]
+            hq, hv = hand.targets(times)
             if first is not None:
                 hq = np.concatenate([first[0][None, :], hq])
                 hv = np.concatenate([first[1][None, :], hv])
@@ -359,13 +360,12 @@ def _blocks_loop(backend: Backend, start: Callable[[], Measurement], n_periods: 
             except FaultError as e:   # the rows of the periods before the fault are written first
                 r, err = blocks.readings_before_fault, e
                 n = r.t.shape[0]
-            seen = []   # the hand notes the pose before every 10th period of the driver
-            for p in range(n):
-                drv.calls += 1
-                if drv.calls % 10 == 0:
-                    seen.append(r.alpha[p - 1] if p > 0 else last_alpha)
-            if seen:
-                hand.note_visits(np.array(seen))
+            # the hand notes the pose before every 10th period of the driver
+            noted = np.flatnonzero((drv.calls + 1 + np.arange(n)) % 10 == 0)
+            drv.calls += n
+            if noted.shape[0]:
+                before = np.concatenate([np.asarray(last_alpha, dtype=float)[None, :], r.alpha[:n - 1]])
+                hand.note_visits(before[noted])
             rows(k, r, n)
             if err is not None:
                 raise err

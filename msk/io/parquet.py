@@ -278,9 +278,14 @@ class ParquetLog:
             return
         import pyarrow as pa
 
-        data = self._buf[: self._n]
-        batch = pa.RecordBatch.from_arrays([pa.array(data[:, i]) for i in range(len(self.columns))],
-                                           schema=self._schema)
+        n = self._n
+        data = self._buf[:n]
+        # the columns as slices of one column-major buffer (no per-column numpy conversion: measured 53 against
+        # 92 us for 25 rows of 33 columns)
+        buf = pa.py_buffer(np.ascontiguousarray(data.T))
+        f64 = pa.float64()
+        batch = pa.RecordBatch.from_arrays([pa.Array.from_buffers(f64, n, [None, buf], offset=i * n)
+                                            for i in range(len(self.columns))], schema=self._schema)
         custom = {"msk.seq": str(self._seq), "msk.rows": str(self._n), "msk.crc32": str(_crc(data))}
         self._writer.write_batch(batch, custom_metadata=custom)
         self._sync()
@@ -313,11 +318,20 @@ class ParquetLog:
         Safe to call twice."""
         if not self._end_journal():
             return
-        journal = read_journal(self.journal)
-        if journal.rows != self.rows_written:  # pragma: no cover - the journal is ours and fsynced
-            raise DataFileError(self.journal, f"holds {journal.rows} rows, {self.rows_written} were written "
-                                              f"({journal.dropped}); the journal is kept, see msk recover")
-        write_parquet_atomic(self.path, journal.table, self._meta, self.rows_per_group)
+        # the journal just closed, read back as written: its batches' checksums and sequence numbers guard
+        # against torn writes of a crash, which msk recover (read_journal) checks; here only the row count
+        # (measured on a 30 s leg9 session: 7.4-7.8 ms with the checks, 1.4 ms without)
+        import pyarrow as pa
+
+        try:
+            table = pa.ipc.open_stream(pa.BufferReader(self.journal.read_bytes())).read_all()
+        except (OSError, pa.ArrowInvalid) as e:  # pragma: no cover - the journal is ours and fsynced
+            raise DataFileError(self.journal, f"cannot read the journal back ({e}); it is kept, see msk recover") \
+                from e
+        if table.num_rows != self.rows_written:  # pragma: no cover - the journal is ours and fsynced
+            raise DataFileError(self.journal, f"holds {table.num_rows} rows, {self.rows_written} were written; the "
+                                              "journal is kept, see msk recover")
+        write_parquet_atomic(self.path, table, self._meta, self.rows_per_group)
         self.journal.unlink()
 
     def abort(self) -> None:

@@ -17,11 +17,22 @@ from msk.model import quaternion as quat
 try:  # scipy's compiled rotation kernels: the very operations Slerp.__call__ runs, without its array-API layer
     from scipy.spatial.transform import _rotation_cy as _cy
 
-    _FAST = all(hasattr(_cy, f) for f in ("from_rotvec", "compose_quat", "from_quat", "as_quat"))
+    _FAST = all(hasattr(_cy, f) for f in ("from_rotvec", "compose_quat", "from_quat", "as_quat", "inv", "as_rotvec"))
 except ImportError:  # pragma: no cover - another scipy layout: Slerp itself
     _cy, _FAST = None, False
 from msk.model.robot import Robot
 from msk.model.workspace import Workspace
+
+
+def _key_and_rotvec(qa: np.ndarray, qb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """What ``Slerp([0, 1], Rotation.from_quat([qa, qb]))`` keeps, through scipy's compiled kernels (the very
+    operations of ``Rotation.from_quat``, ``inv``, ``__mul__`` and ``as_rotvec``; bit for bit, tested): the key
+    rotation Qa (1, 4) normalised, x y z w, and the rotation vector (3,) [rad] of Qa~ o Qb.  Measured: 25 us
+    against 203 us through the Rotation and Slerp objects."""
+    q = _cy.from_quat(np.stack([qa, qb]), normalize=True, copy=True, scalar_first=False)
+    rel = _cy.from_quat(_cy.compose_quat(_cy.inv(q[0:1]), q[1:2]), normalize=True, copy=False, scalar_first=False)
+    key = np.array(_cy.as_quat(q[0:1], canonical=False, scalar_first=False), dtype=float)
+    return key, np.array(_cy.as_rotvec(rel, degrees=False), dtype=float)[0]
 
 
 class WorkspaceHand:
@@ -71,27 +82,31 @@ class WorkspaceHand:
         dist = 0.0
         self._omega = []
         self._slerp = []
+        self._seg = []
         for j in sk.joints:
+            iq, iv = j.idx_q, j.idx_v
             if j.is_spherical:
                 # the shortest rotation from a to b, as a moving-frame rotation vector (log of Qa~ o Qb)
-                r = quat.rotations(np.stack([quat.to_thesis(self._a[j.idx_q:j.idx_q + 4]),
-                                             quat.to_thesis(self._b[j.idx_q:j.idx_q + 4])]))
-                w = (r[0].inv() * r[1]).as_rotvec()
+                if _FAST:
+                    key, w = _key_and_rotvec(self._a[iq:iq + 4], self._b[iq:iq + 4])
+                    self._slerp.append(None)
+                    self._seg.append((iq, iv, key, w.reshape(1, 3), w))
+                else:  # pragma: no cover - see the import (and the reference path of the tests)
+                    r = quat.rotations(np.stack([quat.to_thesis(self._a[iq:iq + 4]),
+                                                 quat.to_thesis(self._b[iq:iq + 4])]))
+                    w = (r[0].inv() * r[1]).as_rotvec()
+                    slerp = Slerp([0.0, 1.0], r)
+                    self._slerp.append(slerp)
+                    self._seg.append((iq, iv, np.array(slerp.rotations.as_quat(), dtype=float).reshape(1, 4),
+                                      np.array(slerp.rotvecs, dtype=float).reshape(1, 3), w))
                 self._omega.append(w)
-                self._slerp.append(Slerp([0.0, 1.0], r))
                 dist = max(dist, float(np.linalg.norm(w)))
             else:
                 self._slerp.append(None)
-                d = self._b[j.idx_q] - self._a[j.idx_q]
+                d = self._b[iq] - self._a[iq]
                 self._omega.append(np.array([d]))
+                self._seg.append((iq, iv, float(self._a[iq]), float(d), None))
                 dist = max(dist, abs(float(d)))
-        self._seg = []
-        for j, w, slerp in zip(sk.joints, self._omega, self._slerp, strict=True):
-            if slerp is not None:
-                self._seg.append((j.idx_q, j.idx_v, np.array(slerp.rotations.as_quat(), dtype=float).reshape(1, 4),
-                                  np.array(slerp.rotvecs, dtype=float).reshape(1, 3), w))
-            else:
-                self._seg.append((j.idx_q, j.idx_v, float(self._a[j.idx_q]), float(w[0]), None))
         # minimum-jerk peak speed is 1.875 x the mean speed
         self._T = max(0.8, 1.875 * dist / self.speed)
         self._t0 = t

@@ -68,3 +68,22 @@ def test_targets_of_a_segment_equal_target_bit_for_bit(anthrob, sphere5):
             t = hand.segment_end()
         with pytest.raises(ValueError):
             hand.targets(np.array([hand.segment_end() + 1.0]))
+
+
+def test_segment_key_and_rotvec_equal_scipys_slerp_bit_for_bit():
+    """The segment's key rotation and rotation vector, from scipy's kernels, are Slerp's own: random pairs,
+    nearly equal pairs and antipodal ones (the same rotation), off unit norm."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    from msk.sim.hand import _key_and_rotvec
+
+    rng = np.random.default_rng(11)
+    for k in range(3000):
+        a = rng.normal(size=4)
+        b = {0: rng.normal(size=4), 1: a + 1e-7 * rng.normal(size=4), 2: -1.3 * a}[k % 3]
+        r = Rotation.from_quat(np.stack([a, b]))
+        slerp = Slerp([0.0, 1.0], r)
+        key, w = _key_and_rotvec(a, b)
+        assert key.tobytes() == np.asarray(slerp.rotations.as_quat(), dtype=float).reshape(1, 4).tobytes()
+        assert w.tobytes() == (r[0].inv() * r[1]).as_rotvec().tobytes()
+        assert w.reshape(1, 3).tobytes() == np.asarray(slerp.rotvecs, dtype=float).reshape(1, 3).tobytes()
