@@ -257,7 +257,7 @@ def profile(args, tmp: Path) -> None:  # type: ignore[no-untyped-def]
     parts += [(kin, name, "  fitted model kernel (" + name + ")"),
               (ctl.distributor, "solve", "  force distribution (solve)"),
               (daqp, "solve", "    daqp.solve"),
-              (ctl.distributor, "_daqp_cold", "    daqp (its Model: update + solve)"),
+              (ctl.distributor, "_daqp_model_solve", "    daqp (its Model: update + solve)"),
               (ctl, "add_friction" if hasattr(ctl, "add_friction") else "friction_terms", "  friction networks")]
     saved = []
     for obj, attr, label in parts:

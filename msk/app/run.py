@@ -102,6 +102,18 @@ def _sensor_estimate(jt: NDArray[np.int64], alpha_m: np.ndarray, v_m: np.ndarray
             v[i] = diff[i] / dt if has_prev else 0.0
 
 
+@njit(cache=True)
+def _finite_sum(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether the sum of ``a``'s and ``b``'s entries is finite (False when any is NaN or infinite; True can
+    also mean huge entries that cancel: the caller checks each entry then)."""
+    s = 0.0
+    for i in range(a.shape[0]):
+        s += a[i]
+    for i in range(b.shape[0]):
+        s += b[i]
+    return math.isfinite(s)
+
+
 class StateEstimator:
     """Joint state for the controller: sensors, the high-gain observer for the configured joints, backward
     differences where neither gives a velocity."""
@@ -214,8 +226,10 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
         ref = gen.at(k)
         first = cur.pop("first", None)
         alpha, v = first if first is not None else estimator.estimate(meas, ref.a)
-        if not math.isfinite(float(alpha.sum()) + float(meas.force.sum())) and not (  # a finite sum: all finite
-                np.all(np.isfinite(alpha)) and np.all(np.isfinite(meas.force))):
+        force = meas.force
+        if not (type(force) is np.ndarray and force.dtype == np.float64 and force.ndim == 1
+                and _finite_sum(alpha, force)) and not (  # a finite sum: all finite
+                np.all(np.isfinite(alpha)) and np.all(np.isfinite(force))):
             raise FaultError("sensor-nan", f"non-finite sensor reading at t = {meas.t - t0:.3f} s", t=meas.t,
                              source="sensors")
         cmd = controller.step(HostState(meas.t - t0, alpha, v, meas.theta, meas.theta_dot, meas.force), ref)
@@ -245,8 +259,9 @@ def run_controller(robot: Robot, controller: Controller, backend: Backend, traje
     def check(k: int, meas: Measurement) -> None:
         ref, alpha, v, cmd = cur["ref"], cur["alpha"], cur["v"], cur["cmd"]
         dq = cmd.info.get("dq")  # the controllers' own Eq. 5.23 error, else computed here
-        err = float(np.linalg.norm(sk.error(alpha, ref.alpha) if dq is None else dq))
-        if err > guard.max_error or float(np.linalg.norm(v)) > guard.max_velocity:
+        dq = sk.error(alpha, ref.alpha) if dq is None else np.asarray(dq, dtype=float)
+        err = math.sqrt(float(dq @ dq))                       # = np.linalg.norm(dq) (NaN stays NaN)
+        if err > guard.max_error or math.sqrt(float(v @ v)) > guard.max_velocity:
             what = (f"tracking error {err:.3f} rad > {guard.max_error} rad" if err > guard.max_error
                     else f"joint speed {np.linalg.norm(v):.2f} rad/s > {guard.max_velocity} rad/s")
             raise FaultError("bound-exceeded", f"{what} at t = {meas.t - t0:.3f} s; motors off", t=meas.t,

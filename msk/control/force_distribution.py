@@ -144,11 +144,6 @@ class ForceSolution:
 _QPSOLVERS_NAME = {"proxsuite": "proxqp"}
 
 
-#: daqp's sense of a bound by the sign of its multiplier (index -1 lower active, 0 inactive, 1 upper active;
-#: numpy's negative index -1 is the last entry)
-_ACTIVE = np.array([0, 1, 3], dtype=np.intc)
-
-
 @njit(cache=True)
 def _daqp_fill(L: Array, tau: Array, A: Array, bu: Array, bl: Array, sense: NDArray[np.intc], cold: bool) -> bool:
     """daqp's per-solve data of Eq. 5.28: ``A = -L^T`` [m], the equality rows' bounds ``tau`` [Nm] (after the m
@@ -176,10 +171,12 @@ def _daqp_fill(L: Array, tau: Array, A: Array, bu: Array, bl: Array, sense: NDAr
 
 @njit(cache=True)
 def _daqp_finish(f: Array, lb: Array, ub: Array, A: Array, tau: Array, lb_tol: Array, ub_tol: Array,
-                 act: NDArray[np.bool_], tol: float) -> tuple[float, bool]:
+                 act: NDArray[np.bool_], tol: float, lam: Array, sense: NDArray[np.intc],
+                 warm: bool) -> tuple[float, bool]:
     """The forces of Eq. 5.28 clipped to [lb, ub] in place [N], the muscles at a bound (``act`` (2, m): at the
     lower, at the upper one), the residual torque ||A f - tau|| [Nm] and whether it meets ``tol`` (1 + ||tau||)
-    (False for NaN)."""
+    (False for NaN).  With ``warm`` and the residual met, the next solve's active set in ``sense[:m]`` from the
+    bounds' multipliers ``lam`` (daqp's senses: 1 upper active, 3 lower active, 0 inactive)."""
     m = f.shape[0]
     for i in range(m):
         x = f[i]
@@ -200,7 +197,11 @@ def _daqp_finish(f: Array, lb: Array, ub: Array, A: Array, tau: Array, lb_tol: A
         r2 += d * d
         t2 += tau[j] * tau[j]
     res = math.sqrt(r2)
-    return res, res <= tol * (1.0 + math.sqrt(t2))
+    ok = res <= tol * (1.0 + math.sqrt(t2))
+    if warm and ok:
+        for i in range(m):
+            sense[i] = 1 if lam[i] > 0.0 else (3 if lam[i] < 0.0 else 0)
+    return res, ok
 
 
 def _check_solver(solver: str) -> str:
@@ -531,21 +532,18 @@ class ForceDistributor:
             _check_L_tau(LL, tt, m)                    # raises the FaultError of a non-finite L or tau
         reason = ""
         try:
-            if self.warm_start:
-                x, _, flag, info = daqp.solve(self._P_work, self._q_work, A, bu, bl, sense)
-            else:   # a cold start on the workspace kept from the last solve: the same result as daqp.solve
-                x, _, flag, info = self._daqp_cold(A, bu, bl, sense)
+            # on the workspace kept from the last solve (a cold start gives daqp.solve's result); the warm start
+            # from the active set the last solve left in sense
+            x, _, flag, info = self._daqp_model_solve(A, bu, bl, sense)
         except (ValueError, ArithmeticError) as e:
             x, flag, info, reason = None, 0, {}, f"daqp failed: {e}"
             self._daqp_model = None
         if flag > 0 and x is not None:
             f = x                                       # (a new float64 array: daqp copies its result out)
             act = np.empty((2, m), dtype=bool)
-            res, ok = _daqp_finish(f, self._lb, self._ub, A, tt, self._lb_tol, self._ub_tol, act, TORQUE_TOL)
+            res, ok = _daqp_finish(f, self._lb, self._ub, A, tt, self._lb_tol, self._ub_tol, act, TORQUE_TOL,
+                                   info["lam"], sense, self.warm_start)
             if ok:
-                if self.warm_start:                     # the active set for the next solve
-                    lam = info["lam"][:m]
-                    np.copyto(sense[:m], _ACTIVE[(lam > 0.0).view(np.int8) - (lam < 0.0).view(np.int8)])
                 f.setflags(write=False)
                 act.setflags(write=False)               # (its rows, views, are read-only with it)
                 return ForceSolution._of(f, True, False, res, act[0], act[1], "daqp", time.perf_counter() - t0)
@@ -558,7 +556,8 @@ class ForceDistributor:
         f = bounded_least_squares(problem)
         return _finish(problem, f, False, True, "lsq_linear", t0, reason)
 
-    def _daqp_cold(self, A: Array, bu: Array, bl: Array, sense: NDArray[np.intc]) -> tuple:  # type: ignore[type-arg]
+    def _daqp_model_solve(self, A: Array, bu: Array, bl: Array,
+                          sense: NDArray[np.intc]) -> tuple:  # type: ignore[type-arg]
         """daqp on its :class:`daqp.Model`, set up on the first solve (and after a failure), its data updated
         after (no workspace allocated per solve; measured: the same forces as ``daqp.solve`` to the bit)."""
         mdl = self._daqp_model

@@ -186,6 +186,17 @@ def paths_into(tree_i, axis, rot0, pos0, mus_i, mus_pts, w_rot, w_radius, q, rot
 
 
 @njit(cache=True)
+def config_paths_into(alpha, quat_starts, tree_i, axis, rot0, pos0, mus_i, mus_pts, w_rot, w_radius, q, rot, pos,
+                      l_out, L_out, status_out):  # type: ignore[no-untyped-def]
+    """:func:`normalized_config` of ``alpha`` into ``q``, then (when it returns -1, done) :func:`paths_into` at
+    ``q``, in one compiled call.  Returns normalized_config's code (the geometry is computed only on -1)."""
+    st = normalized_config(alpha, quat_starts, q)
+    if st == -1:
+        paths_into(tree_i, axis, rot0, pos0, mus_i, mus_pts, w_rot, w_radius, q, rot, pos, l_out, L_out, status_out)
+    return st
+
+
+@njit(cache=True)
 def normalized_config(alpha, quat_starts, out):  # type: ignore[no-untyped-def]
     """``out`` = ``alpha`` with every quaternion (entries s .. s + 3 for s in ``quat_starts``) divided by its
     norm.  Returns -1 when done, -2 for a non-finite entry, or the start of a zero quaternion."""

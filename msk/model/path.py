@@ -26,7 +26,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from msk.core.errors import InputError
-from msk.model.muscle_geometry import muscle_arrays, normalized_config, paths_into
+from msk.model.muscle_geometry import config_paths_into, muscle_arrays, paths_into
 from msk.model.robot import Muscle, Robot
 from msk.model.tree import tree_from_skeleton
 from msk.model.wrapping import (
@@ -237,16 +237,17 @@ class MusclePaths:
         Jacobian costs little more than the lengths, so both are always computed."""
         a = alpha if type(alpha) is np.ndarray and alpha.dtype == np.float64 else np.asarray(alpha, dtype=float)
         nq = self.model.nq
-        q = np.empty(nq)
-        if a.ndim != 1 or a.shape[0] != nq or normalized_config(a, self._quat_starts, q) != -1:
-            q = self._config(alpha)   # raises the InputError that names the problem
         t, g = self._tree, self._geo
         m = len(self._paths)
         lengths = np.empty(m)
         status = np.empty(m, dtype=np.int64)
         jac = np.empty((m, t.nv))
-        paths_into(self._tree_i, t.axis, t.rot0, t.pos0, g.mus_i, g.mus_pts, g.w_rot, g.w_radius, q, self._rot,
-                   self._pos, lengths, jac, status)
+        if a.ndim != 1 or a.shape[0] != nq or config_paths_into(
+                a, self._quat_starts, self._tree_i, t.axis, t.rot0, t.pos0, g.mus_i, g.mus_pts, g.w_rot, g.w_radius,
+                np.empty(nq), self._rot, self._pos, lengths, jac, status) != -1:
+            q = self._config(alpha)   # raises the InputError that names the problem (or takes an (nq, 1) alpha)
+            paths_into(self._tree_i, t.axis, t.rot0, t.pos0, g.mus_i, g.mus_pts, g.w_rot, g.w_radius, q, self._rot,
+                       self._pos, lengths, jac, status)
         return lengths, jac, status
 
     def _evaluate_reference(self, alpha: ArrayLike, jacobian: bool) -> tuple[Array, Array, NDArray[np.int64]]:
