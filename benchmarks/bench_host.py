@@ -203,7 +203,7 @@ def main() -> None:
         if getattr(kin, "base", kin) is not kin:     # the run's length monitor wraps the model (its cache)
             t_w = _median_time(kin.lengths_and_jacobian, [(q,) for q in Q])
             print(f"    through the run's {type(kin).__name__} (the length monitor's per-pose cache, a new pose "
-                  f"at every call, copies out): {np.median(t_w) * 1e6:.2f} us")
+                  f"at every call; read-only, not copied since 24 Dec): {np.median(t_w) * 1e6:.2f} us")
     else:
         t_j = _median_time(kin.jacobian, [(q,) for q in Q])
         print(f"  muscle Jacobian ({type(kin).__name__}): {np.median(t_j) * 1e6:.2f} us")

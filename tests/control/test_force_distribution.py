@@ -281,3 +281,50 @@ def test_an_inactive_muscle_is_out_of_the_distribution():
         d2.set_active(np.zeros(M, dtype=bool))
     with pytest.raises(InputError, match="needs 11 entries"):
         d2.set_active(np.ones(3, dtype=bool))
+
+
+def test_fallback_is_the_bounded_least_squares_optimum():
+    """The fallback (daqp on the normal equations) is the optimum of the bounded least squares: its KKT
+    conditions hold (the cost's gradient zero on the free muscles, pointing into the box at a bound), its
+    cost is never above that of scipy's lsq_linear (BVLS) on the stacked system [A; lambda W] f = [b; 0], and
+    it equals BVLS's forces wherever BVLS meets the KKT conditions too (the optimum is unique): random
+    infeasible poses, weights, and muscles held at a fixed force (lb = ub)."""
+    from scipy.optimize import lsq_linear
+
+    from msk.control.force_distribution import FALLBACK_REGULARIZATION, bounded_least_squares
+
+    def kkt(p, lam, x, lo, hi) -> bool:
+        grad = 2.0 * (p.A.T @ (p.A @ x - p.b) + (lam * p.weights) ** 2 * x)
+        tol = 1e-7 * (1.0 + np.max(np.abs(2.0 * p.A.T @ p.b)))
+        free = (x > lo + 1e-7) & (x < hi - 1e-7)
+        at_lo, at_hi = (x <= lo + 1e-7) & ~(hi <= lo), (x >= hi - 1e-7) & ~(hi <= lo)
+        return bool(np.all(np.abs(grad[free]) <= tol) and np.all(grad[at_lo] >= -tol)
+                    and np.all(grad[at_hi] <= tol))
+
+    def cost(p, lam, x) -> float:
+        return float(np.sum((p.A @ x - p.b) ** 2) + np.sum((lam * p.weights * x) ** 2))
+
+    rng = np.random.default_rng(41)
+    agreed = 0
+    for k in range(60):
+        L = random_jacobian(rng)
+        tau = rng.normal(0, 1.0, NV) * 20.0
+        lo, hi = np.full(M, 2.0), np.full(M, 50.0)
+        if k % 3 == 0:
+            lo[k % M] = hi[k % M] = 7.0                     # an inactive muscle's hold force
+        w = rng.uniform(0.5, 2.0, M) if k % 2 else None
+        p = build_force_problem(L, tau, lo, hi, w)
+        f = bounded_least_squares(p)
+        lam = FALLBACK_REGULARIZATION * np.linalg.norm(p.A, 2)
+        ub_ = np.where(hi <= lo, lo + 1e-9 * np.maximum(1.0, lo), hi)
+        ref = lsq_linear(np.vstack([p.A, lam * np.diag(p.weights)]), np.concatenate([p.b, np.zeros(M)]),
+                         bounds=(lo, ub_), method="bvls").x
+        ref = np.clip(np.where(hi <= lo, lo, ref), lo, hi)
+        assert np.all(f >= lo) and np.all(f <= hi)
+        assert np.all(f[hi <= lo] == lo[hi <= lo])
+        assert kkt(p, lam, f, lo, hi), k
+        assert cost(p, lam, f) <= cost(p, lam, ref) * (1 + 1e-9) + 1e-12
+        if kkt(p, lam, ref, lo, hi):
+            np.testing.assert_allclose(f, ref, rtol=0, atol=1e-5)
+            agreed += 1
+    assert agreed >= 50
