@@ -154,6 +154,7 @@ def test_a_fault_at_bring_up_is_a_fault_of_the_job(sphere5):
 
 def test_ctrl_c_ends_the_loop_at_the_next_period_and_the_backend_is_shut_down(sphere5):
     be = Recorder(sphere5)
+    before = signal.getsignal(signal.SIGINT)   # Python's default, or SIG_IGN in a shell's background job
 
     def step(k, meas):
         if k == 2:  # Ctrl-C in the middle of a period: it completes, the next one does not start
@@ -164,7 +165,7 @@ def test_ctrl_c_ends_the_loop_at_the_next_period_and_the_backend_is_shut_down(sp
     assert out.exit_reason == "interrupted" and out.periods == 3
     assert ("after", 2, 0.015) in log and ("record", 3, 0.015) not in log
     assert be.calls[-1] == ("shutdown",)
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before          # the loop's own handler is gone again
 
 
 def test_the_callers_deferred_interrupt_also_covers_what_follows(sphere5):
