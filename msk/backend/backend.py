@@ -227,8 +227,11 @@ class Backend(ABC):
 
     def __del__(self) -> None:
         if getattr(self, "_open", False):
-            warnings.warn(f"{type(self).__name__} was not shut down; switching its motors off now",
-                          ResourceWarning, stacklevel=1)
+            try:  # (at interpreter exit the warnings module may already be torn down: the shutdown still runs)
+                warnings.warn(f"{type(self).__name__} was not shut down; switching its motors off now",
+                              ResourceWarning, stacklevel=1)
+            except Exception:  # pragma: no cover - interpreter shutdown
+                pass
             try:
                 self.shutdown()
             except Exception:  # pragma: no cover - interpreter shutdown
