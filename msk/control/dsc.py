@@ -119,16 +119,11 @@ class DynamicSurfaceControl(Controller):
         self._warm_kernels()
 
     def _gains(self) -> tuple[np.ndarray, np.ndarray]:
-        """Lambda_1 [1/s] and K_d [Nm s/rad] as (nv,) arrays (a scalar gain broadcast once, again only when the
-        attribute is replaced: 1.8 us a step before, on arm2's scalar Lambda_1)."""
+        """Lambda_1 [1/s] and K_d [Nm s/rad] as (nv,) arrays."""
         lam1, kd, nv = self.Lambda1, self.Kd, self.nv
-        if lam1.shape == (nv,) and kd.shape == (nv,):
-            return lam1, kd
-        held = self.__dict__.get("_gains_held")
-        if held is None or held[0] is not lam1 or held[1] is not kd:
-            held = (lam1, kd, np.broadcast_to(lam1, (nv,)).copy(), np.broadcast_to(kd, (nv,)).copy())
-            self._gains_held = held
-        return held[2], held[3]
+        if lam1.shape != (nv,) or kd.shape != (nv,):
+            lam1, kd = np.broadcast_to(lam1, (nv,)).copy(), np.broadcast_to(kd, (nv,)).copy()
+        return lam1, kd
 
     def _warm_kernels(self) -> None:
         """Call each kernel of :meth:`step` once on zero inputs of the types the loop passes (read-only

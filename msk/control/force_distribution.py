@@ -129,7 +129,7 @@ class ForceSolution:
             active_upper: BoolArray, solver: str, solve_time: float) -> ForceSolution:
         """The solution from fields already checked (the 200 Hz path): the instance's dictionary filled at once
         (the frozen dataclass's generated ``__init__`` sets each field through ``object.__setattr__``:
-        1.45 against 0.5 us per solve, measured on sphere5)."""
+        1.59 against 0.81 us per solve, measured hot, best of 7 x 200 000 calls)."""
         sol = object.__new__(cls)
         sol.__dict__.update(f=f, feasible=feasible, fallback_used=fallback_used, residual=residual,
                             active_lower=active_lower, active_upper=active_upper, solver=solver,
