@@ -185,4 +185,6 @@ def time_model(a: argparse.Namespace) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from _main import run  # (benchmarks/: the script's directory is on sys.path)
+
+    run(main)

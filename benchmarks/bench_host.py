@@ -386,4 +386,6 @@ def components(ctl, sk, states, problems) -> None:  # type: ignore[no-untyped-de
 
 
 if __name__ == "__main__":
-    main()
+    from _main import run  # (benchmarks/: the script's directory is on sys.path)
+
+    run(main)

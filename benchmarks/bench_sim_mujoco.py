@@ -154,4 +154,6 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    from _main import run  # (benchmarks/: the script's directory is on sys.path)
+
+    run(main)

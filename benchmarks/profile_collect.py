@@ -17,7 +17,6 @@ import argparse
 import cProfile
 import os
 import pstats
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -131,4 +130,6 @@ def _print(a, plain: float, total: float, rows: list[tuple[str, float]]) -> None
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from _main import run  # (benchmarks/: the script's directory is on sys.path)
+
+    run(main)
