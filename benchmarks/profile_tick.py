@@ -84,8 +84,8 @@ def _loop_geometry(n, parent, kind, idx_q, idx_v, axis, rot0, pos0, mus_i, mus_p
                    l, L, wstatus, g_p, g_x, g_c, g_r, g_rj, g_tmp):  # type: ignore[no-untyped-def]
     for _ in range(n):
         muscle_geometry_into(parent, kind, idx_q, idx_v, axis, rot0, pos0, mus_i[0], mus_pts[0], mus_i[1],
-                                mus_pts[1], mus_i[3], mus_i[2], mus_pts[2], w_rot, w_radius, mus_i[4:], q, rot,
-                                pos, l, L, wstatus, g_p, g_x, g_c, g_r, g_rj, g_tmp)
+                             mus_pts[1], mus_i[3], mus_i[2], mus_pts[2], w_rot, w_radius, mus_i[4:], q, rot,
+                             pos, l, L, wstatus, g_p, g_x, g_c, g_r, g_rj, g_tmp)
 
 
 @njit(cache=False)

@@ -289,7 +289,7 @@ def bounded_least_squares(problem: ForceProblem, regularization: float = FALLBAC
         if flag > 0 and np.all(np.isfinite(xd)):
             x = np.asarray(xd, dtype=float)
     except (ValueError, ArithmeticError):
-        x = None
+        pass                                  # (BVLS below)
     if x is None:
         M = np.vstack([A, lam * np.diag(w)])
         rhs = np.concatenate([b, np.zeros(m)])

@@ -109,6 +109,7 @@ class MusclePaths:
         self._geo = muscle_arrays(robot, t)
         self._tree_i = t.indices()
         self._quat_starts = np.array([s.start for s in self._quat_slices], dtype=np.int64)
+        self._q = np.zeros(self.model.nq)          # the normalised configuration (scratch)
         self._rot = np.zeros((self.model.njoints, 3, 3))
         self._pos = np.zeros((self.model.njoints, 3))
 
@@ -244,7 +245,7 @@ class MusclePaths:
         jac = np.empty((m, t.nv))
         if a.ndim != 1 or a.shape[0] != nq or config_paths_into(
                 a, self._quat_starts, self._tree_i, t.axis, t.rot0, t.pos0, g.mus_i, g.mus_pts, g.w_rot, g.w_radius,
-                np.empty(nq), self._rot, self._pos, lengths, jac, status) != -1:
+                self._q, self._rot, self._pos, lengths, jac, status) != -1:
             q = self._config(alpha)   # raises the InputError that names the problem (or takes an (nq, 1) alpha)
             paths_into(self._tree_i, t.axis, t.rot0, t.pos0, g.mus_i, g.mus_pts, g.w_rot, g.w_radius, q, self._rot,
                        self._pos, lengths, jac, status)

@@ -49,7 +49,6 @@ def swing_twist(q_wxyz: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, float
     return q_swing[1:] / s * ang, psi
 
 
-
 def _bin(x: float, n: int) -> int:
     """int(np.clip(x, 0, n - 1)) for a number x, without numpy's scalar overhead (NaN raises as before)."""
     x = float(x)
