@@ -36,8 +36,8 @@ class MLPSettings:
     """MLP training settings: ``hidden`` neurons per hidden layer, ``layers`` hidden layers, ``activation``,
     ``epochs`` (upper bound; early stopping ends a network earlier), minibatch ``batch`` size, peak
     learning rate ``lr``, ``weight_decay``, ``patience`` (epochs without a validation improvement before
-    training stops), ``seed`` and torch ``threads`` (0: :func:`auto_threads`, the cores the machine's load
-    leaves idle; the trained weights do not depend on it, tests/fit/test_mlp.py)."""
+    training stops), ``seed`` and torch ``threads`` (0: :func:`auto_threads`, the cores the machine leaves idle,
+    measured when the training starts; the trained weights do not depend on it, tests/fit/test_mlp.py)."""
 
     hidden: int = 32
     layers: int = 2
@@ -63,22 +63,51 @@ class MLPSettings:
             raise InputError(f"MLP learning rate must be positive, got {self.lr}")
 
 
-def auto_threads(cores: int | None = None, load: float | None = None) -> int:
-    """Torch threads for training: the cores that the 1-minute load average leaves idle, at least 1.
+def idle_cores(window: float = 0.3, cores: int | None = None) -> float | None:
+    """The cores the machine leaves idle now: the idle share of all CPU time in ``/proc/stat`` over
+    ``window`` seconds (idle + iowait, this process asleep meanwhile), times the core count; None where
+    there is no ``/proc/stat`` (not Linux)."""
+    import os
 
-    Measured on the 2-core machine of issue 18 (benchmarks/bench_fit.py, docs/fit-jacobian.md): with other
-    jobs running, a second torch thread that has no idle core to run on made each training step 2.6 times
-    slower, not faster; on an idle machine both cores are used.
+    def read() -> tuple[int, int]:
+        with open("/proc/stat") as f:
+            vals = [int(x) for x in f.readline().split()[1:9]]     # user nice system idle iowait irq softirq steal
+        return vals[3] + vals[4], sum(vals)
+
+    try:
+        i0, t0 = read()
+        time.sleep(window)
+        i1, t1 = read()
+    except (OSError, ValueError, IndexError):
+        return None
+    n = int(cores if cores is not None else (os.cpu_count() or 1))
+    return n * (i1 - i0) / (t1 - t0) if t1 > t0 else None
+
+
+def auto_threads(cores: int | None = None, load: float | None = None, idle: float | None = None) -> int:
+    """Torch threads for training: the cores the machine leaves idle, at least 1.  ``idle`` (cores) is
+    measured by :func:`idle_cores` unless given; ``load`` (a load average, the work of other processes)
+    instead gives ``cores - load`` idle cores; where neither can be had, the 1-minute load average.
+
+    Measured on the 2-core machines of issue 18 (docs/fit-jacobian.md): with other jobs running, a second
+    torch thread that has no idle core to run on made each training step 2.6 times slower, not faster; on
+    an idle machine two threads fit the 60 000 Anthrob samples in 42 s against 70 s with one.  The load
+    average is not what decides by default: it counts this process's own work of the last minute (reading
+    the session, the polynomials), so on an idle machine it often stood near 1 when the training began.
     """
     import os
 
     n = int(cores if cores is not None else (os.cpu_count() or 1))
-    if load is None:
-        try:
-            load = os.getloadavg()[0]
-        except (OSError, AttributeError):  # pragma: no cover - no load average (Windows)
-            load = 0.0
-    return max(1, min(n, int(n - float(load) + 0.5)))
+    if idle is None and load is None:
+        idle = idle_cores(cores=n)
+    if idle is None:
+        if load is None:
+            try:
+                load = os.getloadavg()[0]
+            except (OSError, AttributeError):  # pragma: no cover - no load average (Windows)
+                load = 0.0
+        idle = n - float(load)
+    return max(1, min(n, int(float(idle) + 0.5)))
 
 
 @dataclass

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import time
+
 import numpy as np
 import pytest
 
@@ -64,7 +67,11 @@ def test_auto_threads_leaves_busy_cores_alone():
     assert auto_threads(cores=2, load=0.8) == 1
     assert auto_threads(cores=2, load=9.0) == 1
     assert auto_threads(cores=8, load=2.2) == 6
-    assert auto_threads() >= 1
+    assert auto_threads(cores=2, idle=1.9) == 2
+    assert auto_threads(cores=2, idle=1.2) == 1
+    assert auto_threads(cores=2, idle=0.0) == 1
+    assert auto_threads(cores=8, idle=5.6) == 6
+    assert 1 <= auto_threads() <= (os.cpu_count() or 1)
     with pytest.raises(InputError, match="threads"):
         MLPSettings(threads=-1).validate()
 
@@ -82,3 +89,25 @@ def test_weights_do_not_depend_on_the_thread_count():
            for n in (1, 2)]
     for a, b in zip(res[0].weights + res[0].biases, res[1].weights + res[1].biases, strict=True):
         assert np.array_equal(a, b)
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/stat"), reason="idle cores are read from Linux's /proc/stat")
+def test_idle_cores_sees_a_busy_process():
+    """A process spinning on one core takes that core out of the idle count (however busy the machine is
+    otherwise: only an upper bound is asserted)."""
+    import subprocess
+    import sys
+
+    from msk.fit.mlp import idle_cores
+
+    n = os.cpu_count() or 1
+    quiet = idle_cores(0.2)
+    assert quiet is not None and -0.01 <= quiet <= n + 0.01
+    spin = subprocess.Popen([sys.executable, "-c", "import time\nt = time.time() + 30\nwhile time.time() < t: pass"])
+    try:
+        time.sleep(0.3)                                     # the interpreter started and spinning
+        busy = idle_cores(0.5)
+    finally:
+        spin.kill()
+        spin.wait()
+    assert busy is not None and busy <= n - 0.7
