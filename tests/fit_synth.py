@@ -256,8 +256,10 @@ def random_polynomial_base(robot, rng, layout, degree, decay=False):  # type: ig
     return fmap, E, coef, fmask, span
 
 
-def random_model(robot, rng, hidden=8, layers=2, activation="tanh", domain_alphas=None) :  # type: ignore[no-untyped-def]
-    """A model with random polynomial and MLP parts that respects every muscle's joints."""
+def random_model(robot, rng, hidden=8, layers=2, activation="tanh", domain_alphas=None,  # type: ignore[no-untyped-def]
+                 float32_hidden=False):
+    """A model with random polynomial and MLP parts that respects every muscle's joints (``float32_hidden``:
+    the hidden layers' weights float32 numbers, as msk's training exports them)."""
     from msk.fit.fitting import _domain_grids, joint_layout
     from msk.fit.mlp_stack import MLPStack
     from msk.fit.model import MuscleModel
@@ -268,7 +270,8 @@ def random_model(robot, rng, hidden=8, layers=2, activation="tanh", domain_alpha
     W = [rng.normal(size=(fmap.n_inputs, m, hidden)) * fmask.T[:, :, None]]
     b = [rng.normal(size=(m, hidden))]
     for _ in range(layers - 1):
-        W.append(rng.normal(size=(m, hidden, hidden)) / np.sqrt(hidden))
+        Wh = rng.normal(size=(m, hidden, hidden)) / np.sqrt(hidden)
+        W.append(Wh.astype(np.float32).astype(np.float64) if float32_hidden else Wh)
         b.append(rng.normal(size=(m, hidden)))
     W.append(rng.normal(scale=0.003, size=(m, hidden, 1)))
     b.append(rng.normal(size=(m, 1)))

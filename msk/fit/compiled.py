@@ -22,6 +22,9 @@ cache at every call.  So:
 * every network's weights are one contiguous block, read once per call: the backward pass re-reads the
   forward pass's weights while they are in L1 (dot products of the weight rows with the gradient), no
   transposed copies; small networks of one structure go in batches (:data:`BATCH`: their chains side by side);
+* hidden layers whose weights are float32 numbers (msk's training is float32, and the export folds nothing
+  into them) are stored as float32, two to a slot of the float table, and widened exactly on loading: a
+  network's weights are then 8 kB instead of 12 kB to bring from L2, and the results are the same bits;
 * the inputs a network does not use (joints its muscle does not span: exactly zero weights) are left out of
   its first layer;
 * the vector-matrix products are explicit LLVM vector code (:func:`_make_mv`: the output block stays in
@@ -62,8 +65,10 @@ LANES = 8
 #: networks evaluated side by side (consecutive networks of one structure, up to BATCH of them and
 #: BATCH_BYTES of weights): the dependency chains (layer, activation, layer, ...) of small networks overlap;
 #: large ones gain nothing and lose their weights from L1 before the backward pass (measured: 8-wide
-#: networks best in threes, 16-wide in pairs, 32-wide and wider alone)
-BATCH, BATCH_BYTES = 4, 8192
+#: networks best in threes, 16-wide in pairs, 32-wide and wider alone; 32-wide networks with float32 hidden
+#: weights, 8 kB each, in pairs: 11.17 us for the Anthrob's 19 against 11.77 alone and 11.35 in threes,
+#: the kernel alone, the batch limits varied, the median over 100 poses of the best of 20 passes, 24 Dec)
+BATCH, BATCH_BYTES, BATCH_BYTES_F32 = 4, 8192, 16384
 
 # -- the header of ``ints``: sizes, then offsets into ``ints`` (I_*) and ``flts`` (F_*)
 (_NJ, _NC, _NIN, _NV, _M, _DMAX, _NMONO, _NCST, _M8, _NNETS, _NTW, _HMAX, _NLMAX,
@@ -72,8 +77,9 @@ BATCH, BATCH_BYTES = 4, 8192
  _HEADER) = range(29)
 # -- columns of a network's row in the table at I_NETS (width NTW): activation, hidden layers, first-layer
 #    input rows used, offset of their indices (ints), offset of the network's weight block (flts), outputs,
-#    offset of the outputs' muscles (ints), then the padded layer widths H_0 .. H_nl
-_T_ACT, _T_NL, _T_NR, _T_ROWS, _T_W, _T_NO, _T_OROW, _T_H = range(8)
+#    offset of the outputs' muscles (ints), whether its hidden layers' weights are float32 (1) or float64 (0),
+#    then the padded layer widths H_0 .. H_nl
+_T_ACT, _T_NL, _T_NR, _T_ROWS, _T_W, _T_NO, _T_OROW, _T_F32, _T_H = range(9)
 
 
 class Packed(NamedTuple):
@@ -87,7 +93,8 @@ class Packed(NamedTuple):
     centre, 1/scale and sampled box in z, the polynomial matrix (n_mono, ncst) (columns: values with the
     offsets and output biases folded in, padded to m8, then d l_i / d chart_j at m8 (1 + j) + i), the ``dE/dv``
     signs, then per network one block: per layer its bias (H) and weights (H_in, H) row-major (the first
-    layer's rows only those of the inputs it uses), then the output weights transposed (o, H_last).
+    layer's rows only those of the inputs it uses; a hidden layer's weights as float32 pairs in each float64
+    slot where the network's column ``_T_F32`` says so), then the output weights transposed (o, H_last).
     """
 
     ints: IntArray
@@ -117,10 +124,23 @@ def _is_c1(ty) -> bool:  # type: ignore[no-untyped-def]
     return isinstance(ty, types.Array) and ty.ndim == 1 and ty.layout == "C" and ty.dtype == types.float64
 
 
-def _make_mv(width: int):  # type: ignore[no-untyped-def]
+def _weights(builder, Wp, f32: bool, vty):  # type: ignore[no-untyped-def]
+    """The weight pointer and a loader ``load(offset) -> vty``: float64 entries, or (``f32``) float32
+    entries stored two to a float64 slot of the same array, widened exactly to float64 (offsets then count
+    float32 entries)."""
+    if not f32:
+        return lambda off: builder.load(builder.bitcast(builder.gep(Wp, [off]), vty.as_pointer()), align=8)
+    fty = ir.VectorType(ir.FloatType(), vty.count)
+    fp = builder.bitcast(Wp, ir.FloatType().as_pointer())
+    return lambda off: builder.fpext(builder.load(builder.bitcast(builder.gep(fp, [off]), fty.as_pointer()),
+                                                  align=4), vty)
+
+
+def _make_mv(width: int, f32: bool = False):  # type: ignore[no-untyped-def]
     """An intrinsic ``out[oo:oo+w] = b[bo:bo+w] + sum_r x[xo+r] W[wo + r stride : + w]`` for ``r < n``:
     the ``w``-wide output block is one LLVM vector that stays in registers over all ``n`` rows (one fused
-    multiply-add per row and lane, rows in order)."""
+    multiply-add per row and lane, rows in order).  ``f32``: ``W`` holds float32 entries two to a slot
+    (:func:`_weights`; ``wo`` and ``stride`` in float32 entries)."""
 
     @intrinsic
     def mv(typingctx, x, xo, n, W, wo, stride, b, bo, out, oo):  # type: ignore[no-untyped-def]
@@ -140,13 +160,13 @@ def _make_mv(width: int):  # type: ignore[no-untyped-def]
             fma = cgutils.get_or_insert_function(builder.module, ir.FunctionType(vty, [vty, vty, vty]),
                                                  f"llvm.fma.v{width}f64")
             zeros = ir.Constant(ir.VectorType(ir.IntType(32), width), [0] * width)
+            load = _weights(builder, Wp, f32, vty)
             with cgutils.for_range(builder, n_) as loop:
                 r = loop.index
                 xs = builder.load(builder.gep(xp, [builder.add(xo_, r)]))
                 xv = builder.insert_element(ir.Constant(vty, ir.Undefined), xs, ir.Constant(ir.IntType(32), 0))
                 xv = builder.shuffle_vector(xv, ir.Constant(vty, ir.Undefined), zeros)
-                wptr = builder.gep(Wp, [builder.add(wo_, builder.mul(r, st_))])
-                w = builder.load(builder.bitcast(wptr, vty.as_pointer()), align=8)
+                w = load(builder.add(wo_, builder.mul(r, st_)))
                 builder.store(builder.call(fma, [xv, w, builder.load(acc)]), acc)
             builder.store(builder.load(acc), builder.bitcast(builder.gep(op, [oo_]), vty.as_pointer()), align=8)
             return context.get_dummy_value()
@@ -155,6 +175,7 @@ def _make_mv(width: int):  # type: ignore[no-untyped-def]
 
 
 _mv8, _mv16, _mv32 = _make_mv(8), _make_mv(16), _make_mv(32)
+_mv8h, _mv16h, _mv32h = _make_mv(8, True), _make_mv(16, True), _make_mv(32, True)
 
 
 @intrinsic
@@ -189,13 +210,19 @@ def _dot(typingctx, W, wo, g, go, n):  # type: ignore[no-untyped-def]
     return sig, codegen
 
 
-@intrinsic
-def _dots8(typingctx, W, wo, stride, n, nrows, g, go, sc, so, out, oo):  # type: ignore[no-untyped-def]
-    """``out[oo + r] = sc[so + r] sum_c W[wo + r stride + c] g[go + c]`` for the rows ``r < 8`` and
-    ``c < n`` (n a multiple of 8; rows from ``nrows`` on repeat the last row, their lanes are still
+def _make_dots8(f32: bool = False):  # type: ignore[no-untyped-def]
+    """An intrinsic ``out[oo + r] = sc[so + r] sum_c W[wo + r stride + c] g[go + c]`` for the rows ``r < 8``
+    and ``c < n`` (n a multiple of 8; rows from ``nrows`` on repeat the last row, their lanes are still
     stored): one vector of 8 partial sums per row (independent fused multiply-add chains), then the 8 x 8
     transposing reduction tree (lanes paired, then quadruples, then halves) into one vector of the 8 row
-    sums, times the scale vector."""
+    sums, times the scale vector.  ``f32``: ``W`` as in :func:`_make_mv`."""
+    @intrinsic
+    def dots8(typingctx, W, wo, stride, n, nrows, g, go, sc, so, out, oo):  # type: ignore[no-untyped-def]
+        return _dots8_typed(f32, W, g, sc, out)
+    return dots8
+
+
+def _dots8_typed(f32, W, g, sc, out):  # type: ignore[no-untyped-def]
     if not (_is_c1(W) and _is_c1(g) and _is_c1(sc) and _is_c1(out)):
         return None
     ip = types.intp
@@ -220,12 +247,12 @@ def _dots8(typingctx, W, wo, stride, n, nrows, g, go, sc, so, out, oo):  # type:
             builder.store(ir.Constant(vty, [0.0] * 8), a)
         fma = cgutils.get_or_insert_function(builder.module, ir.FunctionType(vty, [vty, vty, vty]), "llvm.fma.v8f64")
         nblk = builder.sdiv(n_, ir.Constant(i64, 8))
+        load = _weights(builder, Wp, f32, vty)
         with cgutils.for_range(builder, nblk) as loop:
             c = builder.mul(loop.index, ir.Constant(i64, 8))
             gv = builder.load(builder.bitcast(builder.gep(gp, [builder.add(go_, c)]), vty.as_pointer()), align=8)
             for a, ro in zip(accs, roff, strict=True):
-                w = builder.load(builder.bitcast(builder.gep(Wp, [builder.add(ro, c)]), vty.as_pointer()), align=8)
-                builder.store(builder.call(fma, [w, gv, builder.load(a)]), a)
+                builder.store(builder.call(fma, [load(builder.add(ro, c)), gv, builder.load(a)]), a)
         v = [builder.load(a) for a in accs]
 
         def shuf(x, y, idx):  # type: ignore[no-untyped-def]
@@ -240,6 +267,9 @@ def _dots8(typingctx, W, wo, stride, n, nrows, g, go, sc, so, out, oo):  # type:
         builder.store(builder.fmul(u, scv), builder.bitcast(builder.gep(op, [oo_]), vty.as_pointer()), align=8)
         return context.get_dummy_value()
     return sig, codegen
+
+
+_dots8, _dots8h = _make_dots8(), _make_dots8(True)
 
 
 @intrinsic
@@ -285,10 +315,21 @@ _u = np.uintp             # an index as unsigned: numba then omits the negative-
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath=_FLAGS)
 def _matvec(x: Array, xo: int, n: int, W: Array, wo: int, stride: int, b: Array, bo: int, out: Array,
-            oo: int, width: int) -> None:
+            oo: int, width: int, f32: bool = False) -> None:
     """out[oo:oo+width] = b[bo:bo+width] + x[xo:xo+n] @ W (rows of ``stride``, from ``wo``); ``width`` a
-    multiple of 8, in blocks of 32, 16, 8 columns."""
+    multiple of 8, in blocks of 32, 16, 8 columns.  ``f32``: ``W`` holds float32 entries two to a slot,
+    ``wo`` and ``stride`` count them (:func:`_weights`)."""
     c = 0
+    if f32:
+        while width - c >= 32:
+            _mv32h(x, xo, n, W, wo + c, stride, b, bo + c, out, oo + c)
+            c += 32
+        if width - c >= 16:
+            _mv16h(x, xo, n, W, wo + c, stride, b, bo + c, out, oo + c)
+            c += 16
+        if width - c >= 8:
+            _mv8h(x, xo, n, W, wo + c, stride, b, bo + c, out, oo + c)
+        return
     while width - c >= 32:
         _mv32(x, xo, n, W, wo + c, stride, b, bo + c, out, oo + c)
         c += 32
@@ -302,6 +343,12 @@ def _matvec(x: Array, xo: int, n: int, W: Array, wo: int, stride: int, b: Array,
 _LN2_HI = 6.93147180369123816490e-01
 _LN2_LO = 1.90821492927058770002e-10
 _INV_LN2 = 1.44269504088896338700e+00
+#: (expm1(r) - r) / r^2 on |r| <= ln 2 / 2 (x 1.0001), degree 9, highest power first: Chebyshev interpolation
+#: in 40-digit arithmetic (mpmath.chebyfit), 1.1e-16 from the function; expm1(r) = r + r^2 p(r) then lies
+#: within 0.6 ulp of mpmath's expm1 over the range (the Taylor series to r^13 it replaces: 12 multiply-adds)
+_EXPM1_P = (2.510038549551032e-08, 2.7620088445409746e-07, 2.7557268459997064e-06, 2.4801521295954376e-05,
+            0.00019841269863053618, 0.0013888888917213717, 0.008333333333330062, 0.04166666666662413,
+            0.16666666666666669, 0.5000000000000001)
 
 
 @intrinsic
@@ -316,22 +363,20 @@ def _bits_to_float(typingctx, x):  # type: ignore[no-untyped-def]
 
 @njit(cache=True, inline="always", error_model="numpy", fastmath=_FLAGS)
 def _expm1(y: float) -> float:
-    """exp(y) - 1 for |y| <= 40, branch-free: y = k ln2 + r, |r| <= ln2 / 2, expm1(r) by its Taylor series
-    to r^13 (truncation below 1e-17 relative), expm1(y) = (2^k - 1) + 2^k expm1(r) (exact for k = 0)."""
+    """exp(y) - 1 for |y| <= 40, branch-free: y = k ln2 + r, |r| <= ln2 / 2, expm1(r) = r + r^2 p(r) with the
+    degree-9 polynomial :data:`_EXPM1_P` (0.6 ulp), expm1(y) = (2^k - 1) + 2^k expm1(r) (exact for k = 0)."""
     k = math.floor(y * _INV_LN2 + 0.5)
     r = (y - k * _LN2_HI) - k * _LN2_LO
-    p = 1.0 / 6227020800.0
-    p = p * r + 1.0 / 479001600.0
-    p = p * r + 1.0 / 39916800.0
-    p = p * r + 1.0 / 3628800.0
-    p = p * r + 1.0 / 362880.0
-    p = p * r + 1.0 / 40320.0
-    p = p * r + 1.0 / 5040.0
-    p = p * r + 1.0 / 720.0
-    p = p * r + 1.0 / 120.0
-    p = p * r + 1.0 / 24.0
-    p = p * r + 1.0 / 6.0
-    p = p * r + 0.5
+    p = _EXPM1_P[0]
+    p = p * r + _EXPM1_P[1]
+    p = p * r + _EXPM1_P[2]
+    p = p * r + _EXPM1_P[3]
+    p = p * r + _EXPM1_P[4]
+    p = p * r + _EXPM1_P[5]
+    p = p * r + _EXPM1_P[6]
+    p = p * r + _EXPM1_P[7]
+    p = p * r + _EXPM1_P[8]
+    p = p * r + _EXPM1_P[9]
     q = r + r * r * p                                   # expm1(r)
     two_k = _bits_to_float((np.int64(k) + 1023) << 52)
     return (two_k - 1.0) + two_k * q
@@ -369,8 +414,8 @@ def _activate(code: int, a: Array, h: Array, d: Array, n: int) -> None:
 @intrinsic
 def _tanh_n(typingctx, a, ao, h, ho, d, do, n):  # type: ignore[no-untyped-def]
     """``h[ho:ho+n] = tanh(a[ao:ao+n])``, ``d[do:do+n] = 1 - h^2`` in 8-lane vectors (n a multiple of 8): the
-    algorithm of :func:`_tanh` (|x| clipped at 20, e = expm1(2|x|) by the ln 2 reduction and the Taylor
-    series to r^13, e / (e + 2), the sign of x) in fused multiply-adds, the constants held in registers."""
+    algorithm of :func:`_tanh` (|x| clipped at 20, e = expm1(2|x|) by the ln 2 reduction and the polynomial
+    :data:`_EXPM1_P`, e / (e + 2), the sign of x) in fused multiply-adds, the constants held in registers."""
     if not (_is_c1(a) and _is_c1(h) and _is_c1(d)):
         return None
     sig = types.void(a, types.intp, h, types.intp, d, types.intp, types.intp)
@@ -400,11 +445,13 @@ def _tanh_n(typingctx, a, ao, h, ho, d, do, n):  # type: ignore[no-untyped-def]
             nk = builder.fneg(k)
             r = builder.call(fma, [nk, c(_LN2_HI), y])
             r = builder.call(fma, [nk, c(_LN2_LO), r])
-            p = c(1.0 / 6227020800.0)
-            for coef in (479001600.0, 39916800.0, 3628800.0, 362880.0, 40320.0, 5040.0, 720.0, 120.0, 24.0, 6.0, 2.0):
-                p = builder.call(fma, [p, r, c(1.0 / coef)])
+            p = c(_EXPM1_P[0])
+            for coef in _EXPM1_P[1:]:
+                p = builder.call(fma, [p, r, c(coef)])
             q = builder.call(fma, [builder.fmul(r, r), p, r])                            # expm1(r)
-            ki = builder.fptosi(k, ity)
+            # 2^k (0 <= k <= 58): k + 1.5 2^52 holds k in its low mantissa bits, (those + 1023) << 52 is the
+            # exponent field (AVX2 has no vector float64 -> int64 conversion: fptosi would be 8 scalar ones)
+            ki = builder.bitcast(builder.fadd(k, c(6755399441055744.0)), ity)
             bits = builder.shl(builder.add(ki, ir.Constant(ity, [1023] * 8)), ir.Constant(ity, [52] * 8))
             two_k = builder.bitcast(bits, vty)
             e = builder.call(fma, [two_k, q, builder.fsub(two_k, c(1.0))])
@@ -528,7 +575,8 @@ def evaluate(alpha: Array, ints: IntArray, F: Array, lengths: Array, L: Array, j
         k0, nb = I[_u(bt + 2 * bi)], I[_u(bt + 2 * bi + 1)]
         r0 = to + k0 * ntw
         code, nl, no = I[_u(r0 + _T_ACT)], I[_u(r0 + _T_NL)], I[_u(r0 + _T_NO)]
-        h0 = I[_u(r0 + _T_H)]
+        h0, f32 = I[_u(r0 + _T_H)], I[_u(r0 + _T_F32)] == 1
+        per = 2 if f32 else 1                                    # hidden weights per float64 slot
         for b in range(nb):                                      # first layer: bias (h0), weights (nr, h0)
             row, sb = r0 + b * ntw, oS + b * sS
             nr, ro, wb = I[_u(row + _T_NR)], I[_u(row + _T_ROWS)], I[_u(row + _T_W)]
@@ -545,11 +593,11 @@ def evaluate(alpha: Array, ints: IntArray, F: Array, lengths: Array, L: Array, j
             for b in range(nb):
                 row, sb = r0 + b * ntw, oS + b * sS
                 wl = I[_u(row + _T_W)] + h0 * (1 + I[_u(row + _T_NR)]) + lay
-                _matvec(w, sb + sH + li * hmax, hin, F, wl + hout, hout, F, wl, w, sb + sA, hout)
+                _matvec(w, sb + sH + li * hmax, hin, F, (wl + hout) * per, hout, F, wl, w, sb + sA, hout, f32)
             for b in range(nb):
                 sb = oS + b * sS
                 _activate_at(code, w, sb + sA, sb + sH + (li + 1) * hmax, sb + sD + (li + 1) * hmax, hout)
-            lay += hout + hin * hout
+            lay += hout + hin * hout // per
             hin = hout
         # outputs: h_last . Wout[:, o] (the output bias is in the polynomials' constant)
         for o in range(no):
@@ -570,13 +618,17 @@ def evaluate(alpha: Array, ints: IntArray, F: Array, lengths: Array, L: Array, j
             ga, gb = sGa, sGb                                    # the gradient row, the next one
             for li in range(nl - 1, -1, -1):
                 hprev = I[_u(r0 + _T_H + li)]
-                layt -= hcur + hprev * hcur                      # the layer's block: bias, then (hprev, hcur)
+                layt -= hcur + hprev * hcur // per               # the layer's block: bias, then (hprev, hcur)
                 for b in range(nb):
                     row, sb = r0 + b * ntw, oS + b * sS
-                    wt = I[_u(row + _T_W)] + h0 * (1 + I[_u(row + _T_NR)]) + layt + hcur
+                    wt = (I[_u(row + _T_W)] + h0 * (1 + I[_u(row + _T_NR)]) + layt + hcur) * per
                     for ix in range(0, hprev, 8):
-                        _dots8(F, wt + ix * hcur, hcur, hcur, 8, w, sb + ga, w, sb + sD + li * hmax + ix, w,
-                               sb + gb + ix)
+                        if f32:
+                            _dots8h(F, wt + ix * hcur, hcur, hcur, 8, w, sb + ga, w, sb + sD + li * hmax + ix, w,
+                                    sb + gb + ix)
+                        else:
+                            _dots8(F, wt + ix * hcur, hcur, hcur, 8, w, sb + ga, w, sb + sD + li * hmax + ix, w,
+                                   sb + gb + ix)
                 ga, gb = gb, ga
                 hcur = hprev
             for b in range(nb):
@@ -610,7 +662,7 @@ def _pad(n: int) -> int:
 def pack(joints: list[tuple[int, int, tuple[float, ...]]], Ptan: Array, center: list[float],
          iscale: list[float], z_lo: list[float], z_hi: list[float], pidx: IntArray, dmax: int, Cst: Array,
          stacks: list[tuple[str, Array, list[tuple[Array, Array]], Array, IntArray]], n_in: int,
-         nv: int) -> Packed:
+         nv: int, f32: bool = True) -> Packed:
     """The kernel's tables from the single-pose plan of :meth:`msk.fit.model.MuscleModel._prepare_single`.
 
     ``Ptan`` (nv ne, ne): d inputs / d v as a matrix acting on the input row; ``Cst`` (nc + 1, m, n_mono):
@@ -618,7 +670,8 @@ def pack(joints: list[tuple[int, int, tuple[float, ...]]], Ptan: Array, center: 
     the internal input order with the bias row at ``n_in``, hidden layers [(W (G, H_i, H_i+1), b (G,
     H_i+1))], Wout (G, H_last, o), rows (G, o)).  Layer widths are padded with zero neurons to a multiple of
     :data:`LANES`; rows of the first layer that are exactly zero (inputs of joints the muscle does not
-    span) are left out.
+    span) are left out.  ``f32``: hidden layers whose weights are all float32 numbers are stored as float32
+    (the results are the same bits; False stores every weight as float64).
     """
     ne = n_in + 2
     nc = len(center)
@@ -654,6 +707,9 @@ def pack(joints: list[tuple[int, int, tuple[float, ...]]], Ptan: Array, center: 
         sizes = [h0] + [w.shape[2] for w, _ in hidden]
         padded = [_pad(s) for s in sizes]
         hmax = max(hmax, *padded)
+        # hidden layers trained in float32 (msk.fit.mlp) and exported unchanged are stored as float32:
+        # half the bytes to bring from L2 at every call, widened exactly (the results are the same bits)
+        half = f32 and bool(hidden) and all(np.array_equal(np.asarray(w, dtype=np.float32), w) for w, _ in hidden)
         for g in range(G):
             Wg = W0[:, g * h0:(g + 1) * h0]
             used = [r for r in range(ne) if r != n_in and np.any(Wg[r] != 0.0)]
@@ -662,10 +718,11 @@ def pack(joints: list[tuple[int, int, tuple[float, ...]]], Ptan: Array, center: 
             for li, (w, b) in enumerate(hidden):
                 hi_, ho = sizes[li], sizes[li + 1]
                 blk.append(np.pad(np.asarray(b[g], dtype=float).ravel(), (0, padded[li + 1] - ho)))
-                blk.append(np.pad(w[g], ((0, padded[li] - hi_), (0, padded[li + 1] - ho))).ravel())
+                wg = np.pad(w[g], ((0, padded[li] - hi_), (0, padded[li + 1] - ho))).ravel()
+                blk.append(wg.astype(np.float32).view(np.float64) if half else wg)
             blk.append(np.pad(np.asarray(Wout[g], dtype=float).T, ((0, 0), (0, padded[-1] - sizes[-1]))).ravel())
             table.append([ACT_CODES[act], len(hidden), len(used), len(rows_i), sum(b.size for b in blocks),
-                          no, len(orow_i)] + padded + [0] * (nl_max + 1 - len(padded)))
+                          no, len(orow_i), int(half)] + padded + [0] * (nl_max + 1 - len(padded)))
             rows_i += used
             orow_i += [int(r) for r in np.asarray(rows[g]).ravel()]
             blocks += blk
@@ -678,11 +735,11 @@ def pack(joints: list[tuple[int, int, tuple[float, ...]]], Ptan: Array, center: 
         nbytes.append(8 * (end - t[_T_W]))
 
     def key(t: list[int]) -> list[int]:
-        return [t[_T_ACT], t[_T_NL], t[_T_NO]] + t[_T_H:]
+        return [t[_T_ACT], t[_T_NL], t[_T_NO], t[_T_F32]] + t[_T_H:]
     for k, t in enumerate(table):
         last = batches[-1] if batches else None
         if (last is not None and len(last) < BATCH and key(table[last[0]]) == key(t)
-                and sum(nbytes[i] for i in last) + nbytes[k] <= BATCH_BYTES):
+                and sum(nbytes[i] for i in last) + nbytes[k] <= (BATCH_BYTES_F32 if t[_T_F32] else BATCH_BYTES)):
             last.append(k)
         else:
             batches.append([k])

@@ -121,3 +121,47 @@ def test_vector_tanh_within_two_ulp_of_numpy():
     _activate(0, x, hs, ds, x.size)                                      # the scalar version: the same numbers
     np.testing.assert_array_equal(h, hs)
     np.testing.assert_array_equal(d, ds)
+
+
+def _net_column(mm, col):  # type: ignore[no-untyped-def]
+    I = mm._packed.ints                                                   # noqa: E741
+    return [int(I[I[compiled._I_NETS] + k * I[compiled._NTW] + col]) for k in range(I[compiled._NNETS])]
+
+
+def test_float32_hidden_weights_give_the_same_bits(anthrob, monkeypatch):
+    """The shipped model's hidden layers were trained in float32: packed as float32 (two to a slot, widened
+    on loading) the kernel returns exactly what it returns with every weight stored as float64."""
+    from msk.fit import load_muscle_model
+
+    args = []
+    real = compiled.pack
+    monkeypatch.setattr(compiled, "pack", lambda *a, **k: args.append((a, k)) or real(*a, **k))
+    mm = load_muscle_model(anthrob.file("model"))
+    monkeypatch.undo()
+    assert set(_net_column(mm, compiled._T_F32)) == {1}
+    wide = real(*args[0][0], **args[0][1], f32=False)
+    assert wide.flts.size > mm._packed.flts.size
+    rng = np.random.default_rng(17)
+    l, L = np.empty(wide.m), np.empty((wide.m, wide.nv))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", OutOfDomainWarning)
+        for a in random_poses(anthrob, 8, rng, shrink=0.8):
+            a = anthrob.skeleton.normalize(a)
+            compiled.evaluate(a, wide.ints, wide.flts, l, L, True)
+            l32, L32 = mm.lengths_and_jacobian(a)
+            np.testing.assert_array_equal(l32, l)
+            np.testing.assert_array_equal(L32, L)
+
+
+@pytest.mark.parametrize("hidden,layers", [(13, 3), (32, 2), (8, 2)])
+def test_float32_hidden_layers_of_other_widths(hopper2, hidden, layers):
+    """Hidden layers of float32 numbers in widths padded to 16 and 8 and in three layers: stored as float32
+    (the widened 16- and 8-lane products and the backward dot products), equal to the numpy evaluation and
+    to finite differences; random float64 weights stay float64."""
+    rng = np.random.default_rng(hidden + layers)
+    mm = random_model(hopper2, rng, hidden=hidden, layers=layers, float32_hidden=True)
+    assert set(_net_column(mm, compiled._T_F32)) == {1}
+    assert set(_net_column(random_model(hopper2, rng, hidden=hidden, layers=layers), compiled._T_F32)) == {0}
+    for a in random_poses(hopper2, 4, rng):
+        _, L = assert_equals_reference(mm, a)
+        np.testing.assert_allclose(L, manifold_fd(mm, hopper2.skeleton, a), atol=1e-7, rtol=1e-5)
