@@ -48,6 +48,15 @@ from numba import njit
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import lsq_linear
 
+from msk.control.daqp_direct import (
+    EXITFLAG,
+    UPDATE_A_B_SENSE,
+    DirectProblem,
+    call_setup,
+    call_solve,
+    call_update,
+    functions,
+)
 from msk.core.arrays import frozen as _ro
 from msk.core.errors import FaultError, InputError
 
@@ -204,6 +213,43 @@ def _daqp_finish(f: Array, lb: Array, ub: Array, A: Array, tau: Array, lb_tol: A
         for i in range(m):
             sense[i] = 1 if lam[i] > 0.0 else (3 if lam[i] < 0.0 else 0)
     return res, ok
+
+
+#: the status of :func:`_daqp_direct_solve` for an L or tau that is not finite (daqp's own flags are -8 .. 2)
+_NOT_FINITE = -1000
+
+
+@njit(cache=True)
+def _daqp_direct_solve(setup: int, update: int, solve: int, L: Array, tau: Array, A: Array, bu: Array,
+                       bl: Array, sense: NDArray[np.intc], cold: bool, problem: int, result: int, work: int,
+                       ready: NDArray[np.intc], flags: NDArray[np.intc], x: Array, lam: Array, f: Array, lb: Array,
+                       ub: Array, lb_tol: Array, ub_tol: Array, act: NDArray[np.bool_], tol: float,
+                       warm: bool) -> tuple[int, float, bool]:
+    """Eq. 5.28 by daqp's C solver in one compiled call, as ``daqp.Model`` does it: :func:`_daqp_fill`, then
+    ``setup_daqp`` on the first solve (``ready[0]`` 0), else ``daqp_update_ldp`` of the rows, bounds and
+    senses, then ``daqp_solve`` (on the structs at ``problem``, ``result``, ``work``:
+    :class:`msk.control.daqp_direct.DirectProblem`; the functions at the addresses ``setup``, ``update``,
+    ``solve``); when daqp found a solution (exit flag > 0), the forces
+    copied into ``f`` [N] and :func:`_daqp_finish`.  Returns daqp's exit flag (:data:`_NOT_FINITE`: L or tau
+    not finite, nothing solved), the residual torque [Nm] and whether it meets ``tol``."""
+    if not _daqp_fill(L, tau, A, bu, bl, sense, cold):
+        return _NOT_FINITE, math.nan, False
+    if ready[0] == 0:
+        flag = call_setup(setup, problem, work, 0)
+        if flag < 0:
+            return flag, math.nan, False
+        ready[0] = 1
+    else:
+        call_update(update, UPDATE_A_B_SENSE, work, problem)   # (its flag unread, as daqp.Model.update's)
+    flags[EXITFLAG] = 0
+    call_solve(solve, result, work)
+    flag = flags[EXITFLAG]
+    if flag <= 0:
+        return flag, math.nan, False
+    for i in range(f.shape[0]):
+        f[i] = x[i]
+    res, ok = _daqp_finish(f, lb, ub, A, tau, lb_tol, ub_tol, act, tol, lam, sense, warm)
+    return flag, res, ok
 
 
 def _check_solver(solver: str) -> str:
@@ -421,7 +467,12 @@ class ForceDistributor:
         self._daqp_bl = np.concatenate([self._lb, np.zeros(nv)])
         self._daqp_sense = np.zeros(m + nv, dtype=np.intc)
         self._daqp_sense[m:] = 5
-        self._daqp_model = None                # daqp.Model (the cold path), set up on the first solve
+        self._daqp_model = None                # daqp.Model (without the direct call), set up on the first solve
+        # daqp's C solver called from the solve kernel (msk.control.daqp_direct), where the installed daqp's
+        # structs are known
+        fns = functions()
+        self._daqp_direct = None if fns is None else DirectProblem(
+            fns, self._P_work, self._q_work, self._daqp_A, self._daqp_bu, self._daqp_bl, self._daqp_sense)
 
     @classmethod
     def from_robot(cls, robot: Robot, weights: ArrayLike | None = None,
@@ -548,6 +599,8 @@ class ForceDistributor:
         if nv != self._nv:
             self._daqp_shape(nv)
         A, bu, bl, sense = self._daqp_A, self._daqp_bu, self._daqp_bl, self._daqp_sense
+        if self._daqp_direct is not None:
+            return self._solve_daqp_direct(LL, tt, t0)
         if not _daqp_fill(LL, tt, A, bu, bl, sense, not self.warm_start):   # (a cold start: no active set)
             _check_L_tau(LL, tt, m)                    # raises the FaultError of a non-finite L or tau
         reason = ""
@@ -558,23 +611,47 @@ class ForceDistributor:
         except (ValueError, ArithmeticError) as e:
             x, flag, info, reason = None, 0, {}, f"daqp failed: {e}"
             self._daqp_model = None
+        res, ok, f, act = math.nan, False, None, np.empty((2, m), dtype=bool)
         if flag > 0 and x is not None:
             f = x                                       # (a new float64 array: daqp copies its result out)
-            act = np.empty((2, m), dtype=bool)
             res, ok = _daqp_finish(f, self._lb, self._ub, A, tt, self._lb_tol, self._ub_tol, act, TORQUE_TOL,
                                    info["lam"], sense, self.warm_start)
-            if ok:
-                f.setflags(write=False)
-                act.setflags(write=False)               # (its rows, views, are read-only with it)
-                return ForceSolution._of(f, True, False, res, act[0], act[1], "daqp", time.perf_counter() - t0)
+        return self._daqp_result(LL, tt, t0, flag, res, ok, f, act, reason)
+
+    def _daqp_result(self, LL: Array, tt: Array, t0: float, flag: int, res: float, ok: bool, f: Array | None,
+                     act: NDArray[np.bool_], reason: str = "") -> ForceSolution:
+        """daqp's solve as a :class:`ForceSolution`: the forces ``f`` when daqp found them (exit flag > 0) and
+        they meet the torque (``ok``), else the fallback with the reason."""
+        if flag > 0 and ok and f is not None:
+            f.setflags(write=False)
+            act.setflags(write=False)                   # (its rows, views, are read-only with it)
+            return ForceSolution._of(f, True, False, res, act[0], act[1], "daqp", time.perf_counter() - t0)
+        if flag > 0:
             reason = f"daqp returned forces {res:.3g} Nm off the torque"
         elif not reason:
             reason = ("infeasible: the torque cannot be produced within the force bounds" if flag == -1
                       else f"daqp failed: exit flag {flag}")
-        sense[:m] = 0
+        self._daqp_sense[:self.m] = 0
         problem = self.build(LL, tt)
-        f = bounded_least_squares(problem)
-        return _finish(problem, f, False, True, "lsq_linear", t0, reason)
+        return _finish(problem, bounded_least_squares(problem), False, True, "lsq_linear", t0, reason)
+
+    def _solve_daqp_direct(self, LL: Array, tt: Array, t0: float) -> ForceSolution:
+        """:meth:`_solve_daqp` by daqp's C solver, fill, solve and finish in one compiled call
+        (:func:`_daqp_direct_solve`); the same forces as on ``daqp.Model`` to the bit."""
+        m = self.m
+        d = self._daqp_direct
+        assert d is not None
+        fns = d.fns
+        f = np.empty(m)
+        act = np.empty((2, m), dtype=bool)
+        flag, res, ok = _daqp_direct_solve(fns.setup_address, fns.update_address, fns.solve_address, LL, tt,
+                                           self._daqp_A, self._daqp_bu, self._daqp_bl, self._daqp_sense,
+                                           not self.warm_start, d.problem_address, d.result_address,
+                                           d.work_address, d.ready, d.flags, d.x, d.lam, f, self._lb, self._ub,
+                                           self._lb_tol, self._ub_tol, act, TORQUE_TOL, self.warm_start)
+        if flag == _NOT_FINITE:
+            _check_L_tau(LL, tt, m)                    # raises the FaultError of a non-finite L or tau
+        return self._daqp_result(LL, tt, t0, flag, res, ok, f, act)
 
     def _daqp_model_solve(self, A: Array, bu: Array, bl: Array,
                           sense: NDArray[np.intc]) -> tuple:  # type: ignore[type-arg]
