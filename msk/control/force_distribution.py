@@ -19,7 +19,8 @@ Solvers (``solver``, control.toml ``[force_distribution] solver``): ``quadprog``
 method the thesis uses) and ``proxsuite`` (ProxQP) through qpsolvers, ``daqp`` (a dual active-set method
 that takes the bounds natively) called directly in the 200 Hz form :class:`ForceDistributor`, on buffers
 built once (qpsolvers' own daqp interface, which :func:`solve_force_distribution` uses, re-stacks the
-constraints every call: 16 us against 6.6 us on the Anthrob).  ``warm_start``: daqp starts from the
+constraints every call: 16 us against 6.6 us on the Anthrob): its C functions from the solve kernel where
+the installed daqp's structs are known (:mod:`msk.control.daqp_direct`), else a kept ``daqp.Model``.  ``warm_start``: daqp starts from the
 previous solve's active set, proxsuite from its forces; quadprog has no warm start.  When the pose
 makes the program infeasible (the torque cannot be produced within the force bounds) or the solver fails,
 the result is the **fallback**: the bounded least-squares force closest to the requested torque,
