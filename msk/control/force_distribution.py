@@ -20,8 +20,9 @@ method the thesis uses) and ``proxsuite`` (ProxQP) through qpsolvers, ``daqp`` (
 that takes the bounds natively) called directly in the 200 Hz form :class:`ForceDistributor`, on buffers
 built once (qpsolvers' own daqp interface, which :func:`solve_force_distribution` uses, re-stacks the
 constraints every call: 16 us against 6.6 us on the Anthrob): its C functions from the solve kernel where
-the installed daqp's structs are known (:mod:`msk.control.daqp_direct`), else a kept ``daqp.Model``.  ``warm_start``: daqp starts from the
-previous solve's active set, proxsuite from its forces; quadprog has no warm start.  When the pose
+the installed daqp's structs are known (:mod:`msk.control.daqp_direct`), else a kept ``daqp.Model``.
+``warm_start``: daqp starts from the previous solve's active set, proxsuite from its forces; quadprog has no
+warm start.  When the pose
 makes the program infeasible (the torque cannot be produced within the force bounds) or the solver fails,
 the result is the **fallback**: the bounded least-squares force closest to the requested torque,
 
@@ -456,6 +457,15 @@ class ForceDistributor:
         self._x0: Array | None = None          # the previous solve's forces (proxsuite's warm start)
         self._nv = -1                          # daqp's buffers are built for this many torque rows
         self._lb_tol, self._ub_tol = lo + BOUND_TOL, hi - BOUND_TOL
+
+    def __getstate__(self) -> dict[str, object]:
+        """A copy or a pickle (e.g. sent to a sweep's worker) leaves daqp's buffers and workspace behind: their
+        structs hold this process's addresses; the copy builds its own on its first solve."""
+        state = dict(self.__dict__)
+        for key in [k for k in state if k.startswith("_daqp_")]:
+            del state[key]
+        state["_nv"] = -1
+        return state
 
     def _daqp_shape(self, nv: int) -> None:
         """daqp's problem, built once per torque size: the bounds first (daqp's simple bounds), then the nv

@@ -170,3 +170,20 @@ def test_the_workspace_is_freed_with_its_problem():
         del d
     gc.collect()
     assert all(r[0] == 0 for r in readies)
+
+
+def test_a_pickled_distributor_builds_its_own_structs():
+    """A distributor sent to another process must not carry this one's addresses: the copy rebuilds them and
+    solves the same."""
+    import copy
+    import pickle
+
+    rng = np.random.default_rng(2)
+    dist = ForceDistributor(np.full(6, 2.0), np.full(6, 70.0), solver="daqp")
+    L, tau = rng.uniform(-0.03, 0.03, (6, 3)), np.array([0.1, -0.05, 0.2])
+    first = dist.solve(L, tau)
+    for twin in (pickle.loads(pickle.dumps(dist)), copy.deepcopy(dist)):
+        assert not any(k.startswith("_daqp_") for k in vars(twin))
+        np.testing.assert_array_equal(twin.solve(L, tau).f, first.f)
+        assert twin._daqp_direct is not None and twin._daqp_direct.problem_address != \
+            dist._daqp_direct.problem_address
