@@ -258,6 +258,7 @@ def profile(args, tmp: Path) -> None:  # type: ignore[no-untyped-def]
               (ctl.distributor, "solve", "  force distribution (solve)"),
               (daqp, "solve", "    daqp.solve"),
               (ctl.distributor, "_daqp_model_solve", "    daqp (its Model: update + solve)"),
+              (ctl.distributor, "_solve_daqp_direct", "    daqp's C functions (fill, solve, finish: one call)"),
               (ctl, "add_friction" if hasattr(ctl, "add_friction") else "friction_terms", "  friction networks")]
     saved = []
     for obj, attr, label in parts:
