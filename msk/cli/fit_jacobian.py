@@ -35,8 +35,8 @@ def command(
                                         "latency + half sample period, where the samples confirm it), sensors "
                                         "(always), none."),
     max_rmse: float = typer.Option(0.5, "--max-rmse", help="Validation RMSE above this is a poor fit [mm]."),
-    threads: int = typer.Option(0, "--threads", help="torch threads for training (0: the cores the machine's load "
-                                                     "average leaves idle, at least 1)."),
+    threads: int = typer.Option(0, "--threads", help="torch threads for training (0: the cores idle when the "
+                                                     "training starts, at least 1)."),
     plots: bool = typer.Option(True, "--plots/--no-plots", help="Write PNG plots into the model directory."),
     strict: bool = typer.Option(False, "--strict", help="Exit 1 when a muscle's fit is poor."),
     json_out: bool = typer.Option(False, "--json", help="Print the metrics as JSON on stdout and nothing else."),
