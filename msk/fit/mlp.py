@@ -63,11 +63,30 @@ class MLPSettings:
             raise InputError(f"MLP learning rate must be positive, got {self.lr}")
 
 
+#: cgroup v2's CPU quota of this process's group ("max PERIOD" or "QUOTA PERIOD" [us]), as in a container
+CPU_MAX = "/sys/fs/cgroup/cpu.max"
+
+
+def usable_cores() -> int:
+    """The cores this process may use: its CPU affinity, capped by a cgroup v2 CPU quota (:data:`CPU_MAX`,
+    rounded up), at least 1.  In a container the machine's core count is the host's, not the quota."""
+    import os
+
+    n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    try:
+        with open(CPU_MAX) as f:
+            quota, period = f.read().split()[:2]
+        if quota != "max":
+            n = min(n, -(-int(quota) // int(period)))
+    except (OSError, ValueError):
+        pass
+    return max(1, int(n))
+
+
 def idle_cores(window: float = 0.3, cores: int | None = None) -> float | None:
     """The cores the machine leaves idle now: the idle share of all CPU time in ``/proc/stat`` over
-    ``window`` seconds (idle + iowait, this process asleep meanwhile), times the core count; None where
-    there is no ``/proc/stat`` (not Linux)."""
-    import os
+    ``window`` seconds (idle + iowait, this process asleep meanwhile), times the core count (default
+    :func:`usable_cores`); None where there is no ``/proc/stat`` (not Linux)."""
 
     def read() -> tuple[int, int]:
         with open("/proc/stat") as f:
@@ -80,12 +99,13 @@ def idle_cores(window: float = 0.3, cores: int | None = None) -> float | None:
         i1, t1 = read()
     except (OSError, ValueError, IndexError):
         return None
-    n = int(cores if cores is not None else (os.cpu_count() or 1))
+    n = int(cores if cores is not None else usable_cores())
     return n * (i1 - i0) / (t1 - t0) if t1 > t0 else None
 
 
 def auto_threads(cores: int | None = None, load: float | None = None, idle: float | None = None) -> int:
-    """Torch threads for training: the cores the machine leaves idle, at least 1.  ``idle`` (cores) is
+    """Torch threads for training: the cores the machine leaves idle, at least 1 and at most ``cores``
+    (default :func:`usable_cores`).  ``idle`` (cores) is
     measured by :func:`idle_cores` unless given; ``load`` (a load average, the work of other processes)
     instead gives ``cores - load`` idle cores; where neither can be had, the 1-minute load average.
 
@@ -97,7 +117,7 @@ def auto_threads(cores: int | None = None, load: float | None = None, idle: floa
     """
     import os
 
-    n = int(cores if cores is not None else (os.cpu_count() or 1))
+    n = int(cores if cores is not None else usable_cores())
     if idle is None and load is None:
         idle = idle_cores(cores=n)
     if idle is None:

@@ -111,3 +111,23 @@ def test_idle_cores_sees_a_busy_process():
         spin.kill()
         spin.wait()
     assert busy is not None and busy <= n - 0.7
+
+
+def test_usable_cores_follow_a_container_quota(tmp_path, monkeypatch):
+    """A cgroup v2 quota caps the count (rounded up: 1.5 cores -> 2); "max" (no quota) or no file leaves the
+    CPU affinity, and the automatic thread count never exceeds it."""
+    import msk.fit.mlp as mlp
+
+    affinity = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    f = tmp_path / "cpu.max"
+    monkeypatch.setattr(mlp, "CPU_MAX", str(f))
+    assert mlp.usable_cores() == affinity                       # no file
+    f.write_text("max 100000\n")
+    assert mlp.usable_cores() == affinity
+    f.write_text("150000 100000\n")
+    assert mlp.usable_cores() == min(affinity, 2)
+    f.write_text("50000 100000\n")
+    assert mlp.usable_cores() == 1
+    assert mlp.auto_threads(idle=64.0) == 1                     # a host's idle cores, the quota's one
+    f.write_text("garbage\n")
+    assert mlp.usable_cores() == affinity
