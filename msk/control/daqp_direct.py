@@ -52,20 +52,16 @@ UPDATE_A_B_SENSE = 2 | 8 | 16
 
 
 class Functions(NamedTuple):
-    """daqp's C functions as ctypes functions of addresses: ``setup(problem, work, 0) -> flag``,
-    ``update(mask, work, problem) -> flag``, ``solve(result, work)``, ``free_workspace(work)``,
-    ``free_ldp(work)`` (what ``daqp.Model`` calls), and the first three's addresses for compiled code
-    (:func:`call_setup`, :func:`call_update`, :func:`call_solve`: numba's own calls of a ctypes function
-    passed as an argument build its type at every call, about 150 us)."""
+    """daqp's C functions (what ``daqp.Model`` calls): the addresses of ``setup_daqp``, ``daqp_update_ldp`` and
+    ``daqp_solve`` for compiled code (:func:`call_setup`, :func:`call_update`, :func:`call_solve`: numba's own
+    calls of a ctypes function passed as an argument build its type at every call, about 150 us), and
+    ``free_workspace(work)``, ``free_ldp(work)`` as ctypes functions of an address, for the clean-up."""
 
-    setup: Any
-    update: Any
-    solve: Any
-    free_workspace: Any
-    free_ldp: Any
     setup_address: int
     update_address: int
     solve_address: int
+    free_workspace: Any
+    free_ldp: Any
 
 
 def _i64(builder, value):  # type: ignore[no-untyped-def]
@@ -129,16 +125,12 @@ def functions() -> Functions | None:
                 import daqp
 
                 lib = ctypes.CDLL(daqp.__file__)
-                u64, i32 = ctypes.c_uint64, ctypes.c_int
-                spec = (("setup_daqp", [u64, u64, u64], i32), ("daqp_update_ldp", [i32, u64, u64], i32),
-                        ("daqp_solve", [u64, u64], None), ("free_daqp_workspace", [u64], None),
-                        ("free_daqp_ldp", [u64], None))
-                got = []
-                for name, args, res in spec:
-                    fn = getattr(lib, name)
-                    fn.argtypes, fn.restype = args, res
-                    got.append(fn)
-                fns = Functions(*got, *(int(ctypes.cast(f, ctypes.c_void_p).value or 0) for f in got[:3]))
+                addresses = [int(ctypes.cast(getattr(lib, name), ctypes.c_void_p).value or 0)
+                             for name in ("setup_daqp", "daqp_update_ldp", "daqp_solve")]
+                frees = [getattr(lib, name) for name in ("free_daqp_workspace", "free_daqp_ldp")]
+                for fn in frees:
+                    fn.argtypes, fn.restype = [ctypes.c_uint64], None
+                fns = Functions(*addresses, *frees)
         except (metadata.PackageNotFoundError, OSError, AttributeError):
             fns = None
         _FUNCTIONS.append(fns)

@@ -609,9 +609,9 @@ class ForceDistributor:
         nv = tt.shape[0]
         if nv != self._nv:
             self._daqp_shape(nv)
-        A, bu, bl, sense = self._daqp_A, self._daqp_bu, self._daqp_bl, self._daqp_sense
         if self._daqp_direct is not None:
             return self._solve_daqp_direct(LL, tt, t0)
+        A, bu, bl, sense = self._daqp_A, self._daqp_bu, self._daqp_bl, self._daqp_sense
         if not _daqp_fill(LL, tt, A, bu, bl, sense, not self.warm_start):   # (a cold start: no active set)
             _check_L_tau(LL, tt, m)                    # raises the FaultError of a non-finite L or tau
         reason = ""
