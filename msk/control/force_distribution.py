@@ -231,8 +231,8 @@ def _daqp_direct_solve(setup: int, update: int, solve: int, L: Array, tau: Array
     ``setup_daqp`` on the first solve (``ready[0]`` 0), else ``daqp_update_ldp`` of the rows, bounds and
     senses, then ``daqp_solve`` (on the structs at ``problem``, ``result``, ``work``:
     :class:`msk.control.daqp_direct.DirectProblem`; the functions at the addresses ``setup``, ``update``,
-    ``solve``); when daqp found a solution (exit flag > 0), the forces
-    copied into ``f`` [N] and :func:`_daqp_finish`.  Returns daqp's exit flag (:data:`_NOT_FINITE`: L or tau
+    ``solve``); when daqp found a solution (exit flag > 0), the forces copied into ``f`` [N] and
+    :func:`_daqp_finish`.  Returns daqp's exit flag (:data:`_NOT_FINITE`: L or tau
     not finite, nothing solved), the residual torque [Nm] and whether it meets ``tol``."""
     if not _daqp_fill(L, tau, A, bu, bl, sense, cold):
         return _NOT_FINITE, math.nan, False

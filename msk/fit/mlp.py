@@ -105,9 +105,9 @@ def idle_cores(window: float = 0.3, cores: int | None = None) -> float | None:
 
 def auto_threads(cores: int | None = None, load: float | None = None, idle: float | None = None) -> int:
     """Torch threads for training: the cores the machine leaves idle, at least 1 and at most ``cores``
-    (default :func:`usable_cores`).  ``idle`` (cores) is
-    measured by :func:`idle_cores` unless given; ``load`` (a load average, the work of other processes)
-    instead gives ``cores - load`` idle cores; where neither can be had, the 1-minute load average.
+    (default :func:`usable_cores`).  ``idle`` (cores) is measured by :func:`idle_cores` unless given;
+    ``load`` (a load average, the work of other processes) instead gives ``cores - load`` idle cores; where
+    neither can be had, the 1-minute load average.
 
     Measured on the 2-core machines of issue 18 (docs/fit-jacobian.md): with other jobs running, a second
     torch thread that has no idle core to run on made each training step 2.6 times slower, not faster; on
